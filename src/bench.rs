@@ -11,7 +11,7 @@ use serde::Serialize;
 use crate::compute::{Compute, to_vec};
 use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment, MlpConfig, PolicyConfig, ValueConfig};
-use crate::trainer::Trainer;
+use crate::trainer::{Trainer, in_pool};
 
 /// Timing of paper-scale iterations.
 #[derive(Debug, Clone, Serialize)]
@@ -71,12 +71,14 @@ pub fn iterations(
     iterations: usize,
 ) -> Result<IterationBench> {
     let mut trainer = Trainer::new(experiment);
-    for _ in 0..warmup {
-        trainer.iterate()?;
-    }
-    let reports = (0..iterations)
-        .map(|_| trainer.iterate())
-        .collect::<Result<Vec<_>>>()?;
+    let reports = in_pool(|| {
+        for _ in 0..warmup {
+            trainer.iterate()?;
+        }
+        (0..iterations)
+            .map(|_| trainer.iterate())
+            .collect::<Result<Vec<_>>>()
+    })?;
     let totals: Vec<f64> = reports.iter().map(|r| r.milliseconds).collect();
     let phase = |i: usize| median(reports.iter().map(|r| r.phase_milliseconds[i]).collect());
     let median_ms = median(totals.clone());
@@ -112,9 +114,11 @@ pub fn iterations(
 pub fn run(experiment: &Experiment) -> Result<RunBench> {
     let mut trainer = Trainer::new(experiment);
     let start = Instant::now();
-    let reports = (0..experiment.iterations)
-        .map(|_| trainer.iterate())
-        .collect::<Result<Vec<_>>>()?;
+    let reports = in_pool(|| {
+        (0..experiment.iterations)
+            .map(|_| trainer.iterate())
+            .collect::<Result<Vec<_>>>()
+    })?;
     Ok(RunBench {
         experiment: experiment.name.clone(),
         iterations: experiment.iterations,

@@ -33,11 +33,13 @@ pub enum Precision {
 pub struct Compute {
     device: Device,
     dtype: DType,
+    fused: bool,
 }
 
 impl Compute {
     /// The device and dtype for a backend and precision.
     pub fn new(backend: BackendKind, precision: Precision) -> Self {
+        keep_freed_memory();
         let device = match backend {
             // The user asked for burn-ndarray by name; it still works in burn 0.22.1.
             #[allow(deprecated)]
@@ -55,7 +57,24 @@ impl Compute {
         for mut d in [Device::default(), device.clone()] {
             let _ = d.configure(float);
         }
-        Self { device, dtype }
+        Self {
+            device,
+            dtype,
+            fused: backend == BackendKind::Flex,
+        }
+    }
+
+    /// The same, with networks built on the plain tensor-op path instead of
+    /// the fused layer (to check one against the other, or time them).
+    pub fn plain_layers(mut self) -> Self {
+        self.fused = false;
+        self
+    }
+
+    /// Whether networks use the fused layer of [`crate::approximator::fused`]
+    /// (burn-flex has it).
+    pub fn fused_layers(&self) -> bool {
+        self.fused
     }
 
     /// The plain device (no gradient tracking).
@@ -98,6 +117,25 @@ impl Compute {
     /// A `[rows, cols]` tensor of zeros.
     pub fn zeros(&self, rows: usize, cols: usize) -> Tensor<2> {
         Tensor::zeros([rows, cols], (&self.device, self.dtype))
+    }
+}
+
+/// The CPU backends allocate a fresh buffer for every tensor, megabytes per
+/// layer at paper scale. glibc returns such blocks to the system on free, so
+/// each new one page-faults in again (a fifth of an iteration, measured);
+/// keeping them in the process's heap makes the next iteration reuse them.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // glibc's largest mmap threshold; trimming only above 1 GiB free.
+            // SAFETY: mallopt only changes allocator tunables.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+            }
+        });
     }
 }
 

@@ -20,7 +20,7 @@ use burn::tensor::activation::relu;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use super::{Approximator, ValueFunction};
+use super::{Approximator, ValueFunction, fused};
 use crate::compute::{Compute, to_vec};
 use crate::experiment::{Activation, Head, MlpConfig};
 
@@ -53,6 +53,9 @@ pub struct Mlp {
     activation: Activation,
     #[module(skip)]
     head: Head,
+    /// Hidden layers through the fused backend operation, else plain tensor ops.
+    #[module(skip)]
+    fused: bool,
 }
 
 /// One layer's values on the host: `W` row-major `[inputs, outputs]` and `b`.
@@ -135,6 +138,7 @@ impl Mlp {
             scale: compute.tensor(scale, 1, outputs),
             activation,
             head,
+            fused: compute.fused_layers(),
         }
     }
 
@@ -205,6 +209,34 @@ impl Mlp {
         (y * self.scale.clone(), slope * self.scale.clone())
     }
 
+    /// One hidden layer through the fused operation (`tangent`: stacked `[h; hdot]`).
+    fn fused_layer(&self, layer: &Dense, stacked: Tensor<2>, tangent: bool) -> Tensor<2> {
+        fused::dense(
+            stacked,
+            layer.weight.val(),
+            layer.bias.val(),
+            self.activation,
+            tangent,
+        )
+    }
+
+    /// `dV/dx` with the fused layers: their outputs forward, then one fused
+    /// step `(g s') W'` per hidden layer backward.
+    fn fused_input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+        let (last, hidden) = self.layers.split_last().expect("at least one layer");
+        let mut outputs = Vec::with_capacity(hidden.len());
+        let h = hidden.iter().fold(x, |h, layer| {
+            let a = self.fused_layer(layer, h, false);
+            outputs.push(a.clone());
+            a
+        });
+        let (_, slope) = self.output(last.forward(h));
+        let g = slope.matmul(last.weight.val().transpose());
+        hidden.iter().zip(outputs).rev().fold(g, |g, (layer, a)| {
+            fused::dense_input_gradient(a, layer.weight.val(), g, self.activation)
+        })
+    }
+
     /// The hidden layers' values, then the output layer's pre-activation.
     fn hidden(&self, x: Tensor<2>) -> (Vec<Layer>, Tensor<2>) {
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
@@ -223,14 +255,32 @@ impl Mlp {
 impl Approximator for Mlp {
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
-        let h = hidden
-            .iter()
-            .fold(x, |h, layer| self.activate(layer.forward(h)));
+        let h = hidden.iter().fold(x, |h, layer| {
+            if self.fused {
+                self.fused_layer(layer, h, false)
+            } else {
+                self.activate(layer.forward(h))
+            }
+        });
         self.head_value(last.forward(h)) * self.scale.clone()
     }
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
+        if self.fused {
+            // [h; hdot] through every hidden layer, then the output layer's
+            // product for both halves at once (the bias only on h).
+            let n = x.dims()[0];
+            let stacked = hidden
+                .iter()
+                .fold(Tensor::cat(vec![x, xdot], 0), |s, layer| {
+                    self.fused_layer(layer, s, true)
+                });
+            let products = stacked.matmul(last.weight.val());
+            let z = products.clone().narrow(0, 0, n) + last.bias.val();
+            let (y, slope) = self.output(z);
+            return (y, slope * products.narrow(0, n, n));
+        }
         let (mut h, mut hdot) = (x, xdot);
         for layer in hidden {
             let z = layer.forward(h);
@@ -254,6 +304,9 @@ impl Approximator for Mlp {
 impl ValueFunction for Mlp {
     /// Reverse pass of the scalar output: `dV/dx = (... (head' W_L') * s'(z) ...) W_1'`.
     fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+        if self.fused {
+            return self.fused_input_gradient(x);
+        }
         let (kept, z) = self.hidden(x);
         let (_, slope) = self.output(z);
         let mut g = slope.matmul(self.layers[kept.len()].weight.val().transpose());

@@ -6,6 +6,7 @@
 //! so the Hamiltonian needs no double backward. A value approximator also gives
 //! `dV/dx` itself, used as a constant in the policy phase where omega is fixed.
 
+pub mod fused;
 mod linear;
 mod mlp;
 mod quadratic;

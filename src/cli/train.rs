@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::evaluation::compare_with_gare;
 use crate::experiment::{Algorithm, Experiment, PlantConfig};
 use crate::io::{MetricsWriter, RunDir, checkpoint};
-use crate::trainer::{IterationReport, Trainer};
+use crate::trainer::{IterationReport, Trainer, in_pool};
 
 /// Arguments of `tpi train`; every override replaces the experiment file's value.
 #[derive(Debug, Args)]
@@ -185,7 +185,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
             |folder| trainer.write_checkpoint(folder),
         )
     };
-    let outcome = (first..experiment.iterations).try_for_each(|_| {
+    let outcome = in_pool(|| {
+        (first..experiment.iterations).try_for_each(|_| {
         let report = trainer.iterate()?;
         metrics.row(&report, &linear_weights(&trainer))?;
         bar.inc(1);
@@ -209,6 +210,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             save(&trainer, &mut metrics)?;
         }
         Ok(())
+        })
     });
     bar.finish_and_clear();
     metrics.flush()?;

@@ -117,6 +117,14 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
         .map_err(|e| Error::input(format!("{}: corrupt optimiser state: {e}", path.display())))
 }
 
+/// Run `f` (a loop of iterations) on one of rayon's worker threads. The
+/// fused layers split their work over rayon's threads; issued from a worker,
+/// each split hands off to one sibling instead of parking the caller and
+/// waking two workers: about a tenth of a paper-scale vehicle iteration.
+pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| f())
+}
+
 /// Random streams: one for the state set, one per network's initial weights,
 /// so adding a network never changes the agents' draws.
 const STATE_STREAM: u64 = 0;
@@ -187,6 +195,7 @@ impl Trainer {
     }
 
     /// One iteration; an error if a loss or a parameter becomes non-finite.
+    /// Called in a loop, run the loop inside [`in_pool`].
     pub fn iterate(&mut self) -> Result<IterationReport> {
         let start = Instant::now();
         let k = self.iteration + 1;

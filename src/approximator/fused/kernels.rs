@@ -1,0 +1,706 @@
+//! The fused dense layer on host slices: one matrix product, then one pass
+//! over the result that adds the bias, applies the activation and, for the
+//! tangent rows, multiplies by the activation's slope; and the matching
+//! backward. Matrices are row-major.
+//!
+//! A *stacked* input holds `R` rows: the `N` batch rows `h`, then, for a
+//! tangent layer, the `N` tangent rows `hdot` (`R = 2N`), so the two
+//! products `h W` and `hdot W` are one product of twice the height.
+//!
+//! The products run on the `gemm` crate over rayon's threads; the weight
+//! gradient `s' D` (a long inner dimension, a small output) is split in two
+//! halves of rows summed at the end, which keeps both cores busy where
+//! `gemm`'s own split of the output would not. Element-wise passes run over
+//! fixed row blocks on rayon's threads, compiled for the best instruction set
+//! found at run time (`pulp`), and reduce in a fixed order, so results do not
+//! depend on the number of threads.
+
+use std::mem::MaybeUninit;
+
+use gemm::Parallelism;
+use rayon::prelude::*;
+
+use crate::experiment::Activation;
+
+const SELU_LAMBDA: f64 = 1.050_700_987_355_480_5;
+const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
+
+/// Batch rows per task: a task runs the products and the element-wise pass
+/// of its rows (and their tangent rows) on one core, while they are in cache.
+/// Fixed, so the sums over tasks do not depend on the number of threads.
+const BLOCK_ROWS: usize = 512;
+
+/// Below this many inputs or outputs (the first layer sees the state, `n` of
+/// them) a direct loop beats `gemm`'s packing.
+const SMALL: usize = 16;
+
+/// The float types the kernels run in.
+pub trait Real:
+    Copy
+    + Send
+    + Sync
+    + PartialOrd
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::AddAssign
+    + 'static
+{
+    /// `0`.
+    const ZERO: Self;
+    /// `1`.
+    const ONE: Self;
+    /// From an f64 constant.
+    fn of(value: f64) -> Self;
+    /// `e^x` for `x <= 0` (where SELU and tanh need it), written so that
+    /// the element-wise loops vectorise.
+    fn exp_nonpositive(self) -> Self;
+    /// `min(self, 0)`.
+    fn min_zero(self) -> Self;
+    /// `|self|`.
+    fn abs(self) -> Self;
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    fn of(value: f64) -> Self {
+        value as f32
+    }
+    /// Cephes `expf`: `x = k ln 2 + r` with `k` rounded by adding
+    /// `1.5 * 2^23` (its bits then hold `k`), a degree-7 polynomial in `r`,
+    /// and `2^k` built in the exponent bits; all selects and integer
+    /// arithmetic, so the loops vectorise. Within 1 ulp of `exp` on [-87, 0].
+    #[inline(always)]
+    fn exp_nonpositive(self) -> Self {
+        const ROUND: f32 = 12_582_912.0;
+        let x = if self < -87.0 { -87.0 } else { self };
+        let t = x * std::f32::consts::LOG2_E + ROUND;
+        let k = t - ROUND;
+        let r = x - k * 0.693_359_4 + k * 2.121_944_4e-4;
+        let p = ((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+            + 1.666_666_5e-1)
+            * r
+            + 0.5;
+        let y = p * (r * r) + r + 1.0;
+        y * f32::from_bits(
+            t.to_bits()
+                .wrapping_add(127u32.wrapping_sub(ROUND.to_bits()))
+                << 23,
+        )
+    }
+    #[inline(always)]
+    fn min_zero(self) -> Self {
+        if self < 0.0 { self } else { 0.0 }
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f32::abs(self)
+    }
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    const ONE: Self = 1.0;
+    fn of(value: f64) -> Self {
+        value
+    }
+    /// The standard library's `exp`, so f64 runs keep full precision.
+    #[inline(always)]
+    fn exp_nonpositive(self) -> Self {
+        self.exp()
+    }
+    #[inline(always)]
+    fn min_zero(self) -> Self {
+        if self < 0.0 { self } else { 0.0 }
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+}
+
+/// `s(z)`.
+#[inline(always)]
+fn activate<T: Real>(activation: Activation, z: T) -> T {
+    match activation {
+        // lambda (z - min(z, 0) + alpha (e^min(z, 0) - 1)): e^x only for x <= 0.
+        Activation::Selu => {
+            let negative = z.min_zero();
+            T::of(SELU_LAMBDA)
+                * (z - negative + T::of(SELU_ALPHA) * (negative.exp_nonpositive() - T::ONE))
+        }
+        // sign(z) (1 - e^-2|z|) / (1 + e^-2|z|).
+        Activation::Tanh => {
+            let e = (T::of(-2.0) * z.abs()).exp_nonpositive();
+            let t = (T::ONE - e) / (T::ONE + e);
+            if z < T::ZERO { T::ZERO - t } else { t }
+        }
+    }
+}
+
+/// `s'(z)` and `s''(z)` from the output `a = s(z)` (SELU: `a > 0` exactly
+/// when `z > 0`, and `s' = s'' = a + lambda alpha` below zero).
+#[inline(always)]
+fn slopes<T: Real>(activation: Activation, a: T) -> (T, T) {
+    match activation {
+        Activation::Selu => {
+            if a > T::ZERO {
+                (T::of(SELU_LAMBDA), T::ZERO)
+            } else {
+                let s = a + T::of(SELU_LAMBDA * SELU_ALPHA);
+                (s, s)
+            }
+        }
+        Activation::Tanh => {
+            let s = T::ONE - a * a;
+            (s, T::of(-2.0) * a * s)
+        }
+    }
+}
+
+/// Run `f` compiled for the best instruction set of this machine.
+#[inline(always)]
+fn vectorized<R>(f: impl FnOnce() -> R) -> R {
+    pulp::Arch::new().dispatch(f)
+}
+
+/// Shape of a dense layer call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DenseShape {
+    /// Batch rows `N`.
+    pub batch: usize,
+    /// Whether the input also holds `N` tangent rows after the batch rows.
+    pub tangent: bool,
+    /// Inputs of the layer.
+    pub inputs: usize,
+    /// Outputs of the layer.
+    pub outputs: usize,
+}
+
+impl DenseShape {
+    /// Rows of the stacked input and output.
+    pub fn rows(&self) -> usize {
+        if self.tangent {
+            2 * self.batch
+        } else {
+            self.batch
+        }
+    }
+}
+
+/// A row-major matrix operand: its values and whether it is used transposed
+/// (stored `[cols, rows]` of the product's view).
+#[derive(Clone, Copy)]
+struct Operand<'a, T> {
+    values: &'a [T],
+    transposed: bool,
+}
+
+fn plain<T>(values: &[T]) -> Operand<'_, T> {
+    Operand {
+        values,
+        transposed: false,
+    }
+}
+
+fn transposed<T>(values: &[T]) -> Operand<'_, T> {
+    Operand {
+        values,
+        transposed: true,
+    }
+}
+
+/// `c [m, n] = a [m, k] b [k, n]` on this thread, every element of `c`
+/// written (it may start uninitialised); returns `c` initialised.
+fn product_into<'c, T: Real>(
+    dims: (usize, usize, usize),
+    a: Operand<'_, T>,
+    b: Operand<'_, T>,
+    c: &'c mut [MaybeUninit<T>],
+) -> &'c mut [T] {
+    let (m, _, n) = dims;
+    let c = &mut c[..m * n];
+    let small = uses_small_loop(dims, a, b);
+    if small {
+        c.fill(MaybeUninit::new(T::ZERO));
+        // SAFETY: filled just above.
+        let c = unsafe { assume_init(c) };
+        product_add(dims, a, b, c);
+        c
+    } else {
+        // SAFETY: gemm with `read_dst = false` writes all m n elements of `c`
+        // without reading them.
+        unsafe {
+            gemm_raw(dims, a, b, c.as_mut_ptr().cast(), false);
+            assume_init(c)
+        }
+    }
+}
+
+/// Whether the product has a direct loop for its small dimension.
+fn uses_small_loop<T>(
+    (m, k, n): (usize, usize, usize),
+    a: Operand<'_, T>,
+    b: Operand<'_, T>,
+) -> bool {
+    match (a.transposed, b.transposed) {
+        (false, false) => k <= SMALL,
+        (true, false) => m <= SMALL,
+        (false, true) => n <= SMALL,
+        (true, true) => false,
+    }
+}
+
+/// `c [m, n] += a [m, k] b [k, n]` on this thread.
+fn product_add<T: Real>(
+    (m, k, n): (usize, usize, usize),
+    a: Operand<'_, T>,
+    b: Operand<'_, T>,
+    c: &mut [T],
+) {
+    let c = &mut c[..m * n];
+    let dims = (m, k, n);
+    match (uses_small_loop(dims, a, b), a.transposed) {
+        (true, false) if !b.transposed => product_small_inner(dims, a.values, b.values, c),
+        (true, true) => product_small_outer(dims, a.values, b.values, c),
+        (true, false) => product_small_dots(dims, a.values, b.values, c),
+        // SAFETY: `c` is initialised and holds m n elements.
+        (false, _) => unsafe { gemm_raw(dims, a, b, c.as_mut_ptr(), true) },
+    }
+}
+
+/// gemm on this thread: `c = a b`, or `c += a b` when `accumulate`.
+///
+/// # Safety
+/// `c` must be valid for `m n` writes (and reads when `accumulate`).
+unsafe fn gemm_raw<T: Real>(
+    (m, k, n): (usize, usize, usize),
+    a: Operand<'_, T>,
+    b: Operand<'_, T>,
+    c: *mut T,
+    accumulate: bool,
+) {
+    assert!(a.values.len() >= m * k && b.values.len() >= k * n);
+    // gemm's strides: (column, row) of each operand as the product sees it.
+    let strides = |o: Operand<'_, T>, rows: usize, cols: usize| {
+        if o.transposed {
+            (rows as isize, 1)
+        } else {
+            (1, cols as isize)
+        }
+    };
+    let (a_cs, a_rs) = strides(a, m, k);
+    let (b_cs, b_rs) = strides(b, k, n);
+    // SAFETY: the assert keeps the operands' indices in bounds; the caller
+    // vouches for `c`.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            c,
+            1,
+            n as isize,
+            accumulate,
+            a.values.as_ptr(),
+            a_cs,
+            a_rs,
+            b.values.as_ptr(),
+            b_cs,
+            b_rs,
+            if accumulate { T::ONE } else { T::ZERO },
+            T::ONE,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
+/// `c += a b` for small `k`: each row of `c` gains `k` scaled rows of `b`.
+fn product_small_inner<T: Real>((m, k, n): (usize, usize, usize), a: &[T], b: &[T], c: &mut [T]) {
+    vectorized(
+        #[inline(always)]
+        || {
+            for (c, a) in c[..m * n].chunks_exact_mut(n).zip(a.chunks_exact(k)) {
+                for (&a, b) in a.iter().zip(b.chunks_exact(n)) {
+                    for (c, &b) in c.iter_mut().zip(b) {
+                        *c += a * b;
+                    }
+                }
+            }
+        },
+    )
+}
+
+/// `c += a' b` (`a` stored `[k, m]`) for small `m`: scaled rows of `b`
+/// added into the rows of `c`.
+fn product_small_outer<T: Real>((m, k, n): (usize, usize, usize), a: &[T], b: &[T], c: &mut [T]) {
+    vectorized(
+        #[inline(always)]
+        || {
+            let c = &mut c[..m * n];
+            for (a, b) in a[..k * m].chunks_exact(m).zip(b.chunks_exact(n)) {
+                for (&a, c) in a.iter().zip(c.chunks_exact_mut(n)) {
+                    for (c, &b) in c.iter_mut().zip(b) {
+                        *c += a * b;
+                    }
+                }
+            }
+        },
+    )
+}
+
+/// `c += a b'` (`b` stored `[n, k]`) for small `n`: dot products over 16
+/// lanes, so the loop vectorises without reassociating.
+fn product_small_dots<T: Real>((m, k, n): (usize, usize, usize), a: &[T], b: &[T], c: &mut [T]) {
+    const LANES: usize = 16;
+    vectorized(
+        #[inline(always)]
+        || {
+            let body = k - k % LANES;
+            for (c, a) in c[..m * n].chunks_exact_mut(n).zip(a.chunks_exact(k)) {
+                for (c, b) in c.iter_mut().zip(b.chunks_exact(k)) {
+                    let mut lanes = [T::ZERO; LANES];
+                    for (a, b) in a[..body]
+                        .chunks_exact(LANES)
+                        .zip(b[..body].chunks_exact(LANES))
+                    {
+                        for l in 0..LANES {
+                            lanes[l] += a[l] * b[l];
+                        }
+                    }
+                    let mut sum = T::ZERO;
+                    for l in lanes {
+                        sum += l;
+                    }
+                    for (&a, &b) in a[body..].iter().zip(&b[body..]) {
+                        sum += a * b;
+                    }
+                    *c += sum;
+                }
+            }
+        },
+    )
+}
+
+/// The slice as initialised values.
+///
+/// # Safety
+/// Every element of `s` must have been written.
+unsafe fn assume_init<T>(s: &mut [MaybeUninit<T>]) -> &mut [T] {
+    // SAFETY: MaybeUninit<T> has T's layout; the caller vouches for the values.
+    unsafe { &mut *(s as *mut [MaybeUninit<T>] as *mut [T]) }
+}
+
+/// `out = sum of parts`, added in the parts' order.
+fn add_in_order<T: Real>(parts: impl IntoIterator<Item = Vec<T>>, len: usize) -> Vec<T> {
+    let mut out = vec![T::ZERO; len];
+    for part in parts {
+        for (o, p) in out.iter_mut().zip(part) {
+            *o += p;
+        }
+    }
+    out
+}
+
+/// One task's rows of a buffer of `rows` rows that may stack tangent rows
+/// after `batch` batch rows: the task's batch rows and, if stacked, its
+/// tangent rows.
+fn split_tasks<T>(
+    buffer: &mut [T],
+    batch: usize,
+    cols: usize,
+    tangent: bool,
+) -> Vec<(&mut [T], &mut [T])> {
+    let (values, tangents) = buffer.split_at_mut(batch * cols);
+    let block = BLOCK_ROWS * cols;
+    let mut tangent_blocks = tangents.chunks_mut(block);
+    values
+        .chunks_mut(block)
+        .map(|v| {
+            let t = if tangent {
+                tangent_blocks
+                    .next()
+                    .expect("as many tangent rows as batch rows")
+            } else {
+                &mut []
+            };
+            (v, t)
+        })
+        .collect()
+}
+
+/// The layer's output `[R, outputs]` and, when `save`, the tangent
+/// pre-activations `zdot = hdot W` `[N, outputs]` that its backward needs.
+pub fn dense_forward<T: Real>(
+    shape: DenseShape,
+    activation: Activation,
+    stacked: &[T],
+    weight: &[T],
+    bias: &[T],
+    save: bool,
+) -> (Vec<T>, Option<Vec<T>>) {
+    let DenseShape {
+        batch,
+        inputs,
+        outputs,
+        tangent,
+    } = shape;
+    let len = shape.rows() * outputs;
+    let mut out = Vec::with_capacity(len);
+    let mut saved = (save && tangent).then(|| Vec::with_capacity(batch * outputs));
+    let mut saved_blocks = saved.as_mut().map(|s: &mut Vec<T>| {
+        s.spare_capacity_mut()[..batch * outputs].chunks_mut(BLOCK_ROWS * outputs)
+    });
+    let tasks: Vec<_> = split_tasks(
+        &mut out.spare_capacity_mut()[..len],
+        batch,
+        outputs,
+        tangent,
+    )
+    .into_iter()
+    .map(|(v, t)| (v, t, saved_blocks.as_mut().and_then(Iterator::next)))
+    .collect();
+    tasks
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(task, (values, tangents, saved))| {
+            let first = task * BLOCK_ROWS;
+            let rows = values.len() / outputs;
+            let dims = (rows, inputs, outputs);
+            let input = |offset: usize| plain(&stacked[(offset + first) * inputs..]);
+            let values = product_into(dims, input(0), plain(weight), values);
+            let tangents: &mut [T] = if tangent {
+                product_into(dims, input(batch), plain(weight), tangents)
+            } else {
+                &mut []
+            };
+            if let Some(saved) = saved {
+                for (s, t) in saved.iter_mut().zip(tangents.iter()) {
+                    s.write(*t);
+                }
+            }
+            // a = s(z + b) on the batch rows, adot = s'(a) zdot on the tangent rows.
+            vectorized(
+                #[inline(always)]
+                || {
+                    for row in values.chunks_exact_mut(outputs) {
+                        for (z, b) in row.iter_mut().zip(bias) {
+                            *z = activate(activation, *z + *b);
+                        }
+                    }
+                    for (t, a) in tangents.iter_mut().zip(values.iter()) {
+                        *t = slopes(activation, *a).0 * *t;
+                    }
+                },
+            )
+        });
+    // SAFETY: the tasks cover every row of `out` (and of `saved`) and wrote
+    // every element of their rows.
+    unsafe {
+        out.set_len(len);
+        if let Some(saved) = saved.as_mut() {
+            saved.set_len(batch * outputs);
+        }
+    }
+    (out, saved)
+}
+
+/// Gradients of a layer call, each only when asked for.
+pub struct DenseGradients<T> {
+    /// Of the stacked input, `[R, inputs]`.
+    pub input: Option<Vec<T>>,
+    /// Of the weight, `[inputs, outputs]`.
+    pub weight: Option<Vec<T>>,
+    /// Of the bias, `[1, outputs]`.
+    pub bias: Option<Vec<T>>,
+}
+
+/// What the backward of a layer call reads: the forward's input, weight,
+/// output and saved tangent pre-activations.
+pub struct DenseSaved<'a, T> {
+    /// The stacked input.
+    pub stacked: &'a [T],
+    /// The weight.
+    pub weight: &'a [T],
+    /// The forward's output.
+    pub output: &'a [T],
+    /// `zdot` for a tangent layer.
+    pub zdot: Option<&'a [T]>,
+}
+
+/// Which gradients to compute: input, weight, bias.
+#[derive(Debug, Clone, Copy)]
+pub struct Wanted {
+    /// Of the stacked input.
+    pub input: bool,
+    /// Of the weight.
+    pub weight: bool,
+    /// Of the bias.
+    pub bias: bool,
+}
+
+/// One task's share of the weight and bias gradients.
+type Partial<T> = (Option<Vec<T>>, Option<Vec<T>>);
+
+/// Backward of [`dense_forward`] for the output gradient `grad` `[R, outputs]`.
+///
+/// With `D` the pre-activation gradient: `D = g s'` for the batch rows of a
+/// plain layer; for a tangent layer `D_h = g_a s' + g_adot zdot s''` and
+/// `D_hdot = g_adot s'`. Then `d stacked = D W'`, and per task the partial
+/// `dW = stacked' D` and `db` (column sums of `D_h`), added in task order.
+pub fn dense_backward<T: Real>(
+    shape: DenseShape,
+    activation: Activation,
+    saved: DenseSaved<'_, T>,
+    grad: &[T],
+    wanted: Wanted,
+) -> DenseGradients<T> {
+    let DenseShape {
+        batch,
+        inputs,
+        outputs,
+        tangent,
+    } = shape;
+    let rows = shape.rows();
+    if tangent {
+        assert!(
+            saved.zdot.is_some(),
+            "a tangent layer's backward needs zdot"
+        );
+    }
+    let mut d = Vec::with_capacity(rows * outputs);
+    let mut ds = wanted.input.then(|| Vec::with_capacity(rows * inputs));
+    let mut ds_blocks = ds.as_mut().map(|ds: &mut Vec<T>| {
+        split_tasks(
+            &mut ds.spare_capacity_mut()[..rows * inputs],
+            batch,
+            inputs,
+            tangent,
+        )
+        .into_iter()
+    });
+    let tasks: Vec<_> = split_tasks(
+        &mut d.spare_capacity_mut()[..rows * outputs],
+        batch,
+        outputs,
+        tangent,
+    )
+    .into_iter()
+    .map(|d| (d, ds_blocks.as_mut().and_then(Iterator::next)))
+    .collect();
+    let partials: Vec<Partial<T>> = tasks
+        .into_par_iter()
+        .enumerate()
+        .map(|(task, ((d, dt), ds))| {
+            let first = task * BLOCK_ROWS;
+            let cells = first * outputs..first * outputs + d.len();
+            let a = &saved.output[cells.clone()];
+            let g = &grad[cells.clone()];
+            vectorized(
+                #[inline(always)]
+                || {
+                    if tangent {
+                        let shift = batch * outputs;
+                        let gt = &grad[cells.start + shift..cells.end + shift];
+                        let zdot = &saved.zdot.expect("checked")[cells.clone()];
+                        for i in 0..d.len() {
+                            let (s1, s2) = slopes(activation, a[i]);
+                            d[i].write(g[i] * s1 + gt[i] * zdot[i] * s2);
+                            dt[i].write(gt[i] * s1);
+                        }
+                    } else {
+                        for i in 0..d.len() {
+                            d[i].write(g[i] * slopes(activation, a[i]).0);
+                        }
+                    }
+                },
+            );
+            // SAFETY: the loop above wrote every element of `d` and `dt`.
+            let (d, dt) = unsafe { (assume_init(d), assume_init(dt)) };
+            let rows = d.len() / outputs;
+            if let Some((dsv, dst)) = ds {
+                let w = transposed(saved.weight);
+                product_into((rows, outputs, inputs), plain(d), w, dsv);
+                if tangent {
+                    product_into((rows, outputs, inputs), plain(dt), w, dst);
+                }
+            }
+            let weight = wanted.weight.then(|| {
+                let mut dw = Vec::with_capacity(inputs * outputs);
+                let dims = (inputs, rows, outputs);
+                let input = |offset: usize| transposed(&saved.stacked[(offset + first) * inputs..]);
+                let sums = product_into(dims, input(0), plain(d), dw.spare_capacity_mut());
+                if tangent {
+                    product_add(dims, input(batch), plain(dt), sums);
+                }
+                // SAFETY: product_into wrote all inputs x outputs elements.
+                unsafe { dw.set_len(inputs * outputs) };
+                dw
+            });
+            let bias = wanted.bias.then(|| {
+                vectorized(
+                    #[inline(always)]
+                    || {
+                        let mut sums = vec![T::ZERO; outputs];
+                        for row in d.chunks_exact(outputs) {
+                            for (s, v) in sums.iter_mut().zip(row) {
+                                *s += *v;
+                            }
+                        }
+                        sums
+                    },
+                )
+            });
+            (weight, bias)
+        })
+        .collect();
+    // SAFETY: the tasks cover every row of `ds` and wrote all of its elements.
+    if let Some(ds) = ds.as_mut() {
+        unsafe { ds.set_len(rows * inputs) };
+    }
+    let (weights, biases): (Vec<_>, Vec<_>) = partials.into_iter().unzip();
+    DenseGradients {
+        input: ds,
+        weight: wanted
+            .weight
+            .then(|| add_in_order(weights.into_iter().flatten(), inputs * outputs)),
+        bias: wanted
+            .bias
+            .then(|| add_in_order(biases.into_iter().flatten(), outputs)),
+    }
+}
+
+/// `(g s'(a)) W'`: the input gradient of a plain layer from its output `a`,
+/// for the value's `dV/dx` where no autodiff graph is wanted.
+pub fn dense_input_gradient<T: Real>(
+    shape: DenseShape,
+    activation: Activation,
+    output: &[T],
+    weight: &[T],
+    grad: &[T],
+) -> Vec<T> {
+    assert!(!shape.tangent, "the input gradient is for plain layers");
+    dense_backward(
+        shape,
+        activation,
+        DenseSaved {
+            stacked: &[],
+            weight,
+            output,
+            zdot: None,
+        },
+        grad,
+        Wanted {
+            input: true,
+            weight: false,
+            bias: false,
+        },
+    )
+    .input
+    .expect("asked for")
+}

@@ -1,0 +1,118 @@
+//! The MLP's hidden layer as one fused backend operation (DESIGN.md section 2,
+//! made fast): `s(h W + b)`, optionally with its tangent `s'(z) (hdot W)`, and
+//! a hand-written backward, registered through burn's backend extension
+//! mechanism. burn-flex runs it with the kernels of [`kernels`]; on the
+//! autodiff backend it is one graph node whose backward calls the matching
+//! kernel. Other backends use [`crate::approximator::Mlp`]'s plain tensor-op
+//! path, which is also what the tests hold this one against.
+
+mod autodiff;
+mod flex;
+pub mod kernels;
+
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Backend, BoolStore, Dispatch, backend_extension};
+use burn::tensor::Tensor;
+
+use crate::experiment::Activation;
+use kernels::Wanted;
+
+const SELU_LAMBDA: f64 = 1.050_700_987_355_480_5;
+const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
+
+/// The fused dense layer on a backend.
+#[backend_extension(Flex, Autodiff)]
+pub trait DenseOps: Backend {
+    /// `s(h W + b)` for the stacked input `[h; hdot]` `[2N, inputs]` when
+    /// `tangent` (the output stacks `[a; s'(z) (hdot W)]`), or for `h` `[N, inputs]`.
+    fn dense(
+        stacked: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        activation: Activation,
+        tangent: bool,
+    ) -> FloatTensor<Self>;
+
+    /// `(g s'(z)) W'` from the layer's output `a = s(z)`: one step of the
+    /// reverse pass for `dV/dx`. By default composed of tensor operations
+    /// (differentiable wherever those are); burn-flex fuses it.
+    fn dense_input_gradient(
+        output: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        activation: Activation,
+    ) -> FloatTensor<Self> {
+        let slope = match activation {
+            Activation::Selu => {
+                let positive =
+                    Self::float_greater_elem(output.clone(), 0.0.into(), BoolStore::Native);
+                let negative = Self::float_add_scalar(output, (SELU_LAMBDA * SELU_ALPHA).into());
+                Self::float_mask_fill(negative, positive, SELU_LAMBDA.into())
+            }
+            Activation::Tanh => {
+                let square = Self::float_mul(output.clone(), output);
+                Self::float_add_scalar(Self::float_neg(square), 1.0.into())
+            }
+        };
+        Self::float_matmul(Self::float_mul(grad, slope), Self::float_transpose(weight))
+    }
+}
+
+/// The fused layer's kernels with the state its backward needs (what the
+/// autodiff node calls).
+pub trait DenseKernels: Backend {
+    /// The output and, for a tangent layer when `save`, `zdot = hdot W` `[N, outputs]`.
+    fn dense_saving(
+        stacked: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        activation: Activation,
+        tangent: bool,
+        save: bool,
+    ) -> (FloatTensor<Self>, Option<FloatTensor<Self>>);
+
+    /// Gradients of the stacked input, the weight and the bias, as `wanted`.
+    #[allow(clippy::too_many_arguments)]
+    fn dense_backward(
+        stacked: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        output: FloatTensor<Self>,
+        zdot: Option<FloatTensor<Self>>,
+        grad: FloatTensor<Self>,
+        activation: Activation,
+        tangent: bool,
+        wanted: Wanted,
+    ) -> [Option<FloatTensor<Self>>; 3];
+}
+
+/// [`DenseOps::dense`] on tensors of any backend that has it.
+pub fn dense(
+    stacked: Tensor<2>,
+    weight: Tensor<2>,
+    bias: Tensor<2>,
+    activation: Activation,
+    tangent: bool,
+) -> Tensor<2> {
+    Tensor::from_dispatch(<Dispatch as DenseOps>::dense(
+        stacked.into_dispatch(),
+        weight.into_dispatch(),
+        bias.into_dispatch(),
+        activation,
+        tangent,
+    ))
+}
+
+/// [`DenseOps::dense_input_gradient`] on tensors.
+pub fn dense_input_gradient(
+    output: Tensor<2>,
+    weight: Tensor<2>,
+    grad: Tensor<2>,
+    activation: Activation,
+) -> Tensor<2> {
+    Tensor::from_dispatch(<Dispatch as DenseOps>::dense_input_gradient(
+        output.into_dispatch(),
+        weight.into_dispatch(),
+        grad.into_dispatch(),
+        activation,
+    ))
+}

@@ -1,0 +1,181 @@
+//! The fused dense layer (burn-flex) against the plain tensor-op path: the
+//! same network values built both ways give the same outputs, tangents,
+//! input gradients and parameter gradients, through every activation and
+//! head, on batches of several row blocks with a partial last one; and a few
+//! training iterations on burn-ndarray (plain) and burn-flex (fused) agree.
+//!
+//! f64 agrees to about 1e-15 relative, not bit for bit: the fused layer's
+//! products sum in gemm's blocks on one core per row block, the backend's
+//! matmul in its own order.
+
+mod common;
+
+use burn::module::{Module, Param};
+use burn::tensor::Tensor;
+use common::{assert_close, host, random, rng};
+use tpi::approximator::fused::kernels::Real;
+use tpi::approximator::{Approximator, Mlp, ValueFunction};
+use tpi::compute::{BackendKind, Compute, Precision};
+use tpi::experiment::{Activation, Experiment, Head, MlpConfig, PolicyConfig, ValueConfig};
+use tpi::trainer::Trainer;
+
+/// More rows than two of the kernels' 512-row blocks.
+const ROWS: usize = 1100;
+
+/// Hidden widths above the kernels' small-product limit (16), inputs below it.
+fn config(activation: Activation, head: Head) -> MlpConfig {
+    MlpConfig {
+        hidden: vec![40, 24],
+        activation,
+        head,
+        scale: Some(vec![2.0, 0.5]),
+    }
+}
+
+/// The same network on the fused path and on the plain path, with a random
+/// (non-zero) last layer.
+fn networks(config: &MlpConfig, compute: &Compute, seed: u64) -> (Mlp, Mlp) {
+    let mut mlp = Mlp::new(config, 5, 2, compute, &mut rng(seed));
+    let last = mlp.layers.len() - 1;
+    let [rows, cols] = mlp.layers[last].weight.val().dims();
+    let (w, _) = random(compute, &mut rng(seed + 1), rows, cols, 0.5);
+    let (b, _) = random(compute, &mut rng(seed + 2), 1, cols, 0.3);
+    mlp.layers[last].weight = Param::from_tensor(w.autodiff());
+    mlp.layers[last].bias = Param::from_tensor(b.autodiff());
+    let (layers, scale, activation, head) = mlp.values();
+    let plain_compute = compute.clone().plain_layers();
+    let plain = Mlp::from_values(layers, scale, activation, head, &plain_compute);
+    assert!(compute.fused_layers() && !plain_compute.fused_layers());
+    (mlp, plain)
+}
+
+/// Outputs, tangents, input gradient and the gradients of every parameter of
+/// `sum(y r) + sum(ydot r')`, flattened in that order.
+fn everything(mlp: &Mlp, x: &Tensor<2>, xdot: &Tensor<2>, weights: &[Tensor<2>; 2]) -> Vec<f64> {
+    let valid = mlp.valid();
+    let mut out = host(valid.forward(x.clone()));
+    let (y, ydot) = valid.forward_tangent(x.clone(), xdot.clone());
+    out.extend(host(y));
+    out.extend(host(ydot));
+    out.extend(host(valid.input_gradient(x.clone())));
+    let (y, ydot) = mlp.forward_tangent(x.clone().autodiff(), xdot.clone().autodiff());
+    let [r, r_dot] = weights;
+    let loss = (y * r.clone().autodiff()).sum() + (ydot * r_dot.clone().autodiff()).sum();
+    let grads = loss.backward();
+    for layer in &mlp.layers {
+        out.extend(host(
+            layer.weight.val().grad(&grads).expect("weight gradient"),
+        ));
+        out.extend(host(layer.bias.val().grad(&grads).expect("bias gradient")));
+    }
+    let loss = (mlp.forward(x.clone().autodiff()) * r.clone().autodiff()).sum();
+    let grads = loss.backward();
+    for layer in &mlp.layers {
+        out.extend(host(
+            layer.weight.val().grad(&grads).expect("weight gradient"),
+        ));
+    }
+    out
+}
+
+fn fused_matches_plain(precision: Precision, tolerance: f64) {
+    let compute = Compute::new(BackendKind::Flex, precision);
+    for (k, (activation, head)) in [
+        (Activation::Selu, Head::Tanh),
+        (Activation::Selu, Head::Softplus),
+        (Activation::Selu, Head::Linear),
+        (Activation::Tanh, Head::Tanh),
+        (Activation::Tanh, Head::Softplus),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let seed = 10 * k as u64;
+        let (fused, plain) = networks(&config(activation, head), &compute, seed);
+        let (x, _) = random(&compute, &mut rng(seed + 3), ROWS, 5, 2.0);
+        let (xdot, _) = random(&compute, &mut rng(seed + 4), ROWS, 5, 1.0);
+        let weights = [
+            random(&compute, &mut rng(seed + 5), ROWS, 2, 1.0).0,
+            random(&compute, &mut rng(seed + 6), ROWS, 2, 1.0).0,
+        ];
+        let expected = everything(&plain, &x, &xdot, &weights);
+        let got = everything(&fused, &x, &xdot, &weights);
+        assert_close(
+            &format!("{activation:?}/{head:?} {precision:?}"),
+            &got,
+            &expected,
+            tolerance,
+        );
+    }
+}
+
+#[test]
+fn the_fused_layer_matches_the_plain_path_in_f64() {
+    fused_matches_plain(Precision::F64, 1e-11);
+}
+
+#[test]
+fn the_fused_layer_matches_the_plain_path_in_f32() {
+    // f32 rounding of sums over 1100 rows, and the kernel's own e^x.
+    fused_matches_plain(Precision::F32, 2e-4);
+}
+
+#[test]
+fn the_f32_exponential_is_within_an_ulp_of_exp() {
+    let worst = (0..=870_000)
+        .map(|i| -87.0 + i as f64 * 1e-4)
+        .map(|x| {
+            let got = f64::from((x as f32).exp_nonpositive());
+            let exact = f64::from(x as f32).exp();
+            (got - exact).abs() / exact
+        })
+        .fold(0.0, f64::max);
+    assert!(worst < 1.2e-7, "largest relative error {worst:e}");
+    assert_eq!(0.0f32.exp_nonpositive(), 1.0);
+    assert!((-200.0f32).exp_nonpositive() < 1e-37);
+}
+
+/// A vehicle run of more agents than one row block, small networks, in f64.
+fn vehicle_on(backend: BackendKind) -> Experiment {
+    let mut e = Experiment::load("vehicle").unwrap();
+    e.iterations = 6;
+    e.state_set.agents = 600;
+    e.backend = backend;
+    e.precision = Precision::F64;
+    for config in [&mut e.policy, &mut e.disturbance] {
+        if let PolicyConfig::Mlp(mlp) = config {
+            mlp.hidden = vec![24, 24];
+        }
+    }
+    if let ValueConfig::Mlp(mlp) = &mut e.value {
+        mlp.hidden = vec![24, 24];
+    }
+    e.check("vehicle on one backend").unwrap();
+    e
+}
+
+#[test]
+fn training_on_flex_fused_follows_ndarray_plain() {
+    let run = |backend| {
+        let experiment = vehicle_on(backend);
+        let mut trainer = Trainer::new(&experiment);
+        let losses: Vec<f64> = (0..experiment.iterations)
+            .flat_map(|_| {
+                let r = trainer.iterate().unwrap();
+                [r.mean_abs_h, r.mean_h]
+            })
+            .collect();
+        let (layers, ..) = match trainer.policy() {
+            tpi::approximator::Policy::Mlp(mlp) => mlp.values(),
+            tpi::approximator::Policy::Linear(_) => {
+                unreachable!("the vehicle's policy is a network")
+            }
+        };
+        let weights: Vec<f64> = layers.into_iter().flat_map(|l| l.weight).collect();
+        (losses, weights)
+    };
+    let (plain_losses, plain_weights) = run(BackendKind::Ndarray);
+    let (fused_losses, fused_weights) = run(BackendKind::Flex);
+    assert_close("losses", &fused_losses, &plain_losses, 1e-9);
+    assert_close("policy weights", &fused_weights, &plain_weights, 1e-9);
+}
