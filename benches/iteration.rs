@@ -4,6 +4,10 @@
 use tpi::bench;
 use tpi::experiment::Experiment;
 
+/// The allocator of the `tpi` binary, so both measure the same thing.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() {
     let vehicle = Experiment::load("vehicle").expect("built-in experiment");
     let r = bench::iterations(&vehicle, 3, 15).expect("the vehicle trains");

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 pub enum BackendKind {
     /// burn-ndarray, the user's original choice (deprecated upstream in burn 0.22).
     Ndarray,
-    /// burn-flex, burn-ndarray's maintained successor; 5-8x faster on the aircraft run, on par on the vehicle.
+    /// burn-flex, burn-ndarray's maintained successor, with tpi's fused MLP layer: the fast one.
     #[default]
     Flex,
 }
@@ -39,7 +39,6 @@ pub struct Compute {
 impl Compute {
     /// The device and dtype for a backend and precision.
     pub fn new(backend: BackendKind, precision: Precision) -> Self {
-        keep_freed_memory();
         let device = match backend {
             // The user asked for burn-ndarray by name; it still works in burn 0.22.1.
             #[allow(deprecated)]
@@ -117,25 +116,6 @@ impl Compute {
     /// A `[rows, cols]` tensor of zeros.
     pub fn zeros(&self, rows: usize, cols: usize) -> Tensor<2> {
         Tensor::zeros([rows, cols], (&self.device, self.dtype))
-    }
-}
-
-/// The CPU backends allocate a fresh buffer for every tensor, megabytes per
-/// layer at paper scale. glibc returns such blocks to the system on free, so
-/// each new one page-faults in again (a fifth of an iteration, measured);
-/// keeping them in the process's heap makes the next iteration reuse them.
-fn keep_freed_memory() {
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    {
-        static ONCE: std::sync::Once = std::sync::Once::new();
-        ONCE.call_once(|| {
-            // glibc's largest mmap threshold; trimming only above 1 GiB free.
-            // SAFETY: mallopt only changes allocator tunables.
-            unsafe {
-                libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
-                libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
-            }
-        });
     }
 }
 

@@ -1,10 +1,11 @@
 //! `tpi reproduce`: the paper's comparisons in one command. `vehicle` trains
-//! TPI and DGPI with the same seed and settings (side by side, one core each;
+//! TPI and DGPI with the same seed and settings (one after the other;
 //! a run that has checkpoints is resumed, a finished one is kept), runs the
 //! tracking evaluation and the robustness sweep, and writes `report.md`;
 //! `aircraft` trains the F-16 example and reports the error against `theta*`.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use clap::{Args, Parser, ValueEnum};
@@ -140,7 +141,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         .collect();
     if !jobs.is_empty() {
         eprintln!(
-            "training {} run(s) of `{name}` side by side in {}",
+            "training {} run(s) of `{name}`, one after the other, in {}",
             jobs.len(),
             folder.display()
         );
@@ -150,27 +151,25 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
             ProgressStyle::with_template("{bar:30} {pos}/{len} iterations (all runs)  ETA {eta}")
                 .expect("valid template"),
         );
+        // One run at a time, each on every core (two loops in parallel would
+        // share rayon's pool and starve one another); a thread keeps the bar
+        // moving from the runs' metrics.
+        let done = AtomicBool::new(false);
         let outcomes: Vec<Result<()>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = jobs
-                .iter()
-                .map(|(_, a)| scope.spawn(move || run_sub(a)))
-                .collect();
-            while !handles.iter().all(|h| h.is_finished()) {
-                bar.set_position(
-                    jobs.iter()
-                        .map(|(dir, _)| rows(dir))
-                        .sum::<u64>()
-                        .min(total),
-                );
-                std::thread::sleep(Duration::from_millis(500));
-            }
-            handles
-                .into_iter()
-                .map(|h| {
-                    h.join()
-                        .unwrap_or_else(|_| Err(Error::Io("a training thread panicked".into())))
-                })
-                .collect()
+            scope.spawn(|| {
+                while !done.load(Ordering::Relaxed) {
+                    bar.set_position(
+                        jobs.iter()
+                            .map(|(dir, _)| rows(dir))
+                            .sum::<u64>()
+                            .min(total),
+                    );
+                    std::thread::sleep(Duration::from_millis(500));
+                }
+            });
+            let outcomes = jobs.iter().map(|(_, a)| run_sub(a)).collect();
+            done.store(true, Ordering::Relaxed);
+            outcomes
         });
         bar.finish_and_clear();
         outcomes.into_iter().collect::<Result<Vec<()>>>()?;

@@ -121,6 +121,8 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
 /// fused layers split their work over rayon's threads; issued from a worker,
 /// each split hands off to one sibling instead of parking the caller and
 /// waking two workers: about a tenth of a paper-scale vehicle iteration.
+/// Run one such loop at a time: loops in parallel threads share rayon's pool,
+/// where one keeps the other's workers stealing its tasks and starves it.
 pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
 }

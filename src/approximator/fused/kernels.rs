@@ -1,19 +1,19 @@
-//! The fused dense layer on host slices: one matrix product, then one pass
-//! over the result that adds the bias, applies the activation and, for the
-//! tangent rows, multiplies by the activation's slope; and the matching
+//! The fused dense layer on host slices: the products of a block of rows,
+//! then one pass over them that adds the bias, applies the activation and, for
+//! the tangent rows, multiplies by the activation's slope; and the matching
 //! backward. Matrices are row-major.
 //!
 //! A *stacked* input holds `R` rows: the `N` batch rows `h`, then, for a
-//! tangent layer, the `N` tangent rows `hdot` (`R = 2N`), so the two
-//! products `h W` and `hdot W` are one product of twice the height.
+//! tangent layer, the `N` tangent rows `hdot` (`R = 2N`); both halves go
+//! through the same weight.
 //!
-//! The products run on the `gemm` crate over rayon's threads; the weight
-//! gradient `s' D` (a long inner dimension, a small output) is split in two
-//! halves of rows summed at the end, which keeps both cores busy where
-//! `gemm`'s own split of the output would not. Element-wise passes run over
-//! fixed row blocks on rayon's threads, compiled for the best instruction set
-//! found at run time (`pulp`), and reduce in a fixed order, so results do not
-//! depend on the number of threads.
+//! Work is split by rows: each task takes a fixed block of batch rows (and
+//! their tangent rows) and runs everything for them on one core, the products
+//! on the `gemm` crate (AVX-512 where the CPU has it) and the element-wise
+//! pass while the block is in cache, compiled for the best instruction set
+//! found at run time (`pulp`). The weight and bias gradients are sums over
+//! rows: each task gives a partial sum and they are added in block order, so
+//! results do not depend on the number of threads.
 
 use std::mem::MaybeUninit;
 
