@@ -40,7 +40,7 @@ pub struct IterationBench {
     pub achieved_gflops: f64,
     /// Shape `[m, k, n]` of the reference product.
     pub gemm_shape: [usize; 3],
-    /// Rate of the reference product on the same backend.
+    /// Best rate of the reference product on the same backend.
     pub gemm_gflops: f64,
     /// `achieved_gflops / gemm_gflops`.
     pub fraction_of_gemm: f64,
@@ -172,12 +172,14 @@ pub fn iteration_flops(experiment: &Experiment) -> f64 {
     flops
 }
 
-/// GFLOP/s of an `[m, k] x [k, n]` product: median of 20 after 3 warm-ups.
+/// GFLOP/s of an `[m, k] x [k, n]` product: the best of 40 after 3 warm-ups
+/// (what the backend's product can do here; a median swings with the load of
+/// a shared machine more than the iteration's does).
 pub fn gemm_rate(compute: &Compute, m: usize, k: usize, n: usize) -> f64 {
     let a: Tensor<2> = compute.tensor((0..m * k).map(|i| (i % 7) as f64 * 0.1).collect(), m, k);
     let b: Tensor<2> = compute.tensor((0..k * n).map(|i| (i % 5) as f64 * 0.1).collect(), k, n);
     let mut times = Vec::new();
-    for rep in 0..23 {
+    for rep in 0..43 {
         let start = Instant::now();
         let c = a.clone().matmul(b.clone());
         // Read one value back so the product is really computed.
@@ -186,5 +188,6 @@ pub fn gemm_rate(compute: &Compute, m: usize, k: usize, n: usize) -> f64 {
             times.push(start.elapsed().as_secs_f64());
         }
     }
-    2.0 * (m * k * n) as f64 / median(times) / 1e9
+    let best = times.into_iter().fold(f64::INFINITY, f64::min);
+    2.0 * (m * k * n) as f64 / best / 1e9
 }

@@ -80,7 +80,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         "  phases (medians): agents' step {step:.2} ms, value phase {value:.2} ms, policy phase {policy:.2} ms"
     );
     println!(
-        "  matrix products {:.2} GFLOP per iteration -> {:.1} GFLOP/s; a {}x{}x{} product alone runs at {:.1} GFLOP/s: {:.0}%",
+        "  matrix products {:.2} GFLOP per iteration -> {:.1} GFLOP/s; a {}x{}x{} product alone runs at up to {:.1} GFLOP/s: {:.0}%",
         r.model_gflop,
         r.achieved_gflops,
         r.gemm_shape[0],

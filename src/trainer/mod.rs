@@ -207,11 +207,7 @@ impl Trainer {
 
         // 0. Step the agents with the current policies (no autodiff graph).
         let x = self.state_set.states();
-        let u = self.policy.valid().forward(x.clone());
-        let w = match &self.disturbance {
-            Some(d) => d.network.valid().forward(x),
-            None => self.no_disturbance.clone(),
-        };
+        let (u, w) = self.policies(|p| p.valid().forward(x.clone()));
         let resets = self
             .state_set
             .step(plant, u, w, &self.compute, &mut self.rng);
@@ -220,11 +216,7 @@ impl Trainer {
 
         // u(x; theta^k), w(x; eta^k) on the new state set, once, with their graph.
         let x = self.state_set.states();
-        let u = self.policy.forward(x.clone());
-        let w = match &self.disturbance {
-            Some(d) => d.network.forward(x.clone()),
-            None => self.no_disturbance.clone(),
-        };
+        let (u, w) = self.policies(|p| p.forward(x.clone()));
 
         // 1. Value phase: omega descends mean|H| with u and w held fixed.
         let h = hamiltonian::with_tangent(
@@ -279,6 +271,19 @@ impl Trainer {
             milliseconds: ms(start, done),
             phase_milliseconds: [ms(start, stepped), ms(stepped, valued), ms(valued, done)],
         })
+    }
+
+    /// `f` of the control and of the disturbance network (`w = 0` for DGPI);
+    /// networks side by side, each on a core while the other is busy (a
+    /// linear policy is microseconds of work, less than the hand-off).
+    fn policies(&self, f: impl Fn(&Policy) -> Tensor<2> + Sync) -> (Tensor<2>, Tensor<2>) {
+        match &self.disturbance {
+            Some(d) if matches!(self.policy, Policy::Mlp(_)) => {
+                rayon::join(|| f(&self.policy), || f(&d.network))
+            }
+            Some(d) => (f(&self.policy), f(&d.network)),
+            None => (f(&self.policy), self.no_disturbance.clone()),
+        }
     }
 
     /// Write this run's checkpoint into `folder` (the caller makes it atomic,
