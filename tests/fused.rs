@@ -10,9 +10,9 @@
 
 mod common;
 
-use burn::module::{Module, Param};
+use burn::module::Module;
 use burn::tensor::Tensor;
-use common::{assert_close, host, random, rng};
+use common::{assert_close, host, network, random, rng};
 use tpi::approximator::fused::kernels::Real;
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
 use tpi::compute::{BackendKind, Compute, Precision};
@@ -35,13 +35,7 @@ fn config(activation: Activation, head: Head) -> MlpConfig {
 /// The same network on the fused path and on the plain path, with a random
 /// (non-zero) last layer.
 fn networks(config: &MlpConfig, compute: &Compute, seed: u64) -> (Mlp, Mlp) {
-    let mut mlp = Mlp::new(config, 5, 2, compute, &mut rng(seed));
-    let last = mlp.layers.len() - 1;
-    let [rows, cols] = mlp.layers[last].weight.val().dims();
-    let (w, _) = random(compute, &mut rng(seed + 1), rows, cols, 0.5);
-    let (b, _) = random(compute, &mut rng(seed + 2), 1, cols, 0.3);
-    mlp.layers[last].weight = Param::from_tensor(w.autodiff());
-    mlp.layers[last].bias = Param::from_tensor(b.autodiff());
+    let mlp = network(config, 2, seed, compute);
     let (layers, scale, activation, head) = mlp.values();
     let plain_compute = compute.clone().plain_layers();
     let plain = Mlp::from_values(layers, scale, activation, head, &plain_compute);

@@ -5,7 +5,7 @@
 mod common;
 
 use burn::module::{Module, Param};
-use common::{assert_close, f64_compute, host, random, rng};
+use common::{assert_close, f64_compute, host, network, random, rng};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
 use tpi::compute::{Compute, scalar, to_vec};
 use tpi::experiment::{Activation, Experiment, Head, MlpConfig};
@@ -19,18 +19,6 @@ fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpCon
         head,
         scale,
     }
-}
-
-/// A network with LeCun hidden layers and a random (non-zero) last layer.
-fn network(config: &MlpConfig, outputs: usize, seed: u64, compute: &Compute) -> Mlp {
-    let mut mlp = Mlp::new(config, 5, outputs, compute, &mut rng(seed));
-    let last = mlp.layers.len() - 1;
-    let [rows, cols] = mlp.layers[last].weight.val().dims();
-    let (w, _) = random(compute, &mut rng(seed + 100), rows, cols, 0.6);
-    let (b, _) = random(compute, &mut rng(seed + 200), 1, cols, 0.3);
-    mlp.layers[last].weight = Param::from_tensor(w.autodiff());
-    mlp.layers[last].bias = Param::from_tensor(b.autodiff());
-    mlp
 }
 
 /// The same network with one weight moved by `h`.

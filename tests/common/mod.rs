@@ -4,10 +4,13 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
+use burn::module::Param;
 use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use tpi::approximator::Mlp;
 use tpi::compute::{BackendKind, Compute, Precision, to_vec};
+use tpi::experiment::MlpConfig;
 
 /// f64 on the default backend: finite differences need the precision.
 pub fn f64_compute() -> Compute {
@@ -79,4 +82,16 @@ pub fn assert_input_error(output: &Output, needles: &[&str]) {
             "`{needle}` missing from: {stderr}"
         );
     }
+}
+
+/// A network with LeCun hidden layers and a random (non-zero) last layer.
+pub fn network(config: &MlpConfig, outputs: usize, seed: u64, compute: &Compute) -> Mlp {
+    let mut mlp = Mlp::new(config, 5, outputs, compute, &mut rng(seed));
+    let last = mlp.layers.len() - 1;
+    let [rows, cols] = mlp.layers[last].weight.val().dims();
+    let (w, _) = random(compute, &mut rng(seed + 100), rows, cols, 0.6);
+    let (b, _) = random(compute, &mut rng(seed + 200), 1, cols, 0.3);
+    mlp.layers[last].weight = Param::from_tensor(w.autodiff());
+    mlp.layers[last].bias = Param::from_tensor(b.autodiff());
+    mlp
 }
