@@ -9,19 +9,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{assert_input_error, scratch, tpi};
+use common::{assert_input_error, ok, scratch, tpi};
 use safetensors::SafeTensors;
 use safetensors::tensor::Dtype;
-
-fn ok(args: &[&str]) -> String {
-    let output = tpi(args);
-    assert!(
-        output.status.success(),
-        "tpi {args:?}: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    String::from_utf8_lossy(&output.stdout).into_owned()
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -35,6 +25,24 @@ fn small_vehicle(dir: &Path) -> PathBuf {
     let path = dir.join("small-vehicle.toml");
     std::fs::write(&path, text).unwrap();
     path
+}
+
+/// A small vehicle run of `iterations` in `dir/run`: the experiment file and the run folder.
+fn train_small_vehicle(dir: &Path, iterations: usize) -> (PathBuf, PathBuf) {
+    let run = dir.join("run");
+    let experiment = small_vehicle(dir);
+    let iterations = iterations.to_string();
+    ok(&[
+        "train",
+        "-e",
+        s(&experiment),
+        "--iterations",
+        &iterations,
+        "--quiet",
+        "--out",
+        s(&run),
+    ]);
+    (experiment, run)
 }
 
 /// Every tensor of a run's newest checkpoint, via `tpi export --what all --format json`.
@@ -274,18 +282,7 @@ fn evaluate(file: &SafeTensors, meta: &serde_json::Value, x: &[f64]) -> Vec<f64>
 #[test]
 fn the_export_round_trips_and_can_be_evaluated_from_its_metadata_alone() {
     let dir = scratch("export");
-    let run = dir.join("run");
-    let experiment = small_vehicle(&dir);
-    ok(&[
-        "train",
-        "-e",
-        s(&experiment),
-        "--iterations",
-        "60",
-        "--quiet",
-        "--out",
-        s(&run),
-    ]);
+    let (_, run) = train_small_vehicle(&dir, 60);
     let file = dir.join("policy.safetensors");
     ok(&["export", "--checkpoint", s(&run), "--out", s(&file)]);
     let state = "10,0.1,-0.05,0.05,0.5";
@@ -357,18 +354,7 @@ fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 #[test]
 fn bad_checkpoints_and_states_are_one_line_errors_that_touch_nothing() {
     let dir = scratch("bad");
-    let run = dir.join("run");
-    let experiment = small_vehicle(&dir);
-    ok(&[
-        "train",
-        "-e",
-        s(&experiment),
-        "--iterations",
-        "10",
-        "--quiet",
-        "--out",
-        s(&run),
-    ]);
+    let (experiment, run) = train_small_vehicle(&dir, 10);
     let before = snapshot(&run);
 
     assert_input_error(

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{assert_input_error, scratch, tpi};
+use common::{assert_input_error, ok, scratch, tpi};
 
 const AIRCRAFT: &str = include_str!("../experiments/aircraft.toml");
 
@@ -38,7 +38,7 @@ fn assert_variants(base: &str, dir: &std::path::Path, cases: &[(&str, &str, &str
 fn train_writes_the_run_folder() {
     let dir = scratch("train");
     let out = dir.join("run");
-    let output = tpi(&[
+    let stdout = ok(&[
         "train",
         "-e",
         "aircraft",
@@ -50,12 +50,6 @@ fn train_writes_the_run_folder() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         stdout.contains("theta*") && stdout.contains("relative error"),
         "{stdout}"
@@ -105,9 +99,8 @@ fn train_writes_the_run_folder() {
 
 #[test]
 fn gare_json_has_the_exact_answer() {
-    let output = tpi(&["gare", "--experiment", "aircraft", "--json"]);
-    assert!(output.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let stdout = ok(&["gare", "--experiment", "aircraft", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let p11 = v["P"][0][0].as_f64().unwrap();
     assert!((p11 - 1.657267).abs() < 5e-7, "P11 = {p11}");
     let theta: Vec<f64> = v["theta_star"]
@@ -293,7 +286,7 @@ fn dgpi_trains_without_a_disturbance_network() {
     let path = dir.join("small.toml");
     std::fs::write(&path, small).unwrap();
     let out = dir.join("run");
-    let output = tpi(&[
+    ok(&[
         "train",
         "-e",
         path.to_str().unwrap(),
@@ -305,11 +298,6 @@ fn dgpi_trains_without_a_disturbance_network() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
     assert!(out.join("policy.bpk").is_file() && out.join("value.bpk").is_file());
     assert!(
         !out.join("disturbance.bpk").exists(),
@@ -325,7 +313,7 @@ fn dgpi_trains_without_a_disturbance_network() {
 fn eval_rejects_a_non_vehicle_checkpoint_and_a_slope_out_of_range() {
     let dir = scratch("eval");
     let run = dir.join("run");
-    let output = tpi(&[
+    ok(&[
         "train",
         "-e",
         "aircraft",
@@ -335,7 +323,6 @@ fn eval_rejects_a_non_vehicle_checkpoint_and_a_slope_out_of_range() {
         "--out",
         run.to_str().unwrap(),
     ]);
-    assert!(output.status.success());
     assert_input_error(
         &tpi(&["eval", "--checkpoint", run.to_str().unwrap()]),
         &["vehicle", "aircraft"],
@@ -371,7 +358,7 @@ fn eval_and_robustness_write_tables_and_figures() {
     std::fs::write(&path, small).unwrap();
     let (tpi_run, dgpi_run) = (dir.join("tpi"), dir.join("dgpi"));
     for (run, algorithm) in [(&tpi_run, "tpi"), (&dgpi_run, "dgpi")] {
-        let output = tpi(&[
+        ok(&[
             "train",
             "-e",
             path.to_str().unwrap(),
@@ -383,25 +370,15 @@ fn eval_and_robustness_write_tables_and_figures() {
             "--out",
             run.to_str().unwrap(),
         ]);
-        assert!(
-            output.status.success(),
-            "{}",
-            String::from_utf8_lossy(&output.stderr)
-        );
     }
-    let output = tpi(&[
+    let stdout = ok(&[
         "eval",
         "--checkpoint",
         tpi_run.to_str().unwrap(),
         "--slope-deg",
         "1",
     ]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    assert!(String::from_utf8_lossy(&output.stdout).contains("I_phi ="));
+    assert!(stdout.contains("I_phi ="), "{stdout}");
     assert_eq!(png_size(&tpi_run.join("eval-slope-1deg.png")), (1200, 900));
     let csv = std::fs::read_to_string(tpi_run.join("eval-slope-1deg.csv")).unwrap();
     assert!(csv.starts_with(
@@ -409,7 +386,7 @@ fn eval_and_robustness_write_tables_and_figures() {
     ));
 
     let out = dir.join("sweep");
-    let output = tpi(&[
+    let stdout = ok(&[
         "robustness",
         "--tpi",
         tpi_run.to_str().unwrap(),
@@ -421,14 +398,8 @@ fn eval_and_robustness_write_tables_and_figures() {
         out.to_str().unwrap(),
     ]);
     assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let table = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        table.contains("| range (max - min) |") && table.contains("paper DGPI"),
-        "{table}"
+        stdout.contains("| range (max - min) |") && stdout.contains("paper DGPI"),
+        "{stdout}"
     );
     assert_eq!(
         std::fs::read_to_string(out.join("robustness.csv"))
@@ -495,12 +466,7 @@ fn reproduce_aircraft_writes_a_report_and_keeps_a_finished_run() {
     let dir = scratch("reproduce");
     let out = dir.join("report");
     let o = out.to_str().unwrap();
-    let output = tpi(&["reproduce", "aircraft", "--iterations", "200", "--out", o]);
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
+    ok(&["reproduce", "aircraft", "--iterations", "200", "--out", o]);
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
         report.contains("relative error") && report.contains("aircraft/learning.png"),
@@ -509,8 +475,7 @@ fn reproduce_aircraft_writes_a_report_and_keeps_a_finished_run() {
     assert_eq!(png_size(&out.join("aircraft/learning.png")), (1200, 900));
     // A second call finds the finished run and does not train again.
     let metrics = std::fs::read_to_string(out.join("aircraft/metrics.csv")).unwrap();
-    let output = tpi(&["reproduce", "aircraft", "--iterations", "200", "--out", o]);
-    assert!(output.status.success());
+    ok(&["reproduce", "aircraft", "--iterations", "200", "--out", o]);
     assert_eq!(
         metrics,
         std::fs::read_to_string(out.join("aircraft/metrics.csv")).unwrap()

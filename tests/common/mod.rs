@@ -60,6 +60,18 @@ pub fn tpi(args: &[&str]) -> Output {
         .expect("tpi runs")
 }
 
+/// Run the `tpi` binary, assert that it succeeds (showing its stderr if not),
+/// and return its stdout.
+pub fn ok(args: &[&str]) -> String {
+    let output = tpi(args);
+    assert!(
+        output.status.success(),
+        "tpi {args:?}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
 /// A fresh scratch folder for one test.
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("tpi-test-{}-{name}", std::process::id()));

@@ -1,5 +1,6 @@
-//! burn-flex's fused dense layer: the tensors' storage is read in place and
-//! the results become new tensors, with no copies in between.
+//! burn-flex's fused dense layer: the tensors' storage is read in place (a
+//! strided view is made contiguous first) and the kernels' output buffers
+//! become the new tensors, with no copies in between.
 
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Flex, TensorMetadata, tensor::FloatTensor};

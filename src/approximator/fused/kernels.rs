@@ -56,10 +56,20 @@ pub trait Real:
     /// `e^x` for `x <= 0` (where SELU and tanh need it), written so that
     /// the element-wise loops vectorise.
     fn exp_nonpositive(self) -> Self;
-    /// `min(self, 0)`.
-    fn min_zero(self) -> Self;
-    /// `|self|`.
-    fn abs(self) -> Self;
+    /// `min(self, 0)`, as a select (vectorises).
+    #[inline(always)]
+    fn min_zero(self) -> Self {
+        if self < Self::ZERO { self } else { Self::ZERO }
+    }
+    /// `|self|`, as a select (vectorises).
+    #[inline(always)]
+    fn abs(self) -> Self {
+        if self < Self::ZERO {
+            Self::ZERO - self
+        } else {
+            self
+        }
+    }
 }
 
 impl Real for f32 {
@@ -90,14 +100,6 @@ impl Real for f32 {
                 << 23,
         )
     }
-    #[inline(always)]
-    fn min_zero(self) -> Self {
-        if self < 0.0 { self } else { 0.0 }
-    }
-    #[inline(always)]
-    fn abs(self) -> Self {
-        f32::abs(self)
-    }
 }
 
 impl Real for f64 {
@@ -110,14 +112,6 @@ impl Real for f64 {
     #[inline(always)]
     fn exp_nonpositive(self) -> Self {
         self.exp()
-    }
-    #[inline(always)]
-    fn min_zero(self) -> Self {
-        if self < 0.0 { self } else { 0.0 }
-    }
-    #[inline(always)]
-    fn abs(self) -> Self {
-        f64::abs(self)
     }
 }
 
