@@ -6,9 +6,10 @@ use tpi::experiment::Experiment;
 
 /// The allocator of the `tpi` binary, so both measure the same thing.
 #[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOCATOR: tpi::allocator::MiMalloc = tpi::allocator::MiMalloc;
 
 fn main() {
+    tpi::allocator::keep_freed_memory();
     let vehicle = Experiment::load("vehicle").expect("built-in experiment");
     let r = bench::iterations(&vehicle, 3, 15).expect("the vehicle trains");
     println!(

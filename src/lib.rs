@@ -6,8 +6,10 @@
 //! Layout: `plant` (dynamics and utility), `approximator` (value and policies
 //! with their tangents), `hamiltonian`, `state_set`, `trainer` (the TPI loop
 //! and optimisers), `gare` and `evaluation` (checks against the exact answer),
-//! `experiment` (the TOML file), `io` (run folders), `cli`.
+//! `experiment` (the TOML file), `io` (run folders), `cli`, `allocator`
+//! (the binary's).
 
+pub mod allocator;
 pub mod approximator;
 pub mod bench;
 pub mod cli;

@@ -4,12 +4,13 @@ use std::process::ExitCode;
 
 /// The CPU backends allocate a fresh buffer for every tensor, megabytes per
 /// layer at paper scale, and thousands of small ones per iteration: mimalloc
-/// reuses freed memory without page faults and serves small blocks faster
-/// than glibc (measured: the aircraft run 0.79 -> 0.64 s).
+/// serves small blocks faster than glibc (measured: the aircraft run 0.79 ->
+/// 0.64 s) and, told to, keeps freed memory (see [`tpi::allocator`]).
 #[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOCATOR: tpi::allocator::MiMalloc = tpi::allocator::MiMalloc;
 
 fn main() -> ExitCode {
+    tpi::allocator::keep_freed_memory();
     match tpi::cli::run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

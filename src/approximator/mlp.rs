@@ -209,31 +209,46 @@ impl Mlp {
         (y * self.scale.clone(), slope * self.scale.clone())
     }
 
-    /// One hidden layer through the fused operation (`tangent`: stacked `[h; hdot]`).
-    fn fused_layer(&self, layer: &Dense, stacked: Tensor<2>, tangent: bool) -> Tensor<2> {
+    /// One layer through the fused operation (`tangent`: stacked `[h; hdot]`);
+    /// the output layer (`activation` `None`) is affine.
+    fn fused_layer(
+        &self,
+        layer: &Dense,
+        stacked: Tensor<2>,
+        activation: Option<Activation>,
+        tangent: bool,
+    ) -> Tensor<2> {
         fused::dense(
             stacked,
             layer.weight.val(),
             layer.bias.val(),
-            self.activation,
+            activation,
             tangent,
         )
     }
 
-    /// `dV/dx` with the fused layers: their outputs forward, then one fused
-    /// step `(g s') W'` per hidden layer backward.
-    fn fused_input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+    /// The hidden layers' outputs, through the fused operation, then the
+    /// output layer's pre-activation.
+    fn fused_hidden(&self, x: Tensor<2>, tangent: bool) -> (Vec<Tensor<2>>, Tensor<2>) {
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let mut outputs = Vec::with_capacity(hidden.len());
         let h = hidden.iter().fold(x, |h, layer| {
-            let a = self.fused_layer(layer, h, false);
+            let a = self.fused_layer(layer, h, Some(self.activation), tangent);
             outputs.push(a.clone());
             a
         });
-        let (_, slope) = self.output(last.forward(h));
-        let g = slope.matmul(last.weight.val().transpose());
+        (outputs, self.fused_layer(last, h, None, tangent))
+    }
+
+    /// `dV/dx` with the fused layers: their outputs forward, then one fused
+    /// step `(g s') W'` per layer backward.
+    fn fused_input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+        let (outputs, z) = self.fused_hidden(x, false);
+        let (_, slope) = self.output(z.clone());
+        let (last, hidden) = self.layers.split_last().expect("at least one layer");
+        let g = fused::dense_input_gradient(z, last.weight.val(), slope, None);
         hidden.iter().zip(outputs).rev().fold(g, |g, (layer, a)| {
-            fused::dense_input_gradient(a, layer.weight.val(), g, self.activation)
+            fused::dense_input_gradient(a, layer.weight.val(), g, Some(self.activation))
         })
     }
 
@@ -254,33 +269,27 @@ impl Mlp {
 
 impl Approximator for Mlp {
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let (last, hidden) = self.layers.split_last().expect("at least one layer");
-        let h = hidden.iter().fold(x, |h, layer| {
-            if self.fused {
-                self.fused_layer(layer, h, false)
-            } else {
-                self.activate(layer.forward(h))
-            }
-        });
-        self.head_value(last.forward(h)) * self.scale.clone()
+        let z = if self.fused {
+            self.fused_hidden(x, false).1
+        } else {
+            let (last, hidden) = self.layers.split_last().expect("at least one layer");
+            let h = hidden
+                .iter()
+                .fold(x, |h, layer| self.activate(layer.forward(h)));
+            last.forward(h)
+        };
+        self.head_value(z) * self.scale.clone()
     }
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let (last, hidden) = self.layers.split_last().expect("at least one layer");
         if self.fused {
-            // [h; hdot] through every hidden layer, then the output layer's
-            // product for both halves at once (the bias only on h).
+            // [h; hdot] through every layer: the output layer gives [z; zdot].
             let n = x.dims()[0];
-            let stacked = hidden
-                .iter()
-                .fold(Tensor::cat(vec![x, xdot], 0), |s, layer| {
-                    self.fused_layer(layer, s, true)
-                });
-            let products = stacked.matmul(last.weight.val());
-            let z = products.clone().narrow(0, 0, n) + last.bias.val();
-            let (y, slope) = self.output(z);
-            return (y, slope * products.narrow(0, n, n));
+            let (_, stacked) = self.fused_hidden(Tensor::cat(vec![x, xdot], 0), true);
+            let (y, slope) = self.output(stacked.clone().narrow(0, 0, n));
+            return (y, slope * stacked.narrow(0, n, n));
         }
+        let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let (mut h, mut hdot) = (x, xdot);
         for layer in hidden {
             let z = layer.forward(h);

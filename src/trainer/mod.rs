@@ -127,6 +127,19 @@ pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     rayon::scope(|_| f())
 }
 
+/// `(a(), b())`, side by side on rayon's threads when `parallel`.
+fn both<A: Send, B: Send>(
+    parallel: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    if parallel {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
+    }
+}
+
 /// Random streams: one for the state set, one per network's initial weights,
 /// so adding a network never changes the agents' draws.
 const STATE_STREAM: u64 = 0;
@@ -246,17 +259,25 @@ impl Trainer {
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
         let mut grads = policy_loss.backward();
         let policy_grads = GradientsParams::from_module(&mut grads, &self.policy);
-        self.policy =
-            self.policy_optimizer
-                .step(factor(Network::Policy), self.policy.clone(), policy_grads);
+        let (policy_factor, disturbance_factor) =
+            (factor(Network::Policy), factor(Network::Disturbance));
+        let parallel = self.networks_side_by_side();
+        let (optimizer, policy) = (&mut self.policy_optimizer, &self.policy);
+        let step_policy = || optimizer.step(policy_factor, policy.clone(), policy_grads);
+        self.policy = match &mut self.disturbance {
+            Some(d) => {
+                let disturbance_grads = GradientsParams::from_module(&mut grads, &d.network);
+                let (policy, disturbance) = both(parallel, step_policy, || {
+                    d.optimizer
+                        .step(disturbance_factor, d.network.clone(), disturbance_grads)
+                });
+                d.network = disturbance;
+                policy
+            }
+            None => step_policy(),
+        };
         finite::parameters(&self.policy, k, "policy phase", "policy")?;
-        if let Some(d) = &mut self.disturbance {
-            let disturbance_grads = GradientsParams::from_module(&mut grads, &d.network);
-            d.network = d.optimizer.step(
-                factor(Network::Disturbance),
-                d.network.clone(),
-                disturbance_grads,
-            );
+        if let Some(d) = &self.disturbance {
             finite::parameters(&d.network, k, "policy phase", "disturbance")?;
         }
 
@@ -273,17 +294,23 @@ impl Trainer {
         })
     }
 
-    /// `f` of the control and of the disturbance network (`w = 0` for DGPI);
-    /// networks side by side, each on a core while the other is busy (a
-    /// linear policy is microseconds of work, less than the hand-off).
+    /// `f` of the control and of the disturbance network (`w = 0` for DGPI).
     fn policies(&self, f: impl Fn(&Policy) -> Tensor<2> + Sync) -> (Tensor<2>, Tensor<2>) {
         match &self.disturbance {
-            Some(d) if matches!(self.policy, Policy::Mlp(_)) => {
-                rayon::join(|| f(&self.policy), || f(&d.network))
-            }
-            Some(d) => (f(&self.policy), f(&d.network)),
+            Some(d) => both(
+                self.networks_side_by_side(),
+                || f(&self.policy),
+                || f(&d.network),
+            ),
             None => (f(&self.policy), self.no_disturbance.clone()),
         }
+    }
+
+    /// Whether the control and disturbance work runs side by side, each on a
+    /// core while the other is busy: for networks (a linear policy is
+    /// microseconds of work, less than the hand-off).
+    fn networks_side_by_side(&self) -> bool {
+        matches!(self.policy, Policy::Mlp(_))
     }
 
     /// Write this run's checkpoint into `folder` (the caller makes it atomic,

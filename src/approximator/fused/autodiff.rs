@@ -21,7 +21,7 @@ struct DenseState<B: Backend> {
     weight: FloatTensor<B>,
     output: FloatTensor<B>,
     zdot: Option<FloatTensor<B>>,
-    activation: Activation,
+    activation: Option<Activation>,
     tangent: bool,
 }
 
@@ -68,7 +68,7 @@ impl<B: Backend + DenseKernels, C: CheckpointStrategy> DenseOps for Autodiff<B, 
         stacked: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
         tangent: bool,
     ) -> FloatTensor<Self> {
         let guards = [stacked.node(), weight.node(), bias.node()];

@@ -53,7 +53,7 @@ fn forward<T: Float>(
     stacked: FlexTensor,
     weight: FlexTensor,
     bias: FlexTensor,
-    activation: Activation,
+    activation: Option<Activation>,
     tangent: bool,
     save: bool,
 ) -> (FlexTensor, Option<FlexTensor>) {
@@ -80,7 +80,7 @@ fn backward<T: Float>(
     output: FlexTensor,
     zdot: Option<FlexTensor>,
     grad: FlexTensor,
-    activation: Activation,
+    activation: Option<Activation>,
     tangent: bool,
     wanted: Wanted,
 ) -> [Option<FlexTensor>; 3] {
@@ -115,7 +115,7 @@ fn input_gradient<T: Float>(
     output: FlexTensor,
     weight: FlexTensor,
     grad: FlexTensor,
-    activation: Activation,
+    activation: Option<Activation>,
 ) -> FlexTensor {
     let (output, weight, grad) = (contiguous(output), contiguous(weight), contiguous(grad));
     let shape = DenseShape {
@@ -150,7 +150,7 @@ impl DenseOps for Flex {
         stacked: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
         tangent: bool,
     ) -> FloatTensor<Self> {
         by_dtype!(
@@ -164,7 +164,7 @@ impl DenseOps for Flex {
         output: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         grad: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
     ) -> FloatTensor<Self> {
         by_dtype!(output, input_gradient(output, weight, grad, activation))
     }
@@ -175,7 +175,7 @@ impl DenseKernels for Flex {
         stacked: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
         tangent: bool,
         save: bool,
     ) -> (FloatTensor<Self>, Option<FloatTensor<Self>>) {
@@ -191,7 +191,7 @@ impl DenseKernels for Flex {
         output: FloatTensor<Self>,
         zdot: Option<FloatTensor<Self>>,
         grad: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
         tangent: bool,
         wanted: Wanted,
     ) -> [Option<FloatTensor<Self>>; 3] {

@@ -115,9 +115,12 @@ impl Real for f64 {
     }
 }
 
-/// `s(z)`.
+/// `s(z)`; no activation (the output layer) is the identity.
 #[inline(always)]
-fn activate<T: Real>(activation: Activation, z: T) -> T {
+fn activate<T: Real>(activation: Option<Activation>, z: T) -> T {
+    let Some(activation) = activation else {
+        return z;
+    };
     match activation {
         // lambda (z - min(z, 0) + alpha (e^min(z, 0) - 1)): e^x only for x <= 0.
         Activation::Selu => {
@@ -137,7 +140,10 @@ fn activate<T: Real>(activation: Activation, z: T) -> T {
 /// `s'(z)` and `s''(z)` from the output `a = s(z)` (SELU: `a > 0` exactly
 /// when `z > 0`, and `s' = s'' = a + lambda alpha` below zero).
 #[inline(always)]
-fn slopes<T: Real>(activation: Activation, a: T) -> (T, T) {
+fn slopes<T: Real>(activation: Option<Activation>, a: T) -> (T, T) {
+    let Some(activation) = activation else {
+        return (T::ONE, T::ZERO);
+    };
     match activation {
         Activation::Selu => {
             if a > T::ZERO {
@@ -154,10 +160,32 @@ fn slopes<T: Real>(activation: Activation, a: T) -> (T, T) {
     }
 }
 
-/// Run `f` compiled for the best instruction set of this machine.
-#[inline(always)]
-fn vectorized<R>(f: impl FnOnce() -> R) -> R {
-    pulp::Arch::new().dispatch(f)
+/// A function whose body is compiled for each instruction set `pulp` knows
+/// and run in the best one found at run time. The body is the `with_simd` of
+/// a struct of the arguments: a closure handed to `pulp` is compiled once,
+/// for the baseline, and its nested loops then do not vectorise (measured:
+/// a SELU pass three times slower).
+macro_rules! vectorized {
+    ($(#[$doc:meta])* fn $name:ident<$lt:lifetime, $t:ident>($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+        $(#[$doc])*
+        fn $name<$lt, $t: Real>($($arg: $ty),*) $(-> $ret)? {
+            struct Args<$lt, $t> {
+                $($arg: $ty,)*
+                _real: std::marker::PhantomData<&$lt $t>,
+            }
+            impl<$lt, $t: Real> pulp::WithSimd for Args<$lt, $t> {
+                type Output = vectorized!(@output $($ret)?);
+                #[inline(always)]
+                fn with_simd<S: pulp::Simd>(self, _: S) -> Self::Output {
+                    let Args { $($arg,)* .. } = self;
+                    $body
+                }
+            }
+            pulp::Arch::new().dispatch(Args { $($arg,)* _real: std::marker::PhantomData })
+        }
+    };
+    (@output $ret:ty) => { $ret };
+    (@output) => { () };
 }
 
 /// Shape of a dense layer call.
@@ -314,71 +342,67 @@ unsafe fn gemm_raw<T: Real>(
     }
 }
 
-/// `c += a b` for small `k`: each row of `c` gains `k` scaled rows of `b`.
-fn product_small_inner<T: Real>((m, k, n): (usize, usize, usize), a: &[T], b: &[T], c: &mut [T]) {
-    vectorized(
-        #[inline(always)]
-        || {
-            for (c, a) in c[..m * n].chunks_exact_mut(n).zip(a.chunks_exact(k)) {
-                for (&a, b) in a.iter().zip(b.chunks_exact(n)) {
-                    for (c, &b) in c.iter_mut().zip(b) {
-                        *c += a * b;
-                    }
+vectorized! {
+    /// `c += a b` for small `k`: each row of `c` gains `k` scaled rows of `b`.
+    fn product_small_inner<'a, T>(dims: (usize, usize, usize), a: &'a [T], b: &'a [T], c: &'a mut [T]) {
+        let (m, k, n) = dims;
+        for (c, a) in c[..m * n].chunks_exact_mut(n).zip(a.chunks_exact(k)) {
+            for (&a, b) in a.iter().zip(b.chunks_exact(n)) {
+                for (c, &b) in c.iter_mut().zip(b) {
+                    *c += a * b;
                 }
             }
-        },
-    )
+        }
+    }
 }
 
-/// `c += a' b` (`a` stored `[k, m]`) for small `m`: scaled rows of `b`
-/// added into the rows of `c`.
-fn product_small_outer<T: Real>((m, k, n): (usize, usize, usize), a: &[T], b: &[T], c: &mut [T]) {
-    vectorized(
-        #[inline(always)]
-        || {
-            let c = &mut c[..m * n];
-            for (a, b) in a[..k * m].chunks_exact(m).zip(b.chunks_exact(n)) {
-                for (&a, c) in a.iter().zip(c.chunks_exact_mut(n)) {
-                    for (c, &b) in c.iter_mut().zip(b) {
-                        *c += a * b;
-                    }
+vectorized! {
+    /// `c += a' b` (`a` stored `[k, m]`) for small `m`: scaled rows of `b`
+    /// added into the rows of `c`.
+    fn product_small_outer<'a, T>(dims: (usize, usize, usize), a: &'a [T], b: &'a [T], c: &'a mut [T]) {
+        let (m, k, n) = dims;
+        let c = &mut c[..m * n];
+        for (a, b) in a[..k * m].chunks_exact(m).zip(b.chunks_exact(n)) {
+            for (&a, c) in a.iter().zip(c.chunks_exact_mut(n)) {
+                for (c, &b) in c.iter_mut().zip(b) {
+                    *c += a * b;
                 }
             }
-        },
-    )
+        }
+    }
 }
 
-/// `c += a b'` (`b` stored `[n, k]`) for small `n`: dot products over 16
-/// lanes, so the loop vectorises without reassociating.
-fn product_small_dots<T: Real>((m, k, n): (usize, usize, usize), a: &[T], b: &[T], c: &mut [T]) {
-    const LANES: usize = 16;
-    vectorized(
-        #[inline(always)]
-        || {
-            let body = k - k % LANES;
-            for (c, a) in c[..m * n].chunks_exact_mut(n).zip(a.chunks_exact(k)) {
-                for (c, b) in c.iter_mut().zip(b.chunks_exact(k)) {
-                    let mut lanes = [T::ZERO; LANES];
-                    for (a, b) in a[..body]
-                        .chunks_exact(LANES)
-                        .zip(b[..body].chunks_exact(LANES))
-                    {
-                        for l in 0..LANES {
-                            lanes[l] += a[l] * b[l];
-                        }
+/// Lanes of the dot products of [`product_small_dots`].
+const LANES: usize = 16;
+
+vectorized! {
+    /// `c += a b'` (`b` stored `[n, k]`) for small `n`: dot products over 16
+    /// lanes, so the loop vectorises without reassociating.
+    fn product_small_dots<'a, T>(dims: (usize, usize, usize), a: &'a [T], b: &'a [T], c: &'a mut [T]) {
+        let (m, k, n) = dims;
+        let body = k - k % LANES;
+        for (c, a) in c[..m * n].chunks_exact_mut(n).zip(a.chunks_exact(k)) {
+            for (c, b) in c.iter_mut().zip(b.chunks_exact(k)) {
+                let mut lanes = [T::ZERO; LANES];
+                for (a, b) in a[..body]
+                    .chunks_exact(LANES)
+                    .zip(b[..body].chunks_exact(LANES))
+                {
+                    for l in 0..LANES {
+                        lanes[l] += a[l] * b[l];
                     }
-                    let mut sum = T::ZERO;
-                    for l in lanes {
-                        sum += l;
-                    }
-                    for (&a, &b) in a[body..].iter().zip(&b[body..]) {
-                        sum += a * b;
-                    }
-                    *c += sum;
                 }
+                let mut sum = T::ZERO;
+                for l in lanes {
+                    sum += l;
+                }
+                for (&a, &b) in a[body..].iter().zip(&b[body..]) {
+                    sum += a * b;
+                }
+                *c += sum;
             }
-        },
-    )
+        }
+    }
 }
 
 /// The slice as initialised values.
@@ -428,11 +452,24 @@ fn split_tasks<T>(
         .collect()
 }
 
+/// Whether the layer has few outputs (the output layer): its products then go
+/// through `W'` and the direct loops, which beat `gemm` on a skinny matrix.
+fn skinny(shape: DenseShape) -> bool {
+    shape.outputs <= SMALL
+}
+
+/// `a'` row-major `[cols, rows]` of a row-major `[rows, cols]` matrix.
+fn transpose<T: Real>(a: &[T], rows: usize, cols: usize) -> Vec<T> {
+    (0..cols)
+        .flat_map(|j| (0..rows).map(move |i| a[i * cols + j]))
+        .collect()
+}
+
 /// The layer's output `[R, outputs]` and, when `save`, the tangent
 /// pre-activations `zdot = hdot W` `[N, outputs]` that its backward needs.
 pub fn dense_forward<T: Real>(
     shape: DenseShape,
-    activation: Activation,
+    activation: Option<Activation>,
     stacked: &[T],
     weight: &[T],
     bias: &[T],
@@ -445,6 +482,11 @@ pub fn dense_forward<T: Real>(
         tangent,
     } = shape;
     let len = shape.rows() * outputs;
+    let weight_t = skinny(shape).then(|| transpose(weight, inputs, outputs));
+    let w = match &weight_t {
+        Some(t) => transposed(t),
+        None => plain(weight),
+    };
     let mut out = Vec::with_capacity(len);
     let mut saved = (save && tangent).then(|| Vec::with_capacity(batch * outputs));
     let mut saved_blocks = saved.as_mut().map(|s: &mut Vec<T>| {
@@ -467,9 +509,9 @@ pub fn dense_forward<T: Real>(
             let rows = values.len() / outputs;
             let dims = (rows, inputs, outputs);
             let input = |offset: usize| plain(&stacked[(offset + first) * inputs..]);
-            let values = product_into(dims, input(0), plain(weight), values);
+            let values = product_into(dims, input(0), w, values);
             let tangents: &mut [T] = if tangent {
-                product_into(dims, input(batch), plain(weight), tangents)
+                product_into(dims, input(batch), w, tangents)
             } else {
                 &mut []
             };
@@ -478,20 +520,7 @@ pub fn dense_forward<T: Real>(
                     s.write(*t);
                 }
             }
-            // a = s(z + b) on the batch rows, adot = s'(a) zdot on the tangent rows.
-            vectorized(
-                #[inline(always)]
-                || {
-                    for row in values.chunks_exact_mut(outputs) {
-                        for (z, b) in row.iter_mut().zip(bias) {
-                            *z = activate(activation, *z + *b);
-                        }
-                    }
-                    for (t, a) in tangents.iter_mut().zip(values.iter()) {
-                        *t = slopes(activation, *a).0 * *t;
-                    }
-                },
-            )
+            activate_block(activation, bias, values, tangents);
         });
     // SAFETY: the tasks cover every row of `out` (and of `saved`) and wrote
     // every element of their rows.
@@ -502,6 +531,64 @@ pub fn dense_forward<T: Real>(
         }
     }
     (out, saved)
+}
+
+vectorized! {
+    /// `a = s(z + b)` on a block's batch rows, `adot = s'(a) zdot` on its tangent rows.
+    fn activate_block<'a, T>(activation: Option<Activation>, bias: &'a [T], values: &'a mut [T], tangents: &'a mut [T]) {
+        for row in values.chunks_exact_mut(bias.len()) {
+            for (z, b) in row.iter_mut().zip(bias) {
+                *z = activate(activation, *z + *b);
+            }
+        }
+        for (t, a) in tangents.iter_mut().zip(values.iter()) {
+            *t = slopes(activation, *a).0 * *t;
+        }
+    }
+}
+
+vectorized! {
+    /// `D = g s'` from the output `a`.
+    fn pre_activation_gradients<'a, T>(activation: Option<Activation>, a: &'a [T], g: &'a [T], d: &'a mut [MaybeUninit<T>]) {
+        for ((d, &a), &g) in d.iter_mut().zip(a).zip(g) {
+            d.write(g * slopes(activation, a).0);
+        }
+    }
+}
+
+vectorized! {
+    /// `D_h = g_a s' + g_adot zdot s''` and `D_hdot = g_adot s'` of a tangent layer.
+    #[allow(clippy::too_many_arguments)]
+    fn tangent_pre_activation_gradients<'a, T>(
+        activation: Option<Activation>,
+        a: &'a [T],
+        g: &'a [T],
+        gt: &'a [T],
+        zdot: &'a [T],
+        d: &'a mut [MaybeUninit<T>],
+        dt: &'a mut [MaybeUninit<T>],
+    ) {
+        let n = d.len();
+        let (a, g, gt, zdot, dt) = (&a[..n], &g[..n], &gt[..n], &zdot[..n], &mut dt[..n]);
+        for i in 0..n {
+            let (s1, s2) = slopes(activation, a[i]);
+            d[i].write(g[i] * s1 + gt[i] * zdot[i] * s2);
+            dt[i].write(gt[i] * s1);
+        }
+    }
+}
+
+vectorized! {
+    /// Column sums of a row-major `[rows, cols]` block.
+    fn column_sums<'a, T>(d: &'a [T], cols: usize) -> Vec<T> {
+        let mut sums = vec![T::ZERO; cols];
+        for row in d.chunks_exact(cols) {
+            for (s, v) in sums.iter_mut().zip(row) {
+                *s += *v;
+            }
+        }
+        sums
+    }
 }
 
 /// Gradients of a layer call, each only when asked for.
@@ -549,7 +636,7 @@ type Partial<T> = (Option<Vec<T>>, Option<Vec<T>>);
 /// `dW = stacked' D` and `db` (column sums of `D_h`), added in task order.
 pub fn dense_backward<T: Real>(
     shape: DenseShape,
-    activation: Activation,
+    activation: Option<Activation>,
     saved: DenseSaved<'_, T>,
     grad: &[T],
     wanted: Wanted,
@@ -567,6 +654,9 @@ pub fn dense_backward<T: Real>(
             "a tangent layer's backward needs zdot"
         );
     }
+    // A skinny layer works with `W'` and its weight gradient's transpose
+    // (`D' stacked`), so that every product has a small dimension for the direct loops.
+    let weight_t = skinny(shape).then(|| transpose(saved.weight, inputs, outputs));
     let mut d = Vec::with_capacity(rows * outputs);
     let mut ds = wanted.input.then(|| Vec::with_capacity(rows * inputs));
     let mut ds_blocks = ds.as_mut().map(|ds: &mut Vec<T>| {
@@ -595,30 +685,22 @@ pub fn dense_backward<T: Real>(
             let cells = first * outputs..first * outputs + d.len();
             let a = &saved.output[cells.clone()];
             let g = &grad[cells.clone()];
-            vectorized(
-                #[inline(always)]
-                || {
-                    if tangent {
-                        let shift = batch * outputs;
-                        let gt = &grad[cells.start + shift..cells.end + shift];
-                        let zdot = &saved.zdot.expect("checked")[cells.clone()];
-                        for i in 0..d.len() {
-                            let (s1, s2) = slopes(activation, a[i]);
-                            d[i].write(g[i] * s1 + gt[i] * zdot[i] * s2);
-                            dt[i].write(gt[i] * s1);
-                        }
-                    } else {
-                        for i in 0..d.len() {
-                            d[i].write(g[i] * slopes(activation, a[i]).0);
-                        }
-                    }
-                },
-            );
+            if tangent {
+                let shift = batch * outputs;
+                let gt = &grad[cells.start + shift..cells.end + shift];
+                let zdot = &saved.zdot.expect("checked")[cells.clone()];
+                tangent_pre_activation_gradients(activation, a, g, gt, zdot, d, dt);
+            } else {
+                pre_activation_gradients(activation, a, g, d);
+            }
             // SAFETY: the loop above wrote every element of `d` and `dt`.
             let (d, dt) = unsafe { (assume_init(d), assume_init(dt)) };
             let rows = d.len() / outputs;
             if let Some((dsv, dst)) = ds {
-                let w = transposed(saved.weight);
+                let w = match &weight_t {
+                    Some(t) => plain(t),
+                    None => transposed(saved.weight),
+                };
                 product_into((rows, outputs, inputs), plain(d), w, dsv);
                 if tangent {
                     product_into((rows, outputs, inputs), plain(dt), w, dst);
@@ -626,30 +708,27 @@ pub fn dense_backward<T: Real>(
             }
             let weight = wanted.weight.then(|| {
                 let mut dw = Vec::with_capacity(inputs * outputs);
-                let dims = (inputs, rows, outputs);
-                let input = |offset: usize| transposed(&saved.stacked[(offset + first) * inputs..]);
-                let sums = product_into(dims, input(0), plain(d), dw.spare_capacity_mut());
-                if tangent {
-                    product_add(dims, input(batch), plain(dt), sums);
+                let input = |offset: usize| &saved.stacked[(offset + first) * inputs..];
+                let c = dw.spare_capacity_mut();
+                if weight_t.is_some() {
+                    // dW' = D' stacked, [outputs, inputs].
+                    let dims = (outputs, rows, inputs);
+                    let sums = product_into(dims, transposed(d), plain(input(0)), c);
+                    if tangent {
+                        product_add(dims, transposed(dt), plain(input(batch)), sums);
+                    }
+                } else {
+                    let dims = (inputs, rows, outputs);
+                    let sums = product_into(dims, transposed(input(0)), plain(d), c);
+                    if tangent {
+                        product_add(dims, transposed(input(batch)), plain(dt), sums);
+                    }
                 }
                 // SAFETY: product_into wrote all inputs x outputs elements.
                 unsafe { dw.set_len(inputs * outputs) };
                 dw
             });
-            let bias = wanted.bias.then(|| {
-                vectorized(
-                    #[inline(always)]
-                    || {
-                        let mut sums = vec![T::ZERO; outputs];
-                        for row in d.chunks_exact(outputs) {
-                            for (s, v) in sums.iter_mut().zip(row) {
-                                *s += *v;
-                            }
-                        }
-                        sums
-                    },
-                )
-            });
+            let bias = wanted.bias.then(|| column_sums(d, outputs));
             (weight, bias)
         })
         .collect();
@@ -660,9 +739,13 @@ pub fn dense_backward<T: Real>(
     let (weights, biases): (Vec<_>, Vec<_>) = partials.into_iter().unzip();
     DenseGradients {
         input: ds,
-        weight: wanted
-            .weight
-            .then(|| add_in_order(weights.into_iter().flatten(), inputs * outputs)),
+        weight: wanted.weight.then(|| {
+            let sums = add_in_order(weights.into_iter().flatten(), inputs * outputs);
+            match weight_t {
+                Some(_) => transpose(&sums, outputs, inputs),
+                None => sums,
+            }
+        }),
         bias: wanted
             .bias
             .then(|| add_in_order(biases.into_iter().flatten(), outputs)),
@@ -673,7 +756,7 @@ pub fn dense_backward<T: Real>(
 /// for the value's `dV/dx` where no autodiff graph is wanted.
 pub fn dense_input_gradient<T: Real>(
     shape: DenseShape,
-    activation: Activation,
+    activation: Option<Activation>,
     output: &[T],
     weight: &[T],
     grad: &[T],

@@ -25,23 +25,28 @@ const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
 pub trait DenseOps: Backend {
     /// `s(h W + b)` for the stacked input `[h; hdot]` `[2N, inputs]` when
     /// `tangent` (the output stacks `[a; s'(z) (hdot W)]`), or for `h` `[N, inputs]`.
+    /// No activation (the output layer): `h W + b`, and `[z; hdot W]` stacked.
     fn dense(
         stacked: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
         tangent: bool,
     ) -> FloatTensor<Self>;
 
-    /// `(g s'(z)) W'` from the layer's output `a = s(z)`: one step of the
+    /// `(g s'(z)) W'` from the layer's output `a = s(z)` (`g W'` with no
+    /// activation, `output` then unread): one step of the
     /// reverse pass for `dV/dx`. By default composed of tensor operations
     /// (differentiable wherever those are); burn-flex fuses it.
     fn dense_input_gradient(
         output: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         grad: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
     ) -> FloatTensor<Self> {
+        let Some(activation) = activation else {
+            return Self::float_matmul(grad, Self::float_transpose(weight));
+        };
         let slope = match activation {
             Activation::Selu => {
                 let positive =
@@ -66,7 +71,7 @@ pub trait DenseKernels: Backend {
         stacked: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
         tangent: bool,
         save: bool,
     ) -> (FloatTensor<Self>, Option<FloatTensor<Self>>);
@@ -79,7 +84,7 @@ pub trait DenseKernels: Backend {
         output: FloatTensor<Self>,
         zdot: Option<FloatTensor<Self>>,
         grad: FloatTensor<Self>,
-        activation: Activation,
+        activation: Option<Activation>,
         tangent: bool,
         wanted: Wanted,
     ) -> [Option<FloatTensor<Self>>; 3];
@@ -90,7 +95,7 @@ pub fn dense(
     stacked: Tensor<2>,
     weight: Tensor<2>,
     bias: Tensor<2>,
-    activation: Activation,
+    activation: Option<Activation>,
     tangent: bool,
 ) -> Tensor<2> {
     Tensor::from_dispatch(<Dispatch as DenseOps>::dense(
@@ -107,7 +112,7 @@ pub fn dense_input_gradient(
     output: Tensor<2>,
     weight: Tensor<2>,
     grad: Tensor<2>,
-    activation: Activation,
+    activation: Option<Activation>,
 ) -> Tensor<2> {
     Tensor::from_dispatch(<Dispatch as DenseOps>::dense_input_gradient(
         output.into_dispatch(),
