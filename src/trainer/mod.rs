@@ -15,6 +15,7 @@ mod optimizer;
 pub use optimizer::{NetworkOptimizer, lr_factor};
 
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use burn::module::Module;
@@ -117,14 +118,45 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
         .map_err(|e| Error::input(format!("{}: corrupt optimiser state: {e}", path.display())))
 }
 
-/// Run `f` (a loop of iterations) on one of rayon's worker threads. The
-/// fused layers split their work over rayon's threads; issued from a worker,
-/// each split hands off to one sibling instead of parking the caller and
-/// waking two workers: about a tenth of a paper-scale vehicle iteration.
-/// Run one such loop at a time: loops in parallel threads share rayon's pool,
-/// where one keeps the other's workers stealing its tasks and starves it.
+/// Run `f` (a loop of iterations) on a thread pool of its own, as many
+/// threads as rayon's global pool, whose other threads spin looking for work
+/// until `f` returns.
+///
+/// The fused layers split each product over the pool's threads, thirty-odd
+/// times an iteration, between stretches of small serial work. Issued from a
+/// worker, a split hands off to a sibling instead of parking the caller. A
+/// sibling left idle in rayon's own loop goes to sleep within microseconds,
+/// and waking it costs more than a small layer's work (measured: about 50
+/// context switches per vehicle iteration and a third of a core idle);
+/// spinning, it takes the split at once. The pool is the run's own, so runs
+/// in parallel threads (tests) never run each other's spinners.
 pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    rayon::scope(|_| f())
+    let threads = rayon::current_num_threads();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool like rayon's global one");
+    let (started, done) = (AtomicUsize::new(0), AtomicBool::new(false));
+    pool.scope(|scope| {
+        for _ in 1..threads {
+            scope.spawn(|_| {
+                started.fetch_add(1, Ordering::AcqRel);
+                while !done.load(Ordering::Acquire) {
+                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                        std::hint::spin_loop();
+                    }
+                }
+            });
+        }
+        // Every spinner on its own thread before `f` starts: a spinner left
+        // in this thread's queue could be run by `f`'s own waits, forever.
+        while started.load(Ordering::Acquire) + 1 < threads {
+            std::hint::spin_loop();
+        }
+        let result = f();
+        done.store(true, Ordering::Release);
+        result
+    })
 }
 
 /// `(a(), b())`, side by side on rayon's threads when `parallel`.
