@@ -80,20 +80,27 @@ impl Real for f32 {
     }
     /// Cephes `expf`: `x = k ln 2 + r` with `k` rounded by adding
     /// `1.5 * 2^23` (its bits then hold `k`), a degree-7 polynomial in `r`,
-    /// and `2^k` built in the exponent bits; all selects and integer
-    /// arithmetic, so the loops vectorise. Within 1 ulp of `exp` on [-87, 0].
+    /// and `2^k` built in the exponent bits; all selects, fused multiply-adds
+    /// (one instruction each where the CPU has FMA, as every x86-v3 and v4
+    /// one does) and integer arithmetic, so the loops vectorise. Within 1 ulp
+    /// of `exp` on [-87, 0].
     #[inline(always)]
     fn exp_nonpositive(self) -> Self {
         const ROUND: f32 = 12_582_912.0;
         let x = if self < -87.0 { -87.0 } else { self };
-        let t = x * std::f32::consts::LOG2_E + ROUND;
+        let t = x.mul_add(std::f32::consts::LOG2_E, ROUND);
         let k = t - ROUND;
-        let r = x - k * 0.693_359_4 + k * 2.121_944_4e-4;
-        let p = ((((1.987_569_1e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
-            + 1.666_666_5e-1)
-            * r
-            + 0.5;
-        let y = p * (r * r) + r + 1.0;
+        let r = k.mul_add(2.121_944_4e-4, k.mul_add(-0.693_359_4, x));
+        let p = [
+            1.398_2e-3,
+            8.333_452e-3,
+            4.166_579_6e-2,
+            1.666_666_5e-1,
+            0.5,
+        ]
+        .into_iter()
+        .fold(1.987_569_1e-4_f32, |p, c| p.mul_add(r, c));
+        let y = p.mul_add(r * r, r) + 1.0;
         y * f32::from_bits(
             t.to_bits()
                 .wrapping_add(127u32.wrapping_sub(ROUND.to_bits()))
