@@ -514,8 +514,24 @@ pub fn dense_forward<T: Real>(
         .for_each(|(task, (values, tangents, saved))| {
             let first = task * BLOCK_ROWS;
             let rows = values.len() / outputs;
+            let input_rows = |offset: usize| &stacked[(offset + first) * inputs..];
+            if inputs <= SMALL && weight_t.is_none() {
+                let xdot = if tangent { input_rows(batch) } else { &[] };
+                let saved = saved.unwrap_or_default();
+                few_inputs_block(
+                    activation,
+                    input_rows(0),
+                    xdot,
+                    weight,
+                    bias,
+                    values,
+                    tangents,
+                    saved,
+                );
+                return;
+            }
             let dims = (rows, inputs, outputs);
-            let input = |offset: usize| plain(&stacked[(offset + first) * inputs..]);
+            let input = |offset: usize| plain(input_rows(offset));
             let values = product_into(dims, input(0), w, values);
             let tangents: &mut [T] = if tangent {
                 product_into(dims, input(batch), w, tangents)
@@ -538,6 +554,59 @@ pub fn dense_forward<T: Real>(
         }
     }
     (out, saved)
+}
+
+vectorized! {
+    /// A layer with few inputs (the first, on the state) on a block, row by
+    /// row while the row is in L1: `a = s(b + x W)` and, for the tangent rows,
+    /// `zdot = xdot W` (kept in `saved` unless it is empty) and `s'(a) zdot`.
+    #[allow(clippy::too_many_arguments)]
+    fn few_inputs_block<'a, T>(
+        activation: Option<Activation>,
+        x: &'a [T],
+        xdot: &'a [T],
+        weight: &'a [T],
+        bias: &'a [T],
+        values: &'a mut [MaybeUninit<T>],
+        tangents: &'a mut [MaybeUninit<T>],
+        saved: &'a mut [MaybeUninit<T>],
+    ) {
+        let outputs = bias.len();
+        let inputs = weight.len() / outputs;
+        // `row = start + x W` for one row.
+        let affine = |row: &'a mut [MaybeUninit<T>], start: Option<&[T]>, x: &[T]| {
+            for (o, s) in row.iter_mut().enumerate() {
+                s.write(start.map_or(T::ZERO, |b| b[o]));
+            }
+            // SAFETY: every element was written just above.
+            let row = unsafe { assume_init(row) };
+            for (&x, w) in x.iter().zip(weight.chunks_exact(outputs)) {
+                for (o, &w) in row.iter_mut().zip(w) {
+                    *o += x * w;
+                }
+            }
+            row
+        };
+        let mut tangents = tangents.chunks_exact_mut(outputs);
+        let mut saved = saved.chunks_exact_mut(outputs);
+        for (r, row) in values.chunks_exact_mut(outputs).enumerate() {
+            let a = affine(row, Some(bias), &x[r * inputs..(r + 1) * inputs]);
+            for o in a.iter_mut() {
+                *o = activate(activation, *o);
+            }
+            if let Some(t) = tangents.next() {
+                let t = affine(t, None, &xdot[r * inputs..(r + 1) * inputs]);
+                if let Some(s) = saved.next() {
+                    for (s, &t) in s.iter_mut().zip(t.iter()) {
+                        s.write(t);
+                    }
+                }
+                for (t, &a) in t.iter_mut().zip(a.iter()) {
+                    *t = slopes(activation, a).0 * *t;
+                }
+            }
+        }
+    }
 }
 
 vectorized! {
