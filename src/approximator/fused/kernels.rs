@@ -623,47 +623,64 @@ vectorized! {
     }
 }
 
+/// `sums += row` (the bias gradient's column sums, row by row while the
+/// row is in L1; nothing when `sums` is empty, the bias not wanted).
+#[inline(always)]
+fn add_row<T: Real>(sums: &mut [T], row: &[T]) {
+    for (s, &v) in sums.iter_mut().zip(row) {
+        *s += v;
+    }
+}
+
 vectorized! {
-    /// `D = g s'` from the output `a`.
-    fn pre_activation_gradients<'a, T>(activation: Option<Activation>, a: &'a [T], g: &'a [T], d: &'a mut [MaybeUninit<T>]) {
-        for ((d, &a), &g) in d.iter_mut().zip(a).zip(g) {
-            d.write(g * slopes(activation, a).0);
+    /// `D = g s'` from the output `a`, row by row, with `D`'s column sums.
+    fn pre_activation_gradients<'a, T>(
+        activation: Option<Activation>,
+        outputs: usize,
+        a: &'a [T],
+        g: &'a [T],
+        d: &'a mut [MaybeUninit<T>],
+        sums: &'a mut [T],
+    ) {
+        let rows = a.chunks_exact(outputs).zip(g.chunks_exact(outputs));
+        for (d, (a, g)) in d.chunks_exact_mut(outputs).zip(rows) {
+            for ((d, &a), &g) in d.iter_mut().zip(a).zip(g) {
+                d.write(g * slopes(activation, a).0);
+            }
+            // SAFETY: the row was written just above.
+            add_row(sums, unsafe { assume_init(d) });
         }
     }
 }
 
 vectorized! {
-    /// `D_h = g_a s' + g_adot zdot s''` and `D_hdot = g_adot s'` of a tangent layer.
+    /// `D_h = g_a s' + g_adot zdot s''` and `D_hdot = g_adot s'` of a tangent
+    /// layer, row by row, with `D_h`'s column sums.
     #[allow(clippy::too_many_arguments)]
     fn tangent_pre_activation_gradients<'a, T>(
         activation: Option<Activation>,
+        outputs: usize,
         a: &'a [T],
         g: &'a [T],
         gt: &'a [T],
         zdot: &'a [T],
         d: &'a mut [MaybeUninit<T>],
         dt: &'a mut [MaybeUninit<T>],
+        sums: &'a mut [T],
     ) {
-        let n = d.len();
-        let (a, g, gt, zdot, dt) = (&a[..n], &g[..n], &gt[..n], &zdot[..n], &mut dt[..n]);
-        for i in 0..n {
-            let (s1, s2) = slopes(activation, a[i]);
-            d[i].write(g[i] * s1 + gt[i] * zdot[i] * s2);
-            dt[i].write(gt[i] * s1);
-        }
-    }
-}
-
-vectorized! {
-    /// Column sums of a row-major `[rows, cols]` block.
-    fn column_sums<'a, T>(d: &'a [T], cols: usize) -> Vec<T> {
-        let mut sums = vec![T::ZERO; cols];
-        for row in d.chunks_exact(cols) {
-            for (s, v) in sums.iter_mut().zip(row) {
-                *s += *v;
+        let rows = d.len() / outputs;
+        for r in 0..rows {
+            let cells = r * outputs..(r + 1) * outputs;
+            let (a, g, gt, zdot) = (&a[cells.clone()], &g[cells.clone()], &gt[cells.clone()], &zdot[cells.clone()]);
+            let (d, dt) = (&mut d[cells.clone()], &mut dt[cells]);
+            for i in 0..outputs {
+                let (s1, s2) = slopes(activation, a[i]);
+                d[i].write(g[i] * s1 + gt[i] * zdot[i] * s2);
+                dt[i].write(gt[i] * s1);
             }
+            // SAFETY: the row was written just above.
+            add_row(sums, unsafe { assume_init(d) });
         }
-        sums
     }
 }
 
@@ -761,13 +778,20 @@ pub fn dense_backward<T: Real>(
             let cells = first * outputs..first * outputs + d.len();
             let a = &saved.output[cells.clone()];
             let g = &grad[cells.clone()];
+            let mut bias = if wanted.bias {
+                vec![T::ZERO; outputs]
+            } else {
+                Vec::new()
+            };
             if tangent {
                 let shift = batch * outputs;
                 let gt = &grad[cells.start + shift..cells.end + shift];
                 let zdot = &saved.zdot.expect("checked")[cells.clone()];
-                tangent_pre_activation_gradients(activation, a, g, gt, zdot, d, dt);
+                tangent_pre_activation_gradients(
+                    activation, outputs, a, g, gt, zdot, d, dt, &mut bias,
+                );
             } else {
-                pre_activation_gradients(activation, a, g, d);
+                pre_activation_gradients(activation, outputs, a, g, d, &mut bias);
             }
             // SAFETY: the loop above wrote every element of `d` and `dt`.
             let (d, dt) = unsafe { (assume_init(d), assume_init(dt)) };
@@ -804,7 +828,7 @@ pub fn dense_backward<T: Real>(
                 unsafe { dw.set_len(inputs * outputs) };
                 dw
             });
-            let bias = wanted.bias.then(|| column_sums(d, outputs));
+            let bias = wanted.bias.then_some(bias);
             (weight, bias)
         })
         .collect();
