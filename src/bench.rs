@@ -9,7 +9,7 @@ use burn::tensor::Tensor;
 use serde::Serialize;
 
 use crate::compute::{Compute, to_vec};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment, MlpConfig, PolicyConfig, ValueConfig};
 use crate::trainer::{Trainer, in_pool};
 
@@ -71,26 +71,24 @@ pub fn iterations(
     iterations: usize,
 ) -> Result<IterationBench> {
     let mut trainer = Trainer::new(experiment);
-    let reports = in_pool(|| {
+    let width = widest_hidden(experiment);
+    let n = experiment.state_set.agents;
+    // The reference product runs in the training loop's pool, under the
+    // same threading as the iterations.
+    let (reports, gemm_gflops) = in_pool(|| {
         for _ in 0..warmup {
             trainer.iterate()?;
         }
-        (0..iterations)
+        let reports = (0..iterations)
             .map(|_| trainer.iterate())
-            .collect::<Result<Vec<_>>>()
+            .collect::<Result<Vec<_>>>()?;
+        let compute = Compute::new(experiment.backend, experiment.precision);
+        Ok::<_, Error>((reports, gemm_rate(&compute, n, width, width)))
     })?;
     let totals: Vec<f64> = reports.iter().map(|r| r.milliseconds).collect();
     let phase = |i: usize| median(reports.iter().map(|r| r.phase_milliseconds[i]).collect());
     let median_ms = median(totals.clone());
     let model_gflop = iteration_flops(experiment) / 1e9;
-    let width = widest_hidden(experiment);
-    let n = experiment.state_set.agents;
-    let gemm_gflops = gemm_rate(
-        &Compute::new(experiment.backend, experiment.precision),
-        n,
-        width,
-        width,
-    );
     let achieved_gflops = model_gflop / (median_ms / 1e3);
     Ok(IterationBench {
         experiment: experiment.name.clone(),
