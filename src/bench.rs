@@ -75,7 +75,7 @@ pub fn iterations(
     let n = experiment.state_set.agents;
     // The reference product runs in the training loop's pool, under the
     // same threading as the iterations.
-    let (reports, gemm_gflops) = in_pool(|| {
+    let (reports, gemm_gflops) = in_pool(experiment.backend, || {
         for _ in 0..warmup {
             trainer.iterate()?;
         }
@@ -112,7 +112,7 @@ pub fn iterations(
 pub fn run(experiment: &Experiment) -> Result<RunBench> {
     let mut trainer = Trainer::new(experiment);
     let start = Instant::now();
-    let reports = in_pool(|| {
+    let reports = in_pool(experiment.backend, || {
         (0..experiment.iterations)
             .map(|_| trainer.iterate())
             .collect::<Result<Vec<_>>>()

@@ -185,7 +185,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             |folder| trainer.write_checkpoint(folder),
         )
     };
-    let outcome = in_pool(|| {
+    let outcome = in_pool(experiment.backend, || {
         (first..experiment.iterations).try_for_each(|_| {
         let report = trainer.iterate()?;
         metrics.row(&report, &linear_weights(&trainer))?;

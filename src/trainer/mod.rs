@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::approximator::{Approximator, Policy, Value, ValueFunction};
-use crate::compute::{Compute, scalar};
+use crate::compute::{BackendKind, Compute, scalar};
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment, Network};
 use crate::hamiltonian;
@@ -118,9 +118,9 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
         .map_err(|e| Error::input(format!("{}: corrupt optimiser state: {e}", path.display())))
 }
 
-/// Run `f` (a loop of iterations) on a thread pool of its own, as many
-/// threads as rayon's global pool, whose other threads spin looking for work
-/// until `f` returns.
+/// Run `f` (a loop of iterations on `backend`) on a thread pool of its own,
+/// as many threads as rayon's global pool, whose other threads, on burn-flex,
+/// spin looking for work until `f` returns.
 ///
 /// The fused layers split each product over the pool's threads, thirty-odd
 /// times an iteration, between stretches of small serial work. Issued from a
@@ -129,16 +129,22 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
 /// and waking it costs more than a small layer's work (measured: about 50
 /// context switches per vehicle iteration and a third of a core idle);
 /// spinning, it takes the split at once. The pool is the run's own, so runs
-/// in parallel threads (tests) never run each other's spinners.
-pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+/// in parallel threads (tests) never run each other's spinners. burn-ndarray
+/// gets no spinners: its products run on `matrixmultiply`'s own threads,
+/// which a spinner would starve (measured: 85 -> 150 ms per vehicle iteration).
+pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R {
     let threads = rayon::current_num_threads();
+    let spinners = match backend {
+        BackendKind::Flex => threads - 1,
+        BackendKind::Ndarray => 0,
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .expect("a thread pool like rayon's global one");
     let (started, done) = (AtomicUsize::new(0), AtomicBool::new(false));
     pool.scope(|scope| {
-        for _ in 1..threads {
+        for _ in 0..spinners {
             scope.spawn(|_| {
                 started.fetch_add(1, Ordering::AcqRel);
                 while !done.load(Ordering::Acquire) {
@@ -150,7 +156,7 @@ pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
         }
         // Every spinner on its own thread before `f` starts: a spinner left
         // in this thread's queue could be run by `f`'s own waits, forever.
-        while started.load(Ordering::Acquire) + 1 < threads {
+        while started.load(Ordering::Acquire) < spinners {
             std::hint::spin_loop();
         }
         let result = f();
