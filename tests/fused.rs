@@ -1,8 +1,10 @@
-//! The fused dense layer (burn-flex) against the plain tensor-op path: the
+//! The fused dense layers (burn-flex) against the plain tensor-op path: the
 //! same network values built both ways give the same outputs, tangents,
 //! input gradients and parameter gradients, through every activation and
 //! head, on batches of several row blocks with a partial last one; and a few
 //! training iterations on burn-ndarray (plain) and burn-flex (fused) agree.
+//! The networks have few inputs and outputs (the kernels' row-by-row first
+//! layer and skinny output layer) and wider hidden layers (gemm).
 //!
 //! f64 agrees to about 1e-15 relative, not bit for bit: the fused layer's
 //! products sum in gemm's blocks on one core per row block, the backend's

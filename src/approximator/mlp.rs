@@ -53,7 +53,7 @@ pub struct Mlp {
     activation: Activation,
     #[module(skip)]
     head: Head,
-    /// Hidden layers through the fused backend operation, else plain tensor ops.
+    /// Layers through the fused backend operation, else plain tensor ops.
     #[module(skip)]
     fused: bool,
 }
@@ -227,9 +227,10 @@ impl Mlp {
         )
     }
 
-    /// The hidden layers' outputs, through the fused operation, then the
-    /// output layer's pre-activation.
-    fn fused_hidden(&self, x: Tensor<2>, tangent: bool) -> (Vec<Tensor<2>>, Tensor<2>) {
+    /// Every layer through the fused operation: the hidden layers' outputs,
+    /// and the output layer's pre-activation (stacked with its tangent when
+    /// `tangent`).
+    fn fused_forward(&self, x: Tensor<2>, tangent: bool) -> (Vec<Tensor<2>>, Tensor<2>) {
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let mut outputs = Vec::with_capacity(hidden.len());
         let h = hidden.iter().fold(x, |h, layer| {
@@ -243,7 +244,7 @@ impl Mlp {
     /// `dV/dx` with the fused layers: their outputs forward, then one fused
     /// step `(g s') W'` per layer backward.
     fn fused_input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
-        let (outputs, z) = self.fused_hidden(x, false);
+        let (outputs, z) = self.fused_forward(x, false);
         let (_, slope) = self.output(z.clone());
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let g = fused::dense_input_gradient(z, last.weight.val(), slope, None);
@@ -270,7 +271,7 @@ impl Mlp {
 impl Approximator for Mlp {
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let z = if self.fused {
-            self.fused_hidden(x, false).1
+            self.fused_forward(x, false).1
         } else {
             let (last, hidden) = self.layers.split_last().expect("at least one layer");
             let h = hidden
@@ -285,7 +286,7 @@ impl Approximator for Mlp {
         if self.fused {
             // [h; hdot] through every layer: the output layer gives [z; zdot].
             let n = x.dims()[0];
-            let (_, stacked) = self.fused_hidden(Tensor::cat(vec![x, xdot], 0), true);
+            let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
             let (y, slope) = self.output(stacked.clone().narrow(0, 0, n));
             return (y, slope * stacked.narrow(0, n, n));
         }

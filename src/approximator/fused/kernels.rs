@@ -11,9 +11,12 @@
 //! their tangent rows) and runs everything for them on one core, the products
 //! on the `gemm` crate (AVX-512 where the CPU has it) and the element-wise
 //! pass while the block is in cache, compiled for the best instruction set
-//! found at run time (`pulp`). The weight and bias gradients are sums over
-//! rows: each task gives a partial sum and they are added in block order, so
-//! results do not depend on the number of threads.
+//! found at run time (`pulp`). A layer with few inputs (the first, on the
+//! state) goes row by row in one pass instead, and one with few outputs (the
+//! output layer) runs its products through `W'` and direct loops. The weight
+//! and bias gradients are sums over rows: each task gives a partial sum and
+//! they are added in block order, so results do not depend on the number of
+//! threads.
 
 use std::mem::MaybeUninit;
 
