@@ -6,13 +6,13 @@ mod common;
 use burn::module::Module;
 use common::{assert_close, f64_compute, host};
 use tpi::approximator::Approximator;
-use tpi::compute::Compute;
+use tpi::compute::{BackendKind, Compute};
 use tpi::evaluation::simulate;
 use tpi::experiment::{
     Algorithm, Experiment, PlantConfig, PolicyConfig, ValueConfig, VehicleModel,
 };
 use tpi::plant::{self, Plant};
-use tpi::trainer::Trainer;
+use tpi::trainer::{Trainer, in_pool};
 
 fn vehicle(model: VehicleModel, compute: &Compute) -> Box<dyn Plant> {
     let mut experiment = Experiment::load("vehicle").unwrap();
@@ -124,6 +124,46 @@ fn a_small_run_lowers_the_value_loss_from_its_peak() {
         last < 0.5 * peak,
         "mean|H| over the last 20 iterations {last} vs peak {peak}"
     );
+}
+
+/// A run in the training loop's own pool (its other threads spinning, each
+/// layer split over three row blocks) gives the same numbers as a run on
+/// rayon's global pool, and a panic inside the pool comes out instead of
+/// leaving the spinners waiting for the loop's end.
+#[test]
+fn the_training_pool_changes_no_number_and_lets_a_panic_out() {
+    let mut experiment = small_vehicle();
+    experiment.state_set.agents = 1100;
+    experiment.check("small vehicle, 1100 agents").unwrap();
+    let losses = |pooled: bool| {
+        let mut trainer = Trainer::new(&experiment);
+        let mut run = || {
+            (0..5)
+                .map(|_| {
+                    let r = trainer.iterate().unwrap();
+                    (r.mean_abs_h, r.mean_h)
+                })
+                .collect::<Vec<_>>()
+        };
+        if pooled {
+            in_pool(BackendKind::Flex, run)
+        } else {
+            run()
+        }
+    };
+    assert_eq!(losses(true), losses(false));
+    // On a thread of its own, so that a pool that never returns fails the
+    // test instead of hanging it.
+    let (sender, receiver) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let outcome =
+            std::panic::catch_unwind(|| in_pool(BackendKind::Flex, || panic!("in the loop")));
+        sender.send(outcome.is_err()).unwrap();
+    });
+    let panicked = receiver
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .expect("the pool returns within a minute of a panic in the loop");
+    assert!(panicked, "the panic comes out of the pool");
 }
 
 #[test]

@@ -159,10 +159,20 @@ pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R
         while started.load(Ordering::Acquire) < spinners {
             std::hint::spin_loop();
         }
-        let result = f();
-        done.store(true, Ordering::Release);
-        result
+        // Set on the way out, a panic included (else the scope would wait
+        // for the spinners forever).
+        let _done = SetOnDrop(&done);
+        f()
     })
+}
+
+/// Sets its flag when dropped.
+struct SetOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
 }
 
 /// `(a(), b())`, side by side on rayon's threads when `parallel`.
