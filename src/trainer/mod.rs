@@ -128,8 +128,12 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
 /// sibling left idle in rayon's own loop goes to sleep within microseconds,
 /// and waking it costs more than a small layer's work (measured: about 50
 /// context switches per vehicle iteration and a third of a core idle);
-/// spinning, it takes the split at once. The pool is the run's own, so runs
-/// in parallel threads (tests) never run each other's spinners. burn-ndarray
+/// spinning, it takes the split at once. Between polls a spinner yields its
+/// core to any other runnable thread, so runs in parallel processes share
+/// the cores (measured, two vehicle benchmarks at once: 40-42 ms per
+/// iteration each, against 74-76 ms with a bare spin loop and 49-50 ms with
+/// sleeping threads). The pool is the run's own, so runs in parallel threads
+/// (tests) never run each other's spinners. burn-ndarray
 /// gets no spinners: its products run on `matrixmultiply`'s own threads,
 /// which a spinner would starve (measured: 85 -> 150 ms per vehicle iteration).
 pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R {
@@ -149,7 +153,7 @@ pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R
                 started.fetch_add(1, Ordering::AcqRel);
                 while !done.load(Ordering::Acquire) {
                     if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                        std::hint::spin_loop();
+                        std::thread::yield_now();
                     }
                 }
             });
