@@ -59,7 +59,8 @@ pub struct RunBench {
     pub median_ms: f64,
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The median of per-iteration times (the upper one of an even count).
+pub fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 pub enum BackendKind {
     /// burn-ndarray, the user's original choice (deprecated upstream in burn 0.22).
     Ndarray,
-    /// burn-flex, burn-ndarray's maintained successor, with tpi's fused MLP layer: the fast one.
+    /// burn-flex, burn-ndarray's maintained successor, with tpi's fused MLP layers: the fast one.
     #[default]
     Flex,
 }
@@ -64,13 +64,13 @@ impl Compute {
     }
 
     /// The same, with networks built on the plain tensor-op path instead of
-    /// the fused layer (to check one against the other, or time them).
+    /// the fused layers (to check one against the other, or time them).
     pub fn plain_layers(mut self) -> Self {
         self.fused = false;
         self
     }
 
-    /// Whether networks use the fused layer of [`crate::approximator::fused`]
+    /// Whether networks use the fused layers of [`crate::approximator::fused`]
     /// (burn-flex has it).
     pub fn fused_layers(&self) -> bool {
         self.fused

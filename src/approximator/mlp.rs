@@ -20,12 +20,9 @@ use burn::tensor::activation::relu;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use super::{Approximator, ValueFunction, fused};
+use super::{Approximator, SELU_ALPHA, SELU_LAMBDA, ValueFunction, fused};
 use crate::compute::{Compute, to_vec};
 use crate::experiment::{Activation, Head, MlpConfig};
-
-const SELU_LAMBDA: f64 = 1.050_700_987_355_480_5;
-const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
 
 /// One affine layer `z = h W + b`.
 #[derive(Module, Debug)]

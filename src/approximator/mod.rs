@@ -23,6 +23,11 @@ use rand_chacha::ChaCha8Rng;
 use crate::compute::Compute;
 use crate::experiment::{PolicyConfig, ValueConfig};
 
+/// SELU's `lambda` and `alpha` (Klambauer et al.), for the plain and the
+/// fused paths alike.
+pub(crate) const SELU_LAMBDA: f64 = 1.050_700_987_355_480_5;
+pub(crate) const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
+
 /// A batch function `x [N, n] -> y [N, k]` with its tangent map.
 pub trait Approximator {
     /// `y(x)`.

@@ -151,9 +151,8 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
             ProgressStyle::with_template("{bar:30} {pos}/{len} iterations (all runs)  ETA {eta}")
                 .expect("valid template"),
         );
-        // One run at a time, each on every core (two loops in parallel would
-        // share rayon's pool and starve one another); a thread keeps the bar
-        // moving from the runs' metrics.
+        // One run at a time, each on every core (its training loop's pool
+        // takes them all); a thread keeps the bar moving from the runs' metrics.
         let done = AtomicBool::new(false);
         let outcomes: Vec<Result<()>> = std::thread::scope(|scope| {
             scope.spawn(|| {

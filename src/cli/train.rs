@@ -187,29 +187,29 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     let outcome = in_pool(experiment.backend, || {
         (first..experiment.iterations).try_for_each(|_| {
-        let report = trainer.iterate()?;
-        metrics.row(&report, &linear_weights(&trainer))?;
-        bar.inc(1);
-        if report.iteration % 10 == 0 || report.iteration == experiment.iterations {
-            bar.set_message(format!(
-                "mean|H| {:.3e}  mean H {:+.3e}  {:.1} ms/it",
-                report.mean_abs_h, report.mean_h, report.milliseconds
-            ));
-        }
-        reports.push(report);
-        if INTERRUPTED.load(Ordering::SeqCst) {
-            let saved = save(&trainer, &mut metrics)?;
-            return Err(Error::Interrupted(format!(
-                "interrupted after iteration {}; checkpoint saved in {}; continue with `tpi train --resume {}`",
-                report.iteration,
-                saved.display(),
-                run.path().display()
-            )));
-        }
-        if report.iteration % experiment.checkpoint_every == 0 && report.iteration < experiment.iterations {
-            save(&trainer, &mut metrics)?;
-        }
-        Ok(())
+            let report = trainer.iterate()?;
+            metrics.row(&report, &linear_weights(&trainer))?;
+            bar.inc(1);
+            if report.iteration % 10 == 0 || report.iteration == experiment.iterations {
+                bar.set_message(format!(
+                    "mean|H| {:.3e}  mean H {:+.3e}  {:.1} ms/it",
+                    report.mean_abs_h, report.mean_h, report.milliseconds
+                ));
+            }
+            reports.push(report);
+            if INTERRUPTED.load(Ordering::SeqCst) {
+                let saved = save(&trainer, &mut metrics)?;
+                return Err(Error::Interrupted(format!(
+                    "interrupted after iteration {}; checkpoint saved in {}; continue with `tpi train --resume {}`",
+                    report.iteration,
+                    saved.display(),
+                    run.path().display()
+                )));
+            }
+            if report.iteration % experiment.checkpoint_every == 0 && report.iteration < experiment.iterations {
+                save(&trainer, &mut metrics)?;
+            }
+            Ok(())
         })
     });
     bar.finish_and_clear();
@@ -226,7 +226,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     save_networks(&trainer, &run)?;
 
     let last = *reports.last().expect("at least one iteration is run");
-    let median_ms = median(reports.iter().map(|r| r.milliseconds).collect());
+    let median_ms = crate::bench::median(reports.iter().map(|r| r.milliseconds).collect());
     println!(
         "done: {} iterations in {:.2} s (median {:.3} ms/iteration); final mean|H| {:.4e}, mean H {:+.4e}",
         last.iteration, wall_seconds, median_ms, last.mean_abs_h, last.mean_h
@@ -293,11 +293,6 @@ fn save<M: Module>(module: &M, run: &RunDir, name: &str) -> Result<()> {
         .clone()
         .save_file(&path)
         .map_err(|e| Error::io(&path, e))
-}
-
-fn median(mut values: Vec<f64>) -> f64 {
-    values.sort_by(f64::total_cmp);
-    values[values.len() / 2]
 }
 
 /// Metric column names of the linear weights: omega per monomial, theta and eta per gain.

@@ -23,10 +23,8 @@ use std::mem::MaybeUninit;
 use gemm::Parallelism;
 use rayon::prelude::*;
 
+use crate::approximator::{SELU_ALPHA, SELU_LAMBDA};
 use crate::experiment::Activation;
-
-const SELU_LAMBDA: f64 = 1.050_700_987_355_480_5;
-const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
 
 /// Batch rows per task: a task runs the products and the element-wise pass
 /// of its rows (and their tangent rows) on one core, while they are in cache.
@@ -174,7 +172,7 @@ fn slopes<T: Real>(activation: Option<Activation>, a: T) -> (T, T) {
 /// and run in the best one found at run time. The body is the `with_simd` of
 /// a struct of the arguments: a closure handed to `pulp` is compiled once,
 /// for the baseline, and its nested loops then do not vectorise (measured:
-/// a SELU pass three times slower).
+/// a SELU pass nearly three times slower).
 macro_rules! vectorized {
     ($(#[$doc:meta])* fn $name:ident<$lt:lifetime, $t:ident>($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
         $(#[$doc])*
@@ -352,16 +350,22 @@ unsafe fn gemm_raw<T: Real>(
     }
 }
 
+/// `row += sum_k x_k w_k`, `w_k` the rows of `w` (as wide as `row`).
+#[inline(always)]
+fn add_scaled_rows<T: Real>(row: &mut [T], x: &[T], w: &[T]) {
+    for (&x, w) in x.iter().zip(w.chunks_exact(row.len())) {
+        for (o, &w) in row.iter_mut().zip(w) {
+            *o += x * w;
+        }
+    }
+}
+
 vectorized! {
     /// `c += a b` for small `k`: each row of `c` gains `k` scaled rows of `b`.
     fn product_small_inner<'a, T>(dims: (usize, usize, usize), a: &'a [T], b: &'a [T], c: &'a mut [T]) {
         let (m, k, n) = dims;
         for (c, a) in c[..m * n].chunks_exact_mut(n).zip(a.chunks_exact(k)) {
-            for (&a, b) in a.iter().zip(b.chunks_exact(n)) {
-                for (c, &b) in c.iter_mut().zip(b) {
-                    *c += a * b;
-                }
-            }
+            add_scaled_rows(c, a, b);
         }
     }
 }
@@ -468,6 +472,12 @@ fn skinny(shape: DenseShape) -> bool {
     shape.outputs <= SMALL
 }
 
+/// Whether the layer has few inputs and many outputs (the first layer, on the
+/// state): it then goes row by row in one pass, with no product to hand to `gemm`.
+fn few_inputs(shape: DenseShape) -> bool {
+    shape.inputs <= SMALL && !skinny(shape)
+}
+
 /// `a'` row-major `[cols, rows]` of a row-major `[rows, cols]` matrix.
 fn transpose<T: Real>(a: &[T], rows: usize, cols: usize) -> Vec<T> {
     (0..cols)
@@ -518,7 +528,7 @@ pub fn dense_forward<T: Real>(
             let first = task * BLOCK_ROWS;
             let rows = values.len() / outputs;
             let input_rows = |offset: usize| &stacked[(offset + first) * inputs..];
-            if inputs <= SMALL && weight_t.is_none() {
+            if few_inputs(shape) {
                 let xdot = if tangent { input_rows(batch) } else { &[] };
                 let saved = saved.unwrap_or_default();
                 few_inputs_block(
@@ -583,11 +593,7 @@ vectorized! {
             }
             // SAFETY: every element was written just above.
             let row = unsafe { assume_init(row) };
-            for (&x, w) in x.iter().zip(weight.chunks_exact(outputs)) {
-                for (o, &w) in row.iter_mut().zip(w) {
-                    *o += x * w;
-                }
-            }
+            add_scaled_rows(row, x, weight);
             row
         };
         let mut tangents = tangents.chunks_exact_mut(outputs);

@@ -14,11 +14,9 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, BoolStore, Dispatch, backend_extension};
 use burn::tensor::Tensor;
 
+use super::{SELU_ALPHA, SELU_LAMBDA};
 use crate::experiment::Activation;
 use kernels::Wanted;
-
-const SELU_LAMBDA: f64 = 1.050_700_987_355_480_5;
-const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
 
 /// The fused dense layer on a backend.
 #[backend_extension(Flex, Autodiff)]
