@@ -1,7 +1,6 @@
 //! The fused layer as one node of burn's autodiff graph, with a hand-written
-//! backward: the forward keeps its input, weight, output and (for a tangent
-//! layer) `zdot`; the backward computes only the gradients of the parents
-//! that are tracked.
+//! backward: the forward keeps its input, weight and output; the backward
+//! computes only the gradients of the parents that are tracked.
 
 use burn::backend::autodiff::Autodiff;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -20,7 +19,6 @@ struct DenseState<B: Backend> {
     stacked: FloatTensor<B>,
     weight: FloatTensor<B>,
     output: FloatTensor<B>,
-    zdot: Option<FloatTensor<B>>,
     activation: Option<Activation>,
     tangent: bool,
 }
@@ -49,7 +47,6 @@ impl<B: Backend + DenseKernels> Backward<B, 3> for DenseBackward {
             s.stacked,
             s.weight,
             s.output,
-            s.zdot,
             grad,
             s.activation,
             s.tangent,
@@ -83,26 +80,18 @@ impl<B: Backend + DenseKernels, C: CheckpointStrategy> DenseOps for Autodiff<B, 
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let (output, zdot) = B::dense_saving(
-                    stacked.clone(),
-                    weight.clone(),
-                    bias,
-                    activation,
-                    tangent,
-                    true,
-                );
+                let output = B::dense(stacked.clone(), weight.clone(), bias, activation, tangent);
                 let state = DenseState {
                     stacked,
                     weight,
                     output: output.clone(),
-                    zdot,
                     activation,
                     tangent,
                 };
                 prep.finish(state, output)
             }
             OpsKind::UnTracked(prep) => {
-                prep.finish(B::dense_saving(stacked, weight, bias, activation, tangent, false).0)
+                prep.finish(B::dense(stacked, weight, bias, activation, tangent))
             }
         }
     }

@@ -55,22 +55,17 @@ fn forward<T: Float>(
     bias: FlexTensor,
     activation: Option<Activation>,
     tangent: bool,
-    save: bool,
-) -> (FlexTensor, Option<FlexTensor>) {
+) -> FlexTensor {
     let (stacked, weight, bias) = (contiguous(stacked), contiguous(weight), contiguous(bias));
     let shape = shape(&stacked, &weight, tangent);
-    let (out, zdot) = kernels::dense_forward(
+    let out = kernels::dense_forward(
         shape,
         activation,
         values::<T>(&stacked),
         values(&weight),
         values(&bias),
-        save,
     );
-    (
-        tensor(out, shape.rows(), shape.outputs),
-        zdot.map(|z| tensor(z, shape.batch, shape.outputs)),
-    )
+    tensor(out, shape.rows(), shape.outputs)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -78,7 +73,6 @@ fn backward<T: Float>(
     stacked: FlexTensor,
     weight: FlexTensor,
     output: FlexTensor,
-    zdot: Option<FlexTensor>,
     grad: FlexTensor,
     activation: Option<Activation>,
     tangent: bool,
@@ -90,7 +84,6 @@ fn backward<T: Float>(
         contiguous(output),
         contiguous(grad),
     );
-    let zdot = zdot.map(contiguous);
     let shape = shape(&stacked, &weight, tangent);
     let g = kernels::dense_backward(
         shape,
@@ -99,7 +92,6 @@ fn backward<T: Float>(
             stacked: values::<T>(&stacked),
             weight: values(&weight),
             output: values(&output),
-            zdot: zdot.as_ref().map(values),
         },
         values(&grad),
         wanted,
@@ -153,11 +145,7 @@ impl DenseOps for Flex {
         activation: Option<Activation>,
         tangent: bool,
     ) -> FloatTensor<Self> {
-        by_dtype!(
-            stacked,
-            forward(stacked, weight, bias, activation, tangent, false)
-        )
-        .0
+        by_dtype!(stacked, forward(stacked, weight, bias, activation, tangent))
     }
 
     fn dense_input_gradient(
@@ -171,25 +159,10 @@ impl DenseOps for Flex {
 }
 
 impl DenseKernels for Flex {
-    fn dense_saving(
-        stacked: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        bias: FloatTensor<Self>,
-        activation: Option<Activation>,
-        tangent: bool,
-        save: bool,
-    ) -> (FloatTensor<Self>, Option<FloatTensor<Self>>) {
-        by_dtype!(
-            stacked,
-            forward(stacked, weight, bias, activation, tangent, save)
-        )
-    }
-
     fn dense_backward(
         stacked: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         output: FloatTensor<Self>,
-        zdot: Option<FloatTensor<Self>>,
         grad: FloatTensor<Self>,
         activation: Option<Activation>,
         tangent: bool,
@@ -197,9 +170,7 @@ impl DenseKernels for Flex {
     ) -> [Option<FloatTensor<Self>>; 3] {
         by_dtype!(
             stacked,
-            backward(
-                stacked, weight, output, zdot, grad, activation, tangent, wanted
-            )
+            backward(stacked, weight, output, grad, activation, tangent, wanted)
         )
     }
 }

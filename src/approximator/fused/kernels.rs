@@ -145,26 +145,41 @@ fn activate<T: Real>(activation: Option<Activation>, z: T) -> T {
     }
 }
 
-/// `s'(z)` and `s''(z)` from the output `a = s(z)` (SELU: `a > 0` exactly
-/// when `z > 0`, and `s' = s'' = a + lambda alpha` below zero).
+/// `s'(z)` from the output `a = s(z)` (SELU: `a > 0` exactly when `z > 0`,
+/// and `s' = a + lambda alpha` below zero).
 #[inline(always)]
-fn slopes<T: Real>(activation: Option<Activation>, a: T) -> (T, T) {
+fn slope<T: Real>(activation: Option<Activation>, a: T) -> T {
     let Some(activation) = activation else {
-        return (T::ONE, T::ZERO);
+        return T::ONE;
     };
     match activation {
         Activation::Selu => {
             if a > T::ZERO {
-                (T::of(SELU_LAMBDA), T::ZERO)
+                T::of(SELU_LAMBDA)
             } else {
-                let s = a + T::of(SELU_LAMBDA * SELU_ALPHA);
-                (s, s)
+                a + T::of(SELU_LAMBDA * SELU_ALPHA)
             }
         }
-        Activation::Tanh => {
-            let s = T::ONE - a * a;
-            (s, T::of(-2.0) * a * s)
+        Activation::Tanh => T::ONE - a * a,
+    }
+}
+
+/// `s''(z) / s'(z)` from the output `a = s(z)`, so that the backward's
+/// `zdot s''(z)` is the forward's tangent output `adot = s'(z) zdot` times
+/// it, and `zdot` need not be kept: SELU 1 below zero (where `s'' = s'`),
+/// 0 above; tanh `-2 a`; no activation 0.
+#[inline(always)]
+fn relative_curvature<T: Real>(activation: Option<Activation>, a: T) -> T {
+    match activation {
+        None => T::ZERO,
+        Some(Activation::Selu) => {
+            if a > T::ZERO {
+                T::ZERO
+            } else {
+                T::ONE
+            }
         }
+        Some(Activation::Tanh) => T::of(-2.0) * a,
     }
 }
 
@@ -428,15 +443,27 @@ unsafe fn assume_init<T>(s: &mut [MaybeUninit<T>]) -> &mut [T] {
     unsafe { &mut *(s as *mut [MaybeUninit<T>] as *mut [T]) }
 }
 
-/// `out = sum of parts`, added in the parts' order.
-fn add_in_order<T: Real>(parts: impl IntoIterator<Item = Vec<T>>, len: usize) -> Vec<T> {
-    let mut out = vec![T::ZERO; len];
+/// Elements per task of [`add_in_order`]'s additions.
+const ADD_CHUNK: usize = 1 << 14;
+
+/// `out = sum of parts` (at least one), added in the parts' order, the
+/// elements split over the threads.
+fn add_in_order<T: Real>(parts: impl IntoIterator<Item = Vec<T>>) -> Vec<T> {
+    let mut parts = parts.into_iter();
+    let mut out = parts.next().expect("at least one task");
     for part in parts {
-        for (o, p) in out.iter_mut().zip(part) {
-            *o += p;
-        }
+        out.par_chunks_mut(ADD_CHUNK)
+            .zip(part.par_chunks(ADD_CHUNK))
+            .for_each(|(o, p)| add_assign(o, p));
     }
     out
+}
+
+vectorized! {
+    /// `out += part`.
+    fn add_assign<'a, T>(out: &'a mut [T], part: &'a [T]) {
+        add_row(out, part);
+    }
 }
 
 /// One task's rows of a buffer of `rows` rows that may stack tangent rows
@@ -485,16 +512,14 @@ fn transpose<T: Real>(a: &[T], rows: usize, cols: usize) -> Vec<T> {
         .collect()
 }
 
-/// The layer's output `[R, outputs]` and, when `save`, the tangent
-/// pre-activations `zdot = hdot W` `[N, outputs]` that its backward needs.
+/// The layer's output `[R, outputs]`.
 pub fn dense_forward<T: Real>(
     shape: DenseShape,
     activation: Option<Activation>,
     stacked: &[T],
     weight: &[T],
     bias: &[T],
-    save: bool,
-) -> (Vec<T>, Option<Vec<T>>) {
+) -> Vec<T> {
     let DenseShape {
         batch,
         inputs,
@@ -508,29 +533,21 @@ pub fn dense_forward<T: Real>(
         None => plain(weight),
     };
     let mut out = Vec::with_capacity(len);
-    let mut saved = (save && tangent).then(|| Vec::with_capacity(batch * outputs));
-    let mut saved_blocks = saved.as_mut().map(|s: &mut Vec<T>| {
-        s.spare_capacity_mut()[..batch * outputs].chunks_mut(BLOCK_ROWS * outputs)
-    });
-    let tasks: Vec<_> = split_tasks(
+    let tasks = split_tasks(
         &mut out.spare_capacity_mut()[..len],
         batch,
         outputs,
         tangent,
-    )
-    .into_iter()
-    .map(|(v, t)| (v, t, saved_blocks.as_mut().and_then(Iterator::next)))
-    .collect();
+    );
     tasks
         .into_par_iter()
         .enumerate()
-        .for_each(|(task, (values, tangents, saved))| {
+        .for_each(|(task, (values, tangents))| {
             let first = task * BLOCK_ROWS;
             let rows = values.len() / outputs;
             let input_rows = |offset: usize| &stacked[(offset + first) * inputs..];
             if few_inputs(shape) {
                 let xdot = if tangent { input_rows(batch) } else { &[] };
-                let saved = saved.unwrap_or_default();
                 few_inputs_block(
                     activation,
                     input_rows(0),
@@ -539,7 +556,6 @@ pub fn dense_forward<T: Real>(
                     bias,
                     values,
                     tangents,
-                    saved,
                 );
                 return;
             }
@@ -551,29 +567,18 @@ pub fn dense_forward<T: Real>(
             } else {
                 &mut []
             };
-            if let Some(saved) = saved {
-                for (s, t) in saved.iter_mut().zip(tangents.iter()) {
-                    s.write(*t);
-                }
-            }
             activate_block(activation, bias, values, tangents);
         });
-    // SAFETY: the tasks cover every row of `out` (and of `saved`) and wrote
-    // every element of their rows.
-    unsafe {
-        out.set_len(len);
-        if let Some(saved) = saved.as_mut() {
-            saved.set_len(batch * outputs);
-        }
-    }
-    (out, saved)
+    // SAFETY: the tasks cover every row of `out` and wrote every element of
+    // their rows.
+    unsafe { out.set_len(len) };
+    out
 }
 
 vectorized! {
     /// A layer with few inputs (the first, on the state) on a block, row by
     /// row while the row is in L1: `a = s(b + x W)` and, for the tangent rows,
-    /// `zdot = xdot W` (kept in `saved` unless it is empty) and `s'(a) zdot`.
-    #[allow(clippy::too_many_arguments)]
+    /// `s'(a) (xdot W)`.
     fn few_inputs_block<'a, T>(
         activation: Option<Activation>,
         x: &'a [T],
@@ -582,7 +587,6 @@ vectorized! {
         bias: &'a [T],
         values: &'a mut [MaybeUninit<T>],
         tangents: &'a mut [MaybeUninit<T>],
-        saved: &'a mut [MaybeUninit<T>],
     ) {
         let outputs = bias.len();
         let inputs = weight.len() / outputs;
@@ -597,7 +601,6 @@ vectorized! {
             row
         };
         let mut tangents = tangents.chunks_exact_mut(outputs);
-        let mut saved = saved.chunks_exact_mut(outputs);
         for (r, row) in values.chunks_exact_mut(outputs).enumerate() {
             let a = affine(row, Some(bias), &x[r * inputs..(r + 1) * inputs]);
             for o in a.iter_mut() {
@@ -605,13 +608,8 @@ vectorized! {
             }
             if let Some(t) = tangents.next() {
                 let t = affine(t, None, &xdot[r * inputs..(r + 1) * inputs]);
-                if let Some(s) = saved.next() {
-                    for (s, &t) in s.iter_mut().zip(t.iter()) {
-                        s.write(t);
-                    }
-                }
                 for (t, &a) in t.iter_mut().zip(a.iter()) {
-                    *t = slopes(activation, a).0 * *t;
+                    *t = slope(activation, a) * *t;
                 }
             }
         }
@@ -627,7 +625,7 @@ vectorized! {
             }
         }
         for (t, a) in tangents.iter_mut().zip(values.iter()) {
-            *t = slopes(activation, *a).0 * *t;
+            *t = slope(activation, *a) * *t;
         }
     }
 }
@@ -654,7 +652,7 @@ vectorized! {
         let rows = a.chunks_exact(outputs).zip(g.chunks_exact(outputs));
         for (d, (a, g)) in d.chunks_exact_mut(outputs).zip(rows) {
             for ((d, &a), &g) in d.iter_mut().zip(a).zip(g) {
-                d.write(g * slopes(activation, a).0);
+                d.write(g * slope(activation, a));
             }
             // SAFETY: the row was written just above.
             add_row(sums, unsafe { assume_init(d) });
@@ -664,7 +662,8 @@ vectorized! {
 
 vectorized! {
     /// `D_h = g_a s' + g_adot zdot s''` and `D_hdot = g_adot s'` of a tangent
-    /// layer, row by row, with `D_h`'s column sums.
+    /// layer, row by row, with `D_h`'s column sums (`zdot s''` from the
+    /// tangent output `adot`, see [`relative_curvature`]).
     #[allow(clippy::too_many_arguments)]
     fn tangent_pre_activation_gradients<'a, T>(
         activation: Option<Activation>,
@@ -672,7 +671,7 @@ vectorized! {
         a: &'a [T],
         g: &'a [T],
         gt: &'a [T],
-        zdot: &'a [T],
+        adot: &'a [T],
         d: &'a mut [MaybeUninit<T>],
         dt: &'a mut [MaybeUninit<T>],
         sums: &'a mut [T],
@@ -680,11 +679,11 @@ vectorized! {
         let rows = d.len() / outputs;
         for r in 0..rows {
             let cells = r * outputs..(r + 1) * outputs;
-            let (a, g, gt, zdot) = (&a[cells.clone()], &g[cells.clone()], &gt[cells.clone()], &zdot[cells.clone()]);
+            let (a, g, gt, adot) = (&a[cells.clone()], &g[cells.clone()], &gt[cells.clone()], &adot[cells.clone()]);
             let (d, dt) = (&mut d[cells.clone()], &mut dt[cells]);
             for i in 0..outputs {
-                let (s1, s2) = slopes(activation, a[i]);
-                d[i].write(g[i] * s1 + gt[i] * zdot[i] * s2);
+                let s1 = slope(activation, a[i]);
+                d[i].write(g[i] * s1 + gt[i] * adot[i] * relative_curvature(activation, a[i]));
                 dt[i].write(gt[i] * s1);
             }
             // SAFETY: the row was written just above.
@@ -703,17 +702,15 @@ pub struct DenseGradients<T> {
     pub bias: Option<Vec<T>>,
 }
 
-/// What the backward of a layer call reads: the forward's input, weight,
-/// output and saved tangent pre-activations.
+/// What the backward of a layer call reads: the forward's input, weight and
+/// output.
 pub struct DenseSaved<'a, T> {
     /// The stacked input.
     pub stacked: &'a [T],
     /// The weight.
     pub weight: &'a [T],
-    /// The forward's output.
+    /// The forward's output (stacked like its input).
     pub output: &'a [T],
-    /// `zdot` for a tangent layer.
-    pub zdot: Option<&'a [T]>,
 }
 
 /// Which gradients to compute: input, weight, bias.
@@ -750,12 +747,6 @@ pub fn dense_backward<T: Real>(
         tangent,
     } = shape;
     let rows = shape.rows();
-    if tangent {
-        assert!(
-            saved.zdot.is_some(),
-            "a tangent layer's backward needs zdot"
-        );
-    }
     // A skinny layer works with `W'` and its weight gradient's transpose
     // (`D' stacked`), so that every product has a small dimension for the direct loops.
     let weight_t = skinny(shape).then(|| transpose(saved.weight, inputs, outputs));
@@ -794,10 +785,10 @@ pub fn dense_backward<T: Real>(
             };
             if tangent {
                 let shift = batch * outputs;
-                let gt = &grad[cells.start + shift..cells.end + shift];
-                let zdot = &saved.zdot.expect("checked")[cells.clone()];
+                let tangent_cells = cells.start + shift..cells.end + shift;
+                let (gt, adot) = (&grad[tangent_cells.clone()], &saved.output[tangent_cells]);
                 tangent_pre_activation_gradients(
-                    activation, outputs, a, g, gt, zdot, d, dt, &mut bias,
+                    activation, outputs, a, g, gt, adot, d, dt, &mut bias,
                 );
             } else {
                 pre_activation_gradients(activation, outputs, a, g, d, &mut bias);
@@ -849,7 +840,7 @@ pub fn dense_backward<T: Real>(
     DenseGradients {
         input: ds,
         weight: wanted.weight.then(|| {
-            let sums = add_in_order(weights.into_iter().flatten(), inputs * outputs);
+            let sums = add_in_order(weights.into_iter().flatten());
             match weight_t {
                 Some(_) => transpose(&sums, outputs, inputs),
                 None => sums,
@@ -857,7 +848,7 @@ pub fn dense_backward<T: Real>(
         }),
         bias: wanted
             .bias
-            .then(|| add_in_order(biases.into_iter().flatten(), outputs)),
+            .then(|| add_in_order(biases.into_iter().flatten())),
     }
 }
 
@@ -878,7 +869,6 @@ pub fn dense_input_gradient<T: Real>(
             stacked: &[],
             weight,
             output,
-            zdot: None,
         },
         grad,
         Wanted {

@@ -61,26 +61,14 @@ pub trait DenseOps: Backend {
     }
 }
 
-/// The fused layer's kernels with the state its backward needs (what the
-/// autodiff node calls).
-pub trait DenseKernels: Backend {
-    /// The output and, for a tangent layer when `save`, `zdot = hdot W` `[N, outputs]`.
-    fn dense_saving(
-        stacked: FloatTensor<Self>,
-        weight: FloatTensor<Self>,
-        bias: FloatTensor<Self>,
-        activation: Option<Activation>,
-        tangent: bool,
-        save: bool,
-    ) -> (FloatTensor<Self>, Option<FloatTensor<Self>>);
-
+/// The fused layer's backward (what the autodiff node calls).
+pub trait DenseKernels: DenseOps {
     /// Gradients of the stacked input, the weight and the bias, as `wanted`.
     #[allow(clippy::too_many_arguments)]
     fn dense_backward(
         stacked: FloatTensor<Self>,
         weight: FloatTensor<Self>,
         output: FloatTensor<Self>,
-        zdot: Option<FloatTensor<Self>>,
         grad: FloatTensor<Self>,
         activation: Option<Activation>,
         tangent: bool,
