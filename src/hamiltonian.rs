@@ -32,8 +32,30 @@ pub fn with_gradient(
     u: Tensor<2>,
     w: Tensor<2>,
 ) -> Tensor<2> {
-    let xdot = plant.dynamics(x.clone(), u.clone(), w.clone());
-    plant.utility(x, u, w) + (value_gradient * xdot).sum_dim(1)
+    PolicyTerms::new(plant, x, u, w).with_gradient(value_gradient)
+}
+
+/// The parts of `H` that do not depend on the value, `F(x, u, w)` and
+/// `l(x, u, w)`, so that the policy phase can compute them (with their graph)
+/// while the value takes its step.
+pub struct PolicyTerms {
+    dynamics: Tensor<2>,
+    utility: Tensor<2>,
+}
+
+impl PolicyTerms {
+    /// `F` and `l` on a batch.
+    pub fn new(plant: &dyn Plant, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Self {
+        Self {
+            dynamics: plant.dynamics(x.clone(), u.clone(), w.clone()),
+            utility: plant.utility(x, u, w),
+        }
+    }
+
+    /// `H` `[N, 1]` with the value gradient `dV/dx` `[N, n]`.
+    pub fn with_gradient(self, value_gradient: Tensor<2>) -> Tensor<2> {
+        self.utility + (value_gradient * self.dynamics).sum_dim(1)
+    }
 }
 
 /// The same values with the gradient negated: the disturbance maximises `H`,

@@ -47,7 +47,8 @@ pub struct IterationReport {
     /// Wall time of the iteration in milliseconds.
     pub milliseconds: f64,
     /// Of which: the agents' step, the value phase (with the shared `u(x)`,
-    /// `w(x)` forward), the policy phase; milliseconds.
+    /// `w(x)` forward, and the policy phase's `F` and `l`, computed during
+    /// the value's step), the policy phase; milliseconds.
     pub phase_milliseconds: [f64; 3],
 }
 
@@ -267,7 +268,10 @@ impl Trainer {
         let start = Instant::now();
         let k = self.iteration + 1;
         let schedule = self.experiment.optimizer.schedule.as_ref();
-        let factor = |network| lr_factor(schedule, network, self.iteration);
+        let [value_factor, policy_factor, disturbance_factor] =
+            [Network::Value, Network::Policy, Network::Disturbance]
+                .map(|network| lr_factor(schedule, network, self.iteration));
+        let parallel = self.networks_side_by_side();
         let plant = self.plant.as_ref();
 
         // 0. Step the agents with the current policies (no autodiff graph).
@@ -294,44 +298,50 @@ impl Trainer {
         let value_loss = h.abs().mean();
         let mean_abs_h = finite::loss(scalar(value_loss.clone()), k, "value phase", "mean|H|")?;
         let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
-        self.value = self
-            .value_optimizer
-            .step(factor(Network::Value), self.value.clone(), grads);
-        finite::parameters(&self.value, k, "value phase", "value")?;
-
-        let valued = Instant::now();
-
-        // 2. Policy phase with omega^{k+1}: dV/dx is a constant here.
-        let value_gradient = self.value.valid().input_gradient(x.clone());
         let w = match &self.disturbance {
             Some(_) => hamiltonian::reverse_gradient(w),
             None => w,
         };
-        let policy_loss = hamiltonian::with_gradient(plant, value_gradient, x, u, w).mean();
+        // The policy phase's F and l do not need omega^{k+1}: they are computed
+        // on the other core during the value's step.
+        let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
+        let (value, policy_terms) = both(
+            parallel,
+            || {
+                let value = optimizer.step(value_factor, value, grads);
+                finite::parameters(&value, k, "value phase", "value").map(|()| value)
+            },
+            || hamiltonian::PolicyTerms::new(plant, x.clone(), u, w),
+        );
+        self.value = value?;
+
+        let valued = Instant::now();
+
+        // 2. Policy phase with omega^{k+1}: dV/dx is a constant here.
+        let value_gradient = self.value.valid().input_gradient(x);
+        let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
         let mut grads = policy_loss.backward();
         let policy_grads = GradientsParams::from_module(&mut grads, &self.policy);
-        let (policy_factor, disturbance_factor) =
-            (factor(Network::Policy), factor(Network::Disturbance));
-        let parallel = self.networks_side_by_side();
         let (optimizer, policy) = (&mut self.policy_optimizer, &self.policy);
-        let step_policy = || optimizer.step(policy_factor, policy.clone(), policy_grads);
+        let step_policy = || {
+            let policy = optimizer.step(policy_factor, policy.clone(), policy_grads);
+            finite::parameters(&policy, k, "policy phase", "policy").map(|()| policy)
+        };
         self.policy = match &mut self.disturbance {
             Some(d) => {
                 let disturbance_grads = GradientsParams::from_module(&mut grads, &d.network);
+                let (optimizer, network) = (&mut d.optimizer, d.network.clone());
                 let (policy, disturbance) = both(parallel, step_policy, || {
-                    d.optimizer
-                        .step(disturbance_factor, d.network.clone(), disturbance_grads)
+                    let network = optimizer.step(disturbance_factor, network, disturbance_grads);
+                    finite::parameters(&network, k, "policy phase", "disturbance").map(|()| network)
                 });
-                d.network = disturbance;
+                let policy = policy?;
+                d.network = disturbance?;
                 policy
             }
-            None => step_policy(),
+            None => step_policy()?,
         };
-        finite::parameters(&self.policy, k, "policy phase", "policy")?;
-        if let Some(d) = &self.disturbance {
-            finite::parameters(&d.network, k, "policy phase", "disturbance")?;
-        }
 
         self.iteration = k;
         let done = Instant::now();
