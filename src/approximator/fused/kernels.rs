@@ -796,16 +796,6 @@ pub fn dense_backward<T: Real>(
             // SAFETY: the loop above wrote every element of `d` and `dt`.
             let (d, dt) = unsafe { (assume_init(d), assume_init(dt)) };
             let rows = d.len() / outputs;
-            if let Some((dsv, dst)) = ds {
-                let w = match &weight_t {
-                    Some(t) => plain(t),
-                    None => transposed(saved.weight),
-                };
-                product_into((rows, outputs, inputs), plain(d), w, dsv);
-                if tangent {
-                    product_into((rows, outputs, inputs), plain(dt), w, dst);
-                }
-            }
             let weight = wanted.weight.then(|| {
                 let mut dw = Vec::with_capacity(inputs * outputs);
                 let input = |offset: usize| &saved.stacked[(offset + first) * inputs..];
@@ -828,6 +818,18 @@ pub fn dense_backward<T: Real>(
                 unsafe { dw.set_len(inputs * outputs) };
                 dw
             });
+            // The input gradient last, so that it is in cache for the
+            // layer below, whose backward reads it next.
+            if let Some((dsv, dst)) = ds {
+                let w = match &weight_t {
+                    Some(t) => plain(t),
+                    None => transposed(saved.weight),
+                };
+                product_into((rows, outputs, inputs), plain(d), w, dsv);
+                if tangent {
+                    product_into((rows, outputs, inputs), plain(dt), w, dst);
+                }
+            }
             let bias = wanted.bias.then_some(bias);
             (weight, bias)
         })
