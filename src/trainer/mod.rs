@@ -133,10 +133,10 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
 /// core to any other runnable thread, so runs in parallel processes share
 /// the cores (measured, two vehicle benchmarks at once: 40-42 ms per
 /// iteration each, against 74-76 ms with a bare spin loop). The pool is the
-/// run's own, so runs in parallel threads
-/// (tests) never run each other's spinners. burn-ndarray
-/// gets no spinners: its products run on `matrixmultiply`'s own threads,
-/// which a spinner would starve (measured: 85 -> 150 ms per vehicle iteration).
+/// run's own, so runs in parallel threads (tests) never run each other's
+/// spinners. burn-ndarray gets no spinners: its products run on
+/// `matrixmultiply`'s own threads, which a spinner would starve (measured:
+/// 85 -> 150 ms per vehicle iteration).
 pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R {
     let threads = rayon::current_num_threads();
     let spinners = match backend {

@@ -630,8 +630,9 @@ vectorized! {
     }
 }
 
-/// `sums += row` (the bias gradient's column sums, row by row while the
-/// row is in L1; nothing when `sums` is empty, the bias not wanted).
+/// `sums += row`, element by element (the bias gradient's column sums, row
+/// by row while the row is in L1, and the partial sums of [`add_in_order`]);
+/// nothing when `sums` is empty, the bias not wanted.
 #[inline(always)]
 fn add_row<T: Real>(sums: &mut [T], row: &[T]) {
     for (s, &v) in sums.iter_mut().zip(row) {
