@@ -20,6 +20,7 @@ pub mod experiment;
 pub mod gare;
 pub mod hamiltonian;
 pub mod io;
+pub mod parallel;
 pub mod plant;
 pub mod state_set;
 pub mod trainer;

@@ -20,7 +20,10 @@ pub fn loss(value: f64, iteration: usize, phase: &str, name: &str) -> Result<f64
 }
 
 /// Check every parameter of `module` with one host read (the sum of all sums
-/// is finite exactly when every entry is).
+/// is finite exactly when every entry is). The sums are taken without
+/// autodiff: the checks of the policy and the disturbance run side by side,
+/// and autodiff's graph is behind one lock (measured: the two checks
+/// contending for it put a thread to sleep in most vehicle iterations).
 pub fn parameters<M: Module>(
     module: &M,
     iteration: usize,
@@ -28,7 +31,7 @@ pub fn parameters<M: Module>(
     network: &str,
 ) -> Result<()> {
     let mut sums = Sums(Vec::new());
-    module.visit(&mut sums);
+    module.valid().visit(&mut sums);
     let total = scalar(Tensor::cat(sums.0, 0).sum());
     if total.is_finite() {
         Ok(())
@@ -43,6 +46,6 @@ struct Sums(Vec<Tensor<1>>);
 
 impl ModuleVisitor for Sums {
     fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.push(param.val().detach().sum());
+        self.0.push(param.val().sum());
     }
 }

@@ -30,6 +30,7 @@ use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment, Network};
 use crate::hamiltonian;
 use crate::io::checkpoint::{self, CheckpointState};
+use crate::parallel;
 use crate::plant::{self, Plant};
 use crate::state_set::StateSet;
 
@@ -187,7 +188,7 @@ fn both<A: Send, B: Send>(
     b: impl FnOnce() -> B + Send,
 ) -> (A, B) {
     if parallel {
-        rayon::join(a, b)
+        parallel::join(a, b)
     } else {
         (a(), b())
     }

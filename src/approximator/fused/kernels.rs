@@ -21,10 +21,10 @@
 use std::mem::MaybeUninit;
 
 use gemm::Parallelism;
-use rayon::prelude::*;
 
 use crate::approximator::{SELU_ALPHA, SELU_LAMBDA};
 use crate::experiment::Activation;
+use crate::parallel::map_tasks;
 
 /// Batch rows per task: a task runs the products and the element-wise pass
 /// of its rows (and their tangent rows) on one core, while they are in cache.
@@ -452,9 +452,8 @@ fn add_in_order<T: Real>(parts: impl IntoIterator<Item = Vec<T>>) -> Vec<T> {
     let mut parts = parts.into_iter();
     let mut out = parts.next().expect("at least one task");
     for part in parts {
-        out.par_chunks_mut(ADD_CHUNK)
-            .zip(part.par_chunks(ADD_CHUNK))
-            .for_each(|(o, p)| add_assign(o, p));
+        let chunks = out.chunks_mut(ADD_CHUNK).zip(part.chunks(ADD_CHUNK));
+        map_tasks(chunks.collect(), |_, (o, p)| add_assign(o, p));
     }
     out
 }
@@ -539,36 +538,33 @@ pub fn dense_forward<T: Real>(
         outputs,
         tangent,
     );
-    tasks
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(task, (values, tangents))| {
-            let first = task * BLOCK_ROWS;
-            let rows = values.len() / outputs;
-            let input_rows = |offset: usize| &stacked[(offset + first) * inputs..];
-            if few_inputs(shape) {
-                let xdot = if tangent { input_rows(batch) } else { &[] };
-                few_inputs_block(
-                    activation,
-                    input_rows(0),
-                    xdot,
-                    weight,
-                    bias,
-                    values,
-                    tangents,
-                );
-                return;
-            }
-            let dims = (rows, inputs, outputs);
-            let input = |offset: usize| plain(input_rows(offset));
-            let values = product_into(dims, input(0), w, values);
-            let tangents: &mut [T] = if tangent {
-                product_into(dims, input(batch), w, tangents)
-            } else {
-                &mut []
-            };
-            activate_block(activation, bias, values, tangents);
-        });
+    map_tasks(tasks, |task, (values, tangents)| {
+        let first = task * BLOCK_ROWS;
+        let rows = values.len() / outputs;
+        let input_rows = |offset: usize| &stacked[(offset + first) * inputs..];
+        if few_inputs(shape) {
+            let xdot = if tangent { input_rows(batch) } else { &[] };
+            few_inputs_block(
+                activation,
+                input_rows(0),
+                xdot,
+                weight,
+                bias,
+                values,
+                tangents,
+            );
+            return;
+        }
+        let dims = (rows, inputs, outputs);
+        let input = |offset: usize| plain(input_rows(offset));
+        let values = product_into(dims, input(0), w, values);
+        let tangents: &mut [T] = if tangent {
+            product_into(dims, input(batch), w, tangents)
+        } else {
+            &mut []
+        };
+        activate_block(activation, bias, values, tangents);
+    });
     // SAFETY: the tasks cover every row of `out` and wrote every element of
     // their rows.
     unsafe { out.set_len(len) };
@@ -771,70 +767,64 @@ pub fn dense_backward<T: Real>(
     .into_iter()
     .map(|d| (d, ds_blocks.as_mut().and_then(Iterator::next)))
     .collect();
-    let partials: Vec<Partial<T>> = tasks
-        .into_par_iter()
-        .enumerate()
-        .map(|(task, ((d, dt), ds))| {
-            let first = task * BLOCK_ROWS;
-            let cells = first * outputs..first * outputs + d.len();
-            let a = &saved.output[cells.clone()];
-            let g = &grad[cells.clone()];
-            let mut bias = if wanted.bias {
-                vec![T::ZERO; outputs]
-            } else {
-                Vec::new()
-            };
-            if tangent {
-                let shift = batch * outputs;
-                let tangent_cells = cells.start + shift..cells.end + shift;
-                let (gt, adot) = (&grad[tangent_cells.clone()], &saved.output[tangent_cells]);
-                tangent_pre_activation_gradients(
-                    activation, outputs, a, g, gt, adot, d, dt, &mut bias,
-                );
-            } else {
-                pre_activation_gradients(activation, outputs, a, g, d, &mut bias);
-            }
-            // SAFETY: the loop above wrote every element of `d` and `dt`.
-            let (d, dt) = unsafe { (assume_init(d), assume_init(dt)) };
-            let rows = d.len() / outputs;
-            let weight = wanted.weight.then(|| {
-                let mut dw = Vec::with_capacity(inputs * outputs);
-                let input = |offset: usize| &saved.stacked[(offset + first) * inputs..];
-                let c = dw.spare_capacity_mut();
-                if weight_t.is_some() {
-                    // dW' = D' stacked, [outputs, inputs].
-                    let dims = (outputs, rows, inputs);
-                    let sums = product_into(dims, transposed(d), plain(input(0)), c);
-                    if tangent {
-                        product_add(dims, transposed(dt), plain(input(batch)), sums);
-                    }
-                } else {
-                    let dims = (inputs, rows, outputs);
-                    let sums = product_into(dims, transposed(input(0)), plain(d), c);
-                    if tangent {
-                        product_add(dims, transposed(input(batch)), plain(dt), sums);
-                    }
-                }
-                // SAFETY: product_into wrote all inputs x outputs elements.
-                unsafe { dw.set_len(inputs * outputs) };
-                dw
-            });
-            // The input gradient last, so that it is in cache for the
-            // layer below, whose backward reads it next.
-            if let Some((dsv, dst)) = ds {
-                let w = match &weight_t {
-                    Some(t) => plain(t),
-                    None => transposed(saved.weight),
-                };
-                product_into((rows, outputs, inputs), plain(d), w, dsv);
+    let partials: Vec<Partial<T>> = map_tasks(tasks, |task, ((d, dt), ds)| {
+        let first = task * BLOCK_ROWS;
+        let cells = first * outputs..first * outputs + d.len();
+        let a = &saved.output[cells.clone()];
+        let g = &grad[cells.clone()];
+        let mut bias = if wanted.bias {
+            vec![T::ZERO; outputs]
+        } else {
+            Vec::new()
+        };
+        if tangent {
+            let shift = batch * outputs;
+            let tangent_cells = cells.start + shift..cells.end + shift;
+            let (gt, adot) = (&grad[tangent_cells.clone()], &saved.output[tangent_cells]);
+            tangent_pre_activation_gradients(activation, outputs, a, g, gt, adot, d, dt, &mut bias);
+        } else {
+            pre_activation_gradients(activation, outputs, a, g, d, &mut bias);
+        }
+        // SAFETY: the loop above wrote every element of `d` and `dt`.
+        let (d, dt) = unsafe { (assume_init(d), assume_init(dt)) };
+        let rows = d.len() / outputs;
+        let weight = wanted.weight.then(|| {
+            let mut dw = Vec::with_capacity(inputs * outputs);
+            let input = |offset: usize| &saved.stacked[(offset + first) * inputs..];
+            let c = dw.spare_capacity_mut();
+            if weight_t.is_some() {
+                // dW' = D' stacked, [outputs, inputs].
+                let dims = (outputs, rows, inputs);
+                let sums = product_into(dims, transposed(d), plain(input(0)), c);
                 if tangent {
-                    product_into((rows, outputs, inputs), plain(dt), w, dst);
+                    product_add(dims, transposed(dt), plain(input(batch)), sums);
+                }
+            } else {
+                let dims = (inputs, rows, outputs);
+                let sums = product_into(dims, transposed(input(0)), plain(d), c);
+                if tangent {
+                    product_add(dims, transposed(input(batch)), plain(dt), sums);
                 }
             }
-            let bias = wanted.bias.then_some(bias);
-            (weight, bias)
-        })
-        .collect();
+            // SAFETY: product_into wrote all inputs x outputs elements.
+            unsafe { dw.set_len(inputs * outputs) };
+            dw
+        });
+        // The input gradient last, so that it is in cache for the
+        // layer below, whose backward reads it next.
+        if let Some((dsv, dst)) = ds {
+            let w = match &weight_t {
+                Some(t) => plain(t),
+                None => transposed(saved.weight),
+            };
+            product_into((rows, outputs, inputs), plain(d), w, dsv);
+            if tangent {
+                product_into((rows, outputs, inputs), plain(dt), w, dst);
+            }
+        }
+        let bias = wanted.bias.then_some(bias);
+        (weight, bias)
+    });
     // SAFETY: the tasks cover every row of `ds` and wrote all of its elements.
     if let Some(ds) = ds.as_mut() {
         unsafe { ds.set_len(rows * inputs) };
