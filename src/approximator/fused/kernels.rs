@@ -586,29 +586,67 @@ vectorized! {
     ) {
         let outputs = bias.len();
         let inputs = weight.len() / outputs;
-        // `row = start + x W` for one row.
-        let affine = |row: &'a mut [MaybeUninit<T>], start: Option<&[T]>, x: &[T]| {
-            for (o, s) in row.iter_mut().enumerate() {
-                s.write(start.map_or(T::ZERO, |b| b[o]));
-            }
-            // SAFETY: every element was written just above.
-            let row = unsafe { assume_init(row) };
-            add_scaled_rows(row, x, weight);
-            row
-        };
         let mut tangents = tangents.chunks_exact_mut(outputs);
         for (r, row) in values.chunks_exact_mut(outputs).enumerate() {
-            let a = affine(row, Some(bias), &x[r * inputs..(r + 1) * inputs]);
-            for o in a.iter_mut() {
-                *o = activate(activation, *o);
-            }
+            let inputs_of = |x: &'a [T]| &x[r * inputs..(r + 1) * inputs];
+            affine_row(row, Some(bias), inputs_of(x), weight, |sums, out| {
+                for (o, &z) in out.iter_mut().zip(sums) {
+                    o.write(activate(activation, z));
+                }
+            });
             if let Some(t) = tangents.next() {
-                let t = affine(t, None, &xdot[r * inputs..(r + 1) * inputs]);
-                for (t, &a) in t.iter_mut().zip(a.iter()) {
+                // SAFETY: affine_row wrote every element of the row.
+                let a = unsafe { assume_init(row) };
+                affine_row(t, None, inputs_of(xdot), weight, |sums, out| {
+                    for (o, &z) in out.iter_mut().zip(sums) {
+                        o.write(z);
+                    }
+                });
+                // SAFETY: affine_row wrote every element of the row.
+                for (t, &a) in unsafe { assume_init(t) }.iter_mut().zip(a.iter()) {
                     *t = slope(activation, a) * *t;
                 }
             }
         }
+    }
+}
+
+/// `start + sum_k x_k w_k` (`start` 0 when `None`), `w_k` the rows of `w`,
+/// added in the order of `k`, sixteen outputs at a time in a register, so
+/// the row is written once: each group's sums are handed to
+/// `finish(sums, out)` to be written into the group's elements `out`.
+#[inline(always)]
+fn affine_row<T: Real>(
+    out: &mut [MaybeUninit<T>],
+    start: Option<&[T]>,
+    x: &[T],
+    w: &[T],
+    finish: impl Fn(&[T], &mut [MaybeUninit<T>]),
+) {
+    let outputs = out.len();
+    let body = outputs - outputs % LANES;
+    let (groups, rest) = out.split_at_mut(body);
+    for (group, out) in groups.chunks_exact_mut(LANES).enumerate() {
+        let first = group * LANES;
+        let mut sums = [T::ZERO; LANES];
+        if let Some(start) = start {
+            sums.copy_from_slice(&start[first..first + LANES]);
+        }
+        for (k, &xk) in x.iter().enumerate() {
+            let wk = &w[k * outputs + first..k * outputs + first + LANES];
+            for (s, &wk) in sums.iter_mut().zip(wk) {
+                *s += xk * wk;
+            }
+        }
+        finish(&sums, out);
+    }
+    for (i, out) in rest.iter_mut().enumerate() {
+        let o = body + i;
+        let mut sum = start.map_or(T::ZERO, |start| start[o]);
+        for (k, &xk) in x.iter().enumerate() {
+            sum += xk * w[k * outputs + o];
+        }
+        finish(&[sum], std::slice::from_mut(out));
     }
 }
 
