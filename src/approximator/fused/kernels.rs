@@ -401,7 +401,8 @@ vectorized! {
     }
 }
 
-/// Lanes of the dot products of [`product_small_dots`].
+/// Lanes of the register groups of [`product_small_dots`] and [`affine_row`]:
+/// sixteen f32, one AVX-512 register.
 const LANES: usize = 16;
 
 vectorized! {
