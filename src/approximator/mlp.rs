@@ -195,15 +195,25 @@ impl Mlp {
         }
     }
 
+    /// `head'(z)`, from `y = head(z)` where that is given (tanh's uses it).
+    fn head_slope(&self, z: Tensor<2>, y: Option<Tensor<2>>) -> Tensor<2> {
+        match self.head {
+            Head::Softplus => (z * 0.5).tanh() * 0.5 + 0.5,
+            Head::Tanh => y.unwrap_or_else(|| z.tanh()).square().neg() + 1.0,
+            Head::Linear => z.ones_like(),
+        }
+    }
+
     /// `scale * head(z)` and `scale * head'(z)`.
     fn output(&self, z: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         let y = self.head_value(z.clone());
-        let slope = match self.head {
-            Head::Softplus => (z * 0.5).tanh() * 0.5 + 0.5,
-            Head::Tanh => y.clone().square().neg() + 1.0,
-            Head::Linear => z.ones_like(),
-        };
+        let slope = self.head_slope(z, Some(y.clone()));
         (y * self.scale.clone(), slope * self.scale.clone())
+    }
+
+    /// `scale * head'(z)` alone, for `dV/dx`, which needs no `head(z)`.
+    fn output_slope(&self, z: Tensor<2>) -> Tensor<2> {
+        self.head_slope(z, None) * self.scale.clone()
     }
 
     /// One layer through the fused operation (`tangent`: stacked `[h; hdot]`);
@@ -242,7 +252,7 @@ impl Mlp {
     /// step `(g s') W'` per layer backward.
     fn fused_input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
         let (outputs, z) = self.fused_forward(x, false);
-        let (_, slope) = self.output(z.clone());
+        let slope = self.output_slope(z.clone());
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let g = fused::dense_input_gradient(z, last.weight.val(), slope, None);
         hidden.iter().zip(outputs).rev().fold(g, |g, (layer, a)| {
@@ -315,7 +325,7 @@ impl ValueFunction for Mlp {
             return self.fused_input_gradient(x);
         }
         let (kept, z) = self.hidden(x);
-        let (_, slope) = self.output(z);
+        let slope = self.output_slope(z);
         let mut g = slope.matmul(self.layers[kept.len()].weight.val().transpose());
         for (layer, values) in self.layers.iter().zip(&kept).rev() {
             g = (g * self.activation_slope(values)).matmul(layer.weight.val().transpose());
