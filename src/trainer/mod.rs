@@ -181,13 +181,13 @@ impl Drop for SetOnDrop<'_> {
     }
 }
 
-/// `(a(), b())`, side by side on rayon's threads when `parallel`.
+/// `(a(), b())`, side by side on rayon's threads when `side_by_side`.
 fn both<A: Send, B: Send>(
-    parallel: bool,
+    side_by_side: bool,
     a: impl FnOnce() -> A + Send,
     b: impl FnOnce() -> B + Send,
 ) -> (A, B) {
-    if parallel {
+    if side_by_side {
         parallel::join(a, b)
     } else {
         (a(), b())
@@ -272,7 +272,7 @@ impl Trainer {
         let [value_factor, policy_factor, disturbance_factor] =
             [Network::Value, Network::Policy, Network::Disturbance]
                 .map(|network| lr_factor(schedule, network, self.iteration));
-        let parallel = self.networks_side_by_side();
+        let side_by_side = self.networks_side_by_side();
         let plant = self.plant.as_ref();
 
         // 0. Step the agents with the current policies (no autodiff graph).
@@ -307,11 +307,8 @@ impl Trainer {
         // on the other core during the value's step.
         let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
         let (value, policy_terms) = both(
-            parallel,
-            || {
-                let value = optimizer.step(value_factor, value, grads);
-                finite::parameters(&value, k, "value phase", "value").map(|()| value)
-            },
+            side_by_side,
+            || optimizer.checked_step(value_factor, value, grads, Network::Value, k),
             || hamiltonian::PolicyTerms::new(plant, x.clone(), u, w),
         );
         self.value = value?;
@@ -324,18 +321,16 @@ impl Trainer {
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
         let mut grads = policy_loss.backward();
         let policy_grads = GradientsParams::from_module(&mut grads, &self.policy);
-        let (optimizer, policy) = (&mut self.policy_optimizer, &self.policy);
-        let step_policy = || {
-            let policy = optimizer.step(policy_factor, policy.clone(), policy_grads);
-            finite::parameters(&policy, k, "policy phase", "policy").map(|()| policy)
-        };
+        let (optimizer, policy) = (&mut self.policy_optimizer, self.policy.clone());
+        let step_policy =
+            || optimizer.checked_step(policy_factor, policy, policy_grads, Network::Policy, k);
         self.policy = match &mut self.disturbance {
             Some(d) => {
                 let disturbance_grads = GradientsParams::from_module(&mut grads, &d.network);
                 let (optimizer, network) = (&mut d.optimizer, d.network.clone());
-                let (policy, disturbance) = both(parallel, step_policy, || {
-                    let network = optimizer.step(disturbance_factor, network, disturbance_grads);
-                    finite::parameters(&network, k, "policy phase", "disturbance").map(|()| network)
+                let (policy, disturbance) = both(side_by_side, step_policy, || {
+                    let (factor, grads) = (disturbance_factor, disturbance_grads);
+                    optimizer.checked_step(factor, network, grads, Network::Disturbance, k)
                 });
                 let policy = policy?;
                 d.network = disturbance?;

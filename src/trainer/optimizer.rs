@@ -7,6 +7,8 @@ use std::path::Path;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer, OptimizerRecord, SgdConfig};
 use burn::store::RecordError;
 
+use super::finite;
+use crate::error::Result;
 use crate::experiment::{Network, OptimizerConfig, OptimizerKind, Schedule};
 
 /// The optimiser of one network.
@@ -45,6 +47,25 @@ impl NetworkOptimizer {
     /// One descent step on `module` with learning rate `lr * factor`.
     pub fn step<M: Module>(&mut self, factor: f64, module: M, grads: GradientsParams) -> M {
         self.optim.step(self.lr * factor, module, grads)
+    }
+
+    /// [`step`](Self::step) on the `which` network of iteration `iteration`,
+    /// then its divergence check.
+    pub fn checked_step<M: Module>(
+        &mut self,
+        factor: f64,
+        module: M,
+        grads: GradientsParams,
+        which: Network,
+        iteration: usize,
+    ) -> Result<M> {
+        let module = self.step(factor, module, grads);
+        let (phase, name) = match which {
+            Network::Value => ("value phase", "value"),
+            Network::Policy => ("policy phase", "policy"),
+            Network::Disturbance => ("policy phase", "disturbance"),
+        };
+        finite::parameters(&module, iteration, phase, name).map(|()| module)
     }
 }
 
