@@ -19,9 +19,9 @@ pub fn with_tangent(
     u: Tensor<2>,
     w: Tensor<2>,
 ) -> Tensor<2> {
-    let xdot = plant.dynamics(x.clone(), u.clone(), w.clone());
-    let (_, vdot) = value.forward_tangent(x.clone(), xdot);
-    plant.utility(x, u, w) + vdot
+    let (xdot, utility) = plant.terms(x.clone(), u, w);
+    let (_, vdot) = value.forward_tangent(x, xdot);
+    utility + vdot
 }
 
 /// `H` `[N, 1]` with a given value gradient `dV/dx` `[N, n]`.
@@ -46,10 +46,8 @@ pub struct PolicyTerms {
 impl PolicyTerms {
     /// `F` and `l` on a batch.
     pub fn new(plant: &dyn Plant, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Self {
-        Self {
-            dynamics: plant.dynamics(x.clone(), u.clone(), w.clone()),
-            utility: plant.utility(x, u, w),
-        }
+        let (dynamics, utility) = plant.terms(x, u, w);
+        Self { dynamics, utility }
     }
 
     /// `H` `[N, 1]` with the value gradient `dV/dx` `[N, n]`.

@@ -7,7 +7,7 @@
 //! with their tangents), `hamiltonian`, `state_set`, `trainer` (the TPI loop
 //! and optimisers), `gare` and `evaluation` (checks against the exact answer),
 //! `experiment` (the TOML file), `io` (run folders), `cli`, `allocator`
-//! (the binary's).
+//! (the binary's), `host` (what the host kernels share).
 
 pub mod allocator;
 pub mod approximator;
@@ -19,6 +19,7 @@ pub mod evaluation;
 pub mod experiment;
 pub mod gare;
 pub mod hamiltonian;
+pub mod host;
 pub mod io;
 pub mod parallel;
 pub mod plant;

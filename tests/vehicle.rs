@@ -4,9 +4,11 @@
 mod common;
 
 use burn::module::Module;
-use common::{assert_close, f64_compute, host};
+use burn::tensor::Tensor;
+use common::{assert_close, f64_compute, host, rng};
+use rand::Rng;
 use tpi::approximator::Approximator;
-use tpi::compute::{BackendKind, Compute};
+use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::simulate;
 use tpi::experiment::{
     Algorithm, Experiment, PlantConfig, PolicyConfig, ValueConfig, VehicleModel,
@@ -88,6 +90,148 @@ fn utility_matches_hand_computed_values() {
             &[5.671250000000001, 49.77250000000001],
             1e-12,
         );
+    }
+}
+
+/// `N` agents spread over the state bounds (`v_x` in 5..15 m/s), with
+/// controls and slopes beyond their usual ranges.
+fn agents(compute: &Compute, seed: u64) -> [Tensor<2>; 3] {
+    let mut rng = rng(seed);
+    let n = 257;
+    let mut draw = |ranges: &[(f64, f64)]| {
+        let v: Vec<f64> = (0..n)
+            .flat_map(|_| {
+                ranges
+                    .iter()
+                    .map(|&r| rng.random_range(r.0..r.1))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        compute.tensor(v, n, ranges.len())
+    };
+    let x = draw(&[
+        (5.0, 15.0),
+        (-3.0, 3.0),
+        (-2.0, 2.0),
+        (-1.05, 1.05),
+        (-4.0, 4.0),
+    ]);
+    let u = draw(&[(-0.4, 0.4), (-6.0, 6.0)]);
+    let w = draw(&[(-0.5, 0.5)]);
+    [x, u, w]
+}
+
+fn models_and_precisions() -> Vec<(VehicleModel, Precision)> {
+    let models = [VehicleModel::Full, VehicleModel::SmallAngle];
+    models
+        .into_iter()
+        .flat_map(|m| [(m, Precision::F32), (m, Precision::F64)])
+        .collect()
+}
+
+/// The fused `[F | l]` of burn-flex makes the tensor expressions' operations
+/// in their order: the same values, to the bit, in f32 and f64.
+#[test]
+fn fused_terms_are_the_tensor_expressions_to_the_bit() {
+    for (model, precision) in models_and_precisions() {
+        let fused = Compute::new(BackendKind::Flex, precision);
+        let [x, u, w] = agents(&fused, 7);
+        let plant = vehicle(model, &fused);
+        let (f, l) = plant.terms(x.clone(), u.clone(), w.clone());
+        let (f_plain, l_plain) = (
+            plant.dynamics(x.clone(), u.clone(), w.clone()),
+            plant.utility(x, u, w),
+        );
+        let what = format!("{model:?} {precision:?}");
+        assert_eq!(host(f), host(f_plain), "{what}: F");
+        assert_eq!(host(l), host(l_plain), "{what}: l");
+    }
+}
+
+/// The loss the gradient tests differentiate, `sum(g . [F | l])` for a fixed
+/// `g` `[N, 6]`: its gradient in an agent's inputs is that agent's
+/// vector-Jacobian product.
+fn loss(plant: &dyn Plant, [x, u, w]: [Tensor<2>; 3], g: Tensor<2>) -> Tensor<1> {
+    let (f, l) = plant.terms(x, u, w);
+    (Tensor::cat(vec![f, l], 1) * g).sum()
+}
+
+/// `g` of [`loss`].
+fn terms_gradient(compute: &Compute) -> Tensor<2> {
+    common::random(compute, &mut rng(12), 257, 6, 1.0).0
+}
+
+/// The gradients of the states, the controls and the disturbances, through
+/// the fused terms (burn-flex) or autodiff of the tensor expressions.
+fn gradients(compute: &Compute, model: VehicleModel) -> [Vec<f64>; 3] {
+    let inputs = agents(compute, 11).map(|t| t.autodiff().require_grad());
+    let g = terms_gradient(compute).autodiff();
+    let grads = loss(vehicle(model, compute).as_ref(), inputs.clone(), g).backward();
+    inputs.map(|t| host(t.grad(&grads).expect("a gradient")))
+}
+
+/// The fused terms' hand-written backward gives autodiff's gradients of the
+/// tensor expressions. To 1e-4 in f32 (it adds a dozen products in another
+/// order), and to only 2e-6 in f64: burn's backward of a division by a
+/// scalar multiplies by the scalar's reciprocal taken in f32 (burn-autodiff
+/// 0.22.1, `float_div_scalar`), so there autodiff is the less exact of the
+/// two (measured: it misses the f64 finite differences below by up to 9e-7,
+/// where they hold the fused backward to 1e-8).
+#[test]
+fn fused_terms_give_autodiffs_gradients_of_the_tensor_expressions() {
+    for (model, precision) in models_and_precisions() {
+        let fused = Compute::new(BackendKind::Flex, precision);
+        let got = gradients(&fused, model);
+        let want = gradients(&fused.plain_layers(), model);
+        let tol = match precision {
+            Precision::F64 => 2e-6,
+            Precision::F32 => 1e-4,
+        };
+        for (name, (got, want)) in ["x", "u", "w"].iter().zip(got.iter().zip(&want)) {
+            assert_close(
+                &format!("{model:?} {precision:?} d/d{name}"),
+                got,
+                want,
+                tol,
+            );
+        }
+    }
+}
+
+/// The fused gradients in f64 against central finite differences: for each
+/// input and a random direction `d` of it, each agent's `grad . d` against
+/// `g . ([F | l](input + h d) - [F | l](input - h d)) / 2h`.
+#[test]
+fn fused_terms_gradients_match_finite_differences() {
+    let compute = f64_compute();
+    let g = host(terms_gradient(&compute));
+    let h = 1e-5;
+    for model in [VehicleModel::Full, VehicleModel::SmallAngle] {
+        let plant = vehicle(model, &compute);
+        let inputs = agents(&compute, 11);
+        let grads = gradients(&compute, model);
+        for (i, (input, grad)) in inputs.iter().zip(&grads).enumerate() {
+            let [rows, cols] = input.dims();
+            let (d, dv) = common::random(&compute, &mut rng(20 + i as u64), rows, cols, 1.0);
+            let terms_at = |sign: f64| {
+                let mut moved = inputs.clone();
+                moved[i] = input.clone() + d.clone() * (sign * h);
+                let [x, u, w] = moved;
+                let (f, l) = plant.terms(x, u, w);
+                host(Tensor::cat(vec![f, l], 1))
+            };
+            let (plus, minus) = (terms_at(1.0), terms_at(-1.0));
+            let per_agent = |r: usize| {
+                let cells = r * 6..(r + 1) * 6;
+                let difference: f64 = cells.map(|k| g[k] * (plus[k] - minus[k]) / (2.0 * h)).sum();
+                let product: f64 = (0..cols)
+                    .map(|j| grad[r * cols + j] * dv[r * cols + j])
+                    .sum();
+                (product, difference)
+            };
+            let (got, want): (Vec<f64>, Vec<f64>) = (0..rows).map(per_agent).unzip();
+            assert_close(&format!("{model:?} input {i}"), &got, &want, 1e-8);
+        }
     }
 }
 

@@ -1,7 +1,9 @@
 //! Plants: the controlled systems. A plant evaluates the dynamics `F(x, u, w)`
 //! and the utility `l(x, u, w)` on a batch as tensor expressions, so autodiff
-//! reaches the policies through them; it never needs an affine split.
+//! reaches the policies through them; it never needs an affine split. The
+//! vehicle also has them as one fused operation ([`fused`]) for training.
 
+pub mod fused;
 mod linear;
 mod vehicle;
 
@@ -66,6 +68,15 @@ pub trait Plant: Send + Sync {
     fn dynamics(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2>;
     /// `l(x, u, w)` as `[N, 1]`.
     fn utility(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2>;
+    /// `(F(x, u, w), l(x, u, w))`, the same values as [`dynamics`](Self::dynamics)
+    /// and [`utility`](Self::utility): what the training loop asks for, so
+    /// that a plant can compute both in one fused operation.
+    fn terms(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        (
+            self.dynamics(x.clone(), u.clone(), w.clone()),
+            self.utility(x, u, w),
+        )
+    }
     /// The region the agents live in and how they start.
     fn state_space(&self) -> &StateSpace;
     /// Names and units of the states and controls.
@@ -77,7 +88,7 @@ pub fn build(experiment: &Experiment, compute: &Compute) -> Box<dyn Plant> {
     let space = StateSpace::new(&experiment.state_set);
     match &experiment.plant {
         PlantConfig::Linear(config) => Box::new(LinearPlant::new(config, space, compute)),
-        PlantConfig::Vehicle(config) => Box::new(VehiclePlant::new(config, space)),
+        PlantConfig::Vehicle(config) => Box::new(VehiclePlant::new(config, space, compute)),
     }
 }
 

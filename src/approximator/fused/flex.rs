@@ -4,35 +4,11 @@
 
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Flex, TensorMetadata, tensor::FloatTensor};
-use burn::tensor::{DType, Element, TensorData};
 
-use super::kernels::{self, DenseSaved, DenseShape, Real, Wanted};
+use super::kernels::{self, DenseSaved, DenseShape, Wanted};
 use super::{DenseKernels, DenseOps};
 use crate::experiment::Activation;
-
-/// A float type both the kernels and burn-flex's storage know.
-trait Float: Real + Element + bytemuck::Pod {}
-impl Float for f32 {}
-impl Float for f64 {}
-
-/// Row-major storage of a tensor (made contiguous first if it is a view).
-fn contiguous(tensor: FlexTensor) -> FlexTensor {
-    if tensor.is_contiguous() && tensor.layout().start_offset() == 0 {
-        tensor
-    } else {
-        tensor.to_contiguous()
-    }
-}
-
-fn values<T: Float>(tensor: &FlexTensor) -> &[T] {
-    tensor
-        .as_slice::<T>()
-        .expect("a contiguous tensor of the kernel's float type")
-}
-
-fn tensor<T: Float>(values: Vec<T>, rows: usize, cols: usize) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, [rows, cols]))
-}
+use crate::host::{Float, by_dtype, contiguous, tensor, values};
 
 fn shape(stacked: &FlexTensor, weight: &FlexTensor, tangent: bool) -> DenseShape {
     let (rows, [inputs, outputs]) = (stacked.shape()[0], [weight.shape()[0], weight.shape()[1]]);
@@ -124,17 +100,6 @@ fn input_gradient<T: Float>(
         values(&grad),
     );
     tensor(ds, shape.batch, shape.inputs)
-}
-
-/// Run `$f::<T>` for the tensor's float type.
-macro_rules! by_dtype {
-    ($tensor:expr, $f:ident($($arg:expr),*)) => {
-        match $tensor.dtype() {
-            DType::F32 => $f::<f32>($($arg),*),
-            DType::F64 => $f::<f64>($($arg),*),
-            other => panic!("the fused dense layer runs in f32 or f64, not {other:?}"),
-        }
-    };
 }
 
 impl DenseOps for Flex {

@@ -24,6 +24,7 @@ use gemm::Parallelism;
 
 use crate::approximator::{SELU_ALPHA, SELU_LAMBDA};
 use crate::experiment::Activation;
+use crate::host::Real;
 use crate::parallel::map_tasks;
 
 /// Batch rows per task: a task runs the products and the element-wise pass
@@ -34,94 +35,6 @@ const BLOCK_ROWS: usize = 512;
 /// Below this many inputs or outputs (the first layer sees the state, `n` of
 /// them) a direct loop beats `gemm`'s packing.
 const SMALL: usize = 16;
-
-/// The float types the kernels run in.
-pub trait Real:
-    Copy
-    + Send
-    + Sync
-    + PartialOrd
-    + std::ops::Add<Output = Self>
-    + std::ops::Sub<Output = Self>
-    + std::ops::Mul<Output = Self>
-    + std::ops::Div<Output = Self>
-    + std::ops::AddAssign
-    + 'static
-{
-    /// `0`.
-    const ZERO: Self;
-    /// `1`.
-    const ONE: Self;
-    /// From an f64 constant.
-    fn of(value: f64) -> Self;
-    /// `e^x` for `x <= 0` (where SELU and tanh need it), written so that
-    /// the element-wise loops vectorise.
-    fn exp_nonpositive(self) -> Self;
-    /// `min(self, 0)`, as a select (vectorises).
-    #[inline(always)]
-    fn min_zero(self) -> Self {
-        if self < Self::ZERO { self } else { Self::ZERO }
-    }
-    /// `|self|`, as a select (vectorises).
-    #[inline(always)]
-    fn abs(self) -> Self {
-        if self < Self::ZERO {
-            Self::ZERO - self
-        } else {
-            self
-        }
-    }
-}
-
-impl Real for f32 {
-    const ZERO: Self = 0.0;
-    const ONE: Self = 1.0;
-    fn of(value: f64) -> Self {
-        value as f32
-    }
-    /// Cephes `expf`: `x = k ln 2 + r` with `k` rounded by adding
-    /// `1.5 * 2^23` (its bits then hold `k`), a degree-7 polynomial in `r`,
-    /// and `2^k` built in the exponent bits; all selects, fused multiply-adds
-    /// (one instruction each where the CPU has FMA, as every x86-v3 and v4
-    /// one does) and integer arithmetic, so the loops vectorise. Within 1 ulp
-    /// of `exp` on [-87, 0].
-    #[inline(always)]
-    fn exp_nonpositive(self) -> Self {
-        const ROUND: f32 = 12_582_912.0;
-        let x = if self < -87.0 { -87.0 } else { self };
-        let t = x.mul_add(std::f32::consts::LOG2_E, ROUND);
-        let k = t - ROUND;
-        let r = k.mul_add(2.121_944_4e-4, k.mul_add(-0.693_359_4, x));
-        let p = [
-            1.398_2e-3,
-            8.333_452e-3,
-            4.166_579_6e-2,
-            1.666_666_5e-1,
-            0.5,
-        ]
-        .into_iter()
-        .fold(1.987_569_1e-4_f32, |p, c| p.mul_add(r, c));
-        let y = p.mul_add(r * r, r) + 1.0;
-        y * f32::from_bits(
-            t.to_bits()
-                .wrapping_add(127u32.wrapping_sub(ROUND.to_bits()))
-                << 23,
-        )
-    }
-}
-
-impl Real for f64 {
-    const ZERO: Self = 0.0;
-    const ONE: Self = 1.0;
-    fn of(value: f64) -> Self {
-        value
-    }
-    /// The standard library's `exp`, so f64 runs keep full precision.
-    #[inline(always)]
-    fn exp_nonpositive(self) -> Self {
-        self.exp()
-    }
-}
 
 /// `s(z)`; no activation (the output layer) is the identity.
 #[inline(always)]
@@ -633,8 +546,10 @@ fn affine_row<T: Real>(
         if let Some(start) = start {
             sums.copy_from_slice(&start[first..first + LANES]);
         }
-        for (k, &xk) in x.iter().enumerate() {
-            let wk = &w[k * outputs + first..k * outputs + first + LANES];
+        for (w_row, &xk) in w.chunks_exact(outputs).zip(x) {
+            let wk: &[T; LANES] = w_row[first..first + LANES]
+                .try_into()
+                .expect("a group of LANES");
             for (s, &wk) in sums.iter_mut().zip(wk) {
                 *s += xk * wk;
             }

@@ -1,0 +1,70 @@
+//! The fused vehicle terms as one node of burn's autodiff graph: the forward
+//! keeps its three inputs, the backward computes the gradients of the
+//! tracked ones.
+
+use burn::backend::autodiff::Autodiff;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::{Backend, tensor::FloatTensor};
+
+use super::{VehicleConstants, VehicleKernels, VehicleOps};
+
+/// What the backward of one call reads.
+#[derive(Debug, Clone)]
+struct TermsState<B: Backend> {
+    inputs: [FloatTensor<B>; 3],
+    constants: VehicleConstants,
+}
+
+#[derive(Debug)]
+struct TermsBackward;
+
+impl<B: Backend + VehicleKernels> Backward<B, 3> for TermsBackward {
+    type State = TermsState<B>;
+
+    fn backward(
+        self,
+        ops: Ops<Self::State, 3>,
+        grads: &mut Gradients,
+        _checkpointer: &mut Checkpointer,
+    ) {
+        let grad = grads.consume::<B>(&ops.node);
+        let wanted = ops.parents.each_ref().map(Option::is_some);
+        let s = ops.state;
+        let gradients = B::vehicle_terms_backward(s.inputs, grad, s.constants, wanted);
+        for (parent, gradient) in ops.parents.into_iter().zip(gradients) {
+            if let (Some(parent), Some(gradient)) = (parent, gradient) {
+                grads.register::<B>(parent.id, gradient);
+            }
+        }
+    }
+}
+
+impl<B: Backend + VehicleKernels, C: CheckpointStrategy> VehicleOps for Autodiff<B, C> {
+    fn vehicle_terms(
+        x: FloatTensor<Self>,
+        u: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        constants: VehicleConstants,
+    ) -> FloatTensor<Self> {
+        let guards = [x.node(), u.node(), w.node()];
+        let inputs = [x.into_primitive(), u.into_primitive(), w.into_primitive()];
+        match TermsBackward
+            .prepare::<C>(guards)
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let [x, u, w] = inputs.clone();
+                let output = B::vehicle_terms(x, u, w, constants);
+                prep.finish(TermsState { inputs, constants }, output)
+            }
+            OpsKind::UnTracked(prep) => {
+                let [x, u, w] = inputs;
+                prep.finish(B::vehicle_terms(x, u, w, constants))
+            }
+        }
+    }
+}

@@ -1,0 +1,65 @@
+//! burn-flex's fused vehicle terms: the tensors' storage read in place, the
+//! kernels' outputs made the new tensors.
+
+use burn::backend::flex::FlexTensor;
+use burn::backend::{Flex, TensorMetadata, tensor::FloatTensor};
+
+use super::kernels::{self, TERMS, VehicleConstants};
+use super::{VehicleKernels, VehicleOps};
+use crate::host::{Float, by_dtype, contiguous, tensor, values};
+
+fn forward<T: Float>(
+    x: FlexTensor,
+    u: FlexTensor,
+    w: FlexTensor,
+    constants: VehicleConstants,
+) -> FlexTensor {
+    let (x, u, w) = (contiguous(x), contiguous(u), contiguous(w));
+    let rows = x.shape()[0];
+    let out = kernels::terms(&constants, values::<T>(&x), values(&u), values(&w));
+    tensor(out, rows, TERMS)
+}
+
+fn backward<T: Float>(
+    [x, u, w]: [FlexTensor; 3],
+    grad: FlexTensor,
+    constants: VehicleConstants,
+    wanted: [bool; 3],
+) -> [Option<FlexTensor>; 3] {
+    let (x, u, w, grad) = (
+        contiguous(x),
+        contiguous(u),
+        contiguous(w),
+        contiguous(grad),
+    );
+    let rows = x.shape()[0];
+    let inputs = (values::<T>(&x), values(&u), values(&w));
+    let [gx, gu, gw] = kernels::gradients(&constants, inputs, values(&grad), wanted);
+    [
+        gx.map(|v| tensor(v, rows, 5)),
+        gu.map(|v| tensor(v, rows, 2)),
+        gw.map(|v| tensor(v, rows, 1)),
+    ]
+}
+
+impl VehicleOps for Flex {
+    fn vehicle_terms(
+        x: FloatTensor<Self>,
+        u: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        constants: VehicleConstants,
+    ) -> FloatTensor<Self> {
+        by_dtype!(x, forward(x, u, w, constants))
+    }
+}
+
+impl VehicleKernels for Flex {
+    fn vehicle_terms_backward(
+        inputs: [FloatTensor<Self>; 3],
+        grad: FloatTensor<Self>,
+        constants: VehicleConstants,
+        wanted: [bool; 3],
+    ) -> [Option<FloatTensor<Self>>; 3] {
+        by_dtype!(inputs[0], backward(inputs, grad, constants, wanted))
+    }
+}
