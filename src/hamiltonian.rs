@@ -20,8 +20,7 @@ pub fn with_tangent(
     w: Tensor<2>,
 ) -> Tensor<2> {
     let (xdot, utility) = plant.terms(x.clone(), u, w);
-    let (_, vdot) = value.forward_tangent(x, xdot);
-    utility + vdot
+    utility + value.time_derivative(x, xdot)
 }
 
 /// `H` `[N, 1]` with a given value gradient `dV/dx` `[N, n]`.

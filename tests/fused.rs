@@ -45,14 +45,16 @@ fn networks(config: &MlpConfig, compute: &Compute, seed: u64) -> (Mlp, Mlp) {
     (mlp, plain)
 }
 
-/// Outputs, tangents, input gradient and the gradients of every parameter of
-/// `sum(y r) + sum(ydot r')`, flattened in that order.
+/// Outputs, tangents (with and without the outputs), input gradient and the
+/// gradients of every parameter of `sum(y r) + sum(ydot r')`, flattened in
+/// that order.
 fn everything(mlp: &Mlp, x: &Tensor<2>, xdot: &Tensor<2>, weights: &[Tensor<2>; 2]) -> Vec<f64> {
     let valid = mlp.valid();
     let mut out = host(valid.forward(x.clone()));
     let (y, ydot) = valid.forward_tangent(x.clone(), xdot.clone());
     out.extend(host(y));
     out.extend(host(ydot));
+    out.extend(host(valid.time_derivative(x.clone(), xdot.clone())));
     out.extend(host(valid.input_gradient(x.clone())));
     let (y, ydot) = mlp.forward_tangent(x.clone().autodiff(), xdot.clone().autodiff());
     let [r, r_dot] = weights;

@@ -211,7 +211,7 @@ impl Mlp {
         (y * self.scale.clone(), slope * self.scale.clone())
     }
 
-    /// `scale * head'(z)` alone, for `dV/dx`, which needs no `head(z)`.
+    /// `scale * head'(z)` alone, for `dV/dx` and `dV/dx . xdot`, which need no `head(z)`.
     fn output_slope(&self, z: Tensor<2>) -> Tensor<2> {
         self.head_slope(z, None) * self.scale.clone()
     }
@@ -246,6 +246,14 @@ impl Mlp {
             a
         });
         (outputs, self.fused_layer(last, h, None, tangent))
+    }
+
+    /// The output layer's `z` and `zdot` through the fused layers, the rows
+    /// `[h; hdot]` stacked through every layer.
+    fn fused_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let n = x.dims()[0];
+        let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
+        (stacked.clone().narrow(0, 0, n), stacked.narrow(0, n, n))
     }
 
     /// `dV/dx` with the fused layers: their outputs forward, then one fused
@@ -291,11 +299,9 @@ impl Approximator for Mlp {
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         if self.fused {
-            // [h; hdot] through every layer: the output layer gives [z; zdot].
-            let n = x.dims()[0];
-            let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
-            let (y, slope) = self.output(stacked.clone().narrow(0, 0, n));
-            return (y, slope * stacked.narrow(0, n, n));
+            let (z, zdot) = self.fused_tangent(x, xdot);
+            let (y, slope) = self.output(z);
+            return (y, slope * zdot);
         }
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let (mut h, mut hdot) = (x, xdot);
@@ -319,6 +325,14 @@ impl Approximator for Mlp {
 }
 
 impl ValueFunction for Mlp {
+    fn time_derivative(&self, x: Tensor<2>, xdot: Tensor<2>) -> Tensor<2> {
+        if !self.fused {
+            return self.forward_tangent(x, xdot).1;
+        }
+        let (z, zdot) = self.fused_tangent(x, xdot);
+        self.output_slope(z) * zdot
+    }
+
     /// Reverse pass of the scalar output: `dV/dx = (... (head' W_L') * s'(z) ...) W_1'`.
     fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
         if self.fused {

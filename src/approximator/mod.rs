@@ -43,6 +43,11 @@ pub trait Approximator {
 pub trait ValueFunction: Approximator {
     /// `dV/dx` as `[N, n]`.
     fn input_gradient(&self, x: Tensor<2>) -> Tensor<2>;
+    /// `dV/dx . xdot` `[N, 1]` alone, the value phase's part of `H`, which
+    /// needs no `V` (the MLP then skips its head's value).
+    fn time_derivative(&self, x: Tensor<2>, xdot: Tensor<2>) -> Tensor<2> {
+        self.forward_tangent(x, xdot).1
+    }
 }
 
 /// The value approximator chosen by the experiment.
@@ -121,6 +126,13 @@ impl ValueFunction for Value {
         match self {
             Value::Quadratic(v) => v.input_gradient(x),
             Value::Mlp(v) => v.input_gradient(x),
+        }
+    }
+
+    fn time_derivative(&self, x: Tensor<2>, xdot: Tensor<2>) -> Tensor<2> {
+        match self {
+            Value::Quadratic(v) => v.time_derivative(x, xdot),
+            Value::Mlp(v) => v.time_derivative(x, xdot),
         }
     }
 }
