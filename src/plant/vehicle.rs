@@ -6,7 +6,7 @@
 
 use burn::tensor::Tensor;
 
-use super::fused::{self, VehicleConstants};
+use super::fused;
 use super::{Dims, Labels, Plant, StateSpace};
 use crate::compute::Compute;
 use crate::experiment::{VehicleModel, VehiclePlantConfig};
@@ -17,8 +17,8 @@ pub const VEHICLE_DIMS: Dims = Dims { n: 5, m: 2, q: 1 };
 /// The vehicle with its parameters and utility weights.
 pub struct VehiclePlant {
     p: VehiclePlantConfig,
-    /// The fused terms' constants, where the backend has them (burn-flex).
-    fused: Option<VehicleConstants>,
+    /// Whether the backend has the fused terms (burn-flex).
+    fused: bool,
     space: StateSpace,
     labels: Labels,
 }
@@ -27,23 +27,9 @@ impl VehiclePlant {
     /// From validated settings, for tensors on `compute`.
     pub fn new(config: &VehiclePlantConfig, space: StateSpace, compute: &Compute) -> Self {
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-        let c = &config.utility;
-        let constants = VehicleConstants {
-            full: config.model == VehicleModel::Full,
-            m: config.m,
-            i_zz: config.i_zz,
-            a: config.a,
-            b: config.b,
-            k_f: config.k_f,
-            k_r: config.k_r,
-            g: config.g,
-            v_ref: c.v_ref,
-            weights: [c.w_vx, c.w_omega, c.w_phi, c.w_y, c.w_delta, c.w_ax],
-            gamma_squared: c.gamma * c.gamma,
-        };
         Self {
             p: config.clone(),
-            fused: compute.fused_layers().then_some(constants),
+            fused: compute.fused_layers(),
             space,
             labels: Labels::new(
                 &names(&["v_x", "v_y", "omega_r", "phi", "y"]),
@@ -117,13 +103,13 @@ impl Plant for VehiclePlant {
     /// One fused operation on burn-flex (the same values as the expressions
     /// above, to the bit).
     fn terms(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let Some(constants) = self.fused else {
+        if !self.fused {
             return (
                 self.dynamics(x.clone(), u.clone(), w.clone()),
                 self.utility(x, u, w),
             );
-        };
-        let terms = fused::vehicle_terms(x, u, w, constants);
+        }
+        let terms = fused::vehicle_terms(x, u, w, self.p.clone());
         let n = VEHICLE_DIMS.n;
         (terms.clone().narrow(1, 0, n), terms.narrow(1, n, 1))
     }

@@ -9,13 +9,14 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::{Backend, tensor::FloatTensor};
 
-use super::{VehicleConstants, VehicleKernels, VehicleOps};
+use super::{VehicleKernels, VehicleOps};
+use crate::experiment::VehiclePlantConfig;
 
 /// What the backward of one call reads.
 #[derive(Debug, Clone)]
 struct TermsState<B: Backend> {
     inputs: [FloatTensor<B>; 3],
-    constants: VehicleConstants,
+    plant: VehiclePlantConfig,
 }
 
 #[derive(Debug)]
@@ -33,7 +34,7 @@ impl<B: Backend + VehicleKernels> Backward<B, 3> for TermsBackward {
         let grad = grads.consume::<B>(&ops.node);
         let wanted = ops.parents.each_ref().map(Option::is_some);
         let s = ops.state;
-        let gradients = B::vehicle_terms_backward(s.inputs, grad, s.constants, wanted);
+        let gradients = B::vehicle_terms_backward(s.inputs, grad, s.plant, wanted);
         for (parent, gradient) in ops.parents.into_iter().zip(gradients) {
             if let (Some(parent), Some(gradient)) = (parent, gradient) {
                 grads.register::<B>(parent.id, gradient);
@@ -47,7 +48,7 @@ impl<B: Backend + VehicleKernels, C: CheckpointStrategy> VehicleOps for Autodiff
         x: FloatTensor<Self>,
         u: FloatTensor<Self>,
         w: FloatTensor<Self>,
-        constants: VehicleConstants,
+        plant: VehiclePlantConfig,
     ) -> FloatTensor<Self> {
         let guards = [x.node(), u.node(), w.node()];
         let inputs = [x.into_primitive(), u.into_primitive(), w.into_primitive()];
@@ -58,12 +59,12 @@ impl<B: Backend + VehicleKernels, C: CheckpointStrategy> VehicleOps for Autodiff
         {
             OpsKind::Tracked(prep) => {
                 let [x, u, w] = inputs.clone();
-                let output = B::vehicle_terms(x, u, w, constants);
-                prep.finish(TermsState { inputs, constants }, output)
+                let output = B::vehicle_terms(x, u, w, plant.clone());
+                prep.finish(TermsState { inputs, plant }, output)
             }
             OpsKind::UnTracked(prep) => {
                 let [x, u, w] = inputs;
-                prep.finish(B::vehicle_terms(x, u, w, constants))
+                prep.finish(B::vehicle_terms(x, u, w, plant))
             }
         }
     }

@@ -4,26 +4,27 @@
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Flex, TensorMetadata, tensor::FloatTensor};
 
-use super::kernels::{self, TERMS, VehicleConstants};
+use super::kernels::{self, TERMS};
 use super::{VehicleKernels, VehicleOps};
+use crate::experiment::VehiclePlantConfig;
 use crate::host::{Float, by_dtype, contiguous, tensor, values};
 
 fn forward<T: Float>(
     x: FlexTensor,
     u: FlexTensor,
     w: FlexTensor,
-    constants: VehicleConstants,
+    plant: VehiclePlantConfig,
 ) -> FlexTensor {
     let (x, u, w) = (contiguous(x), contiguous(u), contiguous(w));
     let rows = x.shape()[0];
-    let out = kernels::terms(&constants, values::<T>(&x), values(&u), values(&w));
+    let out = kernels::terms(&plant, values::<T>(&x), values(&u), values(&w));
     tensor(out, rows, TERMS)
 }
 
 fn backward<T: Float>(
     [x, u, w]: [FlexTensor; 3],
     grad: FlexTensor,
-    constants: VehicleConstants,
+    plant: VehiclePlantConfig,
     wanted: [bool; 3],
 ) -> [Option<FlexTensor>; 3] {
     let (x, u, w, grad) = (
@@ -34,7 +35,7 @@ fn backward<T: Float>(
     );
     let rows = x.shape()[0];
     let inputs = (values::<T>(&x), values(&u), values(&w));
-    let [gx, gu, gw] = kernels::gradients(&constants, inputs, values(&grad), wanted);
+    let [gx, gu, gw] = kernels::gradients(&plant, inputs, values(&grad), wanted);
     [
         gx.map(|v| tensor(v, rows, 5)),
         gu.map(|v| tensor(v, rows, 2)),
@@ -47,9 +48,9 @@ impl VehicleOps for Flex {
         x: FloatTensor<Self>,
         u: FloatTensor<Self>,
         w: FloatTensor<Self>,
-        constants: VehicleConstants,
+        plant: VehiclePlantConfig,
     ) -> FloatTensor<Self> {
-        by_dtype!(x, forward(x, u, w, constants))
+        by_dtype!(x, forward(x, u, w, plant))
     }
 }
 
@@ -57,9 +58,9 @@ impl VehicleKernels for Flex {
     fn vehicle_terms_backward(
         inputs: [FloatTensor<Self>; 3],
         grad: FloatTensor<Self>,
-        constants: VehicleConstants,
+        plant: VehiclePlantConfig,
         wanted: [bool; 3],
     ) -> [Option<FloatTensor<Self>>; 3] {
-        by_dtype!(inputs[0], backward(inputs, grad, constants, wanted))
+        by_dtype!(inputs[0], backward(inputs, grad, plant, wanted))
     }
 }

@@ -5,38 +5,11 @@
 //! [`crate::plant::VehiclePlant`]'s tensor expressions, so the two agree to
 //! the bit; the backward is the chain rule of those expressions.
 
+use crate::experiment::{VehicleModel, VehiclePlantConfig};
 use crate::host::Real;
 
 /// Columns of the terms: the five state derivatives, then the utility.
 pub const TERMS: usize = 6;
-
-/// The vehicle's parameters and utility weights, as the tensor path uses
-/// them (each converted to the run's float type where it is used).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VehicleConstants {
-    /// `full` (eq. 31 as written) rather than `small-angle`.
-    pub full: bool,
-    /// Mass.
-    pub m: f64,
-    /// Yaw inertia.
-    pub i_zz: f64,
-    /// Centre of gravity to the front axle.
-    pub a: f64,
-    /// Centre of gravity to the rear axle.
-    pub b: f64,
-    /// Front cornering stiffness.
-    pub k_f: f64,
-    /// Rear cornering stiffness.
-    pub k_r: f64,
-    /// Gravity.
-    pub g: f64,
-    /// Reference speed of the utility.
-    pub v_ref: f64,
-    /// Utility weights of `v_x - v_ref`, `omega_r`, `phi`, `y`, `delta`, `a_x`.
-    pub weights: [f64; 6],
-    /// `gamma^2`, the disturbance's weight.
-    pub gamma_squared: f64,
-}
 
 /// The constants in the kernel's float type.
 struct Constants<T> {
@@ -54,19 +27,22 @@ struct Constants<T> {
 }
 
 impl<T: Real> Constants<T> {
-    fn of(c: &VehicleConstants) -> Self {
+    /// Each parameter converted as the tensor path converts it (`gamma^2`
+    /// taken in f64 first, as there).
+    fn of(p: &VehiclePlantConfig) -> Self {
+        let c = &p.utility;
         Self {
-            full: c.full,
-            m: T::of(c.m),
-            i_zz: T::of(c.i_zz),
-            a: T::of(c.a),
-            b: T::of(c.b),
-            k_f: T::of(c.k_f),
-            k_r: T::of(c.k_r),
-            g: T::of(c.g),
+            full: p.model == VehicleModel::Full,
+            m: T::of(p.m),
+            i_zz: T::of(p.i_zz),
+            a: T::of(p.a),
+            b: T::of(p.b),
+            k_f: T::of(p.k_f),
+            k_r: T::of(p.k_r),
+            g: T::of(p.g),
             v_ref: T::of(c.v_ref),
-            weights: c.weights.map(T::of),
-            gamma_squared: T::of(c.gamma_squared),
+            weights: [c.w_vx, c.w_omega, c.w_phi, c.w_y, c.w_delta, c.w_ax].map(T::of),
+            gamma_squared: T::of(c.gamma * c.gamma),
         }
     }
 }
@@ -222,8 +198,8 @@ fn gradient_row<T: Real>(c: &Constants<T>, s: Agent<T>, g: &[T]) -> ([T; 5], [T;
 
 /// `[F | l]` `[N, 6]` for states `x` `[N, 5]`, controls `u` `[N, 2]` and
 /// disturbances `w` `[N, 1]`, row-major.
-pub fn terms<T: Real>(c: &VehicleConstants, x: &[T], u: &[T], w: &[T]) -> Vec<T> {
-    let c = Constants::of(c);
+pub fn terms<T: Real>(plant: &VehiclePlantConfig, x: &[T], u: &[T], w: &[T]) -> Vec<T> {
+    let c = Constants::of(plant);
     let rows = x.chunks_exact(5).zip(u.chunks_exact(2)).zip(w);
     rows.flat_map(|((x, u), &w)| terms_row(&c, Agent::of(x, u, w)))
         .collect()
@@ -232,12 +208,12 @@ pub fn terms<T: Real>(c: &VehicleConstants, x: &[T], u: &[T], w: &[T]) -> Vec<T>
 /// The gradients of `x`, `u` and `w` for the gradient `grad` `[N, 6]` of
 /// their terms, each only when asked for.
 pub fn gradients<T: Real>(
-    c: &VehicleConstants,
+    plant: &VehiclePlantConfig,
     (x, u, w): (&[T], &[T], &[T]),
     grad: &[T],
     wanted: [bool; 3],
 ) -> [Option<Vec<T>>; 3] {
-    let c = Constants::of(c);
+    let c = Constants::of(plant);
     let rows = w.len();
     let mut out = wanted.map(|want| want.then(|| Vec::with_capacity(rows)));
     let agents = x.chunks_exact(5).zip(u.chunks_exact(2)).zip(w);

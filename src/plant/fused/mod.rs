@@ -15,7 +15,9 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, Dispatch, backend_extension};
 use burn::tensor::Tensor;
 
-pub use kernels::{TERMS, VehicleConstants};
+pub use kernels::TERMS;
+
+use crate::experiment::VehiclePlantConfig;
 
 /// The vehicle's terms on a backend.
 #[backend_extension(Flex, Autodiff)]
@@ -26,7 +28,7 @@ pub trait VehicleOps: Backend {
         x: FloatTensor<Self>,
         u: FloatTensor<Self>,
         w: FloatTensor<Self>,
-        constants: VehicleConstants,
+        plant: VehiclePlantConfig,
     ) -> FloatTensor<Self>;
 }
 
@@ -36,7 +38,7 @@ pub trait VehicleKernels: VehicleOps {
     fn vehicle_terms_backward(
         inputs: [FloatTensor<Self>; 3],
         grad: FloatTensor<Self>,
-        constants: VehicleConstants,
+        plant: VehiclePlantConfig,
         wanted: [bool; 3],
     ) -> [Option<FloatTensor<Self>>; 3];
 }
@@ -46,12 +48,12 @@ pub fn vehicle_terms(
     x: Tensor<2>,
     u: Tensor<2>,
     w: Tensor<2>,
-    constants: VehicleConstants,
+    plant: VehiclePlantConfig,
 ) -> Tensor<2> {
     Tensor::from_dispatch(<Dispatch as VehicleOps>::vehicle_terms(
         x.into_dispatch(),
         u.into_dispatch(),
         w.into_dispatch(),
-        constants,
+        plant,
     ))
 }
