@@ -88,7 +88,7 @@ impl StateSet {
         compute: &Compute,
         rng: &mut ChaCha8Rng,
     ) -> usize {
-        let (xdot, _) = plant.terms(self.x.clone(), u, w);
+        let xdot = plant.dynamics(self.x.clone(), u, w);
         let next = self.x.clone() + xdot * self.dt;
         // NaN compares false, so a diverged agent counts as outside and is reset.
         let inside = next

@@ -136,11 +136,11 @@ fn fused_terms_are_the_tensor_expressions_to_the_bit() {
     for (model, precision) in models_and_precisions() {
         let fused = Compute::new(BackendKind::Flex, precision);
         let [x, u, w] = agents(&fused, 7);
-        let plant = vehicle(model, &fused);
-        let (f, l) = plant.terms(x.clone(), u.clone(), w.clone());
+        let (f, l) = vehicle(model, &fused).terms(x.clone(), u.clone(), w.clone());
+        let plain = vehicle(model, &fused.plain_layers());
         let (f_plain, l_plain) = (
-            plant.dynamics(x.clone(), u.clone(), w.clone()),
-            plant.utility(x, u, w),
+            plain.dynamics(x.clone(), u.clone(), w.clone()),
+            plain.utility(x, u, w),
         );
         let what = format!("{model:?} {precision:?}");
         assert_eq!(host(f), host(f_plain), "{what}: F");

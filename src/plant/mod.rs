@@ -68,9 +68,9 @@ pub trait Plant: Send + Sync {
     fn dynamics(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2>;
     /// `l(x, u, w)` as `[N, 1]`.
     fn utility(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2>;
-    /// `(F(x, u, w), l(x, u, w))`, the same values as [`dynamics`](Self::dynamics)
-    /// and [`utility`](Self::utility): what the training loop asks for, so
-    /// that a plant can compute both in one fused operation.
+    /// `(F(x, u, w), l(x, u, w))`, the values of [`dynamics`](Self::dynamics)
+    /// and [`utility`](Self::utility), for the callers that need both (the
+    /// Hamiltonian): a plant may compute them in one fused operation.
     fn terms(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         (
             self.dynamics(x.clone(), u.clone(), w.clone()),

@@ -46,12 +46,10 @@ fn col(t: &Tensor<2>, i: usize) -> Tensor<2> {
     t.clone().narrow(1, i, 1)
 }
 
-impl Plant for VehiclePlant {
-    fn dims(&self) -> Dims {
-        VEHICLE_DIMS
-    }
-
-    fn dynamics(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
+impl VehiclePlant {
+    /// `F` as tensor expressions: what every backend runs, and what the
+    /// fused operation of burn-flex is tested against.
+    fn dynamics_expressions(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
         let p = &self.p;
         let (vx, vy, om, phi) = (col(&x, 0), col(&x, 1), col(&x, 2), col(&x, 3));
         let (delta, ax) = (col(&u, 0), col(&u, 1));
@@ -88,7 +86,8 @@ impl Plant for VehiclePlant {
         Tensor::cat(vec![dvx, dvy, dom, om, dy], 1)
     }
 
-    fn utility(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
+    /// `l` as tensor expressions.
+    fn utility_expressions(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
         let c = &self.p.utility;
         let sq = |t: Tensor<2>| t.square();
         sq(col(&x, 0) - c.v_ref) * c.w_vx
@@ -99,14 +98,36 @@ impl Plant for VehiclePlant {
             + sq(col(&u, 1)) * c.w_ax
             - sq(w) * (c.gamma * c.gamma)
     }
+}
 
-    /// One fused operation on burn-flex (the same values as the expressions
-    /// above, to the bit).
+impl Plant for VehiclePlant {
+    fn dims(&self) -> Dims {
+        VEHICLE_DIMS
+    }
+
+    fn dynamics(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
+        if self.fused {
+            self.terms(x, u, w).0
+        } else {
+            self.dynamics_expressions(x, u, w)
+        }
+    }
+
+    fn utility(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
+        if self.fused {
+            self.terms(x, u, w).1
+        } else {
+            self.utility_expressions(x, u, w)
+        }
+    }
+
+    /// One fused operation on burn-flex (the same values as the expressions,
+    /// to the bit).
     fn terms(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         if !self.fused {
             return (
-                self.dynamics(x.clone(), u.clone(), w.clone()),
-                self.utility(x, u, w),
+                self.dynamics_expressions(x.clone(), u.clone(), w.clone()),
+                self.utility_expressions(x, u, w),
             );
         }
         let terms = fused::vehicle_terms(x, u, w, self.p.clone());
