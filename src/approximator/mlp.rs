@@ -248,12 +248,25 @@ impl Mlp {
         (outputs, self.fused_layer(last, h, None, tangent))
     }
 
-    /// The output layer's `z` and `zdot` through the fused layers, the rows
-    /// `[h; hdot]` stacked through every layer.
-    fn fused_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let n = x.dims()[0];
-        let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
-        (stacked.clone().narrow(0, 0, n), stacked.narrow(0, n, n))
+    /// The output layer's pre-activation `z` and its tangent `zdot`: with the
+    /// fused layers, the rows `[h; hdot]` stacked through every layer.
+    fn tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        if self.fused {
+            let n = x.dims()[0];
+            let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
+            return (stacked.clone().narrow(0, 0, n), stacked.narrow(0, n, n));
+        }
+        let (last, hidden) = self.layers.split_last().expect("at least one layer");
+        let (mut h, mut hdot) = (x, xdot);
+        for layer in hidden {
+            let z = layer.forward(h);
+            let zdot = hdot.matmul(layer.weight.val());
+            let a = self.activate(z.clone());
+            let kept = Layer { z, a: a.clone() };
+            hdot = self.activation_slope(&kept) * zdot;
+            h = a;
+        }
+        (last.forward(h), hdot.matmul(last.weight.val()))
     }
 
     /// `dV/dx` with the fused layers: their outputs forward, then one fused
@@ -298,23 +311,7 @@ impl Approximator for Mlp {
     }
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        if self.fused {
-            let (z, zdot) = self.fused_tangent(x, xdot);
-            let (y, slope) = self.output(z);
-            return (y, slope * zdot);
-        }
-        let (last, hidden) = self.layers.split_last().expect("at least one layer");
-        let (mut h, mut hdot) = (x, xdot);
-        for layer in hidden {
-            let z = layer.forward(h);
-            let zdot = hdot.matmul(layer.weight.val());
-            let a = self.activate(z.clone());
-            let kept = Layer { z, a: a.clone() };
-            hdot = self.activation_slope(&kept) * zdot;
-            h = a;
-        }
-        let z = last.forward(h);
-        let zdot = hdot.matmul(last.weight.val());
+        let (z, zdot) = self.tangent(x, xdot);
         let (y, slope) = self.output(z);
         (y, slope * zdot)
     }
@@ -326,10 +323,7 @@ impl Approximator for Mlp {
 
 impl ValueFunction for Mlp {
     fn time_derivative(&self, x: Tensor<2>, xdot: Tensor<2>) -> Tensor<2> {
-        if !self.fused {
-            return self.forward_tangent(x, xdot).1;
-        }
-        let (z, zdot) = self.fused_tangent(x, xdot);
+        let (z, zdot) = self.tangent(x, xdot);
         self.output_slope(z) * zdot
     }
 

@@ -8,6 +8,7 @@ use super::kernels::{self, TERMS};
 use super::{VehicleKernels, VehicleOps};
 use crate::experiment::VehiclePlantConfig;
 use crate::host::{Float, by_dtype, contiguous, tensor, values};
+use crate::plant::{Dims, VEHICLE_DIMS};
 
 fn forward<T: Float>(
     x: FlexTensor,
@@ -36,10 +37,11 @@ fn backward<T: Float>(
     let rows = x.shape()[0];
     let inputs = (values::<T>(&x), values(&u), values(&w));
     let [gx, gu, gw] = kernels::gradients(&plant, inputs, values(&grad), wanted);
+    let Dims { n, m, q } = VEHICLE_DIMS;
     [
-        gx.map(|v| tensor(v, rows, 5)),
-        gu.map(|v| tensor(v, rows, 2)),
-        gw.map(|v| tensor(v, rows, 1)),
+        gx.map(|v| tensor(v, rows, n)),
+        gu.map(|v| tensor(v, rows, m)),
+        gw.map(|v| tensor(v, rows, q)),
     ]
 }
 

@@ -7,9 +7,12 @@
 
 use crate::experiment::{VehicleModel, VehiclePlantConfig};
 use crate::host::Real;
+use crate::plant::VEHICLE_DIMS;
 
-/// Columns of the terms: the five state derivatives, then the utility.
-pub const TERMS: usize = 6;
+/// Columns of the terms: the state derivatives, then the utility.
+pub const TERMS: usize = VEHICLE_DIMS.n + 1;
+const STATES: usize = VEHICLE_DIMS.n;
+const CONTROLS: usize = VEHICLE_DIMS.m;
 
 /// The constants in the kernel's float type.
 struct Constants<T> {
@@ -137,7 +140,11 @@ fn terms_row<T: Real>(c: &Constants<T>, s: Agent<T>) -> [T; TERMS] {
 
 /// The gradients of one agent's state, control and disturbance for the
 /// gradient `g` of its terms.
-fn gradient_row<T: Real>(c: &Constants<T>, s: Agent<T>, g: &[T]) -> ([T; 5], [T; 2], T) {
+fn gradient_row<T: Real>(
+    c: &Constants<T>,
+    s: Agent<T>,
+    g: &[T],
+) -> ([T; STATES], [T; CONTROLS], T) {
     let Tyres {
         inv_vx,
         slip_f,
@@ -197,10 +204,10 @@ fn gradient_row<T: Real>(c: &Constants<T>, s: Agent<T>, g: &[T]) -> ([T; 5], [T;
 }
 
 /// `[F | l]` `[N, 6]` for states `x` `[N, 5]`, controls `u` `[N, 2]` and
-/// disturbances `w` `[N, 1]`, row-major.
+/// disturbances `w` `[N, 1]` (the vehicle's dimensions), row-major.
 pub fn terms<T: Real>(plant: &VehiclePlantConfig, x: &[T], u: &[T], w: &[T]) -> Vec<T> {
     let c = Constants::of(plant);
-    let rows = x.chunks_exact(5).zip(u.chunks_exact(2)).zip(w);
+    let rows = x.chunks_exact(STATES).zip(u.chunks_exact(CONTROLS)).zip(w);
     rows.flat_map(|((x, u), &w)| terms_row(&c, Agent::of(x, u, w)))
         .collect()
 }
@@ -216,7 +223,7 @@ pub fn gradients<T: Real>(
     let c = Constants::of(plant);
     let rows = w.len();
     let mut out = wanted.map(|want| want.then(|| Vec::with_capacity(rows)));
-    let agents = x.chunks_exact(5).zip(u.chunks_exact(2)).zip(w);
+    let agents = x.chunks_exact(STATES).zip(u.chunks_exact(CONTROLS)).zip(w);
     for (((x, u), &w), g) in agents.zip(grad.chunks_exact(TERMS)) {
         let (state, control, disturbance) = gradient_row(&c, Agent::of(x, u, w), g);
         let [gx, gu, gw] = &mut out;
