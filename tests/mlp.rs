@@ -7,9 +7,9 @@ mod common;
 use burn::module::{Module, Param};
 use common::{assert_close, f64_compute, host, network, random, rng};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
-use tpi::compute::{Compute, scalar, to_vec};
+use tpi::compute::{BackendKind, Compute, Precision, scalar, to_vec};
 use tpi::experiment::{Activation, Experiment, Head, MlpConfig};
-use tpi::hamiltonian::{reverse_gradient, with_gradient, with_tangent};
+use tpi::hamiltonian::{PlayerGradients, Players, reverse_gradient, with_gradient, with_tangent};
 use tpi::plant;
 
 fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpConfig {
@@ -220,4 +220,64 @@ fn loss_gradients_match_finite_differences_in_one_weight_of_each_network() {
         (g_disturbance + fd_disturbance).abs() < 1e-6 * fd_disturbance.abs().max(1.0),
         "disturbance ascends: {g_disturbance} vs -{fd_disturbance}"
     );
+}
+
+/// Every parameter's gradient in `grads`, flattened.
+fn parameter_gradients(mlp: &Mlp, grads: &burn::tensor::Gradients) -> Vec<f64> {
+    (mlp.layers.iter())
+        .flat_map(|l| [l.weight.val(), l.bias.val()])
+        .flat_map(|p| host(p.grad(grads).expect("a parameter's gradient")))
+        .collect()
+}
+
+/// The policy phase's backward per network (as the trainer runs them, side
+/// by side) gives the one backward's gradients through both networks, to
+/// the bit, on the fused layers in f32 and f64 and on the plain path.
+#[test]
+fn a_backward_per_network_gives_the_joined_backwards_gradients() {
+    let experiment = Experiment::load("vehicle").unwrap();
+    for compute in [
+        Compute::new(BackendKind::Flex, Precision::F32),
+        f64_compute(),
+        Compute::new(BackendKind::Ndarray, Precision::F32),
+    ] {
+        let plant = plant::build(&experiment, &compute);
+        let value = network(
+            &config(Head::Softplus, Activation::Selu, None),
+            1,
+            1,
+            &compute,
+        );
+        let policy = network(
+            &config(Head::Tanh, Activation::Selu, Some(vec![0.349, 5.0])),
+            2,
+            2,
+            &compute,
+        );
+        let disturbance = network(&config(Head::Tanh, Activation::Selu, None), 1, 3, &compute);
+        let (x, _) = states(&compute, 5, 64);
+        let gradients = |players: fn(_, _) -> Players| {
+            let players = players(policy.forward(x.clone()), disturbance.forward(x.clone()));
+            let (u, w) = players.inputs();
+            let value_gradient = value.valid().input_gradient(x.clone());
+            let loss = with_gradient(plant.as_ref(), value_gradient, x.clone(), u, w).mean();
+            let (of_policy, of_disturbance) = match players.gradients(loss.backward()) {
+                PlayerGradients::Joined(grads) => (
+                    parameter_gradients(&policy, &grads),
+                    parameter_gradients(&disturbance, &grads),
+                ),
+                PlayerGradients::Seeded(control, against) => (
+                    parameter_gradients(&policy, &control.backward()),
+                    parameter_gradients(&disturbance, &against.backward()),
+                ),
+            };
+            assert!(of_policy.iter().chain(&of_disturbance).any(|g| *g != 0.0));
+            (of_policy, of_disturbance)
+        };
+        assert_eq!(
+            gradients(Players::joined),
+            gradients(Players::seeded),
+            "{compute:?}"
+        );
+    }
 }

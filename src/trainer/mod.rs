@@ -3,7 +3,10 @@
 //! 0. step every agent of the state set with the current `u`, `w`;
 //! 1. value phase: descend `mean|H|` in omega, theta and eta fixed;
 //! 2. with the updated value, one backward of `mean(H)`: theta descends and
-//!    eta ascends (through a gradient reversal on `w`).
+//!    eta ascends (through a gradient reversal on `w`). With networks, that
+//!    backward stops at `u` and `w`, and each network's own backward and Adam
+//!    step run on a core each (the same gradients, see
+//!    [`Players`](crate::hamiltonian::Players)).
 //!
 //! `u(x)` and `w(x)` on the new state set are computed once and shared: the
 //! value phase uses them detached, the policy phase with their graph. DGPI,
@@ -20,7 +23,7 @@ use std::time::Instant;
 
 use burn::module::Module;
 use burn::optim::GradientsParams;
-use burn::tensor::Tensor;
+use burn::tensor::{Gradients, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -28,7 +31,7 @@ use crate::approximator::{Approximator, Policy, Value, ValueFunction};
 use crate::compute::{BackendKind, Compute, scalar};
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment, Network};
-use crate::hamiltonian;
+use crate::hamiltonian::{self, PlayerGradients, Players};
 use crate::io::checkpoint::{self, CheckpointState};
 use crate::parallel;
 use crate::plant::{self, Plant};
@@ -194,6 +197,21 @@ fn both<A: Send, B: Send>(
     }
 }
 
+/// One step of `network` from its gradients in `grads` (taken out of them);
+/// the divergence check names it `which`.
+fn step_network(
+    optimizer: &mut NetworkOptimizer,
+    network: &mut Policy,
+    factor: f64,
+    grads: &mut Gradients,
+    which: Network,
+    k: usize,
+) -> Result<()> {
+    let params = GradientsParams::from_module(grads, &*network);
+    *network = optimizer.checked_step(factor, network.clone(), params, which, k)?;
+    Ok(())
+}
+
 /// Random streams: one for the state set, one per network's initial weights,
 /// so adding a network never changes the agents' draws.
 const STATE_STREAM: u64 = 0;
@@ -299,13 +317,17 @@ impl Trainer {
         let value_loss = h.abs().mean();
         let mean_abs_h = finite::loss(scalar(value_loss.clone()), k, "value phase", "mean|H|")?;
         let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
-        let w = match &self.disturbance {
-            Some(_) => hamiltonian::reverse_gradient(w),
-            None => w,
+        let players = match (&self.disturbance, side_by_side) {
+            (None, _) => Players::control_only(u, w),
+            // A backward per network, each on a core with the network's Adam step.
+            (Some(_), true) => Players::seeded(u, w),
+            // Linear policies: microseconds of work, less than a second backward.
+            (Some(_), false) => Players::joined(u, w),
         };
         // The policy phase's F and l do not need omega^{k+1}: they are computed
         // on the other core during the value's step.
         let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
+        let (u, w) = players.inputs();
         let (value, policy_terms) = both(
             side_by_side,
             || optimizer.checked_step(value_factor, value, grads, Network::Value, k),
@@ -319,25 +341,8 @@ impl Trainer {
         let value_gradient = self.value.valid().input_gradient(x);
         let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
-        let mut grads = policy_loss.backward();
-        let policy_grads = GradientsParams::from_module(&mut grads, &self.policy);
-        let (optimizer, policy) = (&mut self.policy_optimizer, self.policy.clone());
-        let step_policy =
-            || optimizer.checked_step(policy_factor, policy, policy_grads, Network::Policy, k);
-        self.policy = match &mut self.disturbance {
-            Some(d) => {
-                let disturbance_grads = GradientsParams::from_module(&mut grads, &d.network);
-                let (optimizer, network) = (&mut d.optimizer, d.network.clone());
-                let (policy, disturbance) = both(side_by_side, step_policy, || {
-                    let (factor, grads) = (disturbance_factor, disturbance_grads);
-                    optimizer.checked_step(factor, network, grads, Network::Disturbance, k)
-                });
-                let policy = policy?;
-                d.network = disturbance?;
-                policy
-            }
-            None => step_policy()?,
-        };
+        let gradients = players.gradients(policy_loss.backward());
+        self.step_players(gradients, [policy_factor, disturbance_factor], k)?;
 
         self.iteration = k;
         let done = Instant::now();
@@ -350,6 +355,50 @@ impl Trainer {
             milliseconds: ms(start, done),
             phase_milliseconds: [ms(start, stepped), ms(stepped, valued), ms(valued, done)],
         })
+    }
+
+    /// The policy phase's steps of theta and eta, from the backward of `mean(H)`.
+    fn step_players(
+        &mut self,
+        gradients: PlayerGradients,
+        [policy_factor, disturbance_factor]: [f64; 2],
+        k: usize,
+    ) -> Result<()> {
+        let (policy, policy_optimizer) = (&mut self.policy, &mut self.policy_optimizer);
+        let mut step_policy = |grads: &mut Gradients| {
+            step_network(
+                policy_optimizer,
+                policy,
+                policy_factor,
+                grads,
+                Network::Policy,
+                k,
+            )
+        };
+        let step_disturbance = |d: &mut Disturbance, grads: &mut Gradients| {
+            let (optimizer, network) = (&mut d.optimizer, &mut d.network);
+            let which = Network::Disturbance;
+            step_network(optimizer, network, disturbance_factor, grads, which, k)
+        };
+        match gradients {
+            PlayerGradients::Joined(mut grads) => {
+                step_policy(&mut grads)?;
+                if let Some(d) = &mut self.disturbance {
+                    step_disturbance(d, &mut grads)?;
+                }
+            }
+            PlayerGradients::Seeded(control, disturbance) => {
+                let d = self.disturbance.as_mut().expect("seeded players are TPI's");
+                let (policy, disturbance) = both(
+                    true,
+                    || step_policy(&mut control.backward()),
+                    || step_disturbance(d, &mut disturbance.backward()),
+                );
+                policy?;
+                disturbance?;
+            }
+        }
+        Ok(())
     }
 
     /// `f` of the control and of the disturbance network (`w = 0` for DGPI).
