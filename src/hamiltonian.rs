@@ -5,6 +5,8 @@
 //! so `dV/dx . F` comes from the value's tangent (DESIGN.md section 2). The
 //! policy phase holds omega fixed, so `dV/dx` is a constant computed without
 //! autodiff and the backward reaches theta and eta through `F` and `l` only.
+//! [`Players`] says how that backward goes on into the two networks: in one
+//! pass, or in one per network, seeded where `H` takes `u` and `w`.
 
 use burn::tensor::{Gradients, Tensor};
 

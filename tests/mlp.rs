@@ -133,25 +133,32 @@ fn tangent_matches_central_differences_through_every_head() {
     }
 }
 
+/// Value, policy and disturbance networks with the vehicle's heads, scales
+/// and numbers of outputs, random weights.
+fn vehicle_networks(compute: &Compute) -> [Mlp; 3] {
+    let value = network(
+        &config(Head::Softplus, Activation::Selu, None),
+        1,
+        1,
+        compute,
+    );
+    let policy = network(
+        &config(Head::Tanh, Activation::Selu, Some(vec![0.349, 5.0])),
+        2,
+        2,
+        compute,
+    );
+    let disturbance = network(&config(Head::Tanh, Activation::Selu, None), 1, 3, compute);
+    [value, policy, disturbance]
+}
+
 #[test]
 fn loss_gradients_match_finite_differences_in_one_weight_of_each_network() {
     let compute = f64_compute();
     let experiment = Experiment::load("vehicle").unwrap();
     let plant = plant::build(&experiment, &compute);
     let plant = plant.as_ref();
-    let value = network(
-        &config(Head::Softplus, Activation::Selu, None),
-        1,
-        1,
-        &compute,
-    );
-    let policy = network(
-        &config(Head::Tanh, Activation::Selu, Some(vec![0.349, 5.0])),
-        2,
-        2,
-        &compute,
-    );
-    let disturbance = network(&config(Head::Tanh, Activation::Selu, None), 1, 3, &compute);
+    let [value, policy, disturbance] = vehicle_networks(&compute);
     let (x, _) = states(&compute, 4, 32);
 
     let value_loss = |v: &Mlp| {
@@ -242,19 +249,7 @@ fn a_backward_per_network_gives_the_joined_backwards_gradients() {
         Compute::new(BackendKind::Ndarray, Precision::F32),
     ] {
         let plant = plant::build(&experiment, &compute);
-        let value = network(
-            &config(Head::Softplus, Activation::Selu, None),
-            1,
-            1,
-            &compute,
-        );
-        let policy = network(
-            &config(Head::Tanh, Activation::Selu, Some(vec![0.349, 5.0])),
-            2,
-            2,
-            &compute,
-        );
-        let disturbance = network(&config(Head::Tanh, Activation::Selu, None), 1, 3, &compute);
+        let [value, policy, disturbance] = vehicle_networks(&compute);
         let (x, _) = states(&compute, 5, 64);
         let gradients = |players: fn(_, _) -> Players| {
             let players = players(policy.forward(x.clone()), disturbance.forward(x.clone()));
