@@ -98,20 +98,20 @@ pub struct VehiclePlantConfig {
     /// `small-angle` (the paper's training model) or `full` (eq. 31 as written).
     #[serde(default)]
     pub model: VehicleModel,
-    /// Mass [kg].
+    /// Mass (kg).
     pub m: f64,
-    /// Yaw moment of inertia [kg m^2].
+    /// Yaw moment of inertia (kg m^2).
     #[serde(rename = "I_zz")]
     pub i_zz: f64,
-    /// Distance from the centre of gravity to the front axle [m].
+    /// Distance from the centre of gravity to the front axle (m).
     pub a: f64,
-    /// Distance from the centre of gravity to the rear axle [m].
+    /// Distance from the centre of gravity to the rear axle (m).
     pub b: f64,
-    /// Front cornering stiffness [N/rad] (negative in the paper's convention).
+    /// Front cornering stiffness (N/rad) (negative in the paper's convention).
     pub k_f: f64,
-    /// Rear cornering stiffness [N/rad].
+    /// Rear cornering stiffness (N/rad).
     pub k_r: f64,
-    /// Gravity [m/s^2].
+    /// Gravity (m/s^2).
     pub g: f64,
     /// Weights of the utility.
     pub utility: VehicleUtility,
@@ -133,7 +133,7 @@ pub enum VehicleModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleUtility {
-    /// Desired longitudinal speed [m/s].
+    /// Desired longitudinal speed (m/s).
     pub v_ref: f64,
     /// Weight of `(v_x - v_ref)^2`.
     pub w_vx: f64,

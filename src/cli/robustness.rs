@@ -14,7 +14,7 @@ use crate::evaluation::tracking::{self, TrackingSettings, Trajectory};
 use crate::io::figures::{self, Line, Panel};
 use crate::io::{checkpoint, write_atomic};
 
-/// The paper's ranges (max - min over -10..10 deg): I_phi [deg] and I_y [m], TPI then DGPI.
+/// The paper's ranges (max - min over -10..10 deg): I_phi (deg) and I_y (m), TPI then DGPI.
 pub const PAPER_RANGES: [[f64; 2]; 2] = [[0.24, 1.20], [0.004, 0.233]];
 
 /// Arguments of `tpi robustness`.

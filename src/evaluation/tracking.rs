@@ -13,7 +13,7 @@ use crate::approximator::{Approximator, Policy};
 use crate::compute::{Compute, to_vec};
 use crate::plant::Plant;
 
-/// Length of one period of the reference path [m].
+/// Length of one period of the reference path (m).
 pub const PERIOD: f64 = 200.0;
 
 /// The reference at longitudinal position `x`: `(y_ref, phi_ref)`, a double
@@ -36,11 +36,11 @@ pub fn reference(x: f64) -> (f64, f64) {
 /// Duration, step and initial speed of the closed loop.
 #[derive(Debug, Clone, Copy)]
 pub struct TrackingSettings {
-    /// Simulated time [s].
+    /// Simulated time (s).
     pub duration: f64,
-    /// Step [s].
+    /// Step (s).
     pub dt: f64,
-    /// Initial longitudinal speed [m/s].
+    /// Initial longitudinal speed (m/s).
     pub speed: f64,
 }
 
@@ -58,28 +58,28 @@ impl Default for TrackingSettings {
 /// One closed-loop run, sampled at every step.
 #[derive(Debug, Clone, Default)]
 pub struct Trajectory {
-    /// Road side slope [rad].
+    /// Road side slope (rad).
     pub slope: f64,
-    /// Time [s].
+    /// Time (s).
     pub time: Vec<f64>,
-    /// Global position X [m].
+    /// Global position X (m).
     pub x: Vec<f64>,
-    /// Global position Y [m].
+    /// Global position Y (m).
     pub y: Vec<f64>,
-    /// Heading psi [rad].
+    /// Heading psi (rad).
     pub psi: Vec<f64>,
-    /// Reference lateral position [m].
+    /// Reference lateral position (m).
     pub y_ref: Vec<f64>,
-    /// Reference heading [rad].
+    /// Reference heading (rad).
     pub phi_ref: Vec<f64>,
-    /// Steering angle [rad] and longitudinal acceleration [m/s^2] applied from each sample.
+    /// Steering angle (rad) and longitudinal acceleration (m/s^2) applied from each sample.
     pub controls: Vec<[f64; 2]>,
     /// When the run left the model's range (`v_x` below [`MIN_SPEED`] or a
     /// non-finite state) and was stopped; the samples end there.
     pub stopped_at: Option<f64>,
 }
 
-/// Below this speed [m/s] the linear-tyre model (slip `~ 1 / v_x`) is not valid.
+/// Below this speed (m/s) the linear-tyre model (slip `~ 1 / v_x`) is not valid.
 pub const MIN_SPEED: f64 = 1.0;
 
 impl Trajectory {

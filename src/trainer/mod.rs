@@ -6,7 +6,7 @@
 //!    eta ascends (through a gradient reversal on `w`). With networks, that
 //!    backward stops at `u` and `w`, and each network's own backward and Adam
 //!    step run on a core each (the same gradients, see
-//!    [`Players`](crate::hamiltonian::Players)).
+//!    [`Players`]).
 //!
 //! `u(x)` and `w(x)` on the new state set are computed once and shared: the
 //! value phase uses them detached, the policy phase with their graph. DGPI,
