@@ -63,16 +63,18 @@ impl Compute {
         }
     }
 
-    /// The same, with networks built on the plain tensor-op path instead of
-    /// the fused layers (to check one against the other, or time them).
-    pub fn plain_layers(mut self) -> Self {
+    /// The same, with networks and plants built on the plain tensor-op path
+    /// instead of the fused operations (to check one against the other, or
+    /// time them).
+    pub fn plain_ops(mut self) -> Self {
         self.fused = false;
         self
     }
 
-    /// Whether networks use the fused layers of [`crate::approximator::fused`]
-    /// (burn-flex has it).
-    pub fn fused_layers(&self) -> bool {
+    /// Whether networks and plants use the fused operations: the layers of
+    /// [`crate::approximator::fused`], the vehicle's terms of
+    /// [`crate::plant::fused`] (burn-flex has them).
+    pub fn fused_ops(&self) -> bool {
         self.fused
     }
 

@@ -39,9 +39,9 @@ fn config(activation: Activation, head: Head) -> MlpConfig {
 fn networks(config: &MlpConfig, compute: &Compute, seed: u64) -> (Mlp, Mlp) {
     let mlp = network(config, 2, seed, compute);
     let (layers, scale, activation, head) = mlp.values();
-    let plain_compute = compute.clone().plain_layers();
+    let plain_compute = compute.clone().plain_ops();
     let plain = Mlp::from_values(layers, scale, activation, head, &plain_compute);
-    assert!(compute.fused_layers() && !plain_compute.fused_layers());
+    assert!(compute.fused_ops() && !plain_compute.fused_ops());
     (mlp, plain)
 }
 

@@ -13,6 +13,7 @@ use tpi::evaluation::simulate;
 use tpi::experiment::{
     Algorithm, Experiment, PlantConfig, PolicyConfig, ValueConfig, VehicleModel,
 };
+use tpi::plant::fused::TERMS;
 use tpi::plant::{self, Plant};
 use tpi::trainer::{Trainer, in_pool};
 
@@ -93,11 +94,14 @@ fn utility_matches_hand_computed_values() {
     }
 }
 
-/// `N` agents spread over the state bounds (`v_x` in 5..15 m/s), with
+/// Agents in the fused terms' tests.
+const AGENTS: usize = 257;
+
+/// `AGENTS` agents spread over the state bounds (`v_x` in 5..15 m/s), with
 /// controls and slopes beyond their usual ranges.
 fn agents(compute: &Compute, seed: u64) -> [Tensor<2>; 3] {
     let mut rng = rng(seed);
-    let n = 257;
+    let n = AGENTS;
     let mut draw = |ranges: &[(f64, f64)]| {
         let v: Vec<f64> = (0..n)
             .flat_map(|_| {
@@ -137,7 +141,7 @@ fn fused_terms_are_the_tensor_expressions_to_the_bit() {
         let fused = Compute::new(BackendKind::Flex, precision);
         let [x, u, w] = agents(&fused, 7);
         let (f, l) = vehicle(model, &fused).terms(x.clone(), u.clone(), w.clone());
-        let plain = vehicle(model, &fused.plain_layers());
+        let plain = vehicle(model, &fused.plain_ops());
         let (f_plain, l_plain) = (
             plain.dynamics(x.clone(), u.clone(), w.clone()),
             plain.utility(x, u, w),
@@ -158,7 +162,7 @@ fn loss(plant: &dyn Plant, [x, u, w]: [Tensor<2>; 3], g: Tensor<2>) -> Tensor<1>
 
 /// `g` of [`loss`].
 fn terms_gradient(compute: &Compute) -> Tensor<2> {
-    common::random(compute, &mut rng(12), 257, 6, 1.0).0
+    common::random(compute, &mut rng(12), AGENTS, TERMS, 1.0).0
 }
 
 /// The gradients of the states, the controls and the disturbances, through
@@ -182,7 +186,7 @@ fn fused_terms_give_autodiffs_gradients_of_the_tensor_expressions() {
     for (model, precision) in models_and_precisions() {
         let fused = Compute::new(BackendKind::Flex, precision);
         let got = gradients(&fused, model);
-        let want = gradients(&fused.plain_layers(), model);
+        let want = gradients(&fused.plain_ops(), model);
         let tol = match precision {
             Precision::F64 => 2e-6,
             Precision::F32 => 1e-4,
@@ -222,7 +226,7 @@ fn fused_terms_gradients_match_finite_differences() {
             };
             let (plus, minus) = (terms_at(1.0), terms_at(-1.0));
             let per_agent = |r: usize| {
-                let cells = r * 6..(r + 1) * 6;
+                let cells = r * TERMS..(r + 1) * TERMS;
                 let difference: f64 = cells.map(|k| g[k] * (plus[k] - minus[k]) / (2.0 * h)).sum();
                 let product: f64 = (0..cols)
                     .map(|j| grad[r * cols + j] * dv[r * cols + j])

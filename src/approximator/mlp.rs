@@ -135,7 +135,7 @@ impl Mlp {
             scale: compute.tensor(scale, 1, outputs),
             activation,
             head,
-            fused: compute.fused_layers(),
+            fused: compute.fused_ops(),
         }
     }
 

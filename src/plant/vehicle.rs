@@ -29,7 +29,7 @@ impl VehiclePlant {
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         Self {
             p: config.clone(),
-            fused: compute.fused_layers(),
+            fused: compute.fused_ops(),
             space,
             labels: Labels::new(
                 &names(&["v_x", "v_y", "omega_r", "phi", "y"]),
