@@ -71,7 +71,7 @@ pub fn iterations(
     warmup: usize,
     iterations: usize,
 ) -> Result<IterationBench> {
-    let mut trainer = Trainer::new(experiment);
+    let mut trainer = Trainer::new(experiment)?;
     let width = widest_hidden(experiment);
     let n = experiment.state_set.agents;
     // The reference product runs in the training loop's pool, under the
@@ -111,7 +111,7 @@ pub fn iterations(
 
 /// A whole run of the experiment's iterations.
 pub fn run(experiment: &Experiment) -> Result<RunBench> {
-    let mut trainer = Trainer::new(experiment);
+    let mut trainer = Trainer::new(experiment)?;
     let start = Instant::now();
     let reports = in_pool(experiment.backend, || {
         (0..experiment.iterations)
@@ -153,10 +153,16 @@ fn pass_flops(mlp: &MlpConfig, inputs: usize, outputs: usize, batch: usize) -> f
 /// policy and disturbance 4 each (the agents' step, the shared forward, and
 /// its backward of two products per layer); the value 8 (the forward with
 /// tangent, two products per layer, its backward, four, and the input gradient
-/// for the policy phase, two). Element-wise work is not counted.
+/// for the policy phase, two). A mirror doubles the rows. Element-wise work
+/// is not counted.
 pub fn iteration_flops(experiment: &Experiment) -> f64 {
     let dims = experiment.dims();
-    let n = experiment.state_set.agents;
+    let agents = experiment.state_set.agents;
+    let n = if experiment.mirror().is_some() {
+        2 * agents
+    } else {
+        agents
+    };
     let mut flops = 0.0;
     if let ValueConfig::Mlp(m) = &experiment.value {
         flops += 8.0 * pass_flops(m, dims.n, 1, n);

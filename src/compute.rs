@@ -63,6 +63,19 @@ impl Compute {
         }
     }
 
+    /// burn-flex in f64, for side computations that must not depend on the
+    /// run's backend or precision (the linearisation behind the value prior:
+    /// burn's autodiff of a division by a scalar rounds its reciprocal to
+    /// f32, the fused plants' hand-written backward does not). Leaves the
+    /// devices' defaults as they are.
+    pub fn exact() -> Self {
+        Self {
+            device: Device::flex(),
+            dtype: DType::F64,
+            fused: true,
+        }
+    }
+
     /// The same, with networks and plants built on the plain tensor-op path
     /// instead of the fused operations (to check one against the other, or
     /// time them).

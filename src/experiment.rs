@@ -21,6 +21,14 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../experiments/aircraft-decay.toml"),
     ),
     ("vehicle", include_str!("../experiments/vehicle.toml")),
+    (
+        "vehicle-paper",
+        include_str!("../experiments/vehicle-paper.toml"),
+    ),
+    (
+        "nonlinear-exact",
+        include_str!("../experiments/nonlinear-exact.toml"),
+    ),
 ];
 
 /// A whole run: plant, state set, approximators, optimiser and run settings.
@@ -60,6 +68,43 @@ pub struct Experiment {
     pub disturbance: PolicyConfig,
     /// Optimiser of the three approximators.
     pub optimizer: OptimizerConfig,
+    /// A mirror symmetry of the plant that the networks are built to keep
+    /// (default: `x -> -x, u -> -u, w -> -w` for a linear plant, none otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub symmetry: Option<SymmetryConfig>,
+}
+
+/// A mirror `x -> R x`, `u -> S_u u`, `w -> S_w w` (diagonal signs) under which
+/// the plant and the utility are invariant: `F(Rx, S_u u, S_w w) = R F(x, u, w)`
+/// and `l(Rx, S_u u, S_w w) = l(x, u, w)`. The networks then satisfy
+/// `V(Rx) = V(x)`, `u(Rx) = S_u u(x)`, `w(Rx) = S_w w(x)` exactly, so a
+/// control component whose sign flips is zero wherever `Rx = x` (docs/design.md,
+/// "Symmetry").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum SymmetryConfig {
+    /// No symmetry: the networks are used as they are.
+    None,
+    /// A mirror with the given signs (each 1 or -1).
+    Mirror {
+        /// `R`, one sign per state.
+        states: Vec<f64>,
+        /// `S_u`, one sign per control.
+        controls: Vec<f64>,
+        /// `S_w`, one sign per disturbance.
+        disturbances: Vec<f64>,
+    },
+}
+
+/// The mirror's signs, resolved from the experiment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MirrorSigns {
+    /// `R`.
+    pub states: Vec<f64>,
+    /// `S_u`.
+    pub controls: Vec<f64>,
+    /// `S_w`.
+    pub disturbances: Vec<f64>,
 }
 
 fn default_checkpoint_every() -> usize {
@@ -89,6 +134,18 @@ pub enum PlantConfig {
     Linear(LinearPlantConfig),
     /// Single-track vehicle with a road-slope disturbance (paper eq. 31).
     Vehicle(VehiclePlantConfig),
+    /// A nonlinear game with a known solution (converse HJI construction).
+    NonlinearExact(NonlinearExactConfig),
+}
+
+/// `x1' = -x1 + x2`, `x2' = -x1/2 - (x2/2)(1 + gamma^-2 - c^2) + c u + w`,
+/// `c = cos(2 x1) + 2`, utility `x1^2 + x2^2 + u^2 - gamma^2 w^2`: its exact
+/// solution is `V* = x1^2/2 + x2^2`, `u* = -c x2`, `w* = x2 / gamma^2`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NonlinearExactConfig {
+    /// Disturbance attenuation level (the construction holds for any gamma > 0).
+    pub gamma: f64,
 }
 
 /// The vehicle of DESIGN.md section 5: parameters, model variant, utility.
@@ -259,6 +316,50 @@ pub struct MlpConfig {
     /// Per-output scale after the head (default 1 for every output).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<Vec<f64>>,
+    /// The value's Riccati prior (value networks only; default `riccati`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<PriorConfig>,
+}
+
+/// A value network's prior: `V = q(x) (offset + s(x))` with
+/// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
+/// `s` the network (docs/design.md, "The Riccati value prior").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PriorConfig {
+    /// `V = s(x)`, the paper's plain network.
+    None,
+    /// `P` from the game Riccati equation of the plant linearised at its
+    /// operating point (the plain Riccati equation for DGPI), or given.
+    Riccati {
+        /// How the network scales `q`.
+        #[serde(default)]
+        form: PriorForm,
+        /// `P` itself, n x n symmetric (default: solved from the linearisation).
+        #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
+        p: Option<Vec<Vec<f64>>>,
+    },
+}
+
+/// How the value network scales the prior's quadratic `q`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PriorForm {
+    /// `V = q (1 + softplus(z))`: `V >= q`, `V = 1.69 q` at zero initialisation.
+    #[default]
+    OnePlus,
+    /// `V = q softplus(z + ln(e - 1))`: `V = q` at zero initialisation.
+    Unit,
+}
+
+impl PriorForm {
+    /// `(offset, shift)` of `V = q (offset + softplus(z + shift))`.
+    pub fn constants(self) -> (f64, f64) {
+        match self {
+            PriorForm::OnePlus => (1.0, 0.0),
+            PriorForm::Unit => (0.0, (std::f64::consts::E - 1.0).ln()),
+        }
+    }
 }
 
 /// Hidden-layer activations.
@@ -428,6 +529,7 @@ impl Experiment {
             ("disturbance", self.disturbance != other.disturbance),
             ("algorithm", self.algorithm != other.algorithm),
             ("precision", self.precision != other.precision),
+            ("symmetry", self.symmetry != other.symmetry),
         ]
         .into_iter()
         .find_map(|(field, differs)| differs.then_some(field))
@@ -447,6 +549,57 @@ impl Experiment {
                 q: p.d.first().map_or(0, Vec::len),
             },
             PlantConfig::Vehicle(_) => crate::plant::VEHICLE_DIMS,
+            PlantConfig::NonlinearExact(_) => crate::plant::NONLINEAR_EXACT_DIMS,
+        }
+    }
+
+    /// Set the plant's disturbance attenuation level `gamma`.
+    pub fn set_gamma(&mut self, gamma: f64) {
+        match &mut self.plant {
+            PlantConfig::Linear(p) => p.gamma = gamma,
+            PlantConfig::Vehicle(p) => p.utility.gamma = gamma,
+            PlantConfig::NonlinearExact(p) => p.gamma = gamma,
+        }
+    }
+
+    /// The value's prior as the run uses it (`None`: no prior): an MLP value
+    /// has the Riccati prior unless its file says `kind = "none"`.
+    pub fn value_prior(&self) -> Option<(PriorForm, Option<&Vec<Vec<f64>>>)> {
+        match &self.value {
+            ValueConfig::Mlp(mlp) => match &mlp.prior {
+                Some(PriorConfig::None) => None,
+                Some(PriorConfig::Riccati { form, p }) => Some((*form, p.as_ref())),
+                None => Some((PriorForm::default(), None)),
+            },
+            ValueConfig::Quadratic => None,
+        }
+    }
+
+    /// The mirror as the run uses it: the file's, else `x -> -x`, `u -> -u`,
+    /// `w -> -w` for a linear plant (whose utility is quadratic).
+    pub fn mirror(&self) -> Option<MirrorSigns> {
+        match (&self.symmetry, &self.plant) {
+            (
+                Some(SymmetryConfig::Mirror {
+                    states,
+                    controls,
+                    disturbances,
+                }),
+                _,
+            ) => Some(MirrorSigns {
+                states: states.clone(),
+                controls: controls.clone(),
+                disturbances: disturbances.clone(),
+            }),
+            (None, PlantConfig::Linear(_)) => {
+                let d = self.dims();
+                Some(MirrorSigns {
+                    states: vec![-1.0; d.n],
+                    controls: vec![-1.0; d.m],
+                    disturbances: vec![-1.0; d.q],
+                })
+            }
+            _ => None,
         }
     }
 
@@ -468,16 +621,55 @@ impl Experiment {
         let dims = match &self.plant {
             PlantConfig::Linear(p) => validate_linear(p)?,
             PlantConfig::Vehicle(p) => validate_vehicle(p)?,
+            PlantConfig::NonlinearExact(p) => {
+                positive("plant.gamma", p.gamma)?;
+                crate::plant::NONLINEAR_EXACT_DIMS
+            }
         };
         validate_state_set(&self.state_set, dims.n)?;
         if let ValueConfig::Mlp(mlp) = &self.value {
             validate_mlp("value", mlp, 1, "the value")?;
+            if let Some(PriorConfig::Riccati { p: Some(p), .. }) = &mlp.prior {
+                matrix("value.prior.P", p, dims.n, Some(dims.n), "n x n")?;
+            }
         }
-        if let PolicyConfig::Mlp(mlp) = &self.policy {
-            validate_mlp("policy", mlp, dims.m, "one per control")?;
+        for (role, config, outputs, what) in [
+            ("policy", &self.policy, dims.m, "one per control"),
+            (
+                "disturbance",
+                &self.disturbance,
+                dims.q,
+                "one per disturbance",
+            ),
+        ] {
+            if let PolicyConfig::Mlp(mlp) = config {
+                validate_mlp(role, mlp, outputs, what)?;
+                if mlp.prior.is_some() {
+                    return err(
+                        &format!("{role}.prior"),
+                        "expected no prior: a prior belongs to the value".into(),
+                    );
+                }
+            }
         }
-        if let PolicyConfig::Mlp(mlp) = &self.disturbance {
-            validate_mlp("disturbance", mlp, dims.q, "one per disturbance")?;
+        if let Some(SymmetryConfig::Mirror {
+            states,
+            controls,
+            disturbances,
+        }) = &self.symmetry
+        {
+            for (field, signs, len) in [
+                ("symmetry.states", states, dims.n),
+                ("symmetry.controls", controls, dims.m),
+                ("symmetry.disturbances", disturbances, dims.q),
+            ] {
+                if signs.len() != len || signs.iter().any(|s| *s != 1.0 && *s != -1.0) {
+                    return err(
+                        field,
+                        format!("expected {len} signs, each 1 or -1, got {signs:?}"),
+                    );
+                }
+            }
         }
         let o = &self.optimizer;
         let [beta_1, beta_2] = o.betas;

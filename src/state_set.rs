@@ -7,11 +7,14 @@
 //! run is reproducible and, later, resumable bit for bit).
 
 use burn::tensor::{Bool, Tensor, TensorData};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal, Uniform};
 use serde::{Deserialize, Serialize};
 
 use crate::compute::{Compute, to_vec};
-use crate::plant::{Plant, StateSpace};
+use crate::experiment::{InitialStates, StateSetConfig};
+use crate::plant::Plant;
 
 /// The agents as plain values, for checkpoints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -33,20 +36,15 @@ pub struct StateSet {
     dt: f64,
     lower: Tensor<2>,
     upper: Tensor<2>,
+    space: StateSpace,
 }
 
 impl StateSet {
-    /// N agents started from the plant's initial distribution.
-    pub fn new(
-        plant: &dyn Plant,
-        agents: usize,
-        dt: f64,
-        episode_length: [u64; 2],
-        compute: &Compute,
-        rng: &mut ChaCha8Rng,
-    ) -> Self {
-        let space = plant.state_space();
-        let n = plant.dims().n;
+    /// The agents of validated settings, started from their initial
+    /// distribution (`n` states each).
+    pub fn new(config: &StateSetConfig, n: usize, compute: &Compute, rng: &mut ChaCha8Rng) -> Self {
+        let space = StateSpace::new(config);
+        let (agents, episode_length) = (config.agents, config.episode_length);
         let states: Vec<f64> = (0..agents).flat_map(|_| space.sample(rng)).collect();
         let lengths = (0..agents)
             .map(|_| StateSpace::episode_length(rng, episode_length))
@@ -57,9 +55,10 @@ impl StateSet {
             steps: vec![0; agents],
             lengths,
             episode_length,
-            dt,
+            dt: config.dt,
             lower: bound(space.lower()),
             upper: bound(space.upper()),
+            space,
         }
     }
 
@@ -71,6 +70,11 @@ impl StateSet {
     /// Number of agents.
     pub fn len(&self) -> usize {
         self.steps.len()
+    }
+
+    /// The bounds and the initial distribution.
+    pub fn space(&self) -> &StateSpace {
+        &self.space
     }
 
     /// Whether there are no agents (never, for a validated experiment).
@@ -106,7 +110,7 @@ impl StateSet {
                 fresh.extend(std::iter::repeat_n(0.0, n));
                 continue;
             }
-            fresh.extend(plant.state_space().sample(rng));
+            fresh.extend(self.space.sample(rng));
             mask[i * n..(i + 1) * n].fill(true);
             self.steps[i] = 0;
             self.lengths[i] = StateSpace::episode_length(rng, self.episode_length);
@@ -152,5 +156,86 @@ impl StateSet {
         self.steps.clone_from(&snapshot.steps);
         self.lengths.clone_from(&snapshot.lengths);
         Some(())
+    }
+}
+
+/// State bounds and the initial-state distribution.
+#[derive(Debug, Clone)]
+pub struct StateSpace {
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    initial: InitialStates,
+}
+
+impl StateSpace {
+    /// From the (validated) state-set settings.
+    pub fn new(config: &StateSetConfig) -> Self {
+        Self {
+            lower: config.lower.clone(),
+            upper: config.upper.clone(),
+            initial: config.initial.clone(),
+        }
+    }
+
+    /// Lower state bounds.
+    pub fn lower(&self) -> &[f64] {
+        &self.lower
+    }
+
+    /// Upper state bounds.
+    pub fn upper(&self) -> &[f64] {
+        &self.upper
+    }
+
+    /// Whether a state lies within the bounds (false for NaN).
+    pub fn contains(&self, x: &[f64]) -> bool {
+        x.iter()
+            .zip(&self.lower)
+            .zip(&self.upper)
+            .all(|((v, lo), hi)| *v >= *lo && *v <= *hi)
+    }
+
+    /// Draw one initial state, redrawn until it lies inside the bounds.
+    pub fn sample(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        // Validation puts the mean (or the box) inside the bounds, so a redraw is rare;
+        // the cap only guards against a pathological spread.
+        for _ in 0..1000 {
+            let x = self.draw(rng);
+            if self.contains(&x) {
+                return x;
+            }
+        }
+        let x = self.draw(rng);
+        x.iter()
+            .zip(&self.lower)
+            .zip(&self.upper)
+            .map(|((v, lo), hi)| v.clamp(*lo, *hi))
+            .collect()
+    }
+
+    fn draw(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
+        match &self.initial {
+            InitialStates::Normal { mean, std } => mean
+                .iter()
+                .zip(std)
+                .map(|(&m, &s)| m + s * Normal::new(0.0, 1.0).expect("unit normal").sample(rng))
+                .collect(),
+            InitialStates::Uniform { low, high } => low
+                .iter()
+                .zip(high)
+                .map(|(&lo, &hi)| {
+                    if hi > lo {
+                        Uniform::new(lo, hi).expect("low < high").sample(rng)
+                    } else {
+                        lo
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// Uniform integer in `[lo, hi]`, for episode lengths.
+    pub fn episode_length(rng: &mut ChaCha8Rng, [lo, hi]: [u64; 2]) -> u64 {
+        rng.random_range(lo..=hi)
     }
 }

@@ -235,26 +235,29 @@ fn ctrl_c_saves_a_checkpoint_and_exits_130() {
     assert!(checkpoint.is_some(), "no checkpoint after Ctrl-C");
 }
 
-/// `u(x)` from the export's metadata alone, in f64 (no tpi code).
-fn evaluate(file: &SafeTensors, meta: &serde_json::Value, x: &[f64]) -> Vec<f64> {
-    let tensor = |name: &serde_json::Value| -> Vec<f64> {
-        let view = file.tensor(name.as_str().unwrap()).unwrap();
-        assert_eq!(view.dtype(), Dtype::F32);
-        view.data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
-            .collect()
-    };
-    let policy = &meta["networks"]["policy"];
-    assert_eq!(policy["kind"], "mlp");
-    let layers = policy["layers"].as_array().unwrap();
+/// A tensor of an f32 export as f64 values.
+fn read_f32(file: &SafeTensors, name: &serde_json::Value) -> Vec<f64> {
+    let view = file.tensor(name.as_str().unwrap()).unwrap();
+    assert_eq!(view.dtype(), Dtype::F32);
+    view.data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
+        .collect()
+}
+
+/// The last layer's output `z(x)` of an exported MLP, from its metadata alone.
+fn last_layer(file: &SafeTensors, network: &serde_json::Value, x: &[f64]) -> Vec<f64> {
+    let layers = network["layers"].as_array().unwrap();
     let mut h = x.to_vec();
     for (i, layer) in layers.iter().enumerate() {
         let (inputs, outputs) = (
             layer["inputs"].as_u64().unwrap() as usize,
             layer["outputs"].as_u64().unwrap() as usize,
         );
-        let (w, b) = (tensor(&layer["weight"]), tensor(&layer["bias"]));
+        let (w, b) = (
+            read_f32(file, &layer["weight"]),
+            read_f32(file, &layer["bias"]),
+        );
         let z: Vec<f64> = (0..outputs)
             .map(|j| b[j] + (0..inputs).map(|k| h[k] * w[k * outputs + j]).sum::<f64>())
             .collect();
@@ -271,12 +274,31 @@ fn evaluate(file: &SafeTensors, meta: &serde_json::Value, x: &[f64]) -> Vec<f64>
                 })
                 .collect()
         } else {
-            assert_eq!(policy["head"], "tanh");
-            let scale: Vec<f64> = serde_json::from_value(policy["scale"].clone()).unwrap();
-            z.iter().zip(scale).map(|(v, s)| s * v.tanh()).collect()
+            z
         };
     }
     h
+}
+
+/// `u(x)` from the export's metadata alone, in f64 (no tpi code), with the
+/// mirror where the metadata has one.
+fn evaluate(file: &SafeTensors, meta: &serde_json::Value, x: &[f64]) -> Vec<f64> {
+    let policy = &meta["networks"]["policy"];
+    assert_eq!(policy["kind"], "mlp");
+    let mut z = last_layer(file, policy, x);
+    let mirror = &policy["mirror"];
+    if !mirror.is_null() {
+        let signs =
+            |key: &str| -> Vec<f64> { serde_json::from_value(mirror[key].clone()).unwrap() };
+        let mirrored: Vec<f64> = x.iter().zip(signs("inputs")).map(|(v, r)| v * r).collect();
+        let z_mirrored = last_layer(file, policy, &mirrored);
+        z = (0..z.len())
+            .map(|j| (z[j] + signs("outputs")[j] * z_mirrored[j]) / 2.0)
+            .collect();
+    }
+    assert_eq!(policy["head"], "tanh");
+    let scale: Vec<f64> = serde_json::from_value(policy["scale"].clone()).unwrap();
+    z.iter().zip(scale).map(|(v, s)| s * v.tanh()).collect()
 }
 
 #[test]

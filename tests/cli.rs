@@ -274,7 +274,12 @@ fn bad_networks_and_optimisers() {
         ("mass", "m = 1412.0", "m = -1412.0", "plant.m"),
     ];
     assert_variants(VEHICLE, &dir, &cases);
-    assert_input_error(&tpi(&["gare", "-e", "vehicle"]), &["linear plant"]);
+    // A nonlinear plant is linearised at its operating point first.
+    let out = ok(&["gare", "-e", "vehicle"]);
+    assert!(
+        out.contains("linearised at x_e = [10.000000, 0.000000"),
+        "{out}"
+    );
 }
 
 #[test]

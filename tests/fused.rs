@@ -31,6 +31,7 @@ fn config(activation: Activation, head: Head) -> MlpConfig {
         activation,
         head,
         scale: Some(vec![2.0, 0.5]),
+        prior: None,
     }
 }
 
@@ -156,7 +157,7 @@ fn vehicle_on(backend: BackendKind) -> Experiment {
 fn training_on_flex_fused_follows_ndarray_plain() {
     let run = |backend| {
         let experiment = vehicle_on(backend);
-        let mut trainer = Trainer::new(&experiment);
+        let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
         let losses: Vec<f64> = (0..experiment.iterations)
             .flat_map(|_| {
                 let r = trainer.iterate().unwrap();

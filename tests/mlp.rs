@@ -18,6 +18,7 @@ fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpCon
         activation,
         head,
         scale,
+        prior: None,
     }
 }
 

@@ -8,7 +8,7 @@ use tpi::experiment::{Experiment, Network, PlantConfig, Schedule};
 use tpi::trainer::Trainer;
 
 fn train(experiment: &Experiment) -> Trainer {
-    let mut trainer = Trainer::new(experiment);
+    let mut trainer = Trainer::new(experiment).expect("a valid experiment");
     for _ in 0..experiment.iterations {
         trainer.iterate().expect("training stays finite");
     }
@@ -77,7 +77,7 @@ fn agents_stay_inside_the_bounds_after_resets() {
     experiment.state_set.upper = vec![0.15; 3];
     experiment.state_set.episode_length = [5, 20];
     experiment.check("test").unwrap();
-    let mut trainer = Trainer::new(&experiment);
+    let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
     let (lower, upper) = (
         experiment.state_set.lower.clone(),
         experiment.state_set.upper.clone(),
@@ -128,7 +128,7 @@ fn a_diverging_run_stops_with_the_iteration_and_phase() {
     let mut experiment = Experiment::load("aircraft").unwrap();
     experiment.optimizer.lr_value = 1e6;
     experiment.optimizer.lr_policy = 1e6;
-    let mut trainer = Trainer::new(&experiment);
+    let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
     let error = (0..100)
         .find_map(|_| trainer.iterate().err())
         .expect("the run diverges");

@@ -176,11 +176,10 @@ fn gradients(compute: &Compute, model: VehicleModel) -> [Vec<f64>; 3] {
 
 /// The fused terms' hand-written backward gives autodiff's gradients of the
 /// tensor expressions. To 1e-4 in f32 (it adds a dozen products in another
-/// order), and to only 2e-6 in f64: burn's backward of a division by a
-/// scalar multiplies by the scalar's reciprocal taken in f32 (burn-autodiff
-/// 0.22.1, `float_div_scalar`), so there autodiff is the less exact of the
-/// two (measured: it misses the f64 finite differences below by up to 9e-7,
-/// where they hold the fused backward to 1e-8).
+/// order), and to 1e-12 in f64. (This was 2e-6 while the expressions divided
+/// by `m` and `I_zz`: burn-autodiff 0.22.1's backward of a division by a
+/// scalar takes the reciprocal in f32, `float_div_scalar`; both forms now
+/// multiply by the reciprocals.)
 #[test]
 fn fused_terms_give_autodiffs_gradients_of_the_tensor_expressions() {
     for (model, precision) in models_and_precisions() {
@@ -188,7 +187,7 @@ fn fused_terms_give_autodiffs_gradients_of_the_tensor_expressions() {
         let got = gradients(&fused, model);
         let want = gradients(&fused.plain_ops(), model);
         let tol = match precision {
-            Precision::F64 => 2e-6,
+            Precision::F64 => 1e-12,
             Precision::F32 => 1e-4,
         };
         for (name, (got, want)) in ["x", "u", "w"].iter().zip(got.iter().zip(&want)) {
@@ -262,7 +261,7 @@ fn small_vehicle() -> Experiment {
 #[test]
 fn a_small_run_lowers_the_value_loss_from_its_peak() {
     let experiment = small_vehicle();
-    let mut trainer = Trainer::new(&experiment);
+    let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
     let losses: Vec<f64> = (0..experiment.iterations)
         .map(|_| trainer.iterate().unwrap().mean_abs_h)
         .collect();
@@ -284,7 +283,7 @@ fn the_training_pool_changes_no_number_and_lets_a_panic_out() {
     experiment.state_set.agents = 1100;
     experiment.check("small vehicle, 1100 agents").unwrap();
     let losses = |pooled: bool| {
-        let mut trainer = Trainer::new(&experiment);
+        let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
         let mut run = || {
             (0..5)
                 .map(|_| {
@@ -319,7 +318,7 @@ fn the_closed_loop_of_the_zero_policy_drifts_as_the_dynamics_say() {
     // No control, no slope, yaw angle 0.1 rad: v_x stays, y grows by about v_x sin(phi) per second.
     let compute = f64_compute();
     let experiment = small_vehicle();
-    let trainer = Trainer::new(&experiment);
+    let trainer = Trainer::new(&experiment).expect("a valid experiment");
     let zero = trainer.policy().valid();
     let initial = vec![vec![10.0, 0.0, 0.0, 0.1, 0.0]];
     let plant = vehicle(VehicleModel::SmallAngle, &compute);
@@ -341,7 +340,7 @@ fn dgpi_never_builds_a_disturbance_network() {
     let mut experiment = small_vehicle();
     experiment.algorithm = Algorithm::Dgpi;
     experiment.iterations = 20;
-    let mut trainer = Trainer::new(&experiment);
+    let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
     assert!(trainer.disturbance().is_none());
     for _ in 0..experiment.iterations {
         trainer.iterate().unwrap();

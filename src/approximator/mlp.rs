@@ -13,6 +13,9 @@
 //! taken from the output: `selu'(z) = lambda` for `z > 0`, `selu(z) + lambda alpha`
 //! otherwise. The sigmoid of the softplus head is `0.5 tanh(z / 2) + 0.5`,
 //! exact in f64 on every backend.
+//!
+//! With a [`Mirror`] the head takes `(z(x) + S z(Rx)) / 2`, computed as one
+//! pass over the rows `[x; Rx]` (docs/design.md, "Symmetry").
 
 use burn::module::{Module, Param};
 use burn::tensor::Tensor;
@@ -53,6 +56,67 @@ pub struct Mlp {
     /// Layers through the fused backend operation, else plain tensor ops.
     #[module(skip)]
     fused: bool,
+    /// The symmetry the network keeps, if any.
+    #[module(skip)]
+    mirror: Option<Mirror>,
+}
+
+/// A mirror symmetry of a network: `R` on the inputs, `S` on the pre-head
+/// outputs, both diagonal signs. The head then takes the symmetrised
+/// `(z(x) + S z(Rx)) / 2`, so `y(Rx) = S y(x)` (for an odd head) exactly.
+#[derive(Debug, Clone)]
+pub struct Mirror {
+    inputs: Tensor<2>,
+    outputs: Tensor<2>,
+    /// The signs on the host: `(R, S)`, for export.
+    signs: (Vec<f64>, Vec<f64>),
+}
+
+impl Mirror {
+    /// From the signs of the inputs (`R`) and the outputs (`S`).
+    pub fn new(inputs: &[f64], outputs: &[f64], compute: &Compute) -> Self {
+        Self {
+            inputs: compute.tensor(inputs.to_vec(), 1, inputs.len()),
+            outputs: compute.tensor(outputs.to_vec(), 1, outputs.len()),
+            signs: (inputs.to_vec(), outputs.to_vec()),
+        }
+    }
+
+    /// `(R, S)`.
+    pub fn signs(&self) -> &(Vec<f64>, Vec<f64>) {
+        &self.signs
+    }
+
+    /// The rows `[x; Rx]`.
+    fn rows(&self, x: Tensor<2>) -> Tensor<2> {
+        Tensor::cat(vec![x.clone(), x * self.inputs.clone()], 0)
+    }
+
+    /// `(z_top + S z_bottom) / 2` of the rows `[z(x); z(Rx)]`.
+    fn symmetrise(&self, z: Tensor<2>) -> Tensor<2> {
+        let n = z.dims()[0] / 2;
+        (z.clone().narrow(0, 0, n) + z.narrow(0, n, n) * self.outputs.clone()) * 0.5
+    }
+
+    /// The seed of the rows `[x; Rx]` for a seed `g` of the symmetrised output.
+    fn seed(&self, g: Tensor<2>) -> Tensor<2> {
+        let half = g * 0.5;
+        Tensor::cat(vec![half.clone(), half * self.outputs.clone()], 0)
+    }
+
+    /// `g(x) + g(Rx) R` from the input gradients of the rows `[x; Rx]`.
+    fn gather(&self, g: Tensor<2>) -> Tensor<2> {
+        let n = g.dims()[0] / 2;
+        g.clone().narrow(0, 0, n) + g.narrow(0, n, n) * self.inputs.clone()
+    }
+}
+
+/// What a forward pass keeps for the reverse pass of [`Mlp::input_gradient`].
+enum Kept {
+    /// The fused layers' outputs.
+    Fused(Vec<Tensor<2>>),
+    /// The plain layers' pre-activations and outputs.
+    Plain(Vec<Layer>),
 }
 
 /// One layer's values on the host: `W` row-major `[inputs, outputs]` and `b`.
@@ -136,7 +200,29 @@ impl Mlp {
             activation,
             head,
             fused: compute.fused_ops(),
+            mirror: None,
         }
+    }
+
+    /// The same network with every output bias set to `bias` (the value
+    /// prior's shift, at initialisation).
+    pub fn with_output_bias(mut self, bias: f64, compute: &Compute) -> Self {
+        let last = self.layers.last_mut().expect("at least one layer");
+        let [_, outputs] = last.bias.val().dims();
+        let device = compute.autodiff_device();
+        last.bias = Param::from_tensor(compute.tensor_on(vec![bias; outputs], 1, outputs, &device));
+        self
+    }
+
+    /// The same network, keeping a mirror symmetry.
+    pub fn with_mirror(mut self, mirror: Option<Mirror>) -> Self {
+        self.mirror = mirror;
+        self
+    }
+
+    /// The mirror it keeps, if any.
+    pub fn mirror(&self) -> Option<&Mirror> {
+        self.mirror.as_ref()
     }
 
     /// The layers' values, the scale, the activation and the head (for export).
@@ -248,9 +334,41 @@ impl Mlp {
         (outputs, self.fused_layer(last, h, None, tangent))
     }
 
-    /// The output layer's pre-activation `z` and its tangent `zdot`: with the
-    /// fused layers, the rows `[h; hdot]` stacked through every layer.
+    /// The head's input `z` and its tangent `zdot` (symmetrised with a mirror).
     fn tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        match &self.mirror {
+            Some(m) => {
+                let (z, zdot) = self.raw_tangent(m.rows(x), m.rows(xdot));
+                (m.symmetrise(z), m.symmetrise(zdot))
+            }
+            None => self.raw_tangent(x, xdot),
+        }
+    }
+
+    /// The head's input `z(x)` (symmetrised with a mirror).
+    fn pre_head(&self, x: Tensor<2>) -> Tensor<2> {
+        match &self.mirror {
+            Some(m) => m.symmetrise(self.raw_pre_head(m.rows(x))),
+            None => self.raw_pre_head(x),
+        }
+    }
+
+    /// The output layer's pre-activation, without the mirror.
+    fn raw_pre_head(&self, x: Tensor<2>) -> Tensor<2> {
+        if self.fused {
+            return self.fused_forward(x, false).1;
+        }
+        let (last, hidden) = self.layers.split_last().expect("at least one layer");
+        let h = hidden
+            .iter()
+            .fold(x, |h, layer| self.activate(layer.forward(h)));
+        last.forward(h)
+    }
+
+    /// The output layer's pre-activation `z` and its tangent `zdot`, without
+    /// the mirror: with the fused layers, the rows `[h; hdot]` stacked
+    /// through every layer.
+    fn raw_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         if self.fused {
             let n = x.dims()[0];
             let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
@@ -269,20 +387,13 @@ impl Mlp {
         (last.forward(h), hdot.matmul(last.weight.val()))
     }
 
-    /// `dV/dx` with the fused layers: their outputs forward, then one fused
-    /// step `(g s') W'` per layer backward.
-    fn fused_input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
-        let (outputs, z) = self.fused_forward(x, false);
-        let slope = self.output_slope(z.clone());
-        let (last, hidden) = self.layers.split_last().expect("at least one layer");
-        let g = fused::dense_input_gradient(z, last.weight.val(), slope, None);
-        hidden.iter().zip(outputs).rev().fold(g, |g, (layer, a)| {
-            fused::dense_input_gradient(a, layer.weight.val(), g, Some(self.activation))
-        })
-    }
-
-    /// The hidden layers' values, then the output layer's pre-activation.
-    fn hidden(&self, x: Tensor<2>) -> (Vec<Layer>, Tensor<2>) {
+    /// The layers' values forward (what the reverse pass reads), then the
+    /// output layer's pre-activation, without the mirror.
+    fn kept_forward(&self, x: Tensor<2>) -> (Kept, Tensor<2>) {
+        if self.fused {
+            let (outputs, z) = self.fused_forward(x, false);
+            return (Kept::Fused(outputs), z);
+        }
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let mut h = x;
         let mut kept = Vec::with_capacity(hidden.len());
@@ -292,22 +403,66 @@ impl Mlp {
             h = a.clone();
             kept.push(Layer { z, a });
         }
-        (kept, last.forward(h))
+        (Kept::Plain(kept), last.forward(h))
+    }
+
+    /// The reverse pass from a seed `g` at the output layer's pre-activation
+    /// `z`: `(... (g W_L') * s'(z) ...) W_1'`; with the fused layers one fused
+    /// step `(g s') W'` per layer.
+    fn reverse(&self, kept: Kept, z: Tensor<2>, g: Tensor<2>) -> Tensor<2> {
+        let (last, hidden) = self.layers.split_last().expect("at least one layer");
+        match kept {
+            Kept::Fused(outputs) => {
+                let g = fused::dense_input_gradient(z, last.weight.val(), g, None);
+                hidden.iter().zip(outputs).rev().fold(g, |g, (layer, a)| {
+                    fused::dense_input_gradient(a, layer.weight.val(), g, Some(self.activation))
+                })
+            }
+            Kept::Plain(kept) => {
+                let g = g.matmul(last.weight.val().transpose());
+                hidden
+                    .iter()
+                    .zip(&kept)
+                    .rev()
+                    .fold(g, |g, (layer, values)| {
+                        (g * self.activation_slope(values)).matmul(layer.weight.val().transpose())
+                    })
+            }
+        }
+    }
+
+    /// The reverse pass from the head: `head(z)` returns what the caller
+    /// keeps and the seed `scale head'(z)` at the head's input `z`
+    /// (symmetrised with a mirror); gives that and `dy/dx` `[N, n]`.
+    fn through_head<T>(
+        &self,
+        x: Tensor<2>,
+        head: impl FnOnce(Tensor<2>) -> (T, Tensor<2>),
+    ) -> (T, Tensor<2>) {
+        match &self.mirror {
+            Some(m) => {
+                let (kept, z) = self.kept_forward(m.rows(x));
+                let (value, slope) = head(m.symmetrise(z.clone()));
+                (value, m.gather(self.reverse(kept, z, m.seed(slope))))
+            }
+            None => {
+                let (kept, z) = self.kept_forward(x);
+                let (value, slope) = head(z.clone());
+                (value, self.reverse(kept, z, slope))
+            }
+        }
+    }
+
+    /// `y(x)` and `dy/dx` `[N, n]` of a scalar network in one forward and one
+    /// reverse pass (the value prior needs both).
+    pub fn value_and_input_gradient(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        self.through_head(x, |z| self.output(z))
     }
 }
 
 impl Approximator for Mlp {
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let z = if self.fused {
-            self.fused_forward(x, false).1
-        } else {
-            let (last, hidden) = self.layers.split_last().expect("at least one layer");
-            let h = hidden
-                .iter()
-                .fold(x, |h, layer| self.activate(layer.forward(h)));
-            last.forward(h)
-        };
-        self.head_value(z) * self.scale.clone()
+        self.head_value(self.pre_head(x)) * self.scale.clone()
     }
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
@@ -329,15 +484,6 @@ impl ValueFunction for Mlp {
 
     /// Reverse pass of the scalar output: `dV/dx = (... (head' W_L') * s'(z) ...) W_1'`.
     fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
-        if self.fused {
-            return self.fused_input_gradient(x);
-        }
-        let (kept, z) = self.hidden(x);
-        let slope = self.output_slope(z);
-        let mut g = slope.matmul(self.layers[kept.len()].weight.val().transpose());
-        for (layer, values) in self.layers.iter().zip(&kept).rev() {
-            g = (g * self.activation_slope(values)).matmul(layer.weight.val().transpose());
-        }
-        g
+        self.through_head(x, |z| ((), self.output_slope(z))).1
     }
 }

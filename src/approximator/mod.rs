@@ -9,10 +9,12 @@
 pub mod fused;
 mod linear;
 mod mlp;
+mod prior;
 mod quadratic;
 
 pub use linear::LinearMap;
-pub use mlp::{Dense, LayerValues, Mlp};
+pub use mlp::{Dense, LayerValues, Mirror, Mlp};
+pub use prior::{PriorValue, PriorValues, symmetrised};
 pub use quadratic::{QuadraticValue, monomials};
 
 use burn::module::Module;
@@ -59,6 +61,8 @@ pub enum Value {
     Quadratic(QuadraticValue),
     /// Fully connected network.
     Mlp(Mlp),
+    /// A network on the Riccati quadratic, `V = q (offset + s)`.
+    Prior(PriorValue),
 }
 
 /// A policy approximator (control or disturbance) chosen by the experiment.
@@ -73,27 +77,52 @@ pub enum Policy {
 
 impl Value {
     /// Zero-initialised value approximator on the autodiff device; `rng` draws
-    /// the hidden weights of a network.
-    pub fn new(config: &ValueConfig, n: usize, compute: &Compute, rng: &mut ChaCha8Rng) -> Self {
+    /// the hidden weights of a network. A network keeps the mirror `R` (the
+    /// states' signs) and sits on the prior, where they are given.
+    pub fn new(
+        config: &ValueConfig,
+        n: usize,
+        compute: &Compute,
+        rng: &mut ChaCha8Rng,
+        prior: Option<(PriorValues, f64)>,
+        mirror: Option<&[f64]>,
+    ) -> Self {
         match config {
             ValueConfig::Quadratic => Value::Quadratic(QuadraticValue::zeros(n, compute)),
-            ValueConfig::Mlp(mlp) => Value::Mlp(Mlp::new(mlp, n, 1, compute, rng)),
+            ValueConfig::Mlp(mlp) => {
+                let network = Mlp::new(mlp, n, 1, compute, rng)
+                    .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)));
+                match prior {
+                    // The shift starts in the output bias: softplus(z + shift).
+                    Some((values, shift)) => Value::Prior(PriorValue::new(
+                        network.with_output_bias(shift, compute),
+                        values,
+                        compute,
+                    )),
+                    None => Value::Mlp(network),
+                }
+            }
         }
     }
 }
 
 impl Policy {
-    /// Zero-initialised policy with `outputs` outputs on the autodiff device.
+    /// Zero-initialised policy with `outputs` outputs on the autodiff device; a
+    /// network keeps the mirror `(R, S)` where it is given.
     pub fn new(
         config: &PolicyConfig,
         n: usize,
         outputs: usize,
         compute: &Compute,
         rng: &mut ChaCha8Rng,
+        mirror: Option<(&[f64], &[f64])>,
     ) -> Self {
         match config {
             PolicyConfig::Linear => Policy::Linear(LinearMap::zeros(n, outputs, compute)),
-            PolicyConfig::Mlp(mlp) => Policy::Mlp(Mlp::new(mlp, n, outputs, compute, rng)),
+            PolicyConfig::Mlp(mlp) => Policy::Mlp(
+                Mlp::new(mlp, n, outputs, compute, rng)
+                    .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute))),
+            ),
         }
     }
 }
@@ -103,6 +132,7 @@ impl Approximator for Value {
         match self {
             Value::Quadratic(v) => v.forward(x),
             Value::Mlp(v) => v.forward(x),
+            Value::Prior(v) => v.forward(x),
         }
     }
 
@@ -110,6 +140,7 @@ impl Approximator for Value {
         match self {
             Value::Quadratic(v) => v.forward_tangent(x, xdot),
             Value::Mlp(v) => v.forward_tangent(x, xdot),
+            Value::Prior(v) => v.forward_tangent(x, xdot),
         }
     }
 
@@ -117,6 +148,7 @@ impl Approximator for Value {
         match self {
             Value::Quadratic(v) => v.linear_weights(),
             Value::Mlp(v) => v.linear_weights(),
+            Value::Prior(v) => v.linear_weights(),
         }
     }
 }
@@ -126,6 +158,7 @@ impl ValueFunction for Value {
         match self {
             Value::Quadratic(v) => v.input_gradient(x),
             Value::Mlp(v) => v.input_gradient(x),
+            Value::Prior(v) => v.input_gradient(x),
         }
     }
 
@@ -133,6 +166,7 @@ impl ValueFunction for Value {
         match self {
             Value::Quadratic(v) => v.time_derivative(x, xdot),
             Value::Mlp(v) => v.time_derivative(x, xdot),
+            Value::Prior(v) => v.time_derivative(x, xdot),
         }
     }
 }

@@ -1,58 +1,42 @@
-//! `tpi gare`: the exact robust controller of a linear experiment.
+//! `tpi gare`: the exact robust controller of a linear experiment, or of a
+//! nonlinear plant's linearisation at its operating point.
 
 use clap::Args;
+use nalgebra::DMatrix;
 use serde_json::json;
 
+use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::evaluation::{row_major, solve_gare};
+use crate::evaluation::row_major;
 use crate::experiment::{Experiment, PlantConfig};
+use crate::plant::{self, linearise};
 
 /// Arguments of `tpi gare`.
 #[derive(Debug, Args)]
 pub struct GareArgs {
-    /// Built-in experiment name (e.g. `aircraft`) or path to a TOML file with a linear plant.
+    /// Built-in experiment name (e.g. `aircraft`, `vehicle`) or path to a TOML file. A
+    /// nonlinear plant is linearised at its operating point first (`[v_ref, 0, 0, 0, 0]`
+    /// and no steering or acceleration for the vehicle).
     #[arg(long, short)]
     experiment: String,
-    /// Print one JSON object with the keys `P`, `theta_star`, `eta_star`, `residual`.
+    /// Disturbance attenuation level (default: the experiment's).
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Print one JSON object with the keys `P`, `theta_star`, `eta_star`, `residual`
+    /// (and `linearised` with `state`, `control`, `A`, `B`, `D` for a nonlinear plant).
     #[arg(long)]
     json: bool,
 }
 
-/// Solve and print.
-pub fn run(args: GareArgs) -> Result<()> {
-    let experiment = Experiment::load(&args.experiment)?;
-    let PlantConfig::Linear(plant) = &experiment.plant else {
-        return Err(Error::input(format!(
-            "{}: the game Riccati equation needs a linear plant (`[plant] kind = \"linear\"`)",
-            args.experiment
-        )));
-    };
-    let solution = solve_gare(plant).map_err(|e| match e {
-        Error::Input(m) => Error::input(format!("{}: {m}", args.experiment)),
-        other => other,
-    })?;
-    let rows = |m: &nalgebra::DMatrix<f64>| -> Vec<Vec<f64>> {
-        (0..m.nrows())
-            .map(|i| m.row(i).iter().copied().collect())
-            .collect()
-    };
-    if args.json {
-        let object = json!({
-            "P": rows(&solution.p),
-            "theta_star": row_major(&solution.theta_star),
-            "eta_star": row_major(&solution.eta_star),
-            "residual": solution.residual,
-        });
-        println!("{object}");
-        return Ok(());
-    }
-    println!(
-        "Game algebraic Riccati equation of `{}` (gamma = {}):",
-        experiment.name, plant.gamma
-    );
-    println!("  A'P + PA + Q - P (B R^-1 B' - gamma^-2 D D') P = 0, stabilising solution\n");
-    println!("P =");
-    for row in rows(&solution.p) {
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| m.row(i).iter().copied().collect())
+        .collect()
+}
+
+fn print_matrix(name: &str, m: &DMatrix<f64>) {
+    println!("{name} =");
+    for row in rows(m) {
         println!(
             "  [{}]",
             row.iter()
@@ -61,12 +45,71 @@ pub fn run(args: GareArgs) -> Result<()> {
                 .join(" ")
         );
     }
+}
+
+/// Solve and print.
+pub fn run(args: GareArgs) -> Result<()> {
+    let mut experiment = Experiment::load(&args.experiment)?;
+    if let Some(gamma) = args.gamma {
+        experiment.set_gamma(gamma);
+        experiment.check(&format!("{} with --gamma", args.experiment))?;
+    }
+    let compute = Compute::exact();
+    let plant = plant::build(&experiment, &compute);
+    let linearisation = linearise(plant.as_ref(), &compute);
+    let point = &linearisation.point;
+    let linear = matches!(experiment.plant, PlantConfig::Linear(_));
+    let solution = linearisation
+        .riccati(true)
+        .map_err(|e| Error::input(format!("{}: game Riccati equation: {e}", args.experiment)))?;
+    if args.json {
+        let mut object = json!({
+            "P": rows(&solution.p),
+            "theta_star": row_major(&solution.theta_star),
+            "eta_star": row_major(&solution.eta_star),
+            "residual": solution.residual,
+        });
+        if !linear {
+            object["linearised"] = json!({
+                "state": point.state,
+                "control": point.control,
+                "A": rows(&linearisation.a),
+                "B": rows(&linearisation.b),
+                "D": rows(&linearisation.d),
+            });
+        }
+        println!("{object}");
+        return Ok(());
+    }
     println!(
-        "\ntheta* = -R^-1 B'P = {}   (u = theta* x)",
+        "Game algebraic Riccati equation of `{}` (gamma = {}):",
+        experiment.name, point.gamma
+    );
+    if !linear {
+        println!(
+            "  the plant linearised at x_e = {}, u_e = {}, w = 0 (e = x - x_e, v = u - u_e):",
+            fmt_vec(&point.state),
+            fmt_vec(&point.control)
+        );
+        println!("  edot = A e + B v + D w, utility e'Qe + v'Rv - gamma^2 |w|^2\n");
+        print_matrix("A", &linearisation.a);
+        print_matrix("B", &linearisation.b);
+        print_matrix("D", &linearisation.d);
+        println!();
+    }
+    println!("  A'P + PA + Q - P (B R^-1 B' - gamma^-2 D D') P = 0, stabilising solution\n");
+    print_matrix("P", &solution.p);
+    let (u, w) = if linear {
+        ("u = theta* x", "w = eta* x")
+    } else {
+        ("u = u_e + theta* e", "w = eta* e")
+    };
+    println!(
+        "\ntheta* = -R^-1 B'P = {}   ({u})",
         fmt_vec(&row_major(&solution.theta_star))
     );
     println!(
-        "eta*   = gamma^-2 D'P = {}   (w = eta* x)",
+        "eta*   = gamma^-2 D'P = {}   ({w})",
         fmt_vec(&row_major(&solution.eta_star))
     );
     println!(

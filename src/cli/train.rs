@@ -12,11 +12,15 @@ use serde_json::json;
 
 use super::gare::fmt_vec;
 use crate::approximator::{Approximator, monomials};
-use crate::compute::{BackendKind, Precision};
+use crate::compute::{BackendKind, Compute, Precision};
 use crate::error::{Error, Result};
 use crate::evaluation::compare_with_gare;
-use crate::experiment::{Algorithm, Experiment, PlantConfig};
+use crate::evaluation::exact;
+use crate::experiment::{
+    Algorithm, Experiment, PlantConfig, PriorConfig, SymmetryConfig, ValueConfig,
+};
 use crate::io::{MetricsWriter, RunDir, checkpoint};
+use crate::plant::NonlinearExactPlant;
 use crate::trainer::{IterationReport, Trainer, in_pool};
 
 /// Arguments of `tpi train`; every override replaces the experiment file's value.
@@ -59,6 +63,16 @@ pub struct TrainArgs {
     /// Learning rate of the disturbance policy.
     #[arg(long)]
     lr_disturbance: Option<f64>,
+    /// Disturbance attenuation level gamma of the plant's utility (the value prior's P is
+    /// solved again for it).
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Train the value network without the Riccati prior (`V = s(x)`, the paper's).
+    #[arg(long)]
+    no_prior: bool,
+    /// Use the networks as they are, without the experiment's mirror symmetry.
+    #[arg(long)]
+    no_symmetry: bool,
     /// Tensor backend.
     #[arg(long, value_enum)]
     backend: Option<BackendKind>,
@@ -85,6 +99,17 @@ impl TrainArgs {
         set(&mut o.lr_disturbance, self.lr_disturbance);
         set(&mut e.backend, self.backend);
         set(&mut e.precision, self.precision);
+        if let Some(gamma) = self.gamma {
+            e.set_gamma(gamma);
+        }
+        if self.no_prior
+            && let ValueConfig::Mlp(mlp) = &mut e.value
+        {
+            mlp.prior = Some(PriorConfig::None);
+        }
+        if self.no_symmetry {
+            e.symmetry = Some(SymmetryConfig::None);
+        }
         if e.algorithm == Algorithm::Dgpi && self.algorithm.is_some() && !e.name.ends_with("-dgpi")
         {
             e.name.push_str("-dgpi");
@@ -96,9 +121,10 @@ impl TrainArgs {
     /// A fresh run: the experiment, its new run folder and a new trainer.
     fn start(&self, name: &str) -> Result<(Experiment, RunDir, Trainer, MetricsWriter)> {
         let experiment = self.apply_overrides(Experiment::load(name)?, name)?;
+        // Everything that can refuse the experiment runs before the run folder exists.
+        let trainer = Trainer::new(&experiment)?;
         let run = RunDir::create(self.out.as_deref(), &experiment.name)?;
         run.write("experiment.toml", experiment.to_toml().as_bytes())?;
-        let trainer = Trainer::new(&experiment);
         let metrics = MetricsWriter::create(&run.file("metrics.csv"), &weight_columns(&trainer))?;
         Ok((experiment, run, trainer, metrics))
     }
@@ -129,8 +155,8 @@ impl TrainArgs {
             Some(out) => out.clone(),
             None => checkpoint::run_folder(&folder)?,
         };
-        let run = RunDir::create(Some(&run_path), &experiment.name)?;
         let trainer = Trainer::resume(&folder, saved.clone(), &experiment)?;
+        let run = RunDir::create(Some(&run_path), &experiment.name)?;
         let metrics = MetricsWriter::resume(
             &run.file("metrics.csv"),
             &weight_columns(&trainer),
@@ -268,6 +294,25 @@ pub fn run(args: TrainArgs) -> Result<()> {
         {
             object.insert(key.clone(), value.clone());
         }
+    }
+    if let PlantConfig::NonlinearExact(config) = &experiment.plant {
+        let compute = Compute::new(experiment.backend, experiment.precision);
+        let c = exact::compare(
+            &NonlinearExactPlant::new(config),
+            &trainer.value().valid(),
+            &trainer.policy().valid(),
+            trainer.disturbance().map(|d| d.valid()).as_ref(),
+            &compute,
+        );
+        println!(
+            "against the exact solution on a {0} x {0} grid over [-1, 1]^2 (relative RMS): u {1:.3}%, V {2:.3}%{3}",
+            c.grid,
+            100.0 * c.u_relative_rms,
+            100.0 * c.v_relative_rms,
+            c.w_relative_rms
+                .map_or(String::new(), |w| format!(", w {:.3}%", 100.0 * w))
+        );
+        summary["exact"] = serde_json::to_value(&c).expect("comparison serialises");
     }
     let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
     run.write("summary.json", text.as_bytes())?;

@@ -1,6 +1,7 @@
 //! Checks of a trained controller against independent truth.
 
 mod closed_loop;
+pub mod exact;
 mod riccati;
 pub mod tracking;
 

@@ -11,7 +11,7 @@ use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value as Json, json};
 
-use crate::approximator::{LayerValues, LinearMap, Mlp, Policy, Value, monomials};
+use crate::approximator::{LayerValues, LinearMap, Mirror, Mlp, Policy, Value, monomials};
 use crate::compute::{Compute, Precision, to_vec};
 use crate::error::{Error, Result};
 use crate::experiment::{Activation, Head};
@@ -95,13 +95,21 @@ fn mlp_export(role: &str, mlp: &Mlp) -> (Json, Vec<NamedTensor>) {
         ));
         tensors.push(tensor(format!("{name}.bias"), vec![l.outputs], l.bias));
     }
-    let description = json!({
+    let mut description = json!({
         "kind": "mlp",
         "layers": described,
         "head": head,
         "scale": scale,
         "evaluation": "h = x; for each layer in order: z = h @ weight + bias (x a row vector, weight [inputs, outputs]); h = activation(z) for every layer but the last; y = scale * head(z) for the last",
     });
+    if let Some(mirror) = mlp.mirror() {
+        let (inputs, outputs) = mirror.signs();
+        description["mirror"] = json!({
+            "inputs": inputs,
+            "outputs": outputs,
+            "evaluation": "z = (z(x) + outputs * z(inputs * x)) / 2, with z(.) the last layer's output as above, before the head; then y = scale * head(z)",
+        });
+    }
     (description, tensors)
 }
 
@@ -143,6 +151,19 @@ pub fn value_export(value: &Value) -> NetworkExport {
             )
         }
         Value::Mlp(mlp) => mlp_export("value", mlp),
+        Value::Prior(prior) => {
+            let (mut description, tensors) = mlp_export("value", &prior.network);
+            let values = prior.values();
+            let n = values.state.len();
+            description["prior"] = json!({
+                "kind": "riccati",
+                "P": values.p.chunks(n).collect::<Vec<_>>(),
+                "state": values.state,
+                "offset": values.offset,
+                "evaluation": "V = q * (offset + s), q = (x - state) @ P @ (x - state), s the network's output y",
+            });
+            (description, tensors)
+        }
     };
     description["outputs"] = named(&[("V".to_string(), String::new())]);
     NetworkExport {
@@ -374,7 +395,32 @@ pub fn read_policy(
                     "the layer sizes do not chain from the inputs to the outputs",
                 ));
             }
-            Policy::Mlp(Mlp::from_values(values, scale, activation, head, &compute))
+            let mirror = &net["mirror"];
+            let mirror = if mirror.is_null() {
+                None
+            } else {
+                let signs = |key: &str, len: usize| -> Result<Vec<f64>> {
+                    serde_json::from_value::<Vec<f64>>(mirror[key].clone())
+                        .ok()
+                        .filter(|v| v.len() == len)
+                        .ok_or_else(|| {
+                            bad(
+                                path,
+                                format!(
+                                    "metadata `networks.policy.mirror.{key}`: expected {len} signs"
+                                ),
+                            )
+                        })
+                };
+                Some(Mirror::new(
+                    &signs("inputs", n)?,
+                    &signs("outputs", k)?,
+                    &compute,
+                ))
+            };
+            Policy::Mlp(
+                Mlp::from_values(values, scale, activation, head, &compute).with_mirror(mirror),
+            )
         }
         other => return Err(bad(path, format!("unknown policy kind {other:?}"))),
     };

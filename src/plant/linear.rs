@@ -5,7 +5,7 @@
 
 use burn::tensor::Tensor;
 
-use super::{Dims, Labels, Plant, StateSpace};
+use super::{Dims, Labels, OperatingPoint, Plant};
 use crate::compute::Compute;
 use crate::experiment::LinearPlantConfig;
 
@@ -18,13 +18,14 @@ pub struct LinearPlant {
     q: Tensor<2>,
     r: Tensor<2>,
     gamma_sq: f64,
-    space: StateSpace,
     labels: Labels,
+    /// The origin, with `Q`, `R`, `gamma`.
+    origin: OperatingPoint,
 }
 
 impl LinearPlant {
     /// From validated settings; the matrices are uploaded once.
-    pub fn new(config: &LinearPlantConfig, space: StateSpace, compute: &Compute) -> Self {
+    pub fn new(config: &LinearPlantConfig, compute: &Compute) -> Self {
         let n = config.a.len();
         let m = config.b[0].len();
         let q = config.d[0].len();
@@ -43,7 +44,13 @@ impl LinearPlant {
             q: compute.matrix(&config.q),
             r: compute.matrix(&config.r),
             gamma_sq: config.gamma * config.gamma,
-            space,
+            origin: OperatingPoint {
+                state: vec![0.0; n],
+                control: vec![0.0; m],
+                q: config.q.clone(),
+                r: config.r.clone(),
+                gamma: config.gamma,
+            },
             labels: Labels::new(
                 &names(&config.state_names, "x", n),
                 &units(&config.state_units, n),
@@ -82,8 +89,8 @@ impl Plant for LinearPlant {
             - w.square().sum_dim(1) * self.gamma_sq
     }
 
-    fn state_space(&self) -> &StateSpace {
-        &self.space
+    fn operating_point(&self) -> OperatingPoint {
+        self.origin.clone()
     }
 
     fn labels(&self) -> &Labels {

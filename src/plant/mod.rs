@@ -5,18 +5,19 @@
 
 pub mod fused;
 mod linear;
+mod linearise;
+mod nonlinear_exact;
 mod vehicle;
 
 pub use linear::LinearPlant;
+pub use linearise::{Linearisation, OperatingPoint, check_mirror, linearise};
+pub use nonlinear_exact::{NONLINEAR_EXACT_DIMS, NonlinearExactPlant};
 pub use vehicle::{VEHICLE_DIMS, VehiclePlant};
 
 use burn::tensor::Tensor;
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal, Uniform};
 
 use crate::compute::Compute;
-use crate::experiment::{Experiment, InitialStates, PlantConfig, StateSetConfig};
+use crate::experiment::{Experiment, PlantConfig};
 
 /// Dimensions of a plant: states n, controls m, disturbances q.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,98 +78,18 @@ pub trait Plant: Send + Sync {
             self.utility(x, u, w),
         )
     }
-    /// The region the agents live in and how they start.
-    fn state_space(&self) -> &StateSpace;
+    /// The operating point `(x_e, u_e)` that [`linearise`] and the value
+    /// prior work around, with the utility's quadratic weights there.
+    fn operating_point(&self) -> OperatingPoint;
     /// Names and units of the states and controls.
     fn labels(&self) -> &Labels;
 }
 
 /// Build the plant an experiment describes.
 pub fn build(experiment: &Experiment, compute: &Compute) -> Box<dyn Plant> {
-    let space = StateSpace::new(&experiment.state_set);
     match &experiment.plant {
-        PlantConfig::Linear(config) => Box::new(LinearPlant::new(config, space, compute)),
-        PlantConfig::Vehicle(config) => Box::new(VehiclePlant::new(config, space, compute)),
-    }
-}
-
-/// State bounds and the initial-state distribution.
-#[derive(Debug, Clone)]
-pub struct StateSpace {
-    lower: Vec<f64>,
-    upper: Vec<f64>,
-    initial: InitialStates,
-}
-
-impl StateSpace {
-    /// From the (validated) state-set settings.
-    pub fn new(config: &StateSetConfig) -> Self {
-        Self {
-            lower: config.lower.clone(),
-            upper: config.upper.clone(),
-            initial: config.initial.clone(),
-        }
-    }
-
-    /// Lower state bounds.
-    pub fn lower(&self) -> &[f64] {
-        &self.lower
-    }
-
-    /// Upper state bounds.
-    pub fn upper(&self) -> &[f64] {
-        &self.upper
-    }
-
-    /// Whether a state lies within the bounds (false for NaN).
-    pub fn contains(&self, x: &[f64]) -> bool {
-        x.iter()
-            .zip(&self.lower)
-            .zip(&self.upper)
-            .all(|((v, lo), hi)| *v >= *lo && *v <= *hi)
-    }
-
-    /// Draw one initial state, redrawn until it lies inside the bounds.
-    pub fn sample(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
-        // Validation puts the mean (or the box) inside the bounds, so a redraw is rare;
-        // the cap only guards against a pathological spread.
-        for _ in 0..1000 {
-            let x = self.draw(rng);
-            if self.contains(&x) {
-                return x;
-            }
-        }
-        let x = self.draw(rng);
-        x.iter()
-            .zip(&self.lower)
-            .zip(&self.upper)
-            .map(|((v, lo), hi)| v.clamp(*lo, *hi))
-            .collect()
-    }
-
-    fn draw(&self, rng: &mut ChaCha8Rng) -> Vec<f64> {
-        match &self.initial {
-            InitialStates::Normal { mean, std } => mean
-                .iter()
-                .zip(std)
-                .map(|(&m, &s)| m + s * Normal::new(0.0, 1.0).expect("unit normal").sample(rng))
-                .collect(),
-            InitialStates::Uniform { low, high } => low
-                .iter()
-                .zip(high)
-                .map(|(&lo, &hi)| {
-                    if hi > lo {
-                        Uniform::new(lo, hi).expect("low < high").sample(rng)
-                    } else {
-                        lo
-                    }
-                })
-                .collect(),
-        }
-    }
-
-    /// Uniform integer in `[lo, hi]`, for episode lengths.
-    pub fn episode_length(rng: &mut ChaCha8Rng, [lo, hi]: [u64; 2]) -> u64 {
-        rng.random_range(lo..=hi)
+        PlantConfig::Linear(config) => Box::new(LinearPlant::new(config, compute)),
+        PlantConfig::Vehicle(config) => Box::new(VehiclePlant::new(config, compute)),
+        PlantConfig::NonlinearExact(config) => Box::new(NonlinearExactPlant::new(config)),
     }
 }

@@ -7,7 +7,7 @@
 use burn::tensor::Tensor;
 
 use super::fused;
-use super::{Dims, Labels, Plant, StateSpace};
+use super::{Dims, Labels, OperatingPoint, Plant};
 use crate::compute::Compute;
 use crate::experiment::{VehicleModel, VehiclePlantConfig};
 
@@ -19,18 +19,16 @@ pub struct VehiclePlant {
     p: VehiclePlantConfig,
     /// Whether the backend has the fused terms (burn-flex).
     fused: bool,
-    space: StateSpace,
     labels: Labels,
 }
 
 impl VehiclePlant {
     /// From validated settings, for tensors on `compute`.
-    pub fn new(config: &VehiclePlantConfig, space: StateSpace, compute: &Compute) -> Self {
+    pub fn new(config: &VehiclePlantConfig, compute: &Compute) -> Self {
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         Self {
             p: config.clone(),
             fused: compute.fused_ops(),
-            space,
             labels: Labels::new(
                 &names(&["v_x", "v_y", "omega_r", "phi", "y"]),
                 &names(&["m/s", "m/s", "rad/s", "rad", "m"]),
@@ -78,10 +76,13 @@ impl VehiclePlant {
                 f_yf * p.a - f_yr * p.b,
             ),
         };
+        // Products with the reciprocals, not divisions: burn's backward of a
+        // division by a scalar rounds the reciprocal to f32, even in f64.
+        let (inv_m, inv_i_zz) = (1.0 / p.m, 1.0 / p.i_zz);
         let dvx =
-            ax - longitudinal / p.m + vy.clone() * om.clone() + sin_phi.clone() * slope.clone();
-        let dvy = lateral / p.m - vx.clone() * om.clone() + cos_phi.clone() * slope;
-        let dom = yaw / p.i_zz;
+            ax - longitudinal * inv_m + vy.clone() * om.clone() + sin_phi.clone() * slope.clone();
+        let dvy = lateral * inv_m - vx.clone() * om.clone() + cos_phi.clone() * slope;
+        let dom = yaw * inv_i_zz;
         let dy = vx * sin_phi + vy * cos_phi;
         Tensor::cat(vec![dvx, dvy, dom, om, dy], 1)
     }
@@ -135,8 +136,25 @@ impl Plant for VehiclePlant {
         (terms.clone().narrow(1, 0, n), terms.narrow(1, n, 1))
     }
 
-    fn state_space(&self) -> &StateSpace {
-        &self.space
+    /// Straight ahead at `v_ref` on the path, no steering, no acceleration.
+    fn operating_point(&self) -> OperatingPoint {
+        let c = &self.p.utility;
+        let diagonal = |d: &[f64]| -> Vec<Vec<f64>> {
+            (0..d.len())
+                .map(|i| {
+                    (0..d.len())
+                        .map(|j| if i == j { d[i] } else { 0.0 })
+                        .collect()
+                })
+                .collect()
+        };
+        OperatingPoint {
+            state: vec![c.v_ref, 0.0, 0.0, 0.0, 0.0],
+            control: vec![0.0, 0.0],
+            q: diagonal(&[c.w_vx, 0.0, c.w_omega, c.w_phi, c.w_y]),
+            r: diagonal(&[c.w_delta, c.w_ax]),
+            gamma: c.gamma,
+        }
     }
 
     fn labels(&self) -> &Labels {

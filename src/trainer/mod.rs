@@ -14,8 +14,10 @@
 
 mod finite;
 mod optimizer;
+mod structure;
 
 pub use optimizer::{NetworkOptimizer, lr_factor};
+pub use structure::{Structure, resolve as resolve_structure};
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -228,21 +230,18 @@ fn stream(seed: u64, stream: u64) -> ChaCha8Rng {
 impl Trainer {
     /// A fresh run of a validated experiment: zero-initialised approximators,
     /// agents drawn from the initial distribution with the experiment's seed.
-    pub fn new(experiment: &Experiment) -> Self {
+    /// An error if the structure settings do not fit the plant (a mirror it
+    /// does not have, a prior with no Riccati solution).
+    pub fn new(experiment: &Experiment) -> Result<Self> {
         let compute = Compute::new(experiment.backend, experiment.precision);
         let plant = plant::build(experiment, &compute);
         let dims = plant.dims();
         let seed = experiment.seed;
         let mut rng = stream(seed, STATE_STREAM);
         let s = &experiment.state_set;
-        let state_set = StateSet::new(
-            plant.as_ref(),
-            s.agents,
-            s.dt,
-            s.episode_length,
-            &compute,
-            &mut rng,
-        );
+        let state_set = StateSet::new(s, dims.n, &compute, &mut rng);
+        let structure = resolve_structure(experiment, state_set.space())?;
+        let mirror = structure.mirror.as_ref();
         let o = &experiment.optimizer;
         let disturbance = (experiment.algorithm == Algorithm::Tpi).then(|| Disturbance {
             network: Policy::new(
@@ -251,15 +250,18 @@ impl Trainer {
                 dims.q,
                 &compute,
                 &mut stream(seed, DISTURBANCE_STREAM),
+                mirror.map(|m| (&m.states[..], &m.disturbances[..])),
             ),
             optimizer: NetworkOptimizer::new(o, o.lr_disturbance),
         });
-        Self {
+        Ok(Self {
             value: Value::new(
                 &experiment.value,
                 dims.n,
                 &compute,
                 &mut stream(seed, VALUE_STREAM),
+                structure.prior.clone(),
+                mirror.map(|m| &m.states[..]),
             ),
             policy: Policy::new(
                 &experiment.policy,
@@ -267,6 +269,7 @@ impl Trainer {
                 dims.m,
                 &compute,
                 &mut stream(seed, POLICY_STREAM),
+                mirror.map(|m| (&m.states[..], &m.controls[..])),
             ),
             value_optimizer: NetworkOptimizer::new(o, o.lr_value),
             policy_optimizer: NetworkOptimizer::new(o, o.lr_policy),
@@ -278,7 +281,7 @@ impl Trainer {
             state_set,
             rng,
             iteration: 0,
-        }
+        })
     }
 
     /// One iteration; an error if a loss or a parameter becomes non-finite.
@@ -449,7 +452,7 @@ impl Trainer {
     /// with settings changed that do not change the problem (iterations,
     /// checkpointing); the caller checks that.
     pub fn resume(folder: &Path, state: CheckpointState, experiment: &Experiment) -> Result<Self> {
-        let mut trainer = Trainer::new(experiment);
+        let mut trainer = Trainer::new(experiment)?;
         trainer.value = load_module(trainer.value, folder, "value")?;
         load_optimizer(&mut trainer.value_optimizer, folder, "value")?;
         trainer.policy = load_module(trainer.policy, folder, "policy")?;

@@ -17,8 +17,10 @@ const CONTROLS: usize = VEHICLE_DIMS.m;
 /// The constants in the kernel's float type.
 struct Constants<T> {
     full: bool,
-    m: T,
-    i_zz: T,
+    /// `1 / m` and `1 / I_zz`, rounded once from f64 as the tensor
+    /// expressions' scalars are.
+    inv_m: T,
+    inv_i_zz: T,
     a: T,
     b: T,
     k_f: T,
@@ -36,8 +38,8 @@ impl<T: Real> Constants<T> {
         let c = &p.utility;
         Self {
             full: p.model == VehicleModel::Full,
-            m: T::of(p.m),
-            i_zz: T::of(p.i_zz),
+            inv_m: T::of(1.0 / p.m),
+            inv_i_zz: T::of(1.0 / p.i_zz),
             a: T::of(p.a),
             b: T::of(p.b),
             k_f: T::of(p.k_f),
@@ -123,9 +125,9 @@ fn terms_row<T: Real>(c: &Constants<T>, s: Agent<T>) -> [T; TERMS] {
     };
     let [w_vx, w_omega, w_phi, w_y, w_delta, w_ax] = c.weights;
     [
-        s.ax - longitudinal / c.m + s.vy * s.om + sin_phi * slope,
-        lateral / c.m - s.vx * s.om + cos_phi * slope,
-        yaw / c.i_zz,
+        s.ax - longitudinal * c.inv_m + s.vy * s.om + sin_phi * slope,
+        lateral * c.inv_m - s.vx * s.om + cos_phi * slope,
+        yaw * c.inv_i_zz,
         s.om,
         s.vx * sin_phi + s.vy * cos_phi,
         square(s.vx - c.v_ref) * w_vx
@@ -158,9 +160,9 @@ fn gradient_row<T: Real>(
     // The gradients of the terms: of dv_x, dv_y, domega, dphi, dy and l.
     let (g_dvx, g_dvy, g_dom, g_dphi, g_dy, g_l) = (g[0], g[1], g[2], g[3], g[4], g[5]);
     // Of the forces: longitudinal, lateral, yaw.
-    let g_long = T::ZERO - g_dvx / c.m;
-    let g_lat = g_dvy / c.m;
-    let g_yaw = g_dom / c.i_zz;
+    let g_long = T::ZERO - g_dvx * c.inv_m;
+    let g_lat = g_dvy * c.inv_m;
+    let g_yaw = g_dom * c.inv_i_zz;
     // Of slip_f, delta and F_yf through the forces.
     let (mut g_slip, mut g_delta, g_f_yf) = if c.full {
         let (sin_d, cos_d) = (s.delta.sin(), s.delta.cos());

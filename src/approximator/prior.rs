@@ -1,0 +1,112 @@
+//! The Riccati value prior (docs/design.md, "The Riccati value prior"):
+//! `V(x) = q(x) (offset + s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
+//! Riccati solution of the plant linearised at its operating point `x_e` and
+//! `s` a softplus network. `V(x_e) = 0` whatever the network, and `V` grows
+//! at least like `q` away from it, so a value fitted to "cost until the agent
+//! leaves the bounds" cannot make leaving look cheap.
+//!
+//! Tangent: `Vdot = q sdot + (offset + s) 2 e' P xdot`; gradient:
+//! `dV/dx = q ds/dx + (offset + s) 2 P e`.
+
+use burn::module::Module;
+use burn::tensor::Tensor;
+
+use super::{Approximator, Mlp, ValueFunction};
+use crate::compute::Compute;
+
+/// A value network on top of the Riccati quadratic.
+#[derive(Module, Debug)]
+pub struct PriorValue {
+    /// The network `s`.
+    pub network: Mlp,
+    /// `P` `[n, n]`, symmetric.
+    #[module(skip)]
+    p: Tensor<2>,
+    /// `x_e` `[1, n]`.
+    #[module(skip)]
+    state: Tensor<2>,
+    /// `offset` of `V = q (offset + s)`.
+    #[module(skip)]
+    offset: f64,
+    /// `P`, `x_e` and the offset on the host, for export.
+    #[module(skip)]
+    host: PriorValues,
+}
+
+/// The prior's constants on the host.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PriorValues {
+    /// `P`, row-major `[n, n]`.
+    pub p: Vec<f64>,
+    /// The operating point `x_e`.
+    pub state: Vec<f64>,
+    /// `offset` of `V = q (offset + s)`.
+    pub offset: f64,
+}
+
+impl PriorValue {
+    /// `V = q (offset + s)` around `state` with `P` (row-major).
+    pub fn new(network: Mlp, values: PriorValues, compute: &Compute) -> Self {
+        let n = values.state.len();
+        Self {
+            network,
+            p: compute.tensor(values.p.clone(), n, n),
+            state: compute.tensor(values.state.clone(), 1, n),
+            offset: values.offset,
+            host: values,
+        }
+    }
+
+    /// The constants, for export.
+    pub fn values(&self) -> &PriorValues {
+        &self.host
+    }
+
+    /// `e = x - x_e` and `P e` (rows).
+    fn deviation(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let e = x - self.state.clone();
+        let pe = e.clone().matmul(self.p.clone());
+        (e, pe)
+    }
+}
+
+impl Approximator for PriorValue {
+    fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let (e, pe) = self.deviation(x.clone());
+        (e * pe).sum_dim(1) * (self.network.forward(x) + self.offset)
+    }
+
+    fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let (e, pe) = self.deviation(x.clone());
+        let q = (e * pe.clone()).sum_dim(1);
+        let qdot = (pe * xdot.clone()).sum_dim(1) * 2.0;
+        let (s, sdot) = self.network.forward_tangent(x, xdot);
+        let level = s + self.offset;
+        (q.clone() * level.clone(), q * sdot + level * qdot)
+    }
+
+    fn linear_weights(&self) -> Option<Vec<f64>> {
+        None
+    }
+}
+
+impl ValueFunction for PriorValue {
+    fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
+        let (e, pe) = self.deviation(x.clone());
+        let q = (e * pe.clone()).sum_dim(1);
+        let (s, ds) = self.network.value_and_input_gradient(x);
+        ds * q + pe * ((s + self.offset) * 2.0)
+    }
+}
+
+/// `(P + R P R) / 2`: `P` made exactly invariant under a mirror `R` (the
+/// Riccati solution of a mirror-symmetric plant is, up to rounding).
+pub fn symmetrised(p: &[f64], mirror: &[f64]) -> Vec<f64> {
+    let n = mirror.len();
+    (0..n * n)
+        .map(|k| {
+            let (i, j) = (k / n, k % n);
+            0.5 * (p[k] + mirror[i] * p[k] * mirror[j])
+        })
+        .collect()
+}

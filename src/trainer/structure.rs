@@ -1,0 +1,97 @@
+//! What an experiment's structure settings make of the networks: the value
+//! prior's `P` and operating point, and the mirror symmetry, checked against
+//! the plant before the first iteration (docs/design.md, "The Riccati value
+//! prior" and "Symmetry").
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::approximator::{PriorValues, symmetrised};
+use crate::compute::Compute;
+use crate::error::{Error, Result};
+use crate::experiment::{Algorithm, Experiment, MirrorSigns, PolicyConfig, ValueConfig};
+use crate::plant::{self, check_mirror, linearise};
+use crate::state_set::StateSpace;
+
+/// Random states at which a declared mirror is checked.
+const MIRROR_SAMPLES: usize = 64;
+
+/// The networks' structure for a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Structure {
+    /// The value prior's constants and the output bias that starts its
+    /// network (`softplus(z + shift)`).
+    pub prior: Option<(PriorValues, f64)>,
+    /// The mirror the networks keep.
+    pub mirror: Option<MirrorSigns>,
+}
+
+fn fail(experiment: &Experiment, field: &str, what: String) -> Error {
+    Error::input(format!(
+        "experiment `{}`: field `{field}`: {what}",
+        experiment.name
+    ))
+}
+
+/// Resolve and check the structure of a validated experiment (in f64 on
+/// burn-flex, whatever the run's backend); `space` gives the states at which
+/// the mirror is checked.
+pub fn resolve(experiment: &Experiment, space: &StateSpace) -> Result<Structure> {
+    let exact = Compute::exact();
+    let plant = plant::build(experiment, &exact);
+    let has_networks = matches!(experiment.value, ValueConfig::Mlp(_))
+        || [&experiment.policy, &experiment.disturbance]
+            .iter()
+            .any(|p| matches!(p, PolicyConfig::Mlp(_)));
+    let mirror = experiment.mirror().filter(|_| has_networks);
+    if let Some(m) = &mirror {
+        // Its own generator: the check never moves the run's random streams.
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        check_mirror(plant.as_ref(), m, space, &exact, &mut rng, MIRROR_SAMPLES)
+            .map_err(|what| fail(experiment, "symmetry", what))?;
+    }
+    let prior = match experiment.value_prior() {
+        None => None,
+        Some((form, given)) => {
+            let point = plant.operating_point();
+            let n = point.state.len();
+            let p = match given {
+                Some(rows) => rows.concat(),
+                None => {
+                    let game = experiment.algorithm == Algorithm::Tpi;
+                    let solution = linearise(plant.as_ref(), &exact)
+                        .riccati(game)
+                        .map_err(|e| {
+                            fail(
+                                experiment,
+                                "value.prior",
+                                format!(
+                                    "the Riccati equation of the plant linearised at x_e = {:?}, u_e = {:?} has no usable solution ({e}); give `P`, or set `kind = \"none\"`",
+                                    point.state, point.control
+                                ),
+                            )
+                        })?;
+                    solution.p.transpose().iter().copied().collect()
+                }
+            };
+            // Exactly symmetric, and exactly invariant under the mirror.
+            let p: Vec<f64> = (0..n * n)
+                .map(|k| 0.5 * (p[k] + p[(k % n) * n + k / n]))
+                .collect();
+            let p = match &mirror {
+                Some(m) => symmetrised(&p, &m.states),
+                None => p,
+            };
+            let (offset, shift) = form.constants();
+            Some((
+                PriorValues {
+                    p,
+                    state: point.state,
+                    offset,
+                },
+                shift,
+            ))
+        }
+    };
+    Ok(Structure { prior, mirror })
+}
