@@ -21,7 +21,7 @@ fn s(p: &Path) -> &str {
 fn small_vehicle(dir: &Path) -> PathBuf {
     let text = include_str!("../experiments/vehicle.toml")
         .replace("hidden = [256, 256, 256]", "hidden = [8, 8]")
-        .replace("agents = 1024", "agents = 16");
+        .replace("agents = 512 ", "agents = 16 ");
     let path = dir.join("small-vehicle.toml");
     std::fs::write(&path, text).unwrap();
     path

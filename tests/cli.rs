@@ -287,7 +287,7 @@ fn dgpi_trains_without_a_disturbance_network() {
     let dir = scratch("dgpi");
     let small = VEHICLE
         .replace("hidden = [256, 256, 256]", "hidden = [8]")
-        .replace("agents = 1024", "agents = 16");
+        .replace("agents = 512 ", "agents = 16 ");
     let path = dir.join("small.toml");
     std::fs::write(&path, small).unwrap();
     let out = dir.join("run");
@@ -358,7 +358,7 @@ fn eval_and_robustness_write_tables_and_figures() {
     let dir = scratch("sweep");
     let small = VEHICLE
         .replace("hidden = [256, 256, 256]", "hidden = [8]")
-        .replace("agents = 1024", "agents = 16");
+        .replace("agents = 512 ", "agents = 16 ");
     let path = dir.join("small.toml");
     std::fs::write(&path, small).unwrap();
     let (tpi_run, dgpi_run) = (dir.join("tpi"), dir.join("dgpi"));

@@ -30,16 +30,22 @@ pub struct ReproduceArgs {
     /// The comparison to reproduce.
     #[arg(value_enum)]
     which: Which,
-    /// Seed of both runs.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Seeds, comma-separated: one pair of runs (one run for the aircraft) per seed; with
+    /// several, each seed gets a folder `seed<S>` and the report gives the per-seed
+    /// robustness ranges with their mean and spread.
+    #[arg(long, alias = "seed", value_delimiter = ',', default_value = "0")]
+    seeds: Vec<u64>,
+    /// Disturbance attenuation level gamma of every run (default: the experiment's; the
+    /// value prior's P is solved again for it).
+    #[arg(long)]
+    gamma: Option<f64>,
     /// Iterations (default: the experiment's, 5000).
     #[arg(long)]
     iterations: Option<usize>,
     /// Slopes of the robustness sweep, `first:last:step` in degrees.
     #[arg(long, default_value = "-10:10:1", allow_hyphen_values = true)]
     slopes_deg: String,
-    /// Report folder (default `checkpoints/reproduce-<which>-seed<seed>`).
+    /// Report folder (default `checkpoints/reproduce-<which>[-gamma<G>]-seed<seeds>`).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -75,7 +81,7 @@ fn train_args(
     folder: &Path,
     seed: u64,
     iterations: usize,
-    extra: &[&str],
+    extra: &[String],
 ) -> Result<Option<Vec<String>>> {
     let done = if folder.exists() {
         checkpoint::list(folder)?.last().map(|(i, _)| *i)
@@ -100,7 +106,7 @@ fn train_args(
         iterations.to_string(),
         "--quiet".to_string(),
     ]);
-    args.extend(extra.iter().map(|a| a.to_string()));
+    args.extend(extra.iter().cloned());
     Ok(Some(args))
 }
 
@@ -110,30 +116,165 @@ fn rows(folder: &Path) -> u64 {
         .map_or(0, |t| t.lines().count().saturating_sub(1) as u64)
 }
 
+/// The robustness ranges (max - min over the sweep) of one seed's pair,
+/// from its `robustness.csv`: TPI's and DGPI's `I_phi` (deg) and `I_y` (m),
+/// and whether any run of the sweep stopped early.
+#[derive(Debug, Clone, Copy)]
+struct Ranges {
+    tpi: [f64; 2],
+    dgpi: [f64; 2],
+    stopped: bool,
+}
+
+fn ranges(folder: &Path) -> Result<Ranges> {
+    let path = folder.join("robustness.csv");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let column = |k: usize| -> Vec<f64> {
+        rows.iter()
+            .filter_map(|r| r.get(k).and_then(|v| v.parse().ok()))
+            .collect()
+    };
+    let range = |k: usize| {
+        let v = column(k);
+        v.iter().copied().fold(f64::MIN, f64::max) - v.iter().copied().fold(f64::MAX, f64::min)
+    };
+    Ok(Ranges {
+        tpi: [range(1), range(2)],
+        dgpi: [range(3), range(4)],
+        stopped: rows
+            .iter()
+            .any(|r| r.get(5..7).is_some_and(|s| s.iter().any(|v| !v.is_empty()))),
+    })
+}
+
+/// `mean +- sample standard deviation`.
+fn spread(values: &[f64]) -> String {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0).max(1.0);
+    format!("{mean:.4} +- {:.4}", var.sqrt())
+}
+
+/// The per-seed table and its mean and spread.
+fn seeds_report(seeds: &[u64], ranges: &[Ranges]) -> String {
+    let [paper_phi, paper_y] = super::robustness::PAPER_RANGES;
+    let mut report = String::from(
+        "## Robustness ranges per seed (max - min over the sweep)\n\n\
+         | seed | TPI I_phi [deg] | DGPI I_phi [deg] | TPI I_y [m] | DGPI I_y [m] | TPI below DGPI (I_phi, I_y) |\n|---|---|---|---|---|---|\n",
+    );
+    for (seed, r) in seeds.iter().zip(ranges) {
+        report.push_str(&format!(
+            "| [{seed}](seed{seed}/report.md) | {:.4} | {:.4} | {:.4} | {:.4} | {}, {}{} |\n",
+            r.tpi[0],
+            r.dgpi[0],
+            r.tpi[1],
+            r.dgpi[1],
+            if r.tpi[0] < r.dgpi[0] { "yes" } else { "no" },
+            if r.tpi[1] < r.dgpi[1] { "yes" } else { "no" },
+            if r.stopped {
+                " (a run stopped early)"
+            } else {
+                ""
+            },
+        ));
+    }
+    let of = |f: fn(&Ranges) -> f64| spread(&ranges.iter().map(f).collect::<Vec<_>>());
+    report.push_str(&format!(
+        "| mean +- std | {} | {} | {} | {} | |\n| paper | {} | {} | {} | {} | |\n",
+        of(|r| r.tpi[0]),
+        of(|r| r.dgpi[0]),
+        of(|r| r.tpi[1]),
+        of(|r| r.dgpi[1]),
+        paper_phi[0],
+        paper_phi[1],
+        paper_y[0],
+        paper_y[1],
+    ));
+    report
+}
+
 /// Run and report.
 pub fn run(args: ReproduceArgs) -> Result<()> {
     let name = match args.which {
         Which::Vehicle => "vehicle",
         Which::Aircraft => "aircraft",
     };
+    let gamma = args.gamma.map_or(String::new(), |g| format!("-gamma{g}"));
+    let seeds = args
+        .seeds
+        .iter()
+        .map(u64::to_string)
+        .collect::<Vec<_>>()
+        .join(",");
+    let folder = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!("checkpoints/reproduce-{name}{gamma}-seed{seeds}"))
+    });
+    if let [seed] = args.seeds[..] {
+        return run_seed(&args, name, seed, &folder);
+    }
+    let ranges = args
+        .seeds
+        .iter()
+        .map(|&seed| {
+            let seed_folder = folder.join(format!("seed{seed}"));
+            run_seed(&args, name, seed, &seed_folder)?;
+            match args.which {
+                Which::Vehicle => ranges(&seed_folder).map(Some),
+                Which::Aircraft => Ok(None),
+            }
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut report = format!(
+        "# tpi reproduce {name} (seeds {seeds})\n\nCommand: `tpi reproduce {name} --seeds {seeds}{}{}`; each seed's report is in its folder.\n\n",
+        args.gamma
+            .map_or(String::new(), |g| format!(" --gamma {g}")),
+        args.iterations
+            .map_or(String::new(), |i| format!(" --iterations {i}")),
+    );
+    if let Some(ranges) = ranges.into_iter().collect::<Option<Vec<_>>>() {
+        report.push_str(&seeds_report(&args.seeds, &ranges));
+    }
+    write_atomic(&folder.join("report.md"), report.as_bytes())?;
+    println!("report: {}", folder.join("report.md").display());
+    Ok(())
+}
+
+/// Train, evaluate and report one seed in `folder`.
+fn run_seed(args: &ReproduceArgs, name: &str, seed: u64, folder: &Path) -> Result<()> {
     let experiment = Experiment::load(name)?;
     let iterations = args.iterations.unwrap_or(experiment.iterations);
-    let folder = args.out.clone().unwrap_or_else(|| {
-        PathBuf::from(format!("checkpoints/reproduce-{name}-seed{}", args.seed))
-    });
+    let folder = folder.to_path_buf();
     std::fs::create_dir_all(&folder).map_err(|e| Error::io(&folder, e))?;
     let start = Instant::now();
-    let runs: Vec<(PathBuf, Vec<&str>)> = match args.which {
+    let runs: Vec<(PathBuf, Vec<String>)> = match args.which {
         Which::Vehicle => vec![
-            (folder.join("tpi"), vec!["--algorithm", "tpi"]),
-            (folder.join("dgpi"), vec!["--algorithm", "dgpi"]),
+            (folder.join("tpi"), vec!["--algorithm".into(), "tpi".into()]),
+            (
+                folder.join("dgpi"),
+                vec!["--algorithm".into(), "dgpi".into()],
+            ),
         ],
         Which::Aircraft => vec![(folder.join("aircraft"), vec![])],
     };
+    let gamma = args.gamma.map(|g| g.to_string());
+    let runs: Vec<(PathBuf, Vec<String>)> = runs
+        .into_iter()
+        .map(|(dir, mut extra)| {
+            if let Some(g) = &gamma {
+                extra.extend(["--gamma".to_string(), g.clone()]);
+            }
+            (dir, extra)
+        })
+        .collect();
     let jobs: Vec<(PathBuf, Vec<String>)> = runs
         .iter()
         .map(|(dir, extra)| {
-            Ok(train_args(name, dir, args.seed, iterations, extra)?.map(|a| (dir.clone(), a)))
+            Ok(train_args(name, dir, seed, iterations, extra)?.map(|a| (dir.clone(), a)))
         })
         .collect::<Result<Vec<_>>>()?
         .into_iter()
@@ -218,10 +359,12 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         }
     }
     let report = format!(
-        "# tpi reproduce {name} (seed {seed})\n\nCommand: `tpi reproduce {name} --seed {seed}{extra}`. Wall time of this invocation: \
+        "# tpi reproduce {name} (seed {seed})\n\nCommand: `tpi reproduce {name} --seeds {seed}{gamma}{extra}`. Wall time of this invocation: \
          {:.0} s, of which training {train_seconds:.0} s (runs already finished are kept, runs with checkpoints are resumed).\n\n{report}",
         start.elapsed().as_secs_f64(),
-        seed = args.seed,
+        gamma = args
+            .gamma
+            .map_or(String::new(), |g| format!(" --gamma {g}")),
         extra = args
             .iterations
             .map_or(String::new(), |i| format!(" --iterations {i}")),
