@@ -78,8 +78,8 @@ pub struct Experiment {
 /// the plant and the utility are invariant: `F(Rx, S_u u, S_w w) = R F(x, u, w)`
 /// and `l(Rx, S_u u, S_w w) = l(x, u, w)`. The networks then satisfy
 /// `V(Rx) = V(x)`, `u(Rx) = S_u u(x)`, `w(Rx) = S_w w(x)` exactly, so a
-/// control component whose sign flips is zero wherever `Rx = x` (docs/design.md,
-/// "Symmetry").
+/// control component whose sign flips is zero wherever `Rx = x` (docs/design.md
+/// section 7).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum SymmetryConfig {
@@ -148,7 +148,7 @@ pub struct NonlinearExactConfig {
     pub gamma: f64,
 }
 
-/// The vehicle of DESIGN.md section 5: parameters, model variant, utility.
+/// The vehicle of docs/design.md section 5: parameters, model variant, utility.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehiclePlantConfig {
@@ -323,7 +323,7 @@ pub struct MlpConfig {
 
 /// A value network's prior: `V = q(x) (offset + s(x))` with
 /// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
-/// `s` the network (docs/design.md, "The Riccati value prior").
+/// `s` the network (docs/design.md section 6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum PriorConfig {

@@ -27,7 +27,7 @@ fn vehicle(model: VehicleModel, compute: &Compute) -> Box<dyn Plant> {
 }
 
 /// Two fixed states; the expected values were computed by hand from eq. 31
-/// (DESIGN.md section 5) with the default parameters, in double precision.
+/// (docs/design.md section 5) with the default parameters, in double precision.
 const STATES: [[f64; 5]; 2] = [[10.5, 0.3, -0.2, 0.1, 0.5], [8.0, -0.4, 0.6, -0.25, -1.5]];
 const CONTROLS: [[f64; 2]; 2] = [[0.05, 1.2], [-0.3, -2.0]];
 const SLOPES: [f64; 2] = [0.1, -0.17];

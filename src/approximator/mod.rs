@@ -1,7 +1,7 @@
 //! Function approximators for the three roles of TPI: value `V(x; omega)`,
 //! control policy `u(x; theta)`, disturbance policy `w(x; eta)`.
 //!
-//! Each offers a forward and a forward-with-tangent (DESIGN.md section 2): fed
+//! Each offers a forward and a forward-with-tangent (docs/design.md section 2): fed
 //! `xdot` at the input, the tangent gives `dV/dx . xdot` as ordinary tensor ops,
 //! so the Hamiltonian needs no double backward. A value approximator also gives
 //! `dV/dx` itself, used as a constant in the policy phase where omega is fixed.

@@ -1,4 +1,4 @@
-//! The Riccati value prior (docs/design.md, "The Riccati value prior"):
+//! The Riccati value prior (docs/design.md section 6):
 //! `V(x) = q(x) (offset + s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
 //! Riccati solution of the plant linearised at its operating point `x_e` and
 //! `s` a softplus network. `V(x_e) = 0` whatever the network, and `V` grows

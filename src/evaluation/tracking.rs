@@ -1,4 +1,4 @@
-//! Tracking evaluation (DESIGN.md section 5, paper Figs. 4 and 5): the trained
+//! Tracking evaluation (docs/design.md section 5, paper Figs. 4 and 5): the trained
 //! policy drives the `full` vehicle model in the global frame along a periodic
 //! double lane change on a road with a constant side slope `beta`.
 //!
@@ -45,7 +45,7 @@ pub struct TrackingSettings {
 }
 
 impl Default for TrackingSettings {
-    /// DESIGN.md: 40 s at 0.01 s, starting on the reference at 10 m/s.
+    /// docs/design.md section 5: 40 s at 0.01 s, starting on the reference at 10 m/s.
     fn default() -> Self {
         Self {
             duration: 40.0,

@@ -1,8 +1,11 @@
-//! The TPI loop (paper Algorithm 1, DESIGN.md section 1). One iteration:
+//! The TPI loop (paper Algorithm 1, docs/design.md section 1). One iteration:
 //!
-//! 0. step every agent of the state set with the current `u`, `w`;
-//! 1. value phase: descend `mean|H|` in omega, theta and eta fixed;
-//! 2. with the updated value, one backward of `mean(H)`: theta descends and
+//! 0. the agents' step (`agents_step`): every agent of the state set moves
+//!    with the current `u`, `w`;
+//! 1. the value phase (`value_phase`): descend `mean|H|` in omega, theta
+//!    and eta fixed;
+//! 2. the policy phase (`policy_phase`): with the updated value, one
+//!    backward of `mean(H)`: theta descends and
 //!    eta ascends (through a gradient reversal on `w`). With networks, that
 //!    backward stops at `u` and `w`, and each network's own backward and Adam
 //!    step run on a core each (the same gradients, see
@@ -11,6 +14,8 @@
 //! `u(x)` and `w(x)` on the new state set are computed once and shared: the
 //! value phase uses them detached, the policy phase with their graph. DGPI,
 //! the paper's baseline, is the same loop with no disturbance network (`w = 0`).
+//! The value prior and the mirror are parts of the approximators, built from
+//! the experiment (`structure.rs`); the phases do not see them.
 
 mod finite;
 mod optimizer;
@@ -293,23 +298,60 @@ impl Trainer {
         let [value_factor, policy_factor, disturbance_factor] =
             [Network::Value, Network::Policy, Network::Disturbance]
                 .map(|network| lr_factor(schedule, network, self.iteration));
-        let side_by_side = self.networks_side_by_side();
-        let plant = self.plant.as_ref();
 
-        // 0. Step the agents with the current policies (no autodiff graph).
-        let x = self.state_set.states();
-        let (u, w) = self.policies(|p| p.valid().forward(x.clone()));
-        let resets = self
-            .state_set
-            .step(plant, u, w, &self.compute, &mut self.rng);
-
+        let resets = self.agents_step();
         let stepped = Instant::now();
 
         // u(x; theta^k), w(x; eta^k) on the new state set, once, with their graph.
         let x = self.state_set.states();
         let (u, w) = self.policies(|p| p.forward(x.clone()));
+        let (mean_abs_h, players, policy_terms) =
+            self.value_phase(x.clone(), u, w, value_factor, k)?;
+        let valued = Instant::now();
 
-        // 1. Value phase: omega descends mean|H| with u and w held fixed.
+        let mean_h = self.policy_phase(
+            x,
+            players,
+            policy_terms,
+            [policy_factor, disturbance_factor],
+            k,
+        )?;
+        self.iteration = k;
+        let done = Instant::now();
+        let ms = |a: Instant, b: Instant| 1e3 * b.duration_since(a).as_secs_f64();
+        Ok(IterationReport {
+            iteration: k,
+            mean_abs_h,
+            mean_h,
+            resets,
+            milliseconds: ms(start, done),
+            phase_milliseconds: [ms(start, stepped), ms(stepped, valued), ms(valued, done)],
+        })
+    }
+
+    /// 0. The agents' step: every agent moves with the current policies (no
+    /// autodiff graph); the number of agents reset.
+    fn agents_step(&mut self) -> usize {
+        let x = self.state_set.states();
+        let (u, w) = self.policies(|p| p.valid().forward(x.clone()));
+        self.state_set
+            .step(self.plant.as_ref(), u, w, &self.compute, &mut self.rng)
+    }
+
+    /// 1. The value phase: omega descends `mean|H|` with `u` and `w` held
+    /// fixed. Gives `mean|H|`, the players as the policy phase takes them,
+    /// and the policy phase's `F` and `l`, which do not need omega^{k+1} and
+    /// are computed on the other core during the value's step.
+    fn value_phase(
+        &mut self,
+        x: Tensor<2>,
+        u: Tensor<2>,
+        w: Tensor<2>,
+        factor: f64,
+        k: usize,
+    ) -> Result<(f64, Players, hamiltonian::PolicyTerms)> {
+        let side_by_side = self.networks_side_by_side();
+        let plant = self.plant.as_ref();
         let h = hamiltonian::with_tangent(
             plant,
             &self.value,
@@ -327,37 +369,33 @@ impl Trainer {
             // Linear policies: microseconds of work, less than a second backward.
             (Some(_), false) => Players::joined(u, w),
         };
-        // The policy phase's F and l do not need omega^{k+1}: they are computed
-        // on the other core during the value's step.
         let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
         let (u, w) = players.inputs();
         let (value, policy_terms) = both(
             side_by_side,
-            || optimizer.checked_step(value_factor, value, grads, Network::Value, k),
-            || hamiltonian::PolicyTerms::new(plant, x.clone(), u, w),
+            || optimizer.checked_step(factor, value, grads, Network::Value, k),
+            || hamiltonian::PolicyTerms::new(plant, x, u, w),
         );
         self.value = value?;
+        Ok((mean_abs_h, players, policy_terms))
+    }
 
-        let valued = Instant::now();
-
-        // 2. Policy phase with omega^{k+1}: dV/dx is a constant here.
+    /// 2. The policy phase with omega^{k+1}: `dV/dx` is a constant, and one
+    /// backward of `mean(H)` steps theta down and eta up. Gives `mean(H)`.
+    fn policy_phase(
+        &mut self,
+        x: Tensor<2>,
+        players: Players,
+        policy_terms: hamiltonian::PolicyTerms,
+        factors: [f64; 2],
+        k: usize,
+    ) -> Result<f64> {
         let value_gradient = self.value.valid().input_gradient(x);
         let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
         let gradients = players.gradients(policy_loss.backward());
-        self.step_players(gradients, [policy_factor, disturbance_factor], k)?;
-
-        self.iteration = k;
-        let done = Instant::now();
-        let ms = |a: Instant, b: Instant| 1e3 * b.duration_since(a).as_secs_f64();
-        Ok(IterationReport {
-            iteration: k,
-            mean_abs_h,
-            mean_h,
-            resets,
-            milliseconds: ms(start, done),
-            phase_milliseconds: [ms(start, stepped), ms(stepped, valued), ms(valued, done)],
-        })
+        self.step_players(gradients, factors, k)?;
+        Ok(mean_h)
     }
 
     /// The policy phase's steps of theta and eta, from the backward of `mean(H)`.

@@ -1,7 +1,7 @@
 //! What an experiment's structure settings make of the networks: the value
 //! prior's `P` and operating point, and the mirror symmetry, checked against
-//! the plant before the first iteration (docs/design.md, "The Riccati value
-//! prior" and "Symmetry").
+//! the plant before the first iteration (docs/design.md sections 6
+//! and 7).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

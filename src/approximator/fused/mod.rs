@@ -1,4 +1,4 @@
-//! Each MLP layer as one fused backend operation (DESIGN.md section 2, made
+//! Each MLP layer as one fused backend operation (docs/design.md section 2, made
 //! fast): `s(h W + b)` (the output layer: no `s`), optionally with its tangent
 //! `s'(z) (hdot W)`, and a hand-written backward, registered through burn's
 //! backend extension mechanism. burn-flex runs it with the kernels of [`kernels`]; on the
