@@ -329,8 +329,8 @@ impl Trainer {
         })
     }
 
-    /// 0. The agents' step: every agent moves with the current policies (no
-    /// autodiff graph); the number of agents reset.
+    /// Step 0, the agents' step: every agent moves with the current policies
+    /// (no autodiff graph); the number of agents reset.
     fn agents_step(&mut self) -> usize {
         let x = self.state_set.states();
         let (u, w) = self.policies(|p| p.valid().forward(x.clone()));
@@ -338,8 +338,8 @@ impl Trainer {
             .step(self.plant.as_ref(), u, w, &self.compute, &mut self.rng)
     }
 
-    /// 1. The value phase: omega descends `mean|H|` with `u` and `w` held
-    /// fixed. Gives `mean|H|`, the players as the policy phase takes them,
+    /// Step 1, the value phase: omega descends `mean|H|` with `u` and `w`
+    /// held fixed. Gives `mean|H|`, the players as the policy phase takes them,
     /// and the policy phase's `F` and `l`, which do not need omega^{k+1} and
     /// are computed on the other core during the value's step.
     fn value_phase(
@@ -380,7 +380,7 @@ impl Trainer {
         Ok((mean_abs_h, players, policy_terms))
     }
 
-    /// 2. The policy phase with omega^{k+1}: `dV/dx` is a constant, and one
+    /// Step 2, the policy phase with omega^{k+1}: `dV/dx` is a constant, and one
     /// backward of `mean(H)` steps theta down and eta up. Gives `mean(H)`.
     fn policy_phase(
         &mut self,
