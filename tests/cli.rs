@@ -486,3 +486,28 @@ fn reproduce_aircraft_writes_a_report_and_keeps_a_finished_run() {
         std::fs::read_to_string(out.join("aircraft/metrics.csv")).unwrap()
     );
 }
+
+#[test]
+fn reproduce_vehicle_over_seeds_reports_each_seed_and_their_spread() {
+    let dir = scratch("reproduce-seeds");
+    let out = dir.join("report");
+    let o = out.to_str().unwrap();
+    ok(&[
+        "reproduce",
+        "vehicle",
+        "--seeds",
+        "0,1",
+        "--iterations",
+        "3",
+        "--out",
+        o,
+    ]);
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for needle in ["seed0/report.md", "seed1/report.md", "mean +- std", "paper"] {
+        assert!(report.contains(needle), "`{needle}` missing: {report}");
+    }
+    for seed in ["seed0", "seed1"] {
+        assert!(out.join(seed).join("robustness.csv").is_file());
+        assert!(out.join(seed).join("tpi/summary.json").is_file());
+    }
+}

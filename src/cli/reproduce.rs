@@ -118,11 +118,13 @@ fn rows(folder: &Path) -> u64 {
 
 /// The robustness ranges (max - min over the sweep) of one seed's pair,
 /// from its `robustness.csv`: TPI's and DGPI's `I_phi` (deg) and `I_y` (m),
-/// and whether any run of the sweep stopped early.
+/// their worst values (a range says nothing of a controller that fails at
+/// every slope), and whether any run of the sweep stopped early.
 #[derive(Debug, Clone, Copy)]
 struct Ranges {
     tpi: [f64; 2],
     dgpi: [f64; 2],
+    worst: [[f64; 2]; 2],
     stopped: bool,
 }
 
@@ -139,13 +141,12 @@ fn ranges(folder: &Path) -> Result<Ranges> {
             .filter_map(|r| r.get(k).and_then(|v| v.parse().ok()))
             .collect()
     };
-    let range = |k: usize| {
-        let v = column(k);
-        v.iter().copied().fold(f64::MIN, f64::max) - v.iter().copied().fold(f64::MAX, f64::min)
-    };
+    let max = |k: usize| column(k).into_iter().fold(f64::MIN, f64::max);
+    let range = |k: usize| max(k) - column(k).into_iter().fold(f64::MAX, f64::min);
     Ok(Ranges {
         tpi: [range(1), range(2)],
         dgpi: [range(3), range(4)],
+        worst: [[max(1), max(2)], [max(3), max(4)]],
         stopped: rows
             .iter()
             .any(|r| r.get(5..7).is_some_and(|s| s.iter().any(|v| !v.is_empty()))),
@@ -165,11 +166,11 @@ fn seeds_report(seeds: &[u64], ranges: &[Ranges]) -> String {
     let [paper_phi, paper_y] = super::robustness::PAPER_RANGES;
     let mut report = String::from(
         "## Robustness ranges per seed (max - min over the sweep)\n\n\
-         | seed | TPI I_phi [deg] | DGPI I_phi [deg] | TPI I_y [m] | DGPI I_y [m] | TPI below DGPI (I_phi, I_y) |\n|---|---|---|---|---|---|\n",
+         | seed | TPI I_phi [deg] | DGPI I_phi [deg] | TPI I_y [m] | DGPI I_y [m] | TPI below DGPI (I_phi, I_y) | worst I_phi, I_y: TPI; DGPI |\n|---|---|---|---|---|---|---|\n",
     );
     for (seed, r) in seeds.iter().zip(ranges) {
         report.push_str(&format!(
-            "| [{seed}](seed{seed}/report.md) | {:.4} | {:.4} | {:.4} | {:.4} | {}, {}{} |\n",
+            "| [{seed}](seed{seed}/report.md) | {:.4} | {:.4} | {:.4} | {:.4} | {}, {}{} | {:.2} deg, {:.3} m; {:.2} deg, {:.3} m |\n",
             r.tpi[0],
             r.dgpi[0],
             r.tpi[1],
@@ -181,11 +182,15 @@ fn seeds_report(seeds: &[u64], ranges: &[Ranges]) -> String {
             } else {
                 ""
             },
+            r.worst[0][0],
+            r.worst[0][1],
+            r.worst[1][0],
+            r.worst[1][1],
         ));
     }
     let of = |f: fn(&Ranges) -> f64| spread(&ranges.iter().map(f).collect::<Vec<_>>());
     report.push_str(&format!(
-        "| mean +- std | {} | {} | {} | {} | |\n| paper | {} | {} | {} | {} | |\n",
+        "| mean +- std | {} | {} | {} | {} | | |\n| paper | {} | {} | {} | {} | | |\n",
         of(|r| r.tpi[0]),
         of(|r| r.dgpi[0]),
         of(|r| r.tpi[1]),
