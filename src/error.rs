@@ -32,6 +32,15 @@ impl Error {
         Error::Input(message.into())
     }
 
+    /// The same error, an input error's message prefixed with where the
+    /// input came from (`source: ...`).
+    pub fn from_source(self, source: &str) -> Self {
+        match self {
+            Error::Input(m) => Error::Input(format!("{source}: {m}")),
+            other => other,
+        }
+    }
+
     /// An I/O error that names the path it happened on.
     pub fn io(path: &std::path::Path, err: impl fmt::Display) -> Self {
         Error::Io(format!("{}: {err}", path.display()))

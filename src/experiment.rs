@@ -496,6 +496,16 @@ impl Experiment {
 
     /// Parse and check experiment text; `source` names it in errors.
     pub fn from_toml(text: &str, source: &str) -> Result<Self> {
+        if text.trim().is_empty() {
+            return Err(Error::input(format!(
+                "{source}: the file is empty; expected an experiment (start from one of {})",
+                builtin_names()
+                    .iter()
+                    .map(|n| format!("experiments/{n}.toml"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
         let deserializer = toml::de::Deserializer::parse(text)
             .map_err(|e| Error::input(format!("{source}: {}", toml_message(&e, text))))?;
         let experiment: Experiment =
@@ -763,7 +773,11 @@ fn full_path(path: String, e: &toml::de::Error, text: &str) -> String {
             .rfind('\n')
             .map_or(0, |i| i + 1);
         let table = &text[start..];
-        let table = &table[..table[1..].find("\n[").map_or(table.len(), |i| i + 1)];
+        let end = table
+            .get(1..)
+            .and_then(|rest| rest.find("\n["))
+            .map_or(table.len(), |i| i + 1);
+        let table = &table[..end];
         let quoted = e.message().split('`').nth(1)?;
         let line = table
             .lines()
@@ -855,6 +869,7 @@ fn validate_linear(p: &LinearPlantConfig) -> std::result::Result<Dims, (String, 
         &format!("m x m, m = {m} columns of B"),
     )?;
     positive("plant.gamma", p.gamma)?;
+    cost_weights(&p.q, &p.r)?;
     for (field, names, len) in [
         ("plant.state_names", &p.state_names, n),
         ("plant.control_names", &p.control_names, m),
@@ -869,6 +884,40 @@ fn validate_linear(p: &LinearPlantConfig) -> std::result::Result<Dims, (String, 
         }
     }
     Ok(Dims { n, m, q })
+}
+
+/// `Q` symmetric positive semidefinite and `R` symmetric positive definite,
+/// so that the utility is a cost (checked to a relative 1e-10).
+fn cost_weights(q: &[Vec<f64>], r: &[Vec<f64>]) -> Check {
+    let dmatrix = |m: &[Vec<f64>]| nalgebra::DMatrix::from_fn(m.len(), m.len(), |i, j| m[i][j]);
+    for (field, m, definite) in [
+        ("plant.Q", dmatrix(q), false),
+        ("plant.R", dmatrix(r), true),
+    ] {
+        let scale = m.norm().max(f64::MIN_POSITIVE);
+        if (&m - m.transpose()).norm() > 1e-10 * scale {
+            return Err((field.into(), "expected a symmetric matrix".into()));
+        }
+        let smallest = m
+            .symmetric_eigenvalues()
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        let (ok, what) = if definite {
+            (smallest > 1e-10 * scale, "positive definite")
+        } else {
+            (smallest >= -1e-10 * scale, "positive semidefinite")
+        };
+        if !ok {
+            return Err((
+                field.into(),
+                format!(
+                    "expected a {what} matrix (the utility must be a cost), its smallest eigenvalue is {smallest:.3e}"
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn validate_vehicle(p: &VehiclePlantConfig) -> std::result::Result<Dims, (String, String)> {

@@ -511,3 +511,84 @@ fn reproduce_vehicle_over_seeds_reports_each_seed_and_their_spread() {
         assert!(out.join(seed).join("tpi/summary.json").is_file());
     }
 }
+
+#[test]
+fn an_empty_experiment_file_is_a_one_line_error() {
+    let dir = scratch("empty");
+    for (name, text) in [
+        ("empty.toml", ""),
+        ("blank.toml", "\n  \n# only a comment\n"),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        assert_input_error(
+            &tpi(&["train", "-e", path.to_str().unwrap()]),
+            &[name, "empty"],
+        );
+    }
+}
+
+#[test]
+fn a_symmetry_the_plant_lacks_is_refused_before_any_run_folder() {
+    let dir = scratch("bad-mirror");
+    let path = dir.join("bad-mirror.toml");
+    let text = VEHICLE.replace(
+        "states = [1, -1, -1, -1, -1]",
+        "states = [1, -1, -1, 1, -1]",
+    );
+    assert_ne!(text, VEHICLE);
+    std::fs::write(&path, text).unwrap();
+    let out = dir.join("run");
+    assert_input_error(
+        &tpi(&[
+            "train",
+            "-e",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        &["symmetry", "not invariant"],
+    );
+    assert!(!out.exists(), "a failed start left {}", out.display());
+}
+
+#[test]
+fn a_linear_plant_without_an_answer_is_refused_before_training() {
+    let dir = scratch("no-answer");
+    // R must be positive definite and Q positive semidefinite: checked on load.
+    assert_variants(
+        AIRCRAFT,
+        &dir,
+        &[
+            ("r-zero", "R = [[1.0]]", "R = [[0.0]]", "plant.R"),
+            (
+                "q-indefinite",
+                "[0.0, 1.0, 0.0],\n     [0.0, 0.0, 1.0]]",
+                "[0.0, -1.0, 0.0],\n     [0.0, 0.0, 1.0]]",
+                "plant.Q",
+            ),
+        ],
+    );
+    // gamma below the H-infinity bound: refused before any run folder exists ...
+    let path = variant(&dir, "gamma-low", "gamma = 5.0", "gamma = 0.01");
+    let out = dir.join("run");
+    let o = out.to_str().unwrap();
+    assert_input_error(
+        &tpi(&["train", "-e", &path, "--out", o]),
+        &["gamma-low.toml", "gamma = 0.01", "--no-check"],
+    );
+    assert!(!out.exists(), "a refused start left {o}");
+    // ... unless asked to train anyway.
+    ok(&[
+        "train",
+        "-e",
+        &path,
+        "--out",
+        o,
+        "--no-check",
+        "--iterations",
+        "50",
+        "--quiet",
+    ]);
+    assert!(out.join("summary.json").is_file());
+}

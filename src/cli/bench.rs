@@ -40,7 +40,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         experiment.precision = p;
     }
     if !bench::has_networks(&experiment) {
-        let r = bench::run(&experiment)?;
+        let r = bench::run(&experiment).map_err(|e| e.from_source(&args.experiment))?;
         if args.json {
             println!("{}", serde_json::to_string(&r).expect("serialises"));
         } else {
@@ -62,7 +62,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
             args.warmup, args.iterations, experiment.name
         );
     }
-    let r = bench::iterations(&experiment, args.warmup, args.iterations.max(1))?;
+    let r = bench::iterations(&experiment, args.warmup, args.iterations.max(1))
+        .map_err(|e| e.from_source(&args.experiment))?;
     if args.json {
         println!("{}", serde_json::to_string(&r).expect("serialises"));
         return Ok(());

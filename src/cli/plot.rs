@@ -64,7 +64,8 @@ pub fn learning_curves(run: &Path) -> Result<PathBuf> {
     let out = run.join("learning.png");
     let last = rows.last().map_or(0.0, |r| r[0]);
     if let (false, PlantConfig::Linear(plant)) = (thetas.is_empty(), &experiment.plant) {
-        let star = row_major(&solve_gare(plant)?.theta_star);
+        // A run trained with --no-check may have no exact answer to draw.
+        let star = solve_gare(plant).ok().map(|s| row_major(&s.theta_star));
         let mut curves = Vec::new();
         for (k, (i, name)) in thetas.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
@@ -74,12 +75,14 @@ pub fn learning_curves(run: &Path) -> Result<PathBuf> {
                 label: name,
                 dashed: false,
             });
-            curves.push(Line {
-                points: vec![(1.0, star[k]), (last, star[k])],
-                color,
-                label: "theta* (exact)",
-                dashed: true,
-            });
+            if let Some(star) = &star {
+                curves.push(Line {
+                    points: vec![(1.0, star[k]), (last, star[k])],
+                    color,
+                    label: "theta* (exact)",
+                    dashed: true,
+                });
+            }
         }
         figures::panels(
             &out,

@@ -14,8 +14,8 @@ use super::gare::fmt_vec;
 use crate::approximator::{Approximator, monomials};
 use crate::compute::{BackendKind, Compute, Precision};
 use crate::error::{Error, Result};
-use crate::evaluation::compare_with_gare;
 use crate::evaluation::exact;
+use crate::evaluation::{compare_with_gare, solve_gare};
 use crate::experiment::{
     Algorithm, Experiment, PlantConfig, PriorConfig, SymmetryConfig, ValueConfig,
 };
@@ -82,6 +82,11 @@ pub struct TrainArgs {
     /// No progress bar (for scripts and logs).
     #[arg(long)]
     quiet: bool,
+    /// Train a linear plant even when its game Riccati equation has no stabilising
+    /// solution (gamma below the plant's H-infinity bound); the comparison with the exact
+    /// answer at the end is then left out.
+    #[arg(long)]
+    no_check: bool,
 }
 
 impl TrainArgs {
@@ -122,7 +127,16 @@ impl TrainArgs {
     fn start(&self, name: &str) -> Result<(Experiment, RunDir, Trainer, MetricsWriter)> {
         let experiment = self.apply_overrides(Experiment::load(name)?, name)?;
         // Everything that can refuse the experiment runs before the run folder exists.
-        let trainer = Trainer::new(&experiment)?;
+        if let PlantConfig::Linear(plant) = &experiment.plant
+            && !self.no_check
+        {
+            solve_gare(plant).map_err(|e| {
+                Error::input(format!(
+                    "{name}: {e}; there is no exact answer to train towards (--no-check trains anyway)"
+                ))
+            })?;
+        }
+        let trainer = Trainer::new(&experiment).map_err(|e| e.from_source(name))?;
         let run = RunDir::create(self.out.as_deref(), &experiment.name)?;
         run.write("experiment.toml", experiment.to_toml().as_bytes())?;
         let metrics = MetricsWriter::create(&run.file("metrics.csv"), &weight_columns(&trainer))?;
@@ -272,6 +286,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             trainer.policy().linear_weights(),
             trainer.disturbance().and_then(|d| d.linear_weights()),
         )
+        && (!args.no_check || solve_gare(plant).is_ok())
     {
         let c = compare_with_gare(plant, &theta, &eta)?;
         println!("theta  = {}", fmt_vec(&c.theta));

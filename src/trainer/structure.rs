@@ -26,11 +26,9 @@ pub struct Structure {
     pub mirror: Option<MirrorSigns>,
 }
 
-fn fail(experiment: &Experiment, field: &str, what: String) -> Error {
-    Error::input(format!(
-        "experiment `{}`: field `{field}`: {what}",
-        experiment.name
-    ))
+/// An input error naming the field (the caller names the file).
+fn fail(field: &str, what: String) -> Error {
+    Error::input(format!("field `{field}`: {what}"))
 }
 
 /// Resolve and check the structure of a validated experiment (in f64 on
@@ -48,7 +46,7 @@ pub fn resolve(experiment: &Experiment, space: &StateSpace) -> Result<Structure>
         // Its own generator: the check never moves the run's random streams.
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         check_mirror(plant.as_ref(), m, space, &exact, &mut rng, MIRROR_SAMPLES)
-            .map_err(|what| fail(experiment, "symmetry", what))?;
+            .map_err(|what| fail("symmetry", what))?;
     }
     let prior = match experiment.value_prior() {
         None => None,
@@ -63,7 +61,6 @@ pub fn resolve(experiment: &Experiment, space: &StateSpace) -> Result<Structure>
                         .riccati(game)
                         .map_err(|e| {
                             fail(
-                                experiment,
                                 "value.prior",
                                 format!(
                                     "the Riccati equation of the plant linearised at x_e = {:?}, u_e = {:?} has no usable solution ({e}); give `P`, or set `kind = \"none\"`",
