@@ -66,6 +66,11 @@ pub fn learning_curves(run: &Path) -> Result<PathBuf> {
     if let (false, PlantConfig::Linear(plant)) = (thetas.is_empty(), &experiment.plant) {
         // A run trained with --no-check may have no exact answer to draw.
         let star = solve_gare(plant).ok().map(|s| row_major(&s.theta_star));
+        // Each exact gain named after its trained one, so the legend maps to the lines.
+        let star_labels: Vec<String> = thetas
+            .iter()
+            .map(|(_, name)| format!("{name}* (exact)"))
+            .collect();
         let mut curves = Vec::new();
         for (k, (i, name)) in thetas.iter().enumerate() {
             let color = COLORS[k % COLORS.len()];
@@ -79,7 +84,7 @@ pub fn learning_curves(run: &Path) -> Result<PathBuf> {
                 curves.push(Line {
                     points: vec![(1.0, star[k]), (last, star[k])],
                     color,
-                    label: "theta* (exact)",
+                    label: &star_labels[k],
                     dashed: true,
                 });
             }

@@ -69,6 +69,27 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// A tick label with as many decimals as the axis' span needs, no trailing
+/// zeros, and no negative zero (`500`, not `500.0`; `0`, not `-0.0`).
+fn tick(value: f64, span: f64) -> String {
+    let decimals = if span > 0.0 && span.is_finite() {
+        (1.0 - (span / 10.0).log10().floor()).clamp(0.0, 12.0) as usize
+    } else {
+        3
+    };
+    let text = format!("{value:.decimals$}");
+    let text = if text.contains('.') {
+        text.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        text
+    };
+    if text.parse::<f64>() == Ok(0.0) {
+        "0".to_string()
+    } else {
+        text
+    }
+}
+
 fn draw_panel(
     area: &DrawingArea<BitMapBackend<'_>, Shift>,
     panel: &Panel,
@@ -99,6 +120,8 @@ fn draw_panel(
         .x_desc(panel.x_label)
         .y_desc(panel.y_label)
         .label_style(("sans-serif", 15))
+        .x_label_formatter(&|v| tick(*v, x1 - x0))
+        .y_label_formatter(&|v| tick(*v, y1 - y0))
         .axis_desc_style(("sans-serif", 17))
         .draw()
         .map_err(|e| err(e.to_string()))?;
@@ -115,11 +138,20 @@ fn draw_panel(
         } else {
             chart.draw_series(LineSeries::new(line.points.iter().copied(), style))
         };
+        // The legend draws a dashed line dashed: two short strokes.
+        let [first, second] = if line.dashed {
+            [(0, 9), (15, 24)]
+        } else {
+            [(0, 12), (12, 24)]
+        };
         series
             .map_err(|e| err(e.to_string()))?
             .label(line.label)
             .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
+                let stroke = |(a, b): (i32, i32)| {
+                    PathElement::new(vec![(a, 0), (b, 0)], color.stroke_width(2))
+                };
+                EmptyElement::at((x, y)) + stroke(first) + stroke(second)
             });
     }
     chart
@@ -202,4 +234,19 @@ pub fn tracking(path: &Path, t: &Trajectory, title: &str) -> Result<()> {
             },
         ],
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tick;
+
+    #[test]
+    fn ticks_are_integers_where_the_axis_counts_and_never_negative_zero() {
+        assert_eq!(tick(500.0, 5000.0), "500");
+        assert_eq!(tick(-10.0, 22.0), "-10");
+        assert_eq!(tick(-0.0, 2.0), "0");
+        assert_eq!(tick(-0.00001, 2.0), "0");
+        assert_eq!(tick(0.022, 0.012), "0.022");
+        assert_eq!(tick(2.5, 10.0), "2.5");
+    }
 }
