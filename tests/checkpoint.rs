@@ -247,37 +247,7 @@ fn read_f32(file: &SafeTensors, name: &serde_json::Value) -> Vec<f64> {
 
 /// The last layer's output `z(x)` of an exported MLP, from its metadata alone.
 fn last_layer(file: &SafeTensors, network: &serde_json::Value, x: &[f64]) -> Vec<f64> {
-    let layers = network["layers"].as_array().unwrap();
-    let mut h = x.to_vec();
-    for (i, layer) in layers.iter().enumerate() {
-        let (inputs, outputs) = (
-            layer["inputs"].as_u64().unwrap() as usize,
-            layer["outputs"].as_u64().unwrap() as usize,
-        );
-        let (w, b) = (
-            read_f32(file, &layer["weight"]),
-            read_f32(file, &layer["bias"]),
-        );
-        let z: Vec<f64> = (0..outputs)
-            .map(|j| b[j] + (0..inputs).map(|k| h[k] * w[k * outputs + j]).sum::<f64>())
-            .collect();
-        h = if i + 1 < layers.len() {
-            assert_eq!(layer["activation"], "selu");
-            z.iter()
-                .map(|&v| {
-                    1.0507009873554805
-                        * if v > 0.0 {
-                            v
-                        } else {
-                            1.6732632423543772 * (v.exp() - 1.0)
-                        }
-                })
-                .collect()
-        } else {
-            z
-        };
-    }
-    h
+    common::last_layer_from_metadata(network, |name| read_f32(file, name), x)
 }
 
 /// `u(x)` from the export's metadata alone, in f64 (no tpi code), with the

@@ -323,38 +323,7 @@ fn value_from_metadata(meta: &serde_json::Value, tensors: &serde_json::Value, x:
     let tensor = |name: &serde_json::Value| -> Vec<f64> {
         serde_json::from_value(tensors[name.as_str().unwrap()]["values"].clone()).unwrap()
     };
-    let z = |x: &[f64]| -> f64 {
-        let layers = value["layers"].as_array().unwrap();
-        let mut h = x.to_vec();
-        for (i, layer) in layers.iter().enumerate() {
-            let outputs = layer["outputs"].as_u64().unwrap() as usize;
-            let (w, b) = (tensor(&layer["weight"]), tensor(&layer["bias"]));
-            let z: Vec<f64> = (0..outputs)
-                .map(|j| {
-                    b[j] + h
-                        .iter()
-                        .enumerate()
-                        .map(|(k, v)| v * w[k * outputs + j])
-                        .sum::<f64>()
-                })
-                .collect();
-            h = if i + 1 < layers.len() {
-                z.iter()
-                    .map(|&v| {
-                        1.0507009873554805
-                            * if v > 0.0 {
-                                v
-                            } else {
-                                1.6732632423543772 * (v.exp() - 1.0)
-                            }
-                    })
-                    .collect()
-            } else {
-                z
-            };
-        }
-        h[0]
-    };
+    let z = |x: &[f64]| -> f64 { common::last_layer_from_metadata(value, tensor, x)[0] };
     let mirror = &value["mirror"];
     let signs: Vec<f64> = serde_json::from_value(mirror["inputs"].clone()).unwrap();
     let mirrored: Vec<f64> = x.iter().zip(&signs).map(|(a, s)| a * s).collect();

@@ -107,3 +107,41 @@ pub fn network(config: &MlpConfig, outputs: usize, seed: u64, compute: &Compute)
     mlp.layers[last].bias = Param::from_tensor(b.autodiff());
     mlp
 }
+
+/// The last layer's output `z(x)` (before the head) of an exported MLP from its
+/// metadata alone, in f64 with SELU written out (no tpi code); `tensor` reads a
+/// tensor of the file by its metadata name.
+pub fn last_layer_from_metadata(
+    network: &serde_json::Value,
+    tensor: impl Fn(&serde_json::Value) -> Vec<f64>,
+    x: &[f64],
+) -> Vec<f64> {
+    let layers = network["layers"].as_array().unwrap();
+    let mut h = x.to_vec();
+    for (i, layer) in layers.iter().enumerate() {
+        let (inputs, outputs) = (
+            layer["inputs"].as_u64().unwrap() as usize,
+            layer["outputs"].as_u64().unwrap() as usize,
+        );
+        let (w, b) = (tensor(&layer["weight"]), tensor(&layer["bias"]));
+        let z: Vec<f64> = (0..outputs)
+            .map(|j| b[j] + (0..inputs).map(|k| h[k] * w[k * outputs + j]).sum::<f64>())
+            .collect();
+        h = if i + 1 < layers.len() {
+            assert_eq!(layer["activation"], "selu");
+            z.iter()
+                .map(|&v| {
+                    1.0507009873554805
+                        * if v > 0.0 {
+                            v
+                        } else {
+                            1.6732632423543772 * (v.exp() - 1.0)
+                        }
+                })
+                .collect()
+        } else {
+            z
+        };
+    }
+    h
+}
