@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};
+use crate::gare::dmatrix;
 use crate::plant::Dims;
 
 /// Built-in experiments: name and file text.
@@ -889,7 +890,6 @@ fn validate_linear(p: &LinearPlantConfig) -> std::result::Result<Dims, (String, 
 /// `Q` symmetric positive semidefinite and `R` symmetric positive definite,
 /// so that the utility is a cost (checked to a relative 1e-10).
 fn cost_weights(q: &[Vec<f64>], r: &[Vec<f64>]) -> Check {
-    let dmatrix = |m: &[Vec<f64>]| nalgebra::DMatrix::from_fn(m.len(), m.len(), |i, j| m[i][j]);
     for (field, m, definite) in [
         ("plant.Q", dmatrix(q), false),
         ("plant.R", dmatrix(r), true),

@@ -164,6 +164,12 @@ impl fmt::Display for GareError {
 
 impl std::error::Error for GareError {}
 
+/// A matrix given as rows (as experiment files write them).
+pub fn dmatrix(rows: &[Vec<f64>]) -> DMatrix<f64> {
+    let cols = rows.first().map_or(0, Vec::len);
+    DMatrix::from_row_iterator(rows.len(), cols, rows.iter().flatten().copied())
+}
+
 /// Solves the GARE for the stabilising, positive semidefinite `P`.
 ///
 /// `a`: `n x n`, `b`: `n x m`, `d`: `n x q`, `q`: `n x n` symmetric PSD, `r`: `m x m` SPD,

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{assert_close, f64_compute, host, random, rng};
+use common::{assert_close, central_difference, f64_compute, host, random, rng};
 use tpi::approximator::{Approximator, LinearMap, QuadraticValue, ValueFunction, monomials};
 
 #[test]
@@ -41,19 +41,12 @@ fn quadratic_tangent_and_gradient_match_central_differences() {
         let (xdot, xdots) = random(&compute, &mut rng, 16, n, 1.0);
         let (v, vdot) = value.forward_tangent(x.clone(), xdot.clone());
         let h = 1e-5;
-        let shifted = |sign: f64| {
-            let moved: Vec<f64> = xs
-                .iter()
-                .zip(&xdots)
-                .map(|(a, b)| a + sign * h * b)
-                .collect();
-            host(value.forward(compute.tensor(moved, 16, n)))
-        };
-        let fd: Vec<f64> = shifted(1.0)
-            .iter()
-            .zip(shifted(-1.0))
-            .map(|(a, b)| (a - b) / (2.0 * h))
-            .collect();
+        let fd = central_difference(
+            |moved| host(value.forward(compute.tensor(moved, 16, n))),
+            &xs,
+            &xdots,
+            h,
+        );
         assert_close(
             "tangent vs finite difference",
             &host(vdot.clone()),

@@ -5,7 +5,7 @@
 mod common;
 
 use burn::module::{Module, Param};
-use common::{assert_close, f64_compute, host, network, random, rng};
+use common::{assert_close, central_difference, f64_compute, host, network, random, rng};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
 use tpi::compute::{BackendKind, Compute, Precision, scalar, to_vec};
 use tpi::experiment::{Activation, Experiment, Head, MlpConfig};
@@ -108,19 +108,12 @@ fn tangent_matches_central_differences_through_every_head() {
             1e-13,
         );
         let h = 1e-6;
-        let at = |sign: f64| {
-            let moved: Vec<f64> = xs
-                .iter()
-                .zip(&xdots)
-                .map(|(a, b)| a + sign * h * b)
-                .collect();
-            host(mlp.forward(compute.tensor(moved, 20, 5)))
-        };
-        let fd: Vec<f64> = at(1.0)
-            .iter()
-            .zip(at(-1.0))
-            .map(|(a, b)| (a - b) / (2.0 * h))
-            .collect();
+        let fd = central_difference(
+            |moved| host(mlp.forward(compute.tensor(moved, 20, 5))),
+            &xs,
+            &xdots,
+            h,
+        );
         assert_close(
             &format!("tangent, head {:?}", config.head),
             &host(ydot.clone()),

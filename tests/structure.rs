@@ -4,7 +4,7 @@
 mod common;
 
 use burn::module::Module;
-use common::{assert_close, f64_compute, host, network, random, rng, scratch};
+use common::{assert_close, central_difference, f64_compute, host, network, random, rng, scratch};
 use tpi::approximator::{
     Approximator, Mirror, Policy, PriorValue, PriorValues, Value, ValueFunction,
 };
@@ -144,19 +144,8 @@ fn the_priors_tangent_and_gradient_match_central_differences() {
         let (xdot, xdots) = random(&compute, &mut rng(12), 7, 5, 1.0);
         let (_, vdot) = value.forward_tangent(x.clone(), xdot.clone());
         let h = 1e-6;
-        let shifted = |sign: f64| {
-            let moved: Vec<f64> = xs
-                .iter()
-                .zip(&xdots)
-                .map(|(a, b)| a + sign * h * b)
-                .collect();
-            host(value.forward(compute.tensor(moved, 7, 5)))
-        };
-        let fd: Vec<f64> = shifted(1.0)
-            .iter()
-            .zip(shifted(-1.0))
-            .map(|(a, b)| (a - b) / (2.0 * h))
-            .collect();
+        let forward = |moved| host(value.forward(compute.tensor(moved, 7, 5)));
+        let fd = central_difference(forward, &xs, &xdots, h);
         assert_close(
             &format!("Vdot (mirror {mirror})"),
             &host(vdot.clone()),
@@ -171,16 +160,8 @@ fn the_priors_tangent_and_gradient_match_central_differences() {
         );
         let gradient = host(value.input_gradient(x));
         for i in 0..5 {
-            let shifted = |sign: f64| {
-                let mut moved = xs.clone();
-                moved.chunks_mut(5).for_each(|r| r[i] += sign * h);
-                host(value.forward(compute.tensor(moved, 7, 5)))
-            };
-            let fd: Vec<f64> = shifted(1.0)
-                .iter()
-                .zip(shifted(-1.0))
-                .map(|(a, b)| (a - b) / (2.0 * h))
-                .collect();
+            let unit: Vec<f64> = (0..xs.len()).map(|k| f64::from(k % 5 == i)).collect();
+            let fd = central_difference(forward, &xs, &unit, h);
             let got: Vec<f64> = gradient.chunks(5).map(|r| r[i]).collect();
             assert_close(&format!("dV/dx_{i} (mirror {mirror})"), &got, &fd, 1e-6);
         }

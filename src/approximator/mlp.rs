@@ -68,8 +68,6 @@ pub struct Mlp {
 pub struct Mirror {
     inputs: Tensor<2>,
     outputs: Tensor<2>,
-    /// The signs on the host: `(R, S)`, for export.
-    signs: (Vec<f64>, Vec<f64>),
 }
 
 impl Mirror {
@@ -78,13 +76,12 @@ impl Mirror {
         Self {
             inputs: compute.tensor(inputs.to_vec(), 1, inputs.len()),
             outputs: compute.tensor(outputs.to_vec(), 1, outputs.len()),
-            signs: (inputs.to_vec(), outputs.to_vec()),
         }
     }
 
-    /// `(R, S)`.
-    pub fn signs(&self) -> &(Vec<f64>, Vec<f64>) {
-        &self.signs
+    /// `(R, S)` on the host (for export).
+    pub fn signs(&self) -> (Vec<f64>, Vec<f64>) {
+        (to_vec(self.inputs.clone()), to_vec(self.outputs.clone()))
     }
 
     /// The rows `[x; Rx]`.

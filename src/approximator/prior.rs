@@ -2,8 +2,9 @@
 //! `V(x) = q(x) (offset + s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
 //! Riccati solution of the plant linearised at its operating point `x_e` and
 //! `s` a softplus network. `V(x_e) = 0` whatever the network, and `V` grows
-//! at least like `q` away from it, so a value fitted to "cost until the agent
-//! leaves the bounds" cannot make leaving look cheap.
+//! at least like `offset q` away from it, so leaving the bounds costs at least
+//! that (it can still look cheaper than staying where the network makes `V`
+//! fall towards an exit: README, "Where the paper's recipe fails").
 //!
 //! Tangent: `Vdot = q sdot + (offset + s) 2 e' P xdot`; gradient:
 //! `dV/dx = q ds/dx + (offset + s) 2 P e`.
@@ -12,7 +13,7 @@ use burn::module::Module;
 use burn::tensor::Tensor;
 
 use super::{Approximator, Mlp, ValueFunction};
-use crate::compute::Compute;
+use crate::compute::{Compute, to_vec};
 
 /// A value network on top of the Riccati quadratic.
 #[derive(Module, Debug)]
@@ -28,9 +29,6 @@ pub struct PriorValue {
     /// `offset` of `V = q (offset + s)`.
     #[module(skip)]
     offset: f64,
-    /// `P`, `x_e` and the offset on the host, for export.
-    #[module(skip)]
-    host: PriorValues,
 }
 
 /// The prior's constants on the host.
@@ -50,16 +48,19 @@ impl PriorValue {
         let n = values.state.len();
         Self {
             network,
-            p: compute.tensor(values.p.clone(), n, n),
-            state: compute.tensor(values.state.clone(), 1, n),
+            p: compute.tensor(values.p, n, n),
+            state: compute.tensor(values.state, 1, n),
             offset: values.offset,
-            host: values,
         }
     }
 
-    /// The constants, for export.
-    pub fn values(&self) -> &PriorValues {
-        &self.host
+    /// The constants on the host (for export).
+    pub fn values(&self) -> PriorValues {
+        PriorValues {
+            p: to_vec(self.p.clone()),
+            state: to_vec(self.state.clone()),
+            offset: self.offset,
+        }
     }
 
     /// `e = x - x_e` and `P e` (rows).

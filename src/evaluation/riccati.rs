@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::experiment::LinearPlantConfig;
-use crate::gare::{self, GareSolution};
+use crate::gare::{self, GareSolution, dmatrix};
 
 /// Trained gains beside the exact ones, both row-major `K` (`u = K x`).
 #[derive(Debug, Clone, Serialize)]
@@ -24,11 +24,6 @@ pub struct RiccatiComparison {
     pub eta_star: Vec<f64>,
     /// `|eta - eta*| / |eta*|`.
     pub eta_rel_error: f64,
-}
-
-fn dmatrix(rows: &[Vec<f64>]) -> DMatrix<f64> {
-    let cols = rows.first().map_or(0, Vec::len);
-    DMatrix::from_row_iterator(rows.len(), cols, rows.iter().flatten().copied())
 }
 
 /// Solve the GARE of a linear plant; no stabilising solution is an input error.

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use super::Plant;
 use crate::compute::{Compute, to_vec};
 use crate::experiment::MirrorSigns;
-use crate::gare::{self, GareError, GareSolution};
+use crate::gare::{self, GareError, GareSolution, dmatrix};
 use crate::state_set::StateSpace;
 
 /// Where a plant is linearised: `x_e`, `u_e` (with `w = 0`), and the
@@ -41,11 +41,6 @@ pub struct Linearisation {
     pub b: DMatrix<f64>,
     /// `dF/dw`, n x q.
     pub d: DMatrix<f64>,
-}
-
-fn dmatrix(rows: &[Vec<f64>]) -> DMatrix<f64> {
-    let cols = rows.first().map_or(0, Vec::len);
-    DMatrix::from_row_iterator(rows.len(), cols, rows.iter().flatten().copied())
 }
 
 impl Linearisation {

@@ -145,3 +145,24 @@ pub fn last_layer_from_metadata(
     }
     h
 }
+
+/// The central difference `(f(x + h d) - f(x - h d)) / 2h` of a batch
+/// function `f` (host rows in, host values out) along the direction `d`.
+pub fn central_difference(
+    f: impl Fn(Vec<f64>) -> Vec<f64>,
+    x: &[f64],
+    direction: &[f64],
+    h: f64,
+) -> Vec<f64> {
+    let at = |sign: f64| {
+        f(x.iter()
+            .zip(direction)
+            .map(|(a, b)| a + sign * h * b)
+            .collect())
+    };
+    at(1.0)
+        .iter()
+        .zip(at(-1.0))
+        .map(|(a, b)| (a - b) / (2.0 * h))
+        .collect()
+}
