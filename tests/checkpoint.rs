@@ -80,29 +80,25 @@ fn metrics(run: &Path) -> Vec<String> {
         .collect()
 }
 
-fn assert_resume_is_exact(experiment: &str, n: usize, dir: &Path) {
+fn assert_resume_is_exact(experiment: &str, n: usize, precision: &str, dir: &Path) {
     let (straight, split) = (dir.join("straight"), dir.join("split"));
     let (n, two_n) = (n.to_string(), (2 * n).to_string());
-    ok(&[
-        "train",
-        "-e",
-        experiment,
-        "--iterations",
-        &two_n,
-        "--quiet",
-        "--out",
-        s(&straight),
-    ]);
-    ok(&[
-        "train",
-        "-e",
-        experiment,
-        "--iterations",
-        &n,
-        "--quiet",
-        "--out",
-        s(&split),
-    ]);
+    let train = |iterations: &str, out: &Path| {
+        ok(&[
+            "train",
+            "-e",
+            experiment,
+            "--precision",
+            precision,
+            "--iterations",
+            iterations,
+            "--quiet",
+            "--out",
+            s(out),
+        ])
+    };
+    train(&two_n, &straight);
+    train(&n, &split);
     ok(&[
         "train",
         "--resume",
@@ -126,14 +122,26 @@ fn assert_resume_is_exact(experiment: &str, n: usize, dir: &Path) {
 #[test]
 fn a_resumed_aircraft_run_is_bit_identical() {
     let dir = scratch("aircraft");
-    assert_resume_is_exact("aircraft", 300, &dir);
+    assert_resume_is_exact("aircraft", 300, "f32", &dir);
 }
 
 #[test]
 fn a_resumed_vehicle_run_is_bit_identical() {
     let dir = scratch("vehicle");
     let experiment = small_vehicle(&dir);
-    assert_resume_is_exact(s(&experiment), 20, &dir);
+    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
+}
+
+/// In f64 the agents' states survive `state.json` only with serde_json's
+/// exact float parsing (`float_roundtrip`); without it a state can come back
+/// one unit in the last place off and the resumed run drifts from there.
+#[test]
+fn a_resumed_f64_run_is_bit_identical() {
+    let dir = scratch("aircraft-f64");
+    assert_resume_is_exact("aircraft", 300, "f64", &dir);
+    let dir = scratch("vehicle-f64");
+    let experiment = small_vehicle(&dir);
+    assert_resume_is_exact(s(&experiment), 20, "f64", &dir);
 }
 
 #[test]
