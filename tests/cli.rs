@@ -592,3 +592,21 @@ fn a_linear_plant_without_an_answer_is_refused_before_training() {
     ]);
     assert!(out.join("summary.json").is_file());
 }
+
+#[test]
+fn an_impossible_number_of_agents_is_refused_at_once() {
+    let dir = scratch("agents");
+    let out = dir.join("run");
+    let o = out.to_str().unwrap();
+    let start = std::time::Instant::now();
+    assert_input_error(
+        &tpi(&["train", "-e", "vehicle", "--agents", "100000000000", "--out", o]),
+        &["--agents", "100000000000", "memory", "per agent", "available"],
+    );
+    assert!(
+        start.elapsed().as_secs() < 10,
+        "refusing took {:?}",
+        start.elapsed()
+    );
+    assert!(!out.exists(), "a refused start left {o}");
+}

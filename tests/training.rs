@@ -1,5 +1,5 @@
 //! Whole TPI runs: convergence to the game Riccati answer, reproducibility,
-//! the state set's bounds, the schedule and divergence.
+//! the state set's bounds, the schedule, divergence and the memory check.
 
 use tpi::approximator::Approximator;
 use tpi::error::Error;
@@ -139,4 +139,22 @@ fn a_diverging_run_stops_with_the_iteration_and_phase() {
         message.starts_with("iteration ") && message.contains("phase"),
         "{message}"
     );
+}
+
+#[test]
+fn the_memory_check_refuses_just_above_the_estimate_and_says_what_fits() {
+    use tpi::trainer::memory;
+    let mut experiment = tpi::experiment::Experiment::load("vehicle").unwrap();
+    let need = memory::estimate(&experiment);
+    assert!(need.bytes > need.per_agent * 512.0);
+    memory::check(&experiment, Some(need.bytes)).unwrap();
+    let message = memory::check(&experiment, Some(need.bytes - 1.0))
+        .unwrap_err()
+        .to_string();
+    assert!(message.contains("about 511 agents fit"), "{message}");
+    // Twice the agents need twice the per-agent part.
+    experiment.state_set.agents *= 2;
+    let twice = memory::estimate(&experiment);
+    assert_eq!(twice.per_agent, need.per_agent);
+    assert!((twice.bytes - need.bytes - 512.0 * need.per_agent).abs() < 1.0);
 }

@@ -51,7 +51,11 @@ pub struct TrainArgs {
     /// Number of iterations.
     #[arg(long)]
     iterations: Option<usize>,
-    /// Number of parallel agents in the state set.
+    /// Number of parallel agents in the state set. A run whose estimated
+    /// memory (per agent: about 3 floats per hidden unit of each network and
+    /// 16 per state, control and disturbance, twice with a mirror: the
+    /// activations, tangents and gradients an iteration keeps at its peak)
+    /// exceeds the memory available is refused before it starts.
     #[arg(long)]
     agents: Option<usize>,
     /// Learning rate of the value network.

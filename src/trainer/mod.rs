@@ -18,6 +18,7 @@
 //! the experiment (`structure.rs`); the phases do not see them.
 
 mod finite;
+pub mod memory;
 mod optimizer;
 mod structure;
 
@@ -236,8 +237,10 @@ impl Trainer {
     /// A fresh run of a validated experiment: zero-initialised approximators,
     /// agents drawn from the initial distribution with the experiment's seed.
     /// An error if the structure settings do not fit the plant (a mirror it
-    /// does not have, a prior with no Riccati solution).
+    /// does not have, a prior with no Riccati solution), or if the run would
+    /// not fit the memory available ([`memory`]).
     pub fn new(experiment: &Experiment) -> Result<Self> {
+        memory::check(experiment, memory::available())?;
         let compute = Compute::new(experiment.backend, experiment.precision);
         let plant = plant::build(experiment, &compute);
         let dims = plant.dims();
