@@ -407,6 +407,58 @@ pub struct OptimizerConfig {
     /// Optional learning-rate schedule (constant when absent).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub schedule: Option<Schedule>,
+    /// Optional iterate averaging: an averaged copy of every network, kept
+    /// beside the trained one and never fed back into training.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub average: Option<Average>,
+}
+
+/// Iterate averaging (docs/design.md section 13): with constant rates the
+/// iterate jitters around the answer; the mean of the last iterates sits
+/// closer to it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Average {
+    /// The mean of the iterates of the last `last` iterations (from
+    /// iteration `iterations - last + 1` on, or all of them).
+    Tail {
+        /// Iterations averaged, at least 1.
+        last: usize,
+    },
+    /// The exponential moving average with weight `decay` on the past,
+    /// bias-corrected so that it is a weighted mean of the iterates.
+    Ema {
+        /// Weight of the past per iteration, in (0, 1).
+        decay: f64,
+    },
+}
+
+impl Average {
+    /// The kind's name in experiment files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Average::Tail { .. } => "tail",
+            Average::Ema { .. } => "ema",
+        }
+    }
+
+    /// First (1-based) iteration whose iterate enters the average, of a run
+    /// of `iterations`.
+    pub fn first(&self, iterations: usize) -> usize {
+        match self {
+            Average::Tail { last } => iterations.saturating_sub(*last) + 1,
+            Average::Ema { .. } => 1,
+        }
+    }
+
+    /// Weight of the `count`-th iterate (1-based) entering the average:
+    /// `average += weight * (iterate - average)`.
+    pub fn weight(&self, count: u64) -> f64 {
+        match self {
+            Average::Tail { .. } => 1.0 / count as f64,
+            Average::Ema { decay } => (1.0 - decay) / (1.0 - decay.powf(count as f64)),
+        }
+    }
 }
 
 fn default_betas() -> [f64; 2] {
@@ -541,6 +593,10 @@ impl Experiment {
             ("algorithm", self.algorithm != other.algorithm),
             ("precision", self.precision != other.precision),
             ("symmetry", self.symmetry != other.symmetry),
+            (
+                "optimizer.average",
+                self.optimizer.average != other.optimizer.average,
+            ),
         ]
         .into_iter()
         .find_map(|(field, differs)| differs.then_some(field))
@@ -715,6 +771,21 @@ impl Experiment {
                 return err(
                     "optimizer.schedule.factor",
                     format!("expected a factor in (0, 1], got {factor}"),
+                );
+            }
+            _ => {}
+        }
+        match o.average {
+            Some(Average::Tail { last: 0 }) => {
+                return err(
+                    "optimizer.average.last",
+                    "expected at least 1 iteration".into(),
+                );
+            }
+            Some(Average::Ema { decay }) if !(decay > 0.0 && decay < 1.0) => {
+                return err(
+                    "optimizer.average.decay",
+                    format!("expected a weight in (0, 1), got {decay}"),
                 );
             }
             _ => {}

@@ -47,7 +47,12 @@ fn train_small_vehicle(dir: &Path, iterations: usize) -> (PathBuf, PathBuf) {
 
 /// Every tensor of a run's newest checkpoint, via `tpi export --what all --format json`.
 fn weights(run: &Path, dir: &Path, name: &str) -> serde_json::Value {
-    let out = dir.join(format!("{name}.safetensors"));
+    weights_of(run, dir, name, "last")
+}
+
+/// The `which` weights (`last` or `average`) of a run, exported as JSON.
+fn weights_of(run: &Path, dir: &Path, name: &str, which: &str) -> serde_json::Value {
+    let out = dir.join(format!("{name}-{which}.safetensors"));
     ok(&[
         "export",
         "--checkpoint",
@@ -58,6 +63,8 @@ fn weights(run: &Path, dir: &Path, name: &str) -> serde_json::Value {
         "all",
         "--format",
         "json",
+        "--weights",
+        which,
     ]);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
@@ -117,6 +124,15 @@ fn assert_resume_is_exact(experiment: &str, n: usize, precision: &str, dir: &Pat
         "the resumed run's weights differ from the uninterrupted run's"
     );
     assert_eq!(metrics(&straight), metrics(&split), "metrics rows differ");
+    // The aircraft keeps an iterate average: it resumes exactly too.
+    if experiment == "aircraft" {
+        let (a, b) = (
+            weights_of(&straight, dir, "straight", "average"),
+            weights_of(&split, dir, "split", "average"),
+        );
+        assert_ne!(a, weights(&straight, dir, "straight"));
+        assert_eq!(a, b, "the resumed run's average differs");
+    }
 }
 
 #[test]

@@ -600,8 +600,22 @@ fn an_impossible_number_of_agents_is_refused_at_once() {
     let o = out.to_str().unwrap();
     let start = std::time::Instant::now();
     assert_input_error(
-        &tpi(&["train", "-e", "vehicle", "--agents", "100000000000", "--out", o]),
-        &["--agents", "100000000000", "memory", "per agent", "available"],
+        &tpi(&[
+            "train",
+            "-e",
+            "vehicle",
+            "--agents",
+            "100000000000",
+            "--out",
+            o,
+        ]),
+        &[
+            "--agents",
+            "100000000000",
+            "memory",
+            "per agent",
+            "available",
+        ],
     );
     assert!(
         start.elapsed().as_secs() < 10,
@@ -609,4 +623,62 @@ fn an_impossible_number_of_agents_is_refused_at_once() {
         start.elapsed()
     );
     assert!(!out.exists(), "a refused start left {o}");
+}
+
+#[test]
+fn iterate_averaging_settings_and_exports_are_checked() {
+    let dir = scratch("average");
+    assert_variants(
+        AIRCRAFT,
+        &dir,
+        &[
+            (
+                "last-zero",
+                "last = 1000",
+                "last = 0",
+                "optimizer.average.last",
+            ),
+            (
+                "ema-one",
+                "kind = \"tail\"              # or",
+                "kind = \"ema\"\ndecay = 1.0 # or",
+                "optimizer.average",
+            ),
+        ],
+    );
+    // A run without an average cannot export one; with one, the export says which.
+    let block = "[optimizer.average]\nkind = \"tail\"              # or kind = \"ema\" with decay = 0.999\nlast = 1000\n";
+    assert!(AIRCRAFT.contains(block));
+    let path = dir.join("without.toml");
+    std::fs::write(&path, AIRCRAFT.replace(block, "")).unwrap();
+    for (name, file) in [("plain", path.to_str().unwrap()), ("averaged", "aircraft")] {
+        let run = dir.join(name);
+        let r = run.to_str().unwrap();
+        ok(&[
+            "train",
+            "-e",
+            file,
+            "--iterations",
+            "50",
+            "--quiet",
+            "--out",
+            r,
+        ]);
+        let out = dir.join(format!("{name}.safetensors"));
+        let args = [
+            "export",
+            "--checkpoint",
+            r,
+            "--out",
+            out.to_str().unwrap(),
+            "--weights",
+            "average",
+        ];
+        if name == "plain" {
+            assert_input_error(&tpi(&args), &["no iterate average", "[optimizer.average]"]);
+            assert!(!out.exists());
+        } else {
+            assert!(ok(&args).contains("(weights: average of iterations 1..50 (tail))"));
+        }
+    }
 }

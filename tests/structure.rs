@@ -333,6 +333,7 @@ fn an_exported_prior_value_is_read_back_equal() {
         tpi_version: "test".into(),
         precision: tpi::compute::Precision::F64,
         inputs: (0..5).map(|i| (format!("x{i}"), String::new())).collect(),
+        weights: "last".into(),
     };
     export::write(&path, &context, &[export::value_export(&value)], true).unwrap();
     let document: serde_json::Value =

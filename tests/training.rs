@@ -158,3 +158,52 @@ fn the_memory_check_refuses_just_above_the_estimate_and_says_what_fits() {
     assert_eq!(twice.per_agent, need.per_agent);
     assert!((twice.bytes - need.bytes - 512.0 * need.per_agent).abs() < 1.0);
 }
+
+/// The averaged gains, followed alongside the run: the tail average is the
+/// mean of the last iterates, the EMA their bias-corrected exponential mean,
+/// and neither changes the trained iterate.
+#[test]
+fn iterate_averages_are_the_means_of_the_iterates_and_leave_training_alone() {
+    use tpi::experiment::Average;
+    let mut experiment = Experiment::load("aircraft").unwrap();
+    experiment.iterations = 300;
+    experiment.optimizer.average = None;
+    let plain = train(&experiment);
+    for (kind, last) in [
+        (Average::Tail { last: 100 }, 100),
+        (Average::Ema { decay: 0.98 }, 300),
+    ] {
+        experiment.optimizer.average = Some(kind);
+        let mut trainer = Trainer::new(&experiment).unwrap();
+        let (mut sum, mut total) = (vec![0.0; 3], 0.0);
+        for k in 1..=experiment.iterations {
+            trainer.iterate().unwrap();
+            let theta = trainer.policy().linear_weights().unwrap();
+            let weight = match kind {
+                Average::Tail { .. } => f64::from(u8::from(k > experiment.iterations - last)),
+                Average::Ema { decay } => decay.powi((experiment.iterations - k) as i32),
+            };
+            total += weight;
+            sum.iter_mut()
+                .zip(&theta)
+                .for_each(|(s, t)| *s += weight * t);
+        }
+        let mean: Vec<f64> = sum.iter().map(|s| s / total).collect();
+        let average = trainer.averages().expect("an average is kept");
+        assert_eq!(average.count as usize, last);
+        assert_eq!(average.first, Some(experiment.iterations - last + 1));
+        let averaged = average.policy.linear_weights().unwrap();
+        for (a, m) in averaged.iter().zip(&mean) {
+            assert!(
+                (a - m).abs() < 1e-6,
+                "{kind:?}: {averaged:?} against {mean:?}"
+            );
+        }
+        assert_ne!(averaged, trainer.policy().linear_weights().unwrap());
+        assert_eq!(
+            trainer.policy().linear_weights(),
+            plain.policy().linear_weights(),
+            "averaging changed the trained iterate"
+        );
+    }
+}

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::io::checkpoint;
 use crate::io::export::{self, ExportContext, NetworkExport, policy_export, value_export};
 use crate::trainer::Trainer;
@@ -31,6 +31,15 @@ pub enum Format {
     Json,
 }
 
+/// Which weights of the networks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Weights {
+    /// The trained iterate, as the run ended.
+    Last,
+    /// The iterate average (`[optimizer.average]`; runs that keep one).
+    Average,
+}
+
 /// Arguments of `tpi export`.
 #[derive(Debug, Args)]
 pub struct ExportArgs {
@@ -46,6 +55,10 @@ pub struct ExportArgs {
     /// File format.
     #[arg(long, value_enum, default_value = "safetensors")]
     format: Format,
+    /// Which weights: the last iterate, or the iterate average of a run
+    /// with `[optimizer.average]`.
+    #[arg(long, value_enum, default_value = "last")]
+    weights: Weights,
 }
 
 /// Export and say what was written.
@@ -53,6 +66,36 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let folder = checkpoint::resolve(&args.checkpoint)?;
     let state = checkpoint::read_state(&folder)?;
     let trainer = Trainer::resume(&folder, state.clone(), &state.experiment)?;
+    let (value, policy, disturbance, weights) = match (args.weights, trainer.averages()) {
+        (Weights::Last, _) => (
+            trainer.value(),
+            trainer.policy(),
+            trainer.disturbance(),
+            "last".to_string(),
+        ),
+        (Weights::Average, Some(a)) if a.first.is_some() => (
+            &a.value,
+            &a.policy,
+            a.disturbance.as_ref(),
+            format!(
+                "average of iterations {}..{} ({})",
+                a.first.unwrap_or_default(),
+                state.iteration,
+                a.kind.name()
+            ),
+        ),
+        (Weights::Average, average) => {
+            return Err(Error::input(format!(
+                "{}: {}; export --weights last",
+                folder.display(),
+                match average {
+                    None =>
+                        "this run keeps no iterate average (set [optimizer.average] to keep one)",
+                    Some(_) => "the iterate average's window has not begun at this checkpoint",
+                }
+            )));
+        }
+    };
     let plant = trainer.plant();
     let controls = plant.labels().controls.clone();
     let disturbances: Vec<(String, String)> = (1..=plant.dims().q)
@@ -60,16 +103,16 @@ pub fn run(args: ExportArgs) -> Result<()> {
         .collect();
     let mut networks: Vec<NetworkExport> = Vec::new();
     if matches!(args.what, What::Policy | What::All) {
-        networks.push(policy_export("policy", trainer.policy(), &controls));
+        networks.push(policy_export("policy", policy, &controls));
     }
     if matches!(args.what, What::Value | What::All) {
-        networks.push(value_export(trainer.value()));
+        networks.push(value_export(value));
     }
     if matches!(args.what, What::Disturbance | What::All) {
-        match trainer.disturbance() {
+        match disturbance {
             Some(d) => networks.push(policy_export("disturbance", d, &disturbances)),
             None if args.what == What::Disturbance => {
-                return Err(crate::error::Error::input(format!(
+                return Err(Error::input(format!(
                     "{}: a DGPI run has no disturbance network",
                     folder.display()
                 )));
@@ -83,14 +126,16 @@ pub fn run(args: ExportArgs) -> Result<()> {
         tpi_version: env!("CARGO_PKG_VERSION").to_string(),
         precision: state.experiment.precision,
         inputs: plant.labels().states.clone(),
+        weights,
     };
     export::write(&args.out, &context, &networks, args.format == Format::Json)?;
     let roles: Vec<&str> = networks.iter().map(|n| n.role.as_str()).collect();
     println!(
-        "exported {} of `{}` at iteration {} to {}",
+        "exported {} of `{}` at iteration {} (weights: {}) to {}",
         roles.join(", "),
         context.experiment,
         context.iteration,
+        context.weights,
         args.out.display()
     );
     if args.format == Format::Json {

@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use super::gare::fmt_vec;
-use crate::approximator::{Approximator, monomials};
+use crate::approximator::{Approximator, Policy, Value, monomials};
 use crate::compute::{BackendKind, Compute, Precision};
 use crate::error::{Error, Result};
 use crate::evaluation::exact;
@@ -285,53 +285,26 @@ pub fn run(args: TrainArgs) -> Result<()> {
         "final_mean_abs_h": last.mean_abs_h,
         "final_mean_h": last.mean_h,
     });
-    if let PlantConfig::Linear(plant) = &experiment.plant
-        && let (Some(theta), Some(eta)) = (
-            trainer.policy().linear_weights(),
-            trainer.disturbance().and_then(|d| d.linear_weights()),
-        )
-        && (!args.no_check || solve_gare(plant).is_ok())
-    {
-        let c = compare_with_gare(plant, &theta, &eta)?;
-        println!("theta  = {}", fmt_vec(&c.theta));
-        println!(
-            "theta* = {}   relative error {:.4}%",
-            fmt_vec(&c.theta_star),
-            100.0 * c.theta_rel_error
-        );
-        println!("eta    = {}", fmt_vec(&c.eta));
-        println!(
-            "eta*   = {}   relative error {:.4}%",
-            fmt_vec(&c.eta_star),
-            100.0 * c.eta_rel_error
-        );
-        let object = summary.as_object_mut().expect("summary is an object");
-        for (key, value) in serde_json::to_value(&c)
-            .expect("comparison serialises")
-            .as_object()
-            .expect("object")
-        {
-            object.insert(key.clone(), value.clone());
-        }
+    let object = summary.as_object_mut().expect("summary is an object");
+    let networks = (trainer.value(), trainer.policy(), trainer.disturbance());
+    for (key, value) in answers(&experiment, networks, args.no_check, "")? {
+        object.insert(key, value);
     }
-    if let PlantConfig::NonlinearExact(config) = &experiment.plant {
-        let compute = Compute::new(experiment.backend, experiment.precision);
-        let c = exact::compare(
-            &NonlinearExactPlant::new(config),
-            &trainer.value().valid(),
-            &trainer.policy().valid(),
-            trainer.disturbance().map(|d| d.valid()).as_ref(),
-            &compute,
-        );
-        println!(
-            "against the exact solution on a {0} x {0} grid over [-1, 1]^2 (relative RMS): u {1:.3}%, V {2:.3}%{3}",
-            c.grid,
-            100.0 * c.u_relative_rms,
-            100.0 * c.v_relative_rms,
-            c.w_relative_rms
-                .map_or(String::new(), |w| format!(", w {:.3}%", 100.0 * w))
-        );
-        summary["exact"] = serde_json::to_value(&c).expect("comparison serialises");
+    if let Some(a) = trainer.averages()
+        && let Some(first) = a.first
+    {
+        let label = format!("average of iterations {first}..{}", last.iteration);
+        let mut average = json!({
+            "setting": a.kind,
+            "first_iteration": first,
+            "last_iteration": last.iteration,
+            "iterates": a.count,
+        });
+        let networks = (&a.value, &a.policy, a.disturbance.as_ref());
+        for (key, value) in answers(&experiment, networks, args.no_check, &label)? {
+            average[key] = value;
+        }
+        object.insert("average".into(), average);
     }
     let text = serde_json::to_string_pretty(&summary).expect("summary serialises");
     run.write("summary.json", text.as_bytes())?;
@@ -339,6 +312,73 @@ pub fn run(args: TrainArgs) -> Result<()> {
     println!("learning curves: {}", figure.display());
     println!("run folder: {}", run.path().display());
     Ok(())
+}
+
+/// The networks' errors against the exact answer, where the plant has one
+/// (the game Riccati gains of a linear plant, the nonlinear game's solution),
+/// printed (after `label`, if any) and returned as summary entries.
+fn answers(
+    experiment: &Experiment,
+    (value, policy, disturbance): (&Value, &Policy, Option<&Policy>),
+    no_check: bool,
+    label: &str,
+) -> Result<serde_json::Map<String, serde_json::Value>> {
+    let mut entries = serde_json::Map::new();
+    let tag = if label.is_empty() {
+        String::new()
+    } else {
+        format!(" ({label})")
+    };
+    if let PlantConfig::Linear(plant) = &experiment.plant
+        && let (Some(theta), Some(eta)) = (
+            policy.linear_weights(),
+            disturbance.and_then(|d| d.linear_weights()),
+        )
+        && (!no_check || solve_gare(plant).is_ok())
+    {
+        let c = compare_with_gare(plant, &theta, &eta)?;
+        println!("theta  = {}{tag}", fmt_vec(&c.theta));
+        println!(
+            "theta* = {}   relative error {:.4}%",
+            fmt_vec(&c.theta_star),
+            100.0 * c.theta_rel_error
+        );
+        println!("eta    = {}{tag}", fmt_vec(&c.eta));
+        println!(
+            "eta*   = {}   relative error {:.4}%",
+            fmt_vec(&c.eta_star),
+            100.0 * c.eta_rel_error
+        );
+        if let serde_json::Value::Object(c) =
+            serde_json::to_value(&c).expect("comparison serialises")
+        {
+            entries.extend(c);
+        }
+    }
+    if let PlantConfig::NonlinearExact(config) = &experiment.plant {
+        let compute = Compute::new(experiment.backend, experiment.precision);
+        let c = exact::compare(
+            &NonlinearExactPlant::new(config),
+            &value.valid(),
+            &policy.valid(),
+            disturbance.map(|d| d.valid()).as_ref(),
+            &compute,
+        );
+        println!(
+            "against the exact solution on a {0} x {0} grid over [-1, 1]^2 (relative RMS){4}: u {1:.3}%, V {2:.3}%{3}",
+            c.grid,
+            100.0 * c.u_relative_rms,
+            100.0 * c.v_relative_rms,
+            c.w_relative_rms
+                .map_or(String::new(), |w| format!(", w {:.3}%", 100.0 * w)),
+            tag
+        );
+        entries.insert(
+            "exact".into(),
+            serde_json::to_value(&c).expect("comparison serialises"),
+        );
+    }
+    Ok(entries)
 }
 
 /// The trained networks as burn records (`value.bpk`, `policy.bpk`, `disturbance.bpk`).

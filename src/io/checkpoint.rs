@@ -1,6 +1,7 @@
 //! Checkpoint folders inside a run folder: `checkpoint-000500/` holds the
-//! three networks and their optimiser states (burn records) and `state.json`
-//! (iteration, random generator, agents, the resolved experiment).
+//! three networks and their optimiser states (burn records), the averaged
+//! networks if the run keeps them, and `state.json` (iteration, random
+//! generator, agents, the resolved experiment, the average's counts).
 //!
 //! A checkpoint is written into a hidden temporary folder, every file is
 //! synced, and the folder is renamed into place: a crash or kill at any point
@@ -34,6 +35,19 @@ pub struct CheckpointState {
     pub rng: ChaCha8Rng,
     /// The state set.
     pub agents: AgentsSnapshot,
+    /// The iterate average's counts, if the run keeps one (its networks are
+    /// `*.average.bpk`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub average: Option<AverageState>,
+}
+
+/// How far an iterate average has got.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct AverageState {
+    /// Iterates averaged.
+    pub count: u64,
+    /// First iteration averaged, once the window has opened.
+    pub first: Option<usize>,
 }
 
 /// Name of the checkpoint folder of an iteration.

@@ -55,6 +55,9 @@ pub struct ExportContext {
     pub precision: Precision,
     /// Input (state) names and units, in order.
     pub inputs: Vec<(String, String)>,
+    /// Which weights: `"last"` (the trained iterate) or the iterate average,
+    /// e.g. `"average of iterations 4001..5000 (tail)"`.
+    pub weights: String,
 }
 
 fn tensor(name: String, shape: Vec<usize>, values: Vec<f64>) -> NamedTensor {
@@ -184,6 +187,7 @@ pub fn metadata(context: &ExportContext, networks: &[NetworkExport]) -> Json {
         "tpi_version": context.tpi_version,
         "experiment": context.experiment,
         "iteration": context.iteration,
+        "weights": context.weights,
         "precision": context.precision,
         "inputs": named(&context.inputs),
         "networks": described,

@@ -46,7 +46,10 @@ pub fn estimate(experiment: &Experiment) -> Estimate {
     {
         networks.push((m, dims.q));
     }
-    let hidden: usize = networks.iter().map(|(m, _)| m.hidden.iter().sum::<usize>()).sum();
+    let hidden: usize = networks
+        .iter()
+        .map(|(m, _)| m.hidden.iter().sum::<usize>())
+        .sum();
     let rows_per_agent = if experiment.mirror().is_some() && !networks.is_empty() {
         2.0
     } else {
@@ -69,7 +72,9 @@ pub fn estimate(experiment: &Experiment) -> Estimate {
         })
         .sum();
     Estimate {
-        bytes: BASE_BYTES + 4.0 * float * weights as f64 + per_agent * experiment.state_set.agents as f64,
+        bytes: BASE_BYTES
+            + 4.0 * float * weights as f64
+            + per_agent * experiment.state_set.agents as f64,
         per_agent,
     }
 }

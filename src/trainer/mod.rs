@@ -17,11 +17,13 @@
 //! The value prior and the mirror are parts of the approximators, built from
 //! the experiment (`structure.rs`); the phases do not see them.
 
+mod average;
 mod finite;
 pub mod memory;
 mod optimizer;
 mod structure;
 
+pub use average::Averages;
 pub use optimizer::{NetworkOptimizer, lr_factor};
 pub use structure::{Structure, resolve as resolve_structure};
 
@@ -40,7 +42,7 @@ use crate::compute::{BackendKind, Compute, scalar};
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment, Network};
 use crate::hamiltonian::{self, PlayerGradients, Players};
-use crate::io::checkpoint::{self, CheckpointState};
+use crate::io::checkpoint::{self, AverageState, CheckpointState};
 use crate::parallel;
 use crate::plant::{self, Plant};
 use crate::state_set::StateSet;
@@ -87,6 +89,8 @@ pub struct Trainer {
     state_set: StateSet,
     rng: ChaCha8Rng,
     iteration: usize,
+    /// The averaged networks, if the experiment asks for them.
+    average: Option<Averages>,
 }
 
 fn save_module<M: Module>(module: &M, folder: &Path, name: &str) -> Result<()> {
@@ -262,23 +266,33 @@ impl Trainer {
             ),
             optimizer: NetworkOptimizer::new(o, o.lr_disturbance),
         });
+        let value = Value::new(
+            &experiment.value,
+            dims.n,
+            &compute,
+            &mut stream(seed, VALUE_STREAM),
+            structure.prior.clone(),
+            mirror.map(|m| &m.states[..]),
+        );
+        let policy = Policy::new(
+            &experiment.policy,
+            dims.n,
+            dims.m,
+            &compute,
+            &mut stream(seed, POLICY_STREAM),
+            mirror.map(|m| (&m.states[..], &m.controls[..])),
+        );
+        let average = o.average.map(|kind| {
+            Averages::new(
+                kind,
+                &value,
+                &policy,
+                disturbance.as_ref().map(|d| &d.network),
+            )
+        });
         Ok(Self {
-            value: Value::new(
-                &experiment.value,
-                dims.n,
-                &compute,
-                &mut stream(seed, VALUE_STREAM),
-                structure.prior.clone(),
-                mirror.map(|m| &m.states[..]),
-            ),
-            policy: Policy::new(
-                &experiment.policy,
-                dims.n,
-                dims.m,
-                &compute,
-                &mut stream(seed, POLICY_STREAM),
-                mirror.map(|m| (&m.states[..], &m.controls[..])),
-            ),
+            value,
+            policy,
             value_optimizer: NetworkOptimizer::new(o, o.lr_value),
             policy_optimizer: NetworkOptimizer::new(o, o.lr_policy),
             disturbance,
@@ -289,6 +303,7 @@ impl Trainer {
             state_set,
             rng,
             iteration: 0,
+            average,
         })
     }
 
@@ -320,6 +335,15 @@ impl Trainer {
             k,
         )?;
         self.iteration = k;
+        if let Some(average) = &mut self.average {
+            average.update(
+                k,
+                self.experiment.iterations,
+                &self.value,
+                &self.policy,
+                self.disturbance.as_ref().map(|d| &d.network),
+            );
+        }
         let done = Instant::now();
         let ms = |a: Instant, b: Instant| 1e3 * b.duration_since(a).as_secs_f64();
         Ok(IterationReport {
@@ -476,6 +500,13 @@ impl Trainer {
             save_module(&d.network, folder, "disturbance")?;
             save_optimizer(&d.optimizer, folder, "disturbance")?;
         }
+        if let Some(a) = &self.average {
+            save_module(&a.value, folder, "value.average")?;
+            save_module(&a.policy, folder, "policy.average")?;
+            if let Some(d) = &a.disturbance {
+                save_module(d, folder, "disturbance.average")?;
+            }
+        }
         checkpoint::write_state(
             folder,
             &CheckpointState {
@@ -484,6 +515,10 @@ impl Trainer {
                 experiment: self.experiment.clone(),
                 rng: self.rng.clone(),
                 agents: self.state_set.snapshot(),
+                average: self.average.as_ref().map(|a| AverageState {
+                    count: a.count,
+                    first: a.first,
+                }),
             },
         )
     }
@@ -502,6 +537,21 @@ impl Trainer {
             d.network = load_module(d.network, folder, "disturbance")?;
             load_optimizer(&mut d.optimizer, folder, "disturbance")?;
             trainer.disturbance = Some(d);
+        }
+        if let Some(mut a) = trainer.average.take() {
+            let counts = state.average.ok_or_else(|| {
+                Error::input(format!(
+                    "{}: no iterate average in this checkpoint, but the experiment asks for one (optimizer.average)",
+                    folder.join(checkpoint::STATE_FILE).display()
+                ))
+            })?;
+            a.value = load_module(a.value, folder, "value.average")?;
+            a.policy = load_module(a.policy, folder, "policy.average")?;
+            if let Some(d) = a.disturbance.take() {
+                a.disturbance = Some(load_module(d, folder, "disturbance.average")?);
+            }
+            (a.count, a.first) = (counts.count, counts.first);
+            trainer.average = Some(a);
         }
         trainer.state_set.restore(&state.agents, &trainer.compute).ok_or_else(|| {
             Error::input(format!(
@@ -542,6 +592,11 @@ impl Trainer {
     /// The disturbance policy (`None` for DGPI).
     pub fn disturbance(&self) -> Option<&Policy> {
         self.disturbance.as_ref().map(|d| &d.network)
+    }
+
+    /// The averaged networks, if the experiment asks for them.
+    pub fn averages(&self) -> Option<&Averages> {
+        self.average.as_ref()
     }
 
     /// The state set.

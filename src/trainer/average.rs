@@ -1,0 +1,118 @@
+//! Iterate averaging (docs/design.md section 13): an averaged copy of every
+//! network, updated after each iteration from the trained one and never fed
+//! back into training, so the trained iterates stay what they were.
+
+use std::collections::HashMap;
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
+use burn::tensor::Tensor;
+
+use crate::approximator::{Policy, Value};
+use crate::experiment::Average;
+
+/// The averaged networks and how many iterates they hold.
+pub struct Averages {
+    /// What kind of average.
+    pub kind: Average,
+    /// The averaged value approximator.
+    pub value: Value,
+    /// The averaged control policy.
+    pub policy: Policy,
+    /// The averaged disturbance policy (`None` for DGPI).
+    pub disturbance: Option<Policy>,
+    /// Iterates averaged so far.
+    pub count: u64,
+    /// First iteration averaged (`None` before the window opens).
+    pub first: Option<usize>,
+}
+
+impl Averages {
+    /// Averages of nothing yet: copies of the networks, to be overwritten by
+    /// the first iterate that enters.
+    pub fn new(
+        kind: Average,
+        value: &Value,
+        policy: &Policy,
+        disturbance: Option<&Policy>,
+    ) -> Self {
+        Self {
+            kind,
+            value: value.clone(),
+            policy: policy.clone(),
+            disturbance: disturbance.cloned(),
+            count: 0,
+            first: None,
+        }
+    }
+
+    /// Take in the iterate of (1-based) iteration `k` of a run of
+    /// `iterations`, if it lies in the window.
+    pub fn update(
+        &mut self,
+        k: usize,
+        iterations: usize,
+        value: &Value,
+        policy: &Policy,
+        disturbance: Option<&Policy>,
+    ) {
+        if k < self.kind.first(iterations) {
+            return;
+        }
+        self.count += 1;
+        self.first.get_or_insert(k);
+        let weight = self.kind.weight(self.count);
+        self.value = blend(self.value.clone(), value, weight);
+        self.policy = blend(self.policy.clone(), policy, weight);
+        if let (Some(average), Some(current)) = (self.disturbance.take(), disturbance) {
+            self.disturbance = Some(blend(average, current, weight));
+        }
+    }
+}
+
+/// `average + weight (current - average)` for every parameter, off the
+/// autodiff graph; `current` itself where `weight` is 1. The two modules are
+/// copies of one another, so their parameters share ids.
+fn blend<M: Module>(average: M, current: &M, weight: f64) -> M {
+    let mut collect = Collect(HashMap::new());
+    current.visit(&mut collect);
+    average.map(&mut Blend {
+        current: collect.0,
+        weight,
+    })
+}
+
+/// The parameters of a module, flattened, by id.
+struct Collect(HashMap<ParamId, Tensor<1>>);
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let value = param.val().detach();
+        let numel = value.shape().num_elements();
+        self.0.insert(param.id, value.reshape([numel]));
+    }
+}
+
+/// Moves each parameter of the average towards its current value.
+struct Blend {
+    current: HashMap<ParamId, Tensor<1>>,
+    weight: f64,
+}
+
+impl ModuleMapper for Blend {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let current = self
+            .current
+            .remove(&param.id)
+            .expect("the average is a copy of the network");
+        let weight = self.weight;
+        param.map(|average| {
+            let current = current.reshape(average.shape());
+            if weight == 1.0 {
+                current
+            } else {
+                let average = average.detach();
+                average.clone() + (current - average) * weight
+            }
+        })
+    }
+}
