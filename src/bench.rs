@@ -8,9 +8,10 @@ use std::time::Instant;
 use burn::tensor::Tensor;
 use serde::Serialize;
 
+use crate::approximator::{MlpConfig, PolicyConfig, ValueConfig};
 use crate::compute::{Compute, to_vec};
 use crate::error::{Error, Result};
-use crate::experiment::{Algorithm, Experiment, MlpConfig, PolicyConfig, ValueConfig};
+use crate::experiment::{Algorithm, Experiment};
 use crate::trainer::{Trainer, in_pool};
 
 /// Timing of paper-scale iterations.
@@ -156,7 +157,7 @@ fn pass_flops(mlp: &MlpConfig, inputs: usize, outputs: usize, batch: usize) -> f
 /// for the policy phase, two). A mirror doubles the rows. Element-wise work
 /// is not counted.
 pub fn iteration_flops(experiment: &Experiment) -> f64 {
-    let dims = experiment.dims();
+    let dims = experiment.plant.dims();
     let agents = experiment.state_set.agents;
     let n = if experiment.mirror().is_some() {
         2 * agents

@@ -13,8 +13,117 @@ use rand_distr::{Distribution, Normal, Uniform};
 use serde::{Deserialize, Serialize};
 
 use crate::compute::{Compute, to_vec};
-use crate::experiment::{InitialStates, StateSetConfig};
 use crate::plant::Plant;
+use crate::validate::{Check, positive, vector};
+
+/// How the agents of the state set are started, stepped and reset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StateSetConfig {
+    /// Number of parallel agents N.
+    pub agents: usize,
+    /// Explicit Euler step in seconds.
+    pub dt: f64,
+    /// Episode lengths are drawn uniformly from `[min, max]` steps (inclusive).
+    pub episode_length: [u64; 2],
+    /// An agent is reset when any state leaves `[lower, upper]`.
+    pub lower: Vec<f64>,
+    /// Upper state bounds.
+    pub upper: Vec<f64>,
+    /// Distribution of initial (and re-sampled) states.
+    pub initial: InitialStates,
+}
+
+/// Distribution of initial states, drawn independently per state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "distribution", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum InitialStates {
+    /// Normal with the given means and standard deviations (redrawn if outside the bounds).
+    Normal {
+        /// Means.
+        mean: Vec<f64>,
+        /// Standard deviations.
+        std: Vec<f64>,
+    },
+    /// Uniform in `[low, high]`.
+    Uniform {
+        /// Lower ends.
+        low: Vec<f64>,
+        /// Upper ends.
+        high: Vec<f64>,
+    },
+}
+
+impl StateSetConfig {
+    /// Check the settings for a plant of `n` states.
+    pub fn validate(&self, n: usize) -> Check {
+        validate(self, n)
+    }
+}
+
+fn validate(s: &StateSetConfig, n: usize) -> Check {
+    if s.agents == 0 {
+        return Err((
+            "state_set.agents".into(),
+            "expected at least 1 agent, got 0".into(),
+        ));
+    }
+    positive("state_set.dt", s.dt)?;
+    let [lo, hi] = s.episode_length;
+    if lo == 0 || lo > hi {
+        return Err((
+            "state_set.episode_length".into(),
+            format!("expected [min, max] steps with 1 <= min <= max, got [{lo}, {hi}]"),
+        ));
+    }
+    vector("state_set.lower", &s.lower, n)?;
+    vector("state_set.upper", &s.upper, n)?;
+    if let Some(i) = (0..n).find(|&i| s.lower[i] >= s.upper[i]) {
+        return Err((
+            "state_set.upper".into(),
+            format!(
+                "expected upper > lower for every state, not for state {}",
+                i + 1
+            ),
+        ));
+    }
+    let inside = |v: &[f64]| (0..n).all(|i| v[i] >= s.lower[i] && v[i] <= s.upper[i]);
+    match &s.initial {
+        InitialStates::Normal { mean, std } => {
+            vector("state_set.initial.mean", mean, n)?;
+            vector("state_set.initial.std", std, n)?;
+            if std.iter().any(|&x| x < 0.0) {
+                return Err((
+                    "state_set.initial.std".into(),
+                    "expected non-negative standard deviations".into(),
+                ));
+            }
+            if !inside(mean) {
+                return Err((
+                    "state_set.initial.mean".into(),
+                    "expected a mean inside [lower, upper]".into(),
+                ));
+            }
+        }
+        InitialStates::Uniform { low, high } => {
+            vector("state_set.initial.low", low, n)?;
+            vector("state_set.initial.high", high, n)?;
+            if (0..n).any(|i| low[i] > high[i]) {
+                return Err((
+                    "state_set.initial.high".into(),
+                    "expected high >= low for every state".into(),
+                ));
+            }
+            if !inside(low) || !inside(high) {
+                return Err((
+                    "state_set.initial".into(),
+                    "expected [low, high] inside [lower, upper]".into(),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
 
 /// The agents as plain values, for checkpoints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -15,9 +15,10 @@ mod common;
 use burn::module::Module;
 use burn::tensor::Tensor;
 use common::{assert_close, host, network, random, rng};
+use tpi::approximator::{Activation, Head, MlpConfig, PolicyConfig, ValueConfig};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
 use tpi::compute::{BackendKind, Compute, Precision};
-use tpi::experiment::{Activation, Experiment, Head, MlpConfig, PolicyConfig, ValueConfig};
+use tpi::experiment::Experiment;
 use tpi::host::Real;
 use tpi::trainer::Trainer;
 

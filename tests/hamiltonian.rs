@@ -11,8 +11,8 @@ use tpi::approximator::{Approximator, LinearMap, QuadraticValue, ValueFunction};
 use tpi::compute::{Compute, scalar, to_vec};
 use tpi::experiment::Experiment;
 use tpi::hamiltonian::{reverse_gradient, with_gradient, with_tangent};
+use tpi::optimizer::NetworkOptimizer;
 use tpi::plant::{self, Plant};
-use tpi::trainer::NetworkOptimizer;
 
 /// The aircraft plant, a random batch and random (non-optimal) weights, f64.
 struct Setup {
@@ -27,7 +27,7 @@ struct Setup {
 fn setup() -> Setup {
     let compute = f64_compute();
     let experiment = Experiment::load("aircraft").unwrap();
-    let plant = plant::build(&experiment, &compute);
+    let plant = plant::build(&experiment.plant, &compute);
     let mut rng = rng(11);
     let (x, _) = random(&compute, &mut rng, 32, 3, 0.5);
     Setup {

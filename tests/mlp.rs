@@ -6,9 +6,10 @@ mod common;
 
 use burn::module::{Module, Param};
 use common::{assert_close, central_difference, f64_compute, host, network, random, rng};
+use tpi::approximator::{Activation, Head, MlpConfig};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
 use tpi::compute::{BackendKind, Compute, Precision, scalar, to_vec};
-use tpi::experiment::{Activation, Experiment, Head, MlpConfig};
+use tpi::experiment::Experiment;
 use tpi::hamiltonian::{PlayerGradients, Players, reverse_gradient, with_gradient, with_tangent};
 use tpi::plant;
 
@@ -150,7 +151,7 @@ fn vehicle_networks(compute: &Compute) -> [Mlp; 3] {
 fn loss_gradients_match_finite_differences_in_one_weight_of_each_network() {
     let compute = f64_compute();
     let experiment = Experiment::load("vehicle").unwrap();
-    let plant = plant::build(&experiment, &compute);
+    let plant = plant::build(&experiment.plant, &compute);
     let plant = plant.as_ref();
     let [value, policy, disturbance] = vehicle_networks(&compute);
     let (x, _) = states(&compute, 4, 32);
@@ -242,7 +243,7 @@ fn a_backward_per_network_gives_the_joined_backwards_gradients() {
         f64_compute(),
         Compute::new(BackendKind::Ndarray, Precision::F32),
     ] {
-        let plant = plant::build(&experiment, &compute);
+        let plant = plant::build(&experiment.plant, &compute);
         let [value, policy, disturbance] = vehicle_networks(&compute);
         let (x, _) = states(&compute, 5, 64);
         let gradients = |players: fn(_, _) -> Players| {

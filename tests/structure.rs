@@ -5,15 +5,15 @@ mod common;
 
 use burn::module::Module;
 use common::{assert_close, central_difference, f64_compute, host, network, random, rng, scratch};
+use tpi::approximator::{Activation, Head, MlpConfig};
 use tpi::approximator::{
     Approximator, Mirror, Policy, PriorValue, PriorValues, Value, ValueFunction,
 };
 use tpi::compute::Compute;
-use tpi::experiment::{
-    Activation, Experiment, Head, MlpConfig, NonlinearExactConfig, PlantConfig, SymmetryConfig,
-};
+use tpi::experiment::Experiment;
 use tpi::io::export::{self, ExportContext};
 use tpi::plant::{self, NonlinearExactPlant, Plant, linearise};
+use tpi::plant::{NonlinearExactConfig, PlantConfig, SymmetryConfig};
 use tpi::trainer::Trainer;
 
 fn config(head: Head) -> MlpConfig {
@@ -38,7 +38,7 @@ fn the_vehicle_linearises_to_the_studys_entries() {
         panic!("the vehicle")
     };
     let compute = f64_compute();
-    let l = linearise(plant::build(&experiment, &compute).as_ref(), &compute);
+    let l = linearise(plant::build(&experiment.plant, &compute).as_ref(), &compute);
     assert_eq!(l.point.state, vec![10.0, 0.0, 0.0, 0.0, 0.0]);
     let v0 = 10.0;
     let mut a = [[0.0; 5]; 5];
@@ -93,7 +93,7 @@ fn a_linear_plant_linearises_to_its_own_matrices() {
         panic!("linear")
     };
     let compute = f64_compute();
-    let l = linearise(plant::build(&experiment, &compute).as_ref(), &compute);
+    let l = linearise(plant::build(&experiment.plant, &compute).as_ref(), &compute);
     for i in 0..3 {
         assert_eq!(l.a.row(i).iter().copied().collect::<Vec<_>>(), p.a[i]);
         assert_eq!(l.b.row(i).iter().copied().collect::<Vec<_>>(), p.b[i]);
@@ -216,11 +216,11 @@ fn the_trained_vehicle_keeps_zero_steering_at_the_operating_point() {
     let mut experiment = Experiment::load("vehicle").unwrap();
     experiment.state_set.agents = 32;
     for c in [&mut experiment.policy, &mut experiment.disturbance] {
-        if let tpi::experiment::PolicyConfig::Mlp(m) = c {
+        if let tpi::approximator::PolicyConfig::Mlp(m) = c {
             m.hidden = vec![16, 16];
         }
     }
-    if let tpi::experiment::ValueConfig::Mlp(m) = &mut experiment.value {
+    if let tpi::approximator::ValueConfig::Mlp(m) = &mut experiment.value {
         m.hidden = vec![16, 16];
     }
     experiment.optimizer.lr_policy = 1e-2;

@@ -6,8 +6,9 @@ mod common;
 use common::f64_compute;
 use tpi::approximator::{LinearMap, Policy};
 use tpi::evaluation::tracking::{TrackingSettings, Trajectory, reference, rms, simulate};
-use tpi::experiment::{Experiment, PlantConfig, VehicleModel};
+use tpi::experiment::Experiment;
 use tpi::plant::{self, Plant};
+use tpi::plant::{PlantConfig, VehicleModel};
 
 #[test]
 fn the_reference_is_the_periodic_double_lane_change() {
@@ -57,7 +58,7 @@ fn full_vehicle() -> Box<dyn Plant> {
         unreachable!()
     };
     v.model = VehicleModel::Full;
-    plant::build(&experiment, &f64_compute())
+    plant::build(&experiment.plant, &f64_compute())
 }
 
 fn zero_policy() -> Policy {

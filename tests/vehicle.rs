@@ -8,13 +8,13 @@ use burn::tensor::Tensor;
 use common::{assert_close, f64_compute, host, rng};
 use rand::Rng;
 use tpi::approximator::Approximator;
+use tpi::approximator::{PolicyConfig, ValueConfig};
 use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::simulate;
-use tpi::experiment::{
-    Algorithm, Experiment, PlantConfig, PolicyConfig, ValueConfig, VehicleModel,
-};
+use tpi::experiment::{Algorithm, Experiment};
 use tpi::plant::fused::TERMS;
 use tpi::plant::{self, Plant};
+use tpi::plant::{PlantConfig, VehicleModel};
 use tpi::trainer::{Trainer, in_pool};
 
 fn vehicle(model: VehicleModel, compute: &Compute) -> Box<dyn Plant> {
@@ -23,7 +23,7 @@ fn vehicle(model: VehicleModel, compute: &Compute) -> Box<dyn Plant> {
         unreachable!()
     };
     p.model = model;
-    plant::build(&experiment, compute)
+    plant::build(&experiment.plant, compute)
 }
 
 /// Two fixed states; the expected values were computed by hand from eq. 31

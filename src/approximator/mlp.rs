@@ -23,9 +23,81 @@ use burn::tensor::activation::relu;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
+use super::PriorConfig;
 use super::{Approximator, SELU_ALPHA, SELU_LAMBDA, ValueFunction, fused};
 use crate::compute::{Compute, to_vec};
-use crate::experiment::{Activation, Head, MlpConfig};
+use crate::validate::Check;
+use serde::{Deserialize, Serialize};
+
+/// A fully connected network: hidden layers, their activation, an output head
+/// and a fixed per-output scale after it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MlpConfig {
+    /// Widths of the hidden layers (paper: `[256, 256, 256]`).
+    pub hidden: Vec<usize>,
+    /// Activation of every hidden layer.
+    #[serde(default)]
+    pub activation: Activation,
+    /// Output head.
+    pub head: Head,
+    /// Per-output scale after the head (default 1 for every output).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<Vec<f64>>,
+    /// The value's Riccati prior (value networks only; default `riccati`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prior: Option<PriorConfig>,
+}
+
+/// Hidden-layer activations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Activation {
+    /// Scaled exponential linear unit (the paper's choice).
+    #[default]
+    Selu,
+    /// Hyperbolic tangent.
+    Tanh,
+}
+
+/// Output heads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Head {
+    /// `log(1 + e^z)`: a positive value (the paper's value head).
+    Softplus,
+    /// `tanh(z)`: a bounded output (the paper's policy and disturbance heads).
+    Tanh,
+    /// `z` itself.
+    Linear,
+}
+
+pub(crate) fn validate(role: &str, mlp: &MlpConfig, outputs: usize, what: &str) -> Check {
+    if mlp.hidden.is_empty() || mlp.hidden.contains(&0) {
+        return Err((
+            format!("{role}.hidden"),
+            format!(
+                "expected one or more positive layer widths, got {:?}",
+                mlp.hidden
+            ),
+        ));
+    }
+    if let Some(scale) = &mlp.scale {
+        if scale.len() != outputs {
+            return Err((
+                format!("{role}.scale"),
+                format!("expected {outputs} values ({what}), got {}", scale.len()),
+            ));
+        }
+        if scale.iter().any(|s| !s.is_finite() || *s == 0.0) {
+            return Err((
+                format!("{role}.scale"),
+                "expected finite non-zero scales".into(),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// One affine layer `z = h W + b`.
 #[derive(Module, Debug)]

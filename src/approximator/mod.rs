@@ -13,8 +13,8 @@ mod prior;
 mod quadratic;
 
 pub use linear::LinearMap;
-pub use mlp::{Dense, LayerValues, Mirror, Mlp};
-pub use prior::{PriorValue, PriorValues, symmetrised};
+pub use mlp::{Activation, Dense, Head, LayerValues, Mirror, Mlp, MlpConfig};
+pub use prior::{PriorConfig, PriorForm, PriorValue, PriorValues, symmetrised};
 pub use quadratic::{QuadraticValue, monomials};
 
 use burn::module::Module;
@@ -22,8 +22,60 @@ use burn::tensor::Tensor;
 
 use rand_chacha::ChaCha8Rng;
 
+use serde::{Deserialize, Serialize};
+
 use crate::compute::Compute;
-use crate::experiment::{PolicyConfig, ValueConfig};
+use crate::validate::{Check, invalid, matrix};
+
+/// Value approximator kinds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum ValueConfig {
+    /// `V = omega' sigma(x)`, sigma the degree-2 monomials (paper eq. 30).
+    Quadratic,
+    /// A fully connected network.
+    Mlp(MlpConfig),
+}
+
+/// Policy (control or disturbance) approximator kinds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PolicyConfig {
+    /// `u = theta' x`.
+    Linear,
+    /// A fully connected network.
+    Mlp(MlpConfig),
+}
+
+impl ValueConfig {
+    /// Check the settings for a plant of `n` states.
+    pub fn validate(&self, n: usize) -> Check {
+        if let ValueConfig::Mlp(mlp) = self {
+            mlp::validate("value", mlp, 1, "the value")?;
+            if let Some(PriorConfig::Riccati { p: Some(p), .. }) = &mlp.prior {
+                matrix("value.prior.P", p, n, Some(n), "n x n")?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl PolicyConfig {
+    /// Check the settings of the `role` network with `outputs` outputs
+    /// (`what` says what they are).
+    pub fn validate(&self, role: &str, outputs: usize, what: &str) -> Check {
+        if let PolicyConfig::Mlp(mlp) = self {
+            mlp::validate(role, mlp, outputs, what)?;
+            if mlp.prior.is_some() {
+                return invalid(
+                    &format!("{role}.prior"),
+                    "expected no prior: a prior belongs to the value",
+                );
+            }
+        }
+        Ok(())
+    }
+}
 
 /// SELU's `lambda` and `alpha` (Klambauer et al.), for the plain and the
 /// fused paths alike.

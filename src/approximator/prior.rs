@@ -14,6 +14,48 @@ use burn::tensor::Tensor;
 
 use super::{Approximator, Mlp, ValueFunction};
 use crate::compute::{Compute, to_vec};
+use serde::{Deserialize, Serialize};
+
+/// A value network's prior: `V = q(x) (offset + s(x))` with
+/// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
+/// `s` the network (docs/design.md section 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PriorConfig {
+    /// `V = s(x)`, the paper's plain network.
+    None,
+    /// `P` from the game Riccati equation of the plant linearised at its
+    /// operating point (the plain Riccati equation for DGPI), or given.
+    Riccati {
+        /// How the network scales `q`.
+        #[serde(default)]
+        form: PriorForm,
+        /// `P` itself, n x n symmetric (default: solved from the linearisation).
+        #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
+        p: Option<Vec<Vec<f64>>>,
+    },
+}
+
+/// How the value network scales the prior's quadratic `q`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PriorForm {
+    /// `V = q (1 + softplus(z))`: `V >= q`, `V = 1.69 q` at zero initialisation.
+    #[default]
+    OnePlus,
+    /// `V = q softplus(z + ln(e - 1))`: `V = q` at zero initialisation.
+    Unit,
+}
+
+impl PriorForm {
+    /// `(offset, shift)` of `V = q (offset + softplus(z + shift))`.
+    pub fn constants(self) -> (f64, f64) {
+        match self {
+            PriorForm::OnePlus => (1.0, 0.0),
+            PriorForm::Unit => (0.0, (std::f64::consts::E - 1.0).ln()),
+        }
+    }
+}
 
 /// A value network on top of the Riccati quadratic.
 #[derive(Module, Debug)]

@@ -9,9 +9,10 @@ use clap::Args;
 use crate::compute::{BackendKind, Compute};
 use crate::error::{Error, Result};
 use crate::evaluation::tracking::{self, TrackingSettings, Trajectory};
-use crate::experiment::{Experiment, PlantConfig, VehicleModel};
+use crate::experiment::Experiment;
 use crate::io::{checkpoint, figures, write_atomic};
 use crate::plant::{self, Plant};
+use crate::plant::{PlantConfig, VehicleModel};
 use crate::trainer::Trainer;
 
 /// Arguments of `tpi eval`.
@@ -56,7 +57,7 @@ pub fn load_vehicle(path: &std::path::Path) -> Result<(Experiment, Box<dyn Plant
     };
     vehicle.model = VehicleModel::Full;
     let compute = Compute::new(BackendKind::default(), experiment.precision);
-    let plant = plant::build(&experiment, &compute);
+    let plant = plant::build(&experiment.plant, &compute);
     let trainer = Trainer::resume(&folder, state.clone(), &state.experiment)?;
     Ok((experiment, plant, trainer))
 }

@@ -8,7 +8,8 @@ use serde_json::json;
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::evaluation::row_major;
-use crate::experiment::{Experiment, PlantConfig};
+use crate::experiment::Experiment;
+use crate::plant::PlantConfig;
 use crate::plant::{self, linearise};
 
 /// Arguments of `tpi gare`.
@@ -51,11 +52,11 @@ fn print_matrix(name: &str, m: &DMatrix<f64>) {
 pub fn run(args: GareArgs) -> Result<()> {
     let mut experiment = Experiment::load(&args.experiment)?;
     if let Some(gamma) = args.gamma {
-        experiment.set_gamma(gamma);
+        experiment.plant.set_gamma(gamma);
         experiment.check(&format!("{} with --gamma", args.experiment))?;
     }
     let compute = Compute::exact();
-    let plant = plant::build(&experiment, &compute);
+    let plant = plant::build(&experiment.plant, &compute);
     let linearisation = linearise(plant.as_ref(), &compute);
     let point = &linearisation.point;
     let linear = matches!(experiment.plant, PlantConfig::Linear(_));

@@ -9,8 +9,9 @@ use plotters::style::{BLACK, BLUE, GREEN, MAGENTA, RED, RGBColor};
 
 use crate::error::{Error, Result};
 use crate::evaluation::{row_major, solve_gare};
-use crate::experiment::{Experiment, PlantConfig};
+use crate::experiment::Experiment;
 use crate::io::figures::{self, Line, Panel};
+use crate::plant::PlantConfig;
 
 /// Arguments of `tpi plot`.
 #[derive(Debug, Args)]

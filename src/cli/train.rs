@@ -12,15 +12,15 @@ use serde_json::json;
 
 use super::gare::fmt_vec;
 use crate::approximator::{Approximator, Policy, Value, monomials};
+use crate::approximator::{PriorConfig, ValueConfig};
 use crate::compute::{BackendKind, Compute, Precision};
 use crate::error::{Error, Result};
 use crate::evaluation::exact;
 use crate::evaluation::{compare_with_gare, solve_gare};
-use crate::experiment::{
-    Algorithm, Experiment, PlantConfig, PriorConfig, SymmetryConfig, ValueConfig,
-};
+use crate::experiment::{Algorithm, Experiment};
 use crate::io::{MetricsWriter, RunDir, checkpoint};
 use crate::plant::NonlinearExactPlant;
+use crate::plant::{PlantConfig, SymmetryConfig};
 use crate::trainer::{IterationReport, Trainer, in_pool};
 
 /// Arguments of `tpi train`; every override replaces the experiment file's value.
@@ -109,7 +109,7 @@ impl TrainArgs {
         set(&mut e.backend, self.backend);
         set(&mut e.precision, self.precision);
         if let Some(gamma) = self.gamma {
-            e.set_gamma(gamma);
+            e.plant.set_gamma(gamma);
         }
         if self.no_prior
             && let ValueConfig::Mlp(mlp) = &mut e.value

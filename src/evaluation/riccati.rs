@@ -6,8 +6,8 @@ use nalgebra::DMatrix;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::experiment::LinearPlantConfig;
 use crate::gare::{self, GareSolution, dmatrix};
+use crate::plant::LinearPlantConfig;
 
 /// Trained gains beside the exact ones, both row-major `K` (`u = K x`).
 #[derive(Debug, Clone, Serialize)]

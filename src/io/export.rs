@@ -11,10 +11,10 @@ use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value as Json, json};
 
+use crate::approximator::{Activation, Head};
 use crate::approximator::{LayerValues, LinearMap, Mirror, Mlp, Policy, Value, monomials};
 use crate::compute::{Compute, Precision, to_vec};
 use crate::error::{Error, Result};
-use crate::experiment::{Activation, Head};
 use crate::io::write_atomic;
 
 /// Key of the metadata entry in the safetensors header.

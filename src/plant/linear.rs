@@ -7,7 +7,127 @@ use burn::tensor::Tensor;
 
 use super::{Dims, Labels, OperatingPoint, Plant};
 use crate::compute::Compute;
-use crate::experiment::LinearPlantConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::gare::dmatrix;
+use crate::validate::{Check, matrix, positive};
+
+/// Matrices of a linear plant and its quadratic utility, as rows.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinearPlantConfig {
+    /// State matrix, n x n.
+    #[serde(rename = "A")]
+    pub a: Vec<Vec<f64>>,
+    /// Control input matrix, n x m.
+    #[serde(rename = "B")]
+    pub b: Vec<Vec<f64>>,
+    /// Disturbance input matrix, n x q.
+    #[serde(rename = "D")]
+    pub d: Vec<Vec<f64>>,
+    /// State weight, n x n.
+    #[serde(rename = "Q")]
+    pub q: Vec<Vec<f64>>,
+    /// Control weight, m x m.
+    #[serde(rename = "R")]
+    pub r: Vec<Vec<f64>>,
+    /// Disturbance attenuation level: the utility charges `gamma^2 |w|^2`.
+    pub gamma: f64,
+    /// State names, for outputs (default `x1..xn`).
+    #[serde(default)]
+    pub state_names: Vec<String>,
+    /// Control names, for outputs (default `u1..um`).
+    #[serde(default)]
+    pub control_names: Vec<String>,
+    /// State units, for outputs (default unknown).
+    #[serde(default)]
+    pub state_units: Vec<String>,
+    /// Control units, for outputs (default unknown).
+    #[serde(default)]
+    pub control_units: Vec<String>,
+}
+
+pub(crate) fn validate(p: &LinearPlantConfig) -> Check<Dims> {
+    let n = p.a.len();
+    if n == 0 {
+        return Err((
+            "plant.A".into(),
+            "expected an n x n matrix with n >= 1, got an empty matrix".into(),
+        ));
+    }
+    matrix("plant.A", &p.a, n, Some(n), "n x n, n = its row count")?;
+    let m = matrix(
+        "plant.B",
+        &p.b,
+        n,
+        None,
+        &format!("n x m, n = {n} rows as A"),
+    )?;
+    let q = matrix(
+        "plant.D",
+        &p.d,
+        n,
+        None,
+        &format!("n x q, n = {n} rows as A"),
+    )?;
+    matrix("plant.Q", &p.q, n, Some(n), "n x n")?;
+    matrix(
+        "plant.R",
+        &p.r,
+        m,
+        Some(m),
+        &format!("m x m, m = {m} columns of B"),
+    )?;
+    positive("plant.gamma", p.gamma)?;
+    cost_weights(&p.q, &p.r)?;
+    for (field, names, len) in [
+        ("plant.state_names", &p.state_names, n),
+        ("plant.control_names", &p.control_names, m),
+        ("plant.state_units", &p.state_units, n),
+        ("plant.control_units", &p.control_units, m),
+    ] {
+        if !names.is_empty() && names.len() != len {
+            return Err((
+                field.into(),
+                format!("expected {len} names, got {}", names.len()),
+            ));
+        }
+    }
+    Ok(Dims { n, m, q })
+}
+
+/// `Q` symmetric positive semidefinite and `R` symmetric positive definite,
+/// so that the utility is a cost (checked to a relative 1e-10).
+fn cost_weights(q: &[Vec<f64>], r: &[Vec<f64>]) -> Check {
+    for (field, m, definite) in [
+        ("plant.Q", dmatrix(q), false),
+        ("plant.R", dmatrix(r), true),
+    ] {
+        let scale = m.norm().max(f64::MIN_POSITIVE);
+        if (&m - m.transpose()).norm() > 1e-10 * scale {
+            return Err((field.into(), "expected a symmetric matrix".into()));
+        }
+        let smallest = m
+            .symmetric_eigenvalues()
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        let (ok, what) = if definite {
+            (smallest > 1e-10 * scale, "positive definite")
+        } else {
+            (smallest >= -1e-10 * scale, "positive semidefinite")
+        };
+        if !ok {
+            return Err((
+                field.into(),
+                format!(
+                    "expected a {what} matrix (the utility must be a cost), its smallest eigenvalue is {smallest:.3e}"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
 
 /// A linear plant with its matrices stored transposed for row-batch products.
 pub struct LinearPlant {

@@ -4,14 +4,10 @@
 
 use burn::tensor::Tensor;
 use nalgebra::DMatrix;
-use rand::Rng;
-use rand_chacha::ChaCha8Rng;
 
 use super::Plant;
 use crate::compute::{Compute, to_vec};
-use crate::experiment::MirrorSigns;
 use crate::gare::{self, GareError, GareSolution, dmatrix};
-use crate::state_set::StateSpace;
 
 /// Where a plant is linearised: `x_e`, `u_e` (with `w = 0`), and the
 /// utility's quadratic weights there, `l ~ e'Qe + v'Rv - gamma^2 |w|^2` with
@@ -97,72 +93,4 @@ pub fn linearise(plant: &dyn Plant, compute: &Compute) -> Linearisation {
         d: jacobian(w, dims.q),
         point,
     }
-}
-
-/// Whether `F(Rx, S_u u, S_w w) = R F(x, u, w)` and `l(Rx, S_u u, S_w w) =
-/// l(x, u, w)` at `samples` random states inside the bounds with random
-/// controls and disturbances (standard normal); the first violation, said
-/// in words, otherwise. Use an f64 `compute`.
-pub fn check_mirror(
-    plant: &dyn Plant,
-    mirror: &MirrorSigns,
-    space: &StateSpace,
-    compute: &Compute,
-    rng: &mut ChaCha8Rng,
-    samples: usize,
-) -> Result<(), String> {
-    let dims = plant.dims();
-    let draw = |rng: &mut ChaCha8Rng, k: usize| -> Vec<f64> {
-        (0..samples * k)
-            .map(|_| rng.sample::<f64, _>(rand_distr::StandardNormal))
-            .collect()
-    };
-    let x: Vec<f64> = (0..samples)
-        .flat_map(|_| {
-            space
-                .lower()
-                .iter()
-                .zip(space.upper())
-                .map(|(lo, hi)| rng.random_range(*lo..=*hi))
-                .collect::<Vec<_>>()
-        })
-        .collect();
-    let (u, w) = (draw(rng, dims.m), draw(rng, dims.q));
-    let flip = |v: &[f64], signs: &[f64]| -> Vec<f64> {
-        v.chunks(signs.len())
-            .flat_map(|row| row.iter().zip(signs).map(|(a, s)| a * s))
-            .collect()
-    };
-    let evaluate = |x: &[f64], u: &[f64], w: &[f64]| {
-        let t = |v: &[f64], k| compute.tensor(v.to_vec(), samples, k);
-        let (f, l) = plant.terms(t(x, dims.n), t(u, dims.m), t(w, dims.q));
-        (to_vec(f), to_vec(l))
-    };
-    let (f, l) = evaluate(&x, &u, &w);
-    let (f_mirrored, l_mirrored) = evaluate(
-        &flip(&x, &mirror.states),
-        &flip(&u, &mirror.controls),
-        &flip(&w, &mirror.disturbances),
-    );
-    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * (1.0 + a.abs().max(b.abs()));
-    let expected = flip(&f, &mirror.states);
-    if let Some(k) = (0..expected.len()).find(|&k| !close(expected[k], f_mirrored[k])) {
-        let (row, state) = (k / dims.n, k % dims.n);
-        return Err(format!(
-            "the dynamics are not invariant: at x = {:?}, F_{} of the mirrored point is {:.6e}, expected {:.6e}",
-            &x[row * dims.n..(row + 1) * dims.n],
-            state + 1,
-            f_mirrored[k],
-            expected[k]
-        ));
-    }
-    if let Some(row) = (0..samples).find(|&i| !close(l[i], l_mirrored[i])) {
-        return Err(format!(
-            "the utility is not invariant: at x = {:?}, l of the mirrored point is {:.6e}, expected {:.6e}",
-            &x[row * dims.n..(row + 1) * dims.n],
-            l_mirrored[row],
-            l[row]
-        ));
-    }
-    Ok(())
 }

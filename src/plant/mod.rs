@@ -7,17 +7,66 @@ pub mod fused;
 mod linear;
 mod linearise;
 mod nonlinear_exact;
+mod symmetry;
 mod vehicle;
 
-pub use linear::LinearPlant;
-pub use linearise::{Linearisation, OperatingPoint, check_mirror, linearise};
-pub use nonlinear_exact::{NONLINEAR_EXACT_DIMS, NonlinearExactPlant};
-pub use vehicle::{VEHICLE_DIMS, VehiclePlant};
+pub use linear::{LinearPlant, LinearPlantConfig};
+pub use linearise::{Linearisation, OperatingPoint, linearise};
+pub use nonlinear_exact::{NONLINEAR_EXACT_DIMS, NonlinearExactConfig, NonlinearExactPlant};
+pub use symmetry::{MirrorSigns, SymmetryConfig, check_mirror};
+pub use vehicle::{VEHICLE_DIMS, VehicleModel, VehiclePlant, VehiclePlantConfig, VehicleUtility};
 
 use burn::tensor::Tensor;
 
 use crate::compute::Compute;
-use crate::experiment::{Experiment, PlantConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::validate::Check;
+
+/// The plant, by kind.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PlantConfig {
+    /// `xdot = A x + B u + D w`, utility `x'Qx + u'Ru - gamma^2 |w|^2`.
+    Linear(LinearPlantConfig),
+    /// Single-track vehicle with a road-slope disturbance (paper eq. 31).
+    Vehicle(VehiclePlantConfig),
+    /// A nonlinear game with a known solution (converse HJI construction).
+    NonlinearExact(NonlinearExactConfig),
+}
+
+impl PlantConfig {
+    /// Check the settings; the plant's dimensions.
+    pub fn validate(&self) -> Check<Dims> {
+        match self {
+            PlantConfig::Linear(p) => linear::validate(p),
+            PlantConfig::Vehicle(p) => vehicle::validate(p),
+            PlantConfig::NonlinearExact(p) => nonlinear_exact::validate(p),
+        }
+    }
+
+    /// The plant's dimensions (valid after [`validate`](Self::validate)).
+    pub fn dims(&self) -> Dims {
+        match self {
+            PlantConfig::Linear(p) => Dims {
+                n: p.a.len(),
+                m: p.b.first().map_or(0, Vec::len),
+                q: p.d.first().map_or(0, Vec::len),
+            },
+            PlantConfig::Vehicle(_) => VEHICLE_DIMS,
+            PlantConfig::NonlinearExact(_) => NONLINEAR_EXACT_DIMS,
+        }
+    }
+
+    /// Set the disturbance attenuation level `gamma`.
+    pub fn set_gamma(&mut self, gamma: f64) {
+        match self {
+            PlantConfig::Linear(p) => p.gamma = gamma,
+            PlantConfig::Vehicle(p) => p.utility.gamma = gamma,
+            PlantConfig::NonlinearExact(p) => p.gamma = gamma,
+        }
+    }
+}
 
 /// Dimensions of a plant: states n, controls m, disturbances q.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,9 +134,9 @@ pub trait Plant: Send + Sync {
     fn labels(&self) -> &Labels;
 }
 
-/// Build the plant an experiment describes.
-pub fn build(experiment: &Experiment, compute: &Compute) -> Box<dyn Plant> {
-    match &experiment.plant {
+/// Build the plant a validated configuration describes.
+pub fn build(config: &PlantConfig, compute: &Compute) -> Box<dyn Plant> {
+    match config {
         PlantConfig::Linear(config) => Box::new(LinearPlant::new(config, compute)),
         PlantConfig::Vehicle(config) => Box::new(VehiclePlant::new(config, compute)),
         PlantConfig::NonlinearExact(config) => Box::new(NonlinearExactPlant::new(config)),

@@ -9,7 +9,25 @@
 use burn::tensor::Tensor;
 
 use super::{Dims, Labels, OperatingPoint, Plant};
-use crate::experiment::NonlinearExactConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::validate::{Check, positive};
+
+/// `x1' = -x1 + x2`, `x2' = -x1/2 - (x2/2)(1 + gamma^-2 - c^2) + c u + w`,
+/// `c = cos(2 x1) + 2`, utility `x1^2 + x2^2 + u^2 - gamma^2 w^2`: its exact
+/// solution is `V* = x1^2/2 + x2^2`, `u* = -c x2`, `w* = x2 / gamma^2`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NonlinearExactConfig {
+    /// Disturbance attenuation level (the construction holds for any gamma > 0).
+    pub gamma: f64,
+}
+
+/// Check the settings; the plant's dimensions.
+pub(crate) fn validate(p: &NonlinearExactConfig) -> Check<Dims> {
+    positive("plant.gamma", p.gamma)?;
+    Ok(NONLINEAR_EXACT_DIMS)
+}
 
 /// States, controls, disturbances.
 pub const NONLINEAR_EXACT_DIMS: Dims = Dims { n: 2, m: 1, q: 1 };

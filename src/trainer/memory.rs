@@ -11,9 +11,10 @@
 //! mirror at 131072 agents, 6583 without at 65536 (the model: 7040);
 //! aircraft: 79 floats per row at 10^6 agents (the model: 80).
 
+use crate::approximator::{MlpConfig, PolicyConfig, ValueConfig};
 use crate::compute::Precision;
 use crate::error::{Error, Result};
-use crate::experiment::{Algorithm, Experiment, MlpConfig, PolicyConfig, ValueConfig};
+use crate::experiment::{Algorithm, Experiment};
 
 /// Floats kept per row for each hidden unit of each trained network.
 const PER_HIDDEN_UNIT: f64 = 3.0;
@@ -34,7 +35,7 @@ pub struct Estimate {
 
 /// The memory estimate of a validated experiment.
 pub fn estimate(experiment: &Experiment) -> Estimate {
-    let dims = experiment.dims();
+    let dims = experiment.plant.dims();
     let mut networks: Vec<(&MlpConfig, usize)> = Vec::new();
     if let ValueConfig::Mlp(m) = &experiment.value {
         networks.push((m, 1));

@@ -17,14 +17,9 @@
 //! The value prior and the mirror are parts of the approximators, built from
 //! the experiment (`structure.rs`); the phases do not see them.
 
-mod average;
-mod finite;
 pub mod memory;
-mod optimizer;
 mod structure;
 
-pub use average::Averages;
-pub use optimizer::{NetworkOptimizer, lr_factor};
 pub use structure::{Structure, resolve as resolve_structure};
 
 use std::path::Path;
@@ -40,9 +35,10 @@ use rand_chacha::ChaCha8Rng;
 use crate::approximator::{Approximator, Policy, Value, ValueFunction};
 use crate::compute::{BackendKind, Compute, scalar};
 use crate::error::{Error, Result};
-use crate::experiment::{Algorithm, Experiment, Network};
+use crate::experiment::{Algorithm, Experiment};
 use crate::hamiltonian::{self, PlayerGradients, Players};
 use crate::io::checkpoint::{self, AverageState, CheckpointState};
+use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
 use crate::parallel;
 use crate::plant::{self, Plant};
 use crate::state_set::StateSet;
@@ -246,7 +242,7 @@ impl Trainer {
     pub fn new(experiment: &Experiment) -> Result<Self> {
         memory::check(experiment, memory::available())?;
         let compute = Compute::new(experiment.backend, experiment.precision);
-        let plant = plant::build(experiment, &compute);
+        let plant = plant::build(&experiment.plant, &compute);
         let dims = plant.dims();
         let seed = experiment.seed;
         let mut rng = stream(seed, STATE_STREAM);

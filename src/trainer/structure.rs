@@ -6,10 +6,12 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::approximator::{PolicyConfig, ValueConfig};
 use crate::approximator::{PriorValues, symmetrised};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::experiment::{Algorithm, Experiment, MirrorSigns, PolicyConfig, ValueConfig};
+use crate::experiment::{Algorithm, Experiment};
+use crate::plant::MirrorSigns;
 use crate::plant::{self, check_mirror, linearise};
 use crate::state_set::StateSpace;
 
@@ -36,7 +38,7 @@ fn fail(field: &str, what: String) -> Error {
 /// the mirror is checked.
 pub fn resolve(experiment: &Experiment, space: &StateSpace) -> Result<Structure> {
     let exact = Compute::exact();
-    let plant = plant::build(experiment, &exact);
+    let plant = plant::build(&experiment.plant, &exact);
     let has_networks = matches!(experiment.value, ValueConfig::Mlp(_))
         || [&experiment.policy, &experiment.disturbance]
             .iter()
@@ -45,8 +47,15 @@ pub fn resolve(experiment: &Experiment, space: &StateSpace) -> Result<Structure>
     if let Some(m) = &mirror {
         // Its own generator: the check never moves the run's random streams.
         let mut rng = ChaCha8Rng::seed_from_u64(0);
-        check_mirror(plant.as_ref(), m, space, &exact, &mut rng, MIRROR_SAMPLES)
-            .map_err(|what| fail("symmetry", what))?;
+        check_mirror(
+            plant.as_ref(),
+            m,
+            [space.lower(), space.upper()],
+            &exact,
+            &mut rng,
+            MIRROR_SAMPLES,
+        )
+        .map_err(|what| fail("symmetry", what))?;
     }
     let prior = match experiment.value_prior() {
         None => None,

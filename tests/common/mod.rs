@@ -9,8 +9,8 @@ use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tpi::approximator::Mlp;
+use tpi::approximator::MlpConfig;
 use tpi::compute::{BackendKind, Compute, Precision, to_vec};
-use tpi::experiment::MlpConfig;
 
 /// f64 on the default backend: finite differences need the precision.
 pub fn f64_compute() -> Compute {

@@ -11,7 +11,7 @@ use burn::backend::{Backend, tensor::FloatTensor};
 
 use super::kernels::Wanted;
 use super::{DenseKernels, DenseOps};
-use crate::experiment::Activation;
+use crate::approximator::Activation;
 
 /// What the backward of one layer call reads.
 #[derive(Debug, Clone)]

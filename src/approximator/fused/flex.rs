@@ -7,7 +7,7 @@ use burn::backend::{Flex, TensorMetadata, tensor::FloatTensor};
 
 use super::kernels::{self, DenseSaved, DenseShape, Wanted};
 use super::{DenseKernels, DenseOps};
-use crate::experiment::Activation;
+use crate::approximator::Activation;
 use crate::host::{Float, by_dtype, contiguous, tensor, values};
 
 fn shape(stacked: &FlexTensor, weight: &FlexTensor, tangent: bool) -> DenseShape {

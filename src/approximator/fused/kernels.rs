@@ -22,8 +22,8 @@ use std::mem::MaybeUninit;
 
 use gemm::Parallelism;
 
+use crate::approximator::Activation;
 use crate::approximator::{SELU_ALPHA, SELU_LAMBDA};
-use crate::experiment::Activation;
 use crate::host::Real;
 use crate::parallel::map_tasks;
 

@@ -15,7 +15,7 @@ use burn::backend::{Backend, BoolStore, Dispatch, backend_extension};
 use burn::tensor::Tensor;
 
 use super::{SELU_ALPHA, SELU_LAMBDA};
-use crate::experiment::Activation;
+use crate::approximator::Activation;
 use kernels::Wanted;
 
 /// The fused dense layer on a backend.

@@ -10,7 +10,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::{Backend, tensor::FloatTensor};
 
 use super::{VehicleKernels, VehicleOps};
-use crate::experiment::VehiclePlantConfig;
+use crate::plant::VehiclePlantConfig;
 
 /// What the backward of one call reads.
 #[derive(Debug, Clone)]

@@ -6,8 +6,8 @@ use burn::backend::{Flex, TensorMetadata, tensor::FloatTensor};
 
 use super::kernels::{self, TERMS};
 use super::{VehicleKernels, VehicleOps};
-use crate::experiment::VehiclePlantConfig;
 use crate::host::{Float, by_dtype, contiguous, tensor, values};
+use crate::plant::VehiclePlantConfig;
 use crate::plant::{Dims, VEHICLE_DIMS};
 
 fn forward<T: Float>(

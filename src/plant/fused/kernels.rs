@@ -5,9 +5,9 @@
 //! [`crate::plant::VehiclePlant`]'s tensor expressions, so the two agree to
 //! the bit; the backward is the chain rule of those expressions.
 
-use crate::experiment::{VehicleModel, VehiclePlantConfig};
 use crate::host::Real;
 use crate::plant::VEHICLE_DIMS;
+use crate::plant::{VehicleModel, VehiclePlantConfig};
 
 /// Columns of the terms: the state derivatives, then the utility.
 pub const TERMS: usize = VEHICLE_DIMS.n + 1;

@@ -17,7 +17,7 @@ use burn::tensor::Tensor;
 
 pub use kernels::TERMS;
 
-use crate::experiment::VehiclePlantConfig;
+use crate::plant::VehiclePlantConfig;
 
 /// The vehicle's terms on a backend.
 #[backend_extension(Flex, Autodiff)]

@@ -8,7 +8,55 @@ use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::tensor::Tensor;
 
 use crate::approximator::{Policy, Value};
-use crate::experiment::Average;
+use serde::{Deserialize, Serialize};
+
+/// Iterate averaging (docs/design.md section 13): with constant rates the
+/// iterate jitters around the answer; the mean of the last iterates sits
+/// closer to it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Average {
+    /// The mean of the iterates of the last `last` iterations (from
+    /// iteration `iterations - last + 1` on, or all of them).
+    Tail {
+        /// Iterations averaged, at least 1.
+        last: usize,
+    },
+    /// The exponential moving average with weight `decay` on the past,
+    /// bias-corrected so that it is a weighted mean of the iterates.
+    Ema {
+        /// Weight of the past per iteration, in (0, 1).
+        decay: f64,
+    },
+}
+
+impl Average {
+    /// The kind's name in experiment files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Average::Tail { .. } => "tail",
+            Average::Ema { .. } => "ema",
+        }
+    }
+
+    /// First (1-based) iteration whose iterate enters the average, of a run
+    /// of `iterations`.
+    pub fn first(&self, iterations: usize) -> usize {
+        match self {
+            Average::Tail { last } => iterations.saturating_sub(*last) + 1,
+            Average::Ema { .. } => 1,
+        }
+    }
+
+    /// Weight of the `count`-th iterate (1-based) entering the average:
+    /// `average += weight * (iterate - average)`.
+    pub fn weight(&self, count: u64) -> f64 {
+        match self {
+            Average::Tail { .. } => 1.0 / count as f64,
+            Average::Ema { decay } => (1.0 - decay) / (1.0 - decay.powf(count as f64)),
+        }
+    }
+}
 
 /// The averaged networks and how many iterates they hold.
 pub struct Averages {
