@@ -10,9 +10,9 @@ use serde::Serialize;
 
 use crate::approximator::{MlpConfig, PolicyConfig, ValueConfig};
 use crate::compute::{Compute, to_vec};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment};
-use crate::trainer::{Trainer, in_pool};
+use crate::trainer::{IterationReport, Observer, Trainer, in_pool};
 
 /// Timing of paper-scale iterations.
 #[derive(Debug, Clone, Serialize)]
@@ -75,18 +75,14 @@ pub fn iterations(
     let mut trainer = Trainer::new(experiment)?;
     let width = widest_hidden(experiment);
     let n = experiment.state_set.agents;
-    // The reference product runs in the training loop's pool, under the
-    // same threading as the iterations.
-    let (reports, gemm_gflops) = in_pool(experiment.backend, || {
-        for _ in 0..warmup {
-            trainer.iterate()?;
-        }
-        let reports = (0..iterations)
-            .map(|_| trainer.iterate())
-            .collect::<Result<Vec<_>>>()?;
-        let compute = Compute::new(experiment.backend, experiment.precision);
-        Ok::<_, Error>((reports, gemm_rate(&compute, n, width, width)))
-    })?;
+    trainer.run(warmup, None, None, &mut ())?;
+    let mut reports = Reports::default();
+    trainer.run(warmup + iterations, None, None, &mut reports)?;
+    let reports = reports.0;
+    // The reference product runs in a pool like the training loop's, under
+    // the same threading as the iterations.
+    let compute = Compute::new(experiment.backend, experiment.precision);
+    let gemm_gflops = in_pool(experiment.backend, || gemm_rate(&compute, n, width, width));
     let totals: Vec<f64> = reports.iter().map(|r| r.milliseconds).collect();
     let phase = |i: usize| median(reports.iter().map(|r| r.phase_milliseconds[i]).collect());
     let median_ms = median(totals.clone());
@@ -114,17 +110,26 @@ pub fn iterations(
 pub fn run(experiment: &Experiment) -> Result<RunBench> {
     let mut trainer = Trainer::new(experiment)?;
     let start = Instant::now();
-    let reports = in_pool(experiment.backend, || {
-        (0..experiment.iterations)
-            .map(|_| trainer.iterate())
-            .collect::<Result<Vec<_>>>()
-    })?;
+    let mut reports = Reports::default();
+    trainer.run(experiment.iterations, None, None, &mut reports)?;
+    let reports = reports.0;
     Ok(RunBench {
         experiment: experiment.name.clone(),
         iterations: experiment.iterations,
         run_seconds: start.elapsed().as_secs_f64(),
         median_ms: median(reports.iter().map(|r| r.milliseconds).collect()),
     })
+}
+
+/// The reports of every iteration of a run.
+#[derive(Default)]
+struct Reports(Vec<IterationReport>);
+
+impl Observer for Reports {
+    fn iteration(&mut self, _: &Trainer, report: &IterationReport) -> Result<()> {
+        self.0.push(*report);
+        Ok(())
+    }
 }
 
 /// Whether an experiment's networks are MLPs (what the GFLOP/s accounting covers).

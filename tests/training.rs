@@ -11,9 +11,9 @@ use tpi::trainer::Trainer;
 
 fn train(experiment: &Experiment) -> Trainer {
     let mut trainer = Trainer::new(experiment).expect("a valid experiment");
-    for _ in 0..experiment.iterations {
-        trainer.iterate().expect("training stays finite");
-    }
+    trainer
+        .run(experiment.iterations, None, None, &mut ())
+        .expect("training stays finite");
     trainer
 }
 

@@ -21,7 +21,7 @@ use crate::experiment::{Algorithm, Experiment};
 use crate::io::{MetricsWriter, RunDir, checkpoint};
 use crate::plant::NonlinearExactPlant;
 use crate::plant::{PlantConfig, SymmetryConfig};
-use crate::trainer::{IterationReport, Trainer, in_pool};
+use crate::trainer::{Checkpoints, IterationReport, Observer, Outcome, Trainer};
 
 /// Arguments of `tpi train`; every override replaces the experiment file's value.
 #[derive(Debug, Args)]
@@ -196,7 +196,7 @@ fn set<T>(field: &mut T, value: Option<T>) {
 
 /// Train (or resume) and write the run folder.
 pub fn run(args: TrainArgs) -> Result<()> {
-    let (experiment, run, mut trainer, mut metrics) = match (&args.resume, &args.experiment) {
+    let (experiment, run, mut trainer, metrics) = match (&args.resume, &args.experiment) {
         (Some(path), _) => args.resume(path)?,
         (None, Some(name)) => args.start(name)?,
         (None, None) => unreachable!("clap requires --experiment without --resume"),
@@ -218,57 +218,87 @@ pub fn run(args: TrainArgs) -> Result<()> {
     let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
 
     let start = Instant::now();
-    let bar = progress_bar((experiment.iterations - first) as u64, args.quiet);
-    let mut reports: Vec<IterationReport> = Vec::with_capacity(experiment.iterations - first);
-    let save = |trainer: &Trainer, metrics: &mut MetricsWriter| -> Result<PathBuf> {
-        metrics.flush()?;
-        checkpoint::write(
-            run.path(),
-            trainer.iteration(),
-            experiment.keep_checkpoints,
-            |folder| trainer.write_checkpoint(folder),
-        )
+    let mut progress = Progress {
+        bar: progress_bar((experiment.iterations - first) as u64, args.quiet),
+        metrics,
+        reports: Vec::with_capacity(experiment.iterations - first),
+        last: experiment.iterations,
     };
-    let outcome = in_pool(experiment.backend, || {
-        (first..experiment.iterations).try_for_each(|_| {
-            let report = trainer.iterate()?;
-            metrics.row(&report, &linear_weights(&trainer))?;
-            bar.inc(1);
-            if report.iteration % 10 == 0 || report.iteration == experiment.iterations {
-                bar.set_message(format!(
-                    "mean|H| {:.3e}  mean H {:+.3e}  {:.1} ms/it",
-                    report.mean_abs_h, report.mean_h, report.milliseconds
-                ));
-            }
-            reports.push(report);
-            if INTERRUPTED.load(Ordering::SeqCst) {
-                let saved = save(&trainer, &mut metrics)?;
-                return Err(Error::Interrupted(format!(
-                    "interrupted after iteration {}; checkpoint saved in {}; continue with `tpi train --resume {}`",
-                    report.iteration,
-                    saved.display(),
-                    run.path().display()
-                )));
-            }
-            if report.iteration % experiment.checkpoint_every == 0 && report.iteration < experiment.iterations {
-                save(&trainer, &mut metrics)?;
-            }
-            Ok(())
-        })
-    });
-    bar.finish_and_clear();
-    metrics.flush()?;
-    outcome.map_err(|e| match e {
+    let checkpoints = Checkpoints::of(&trainer, run.path());
+    let outcome = trainer.run(
+        experiment.iterations,
+        Some(checkpoints),
+        Some(&INTERRUPTED),
+        &mut progress,
+    );
+    let wall_seconds = start.elapsed().as_secs_f64();
+    progress.bar.finish_and_clear();
+    progress.metrics.flush()?;
+    let outcome = outcome.map_err(|e| match e {
         Error::Diverged(m) => Error::Diverged(format!(
             "{m}; the run folder {} keeps the last checkpoint",
             run.path().display()
         )),
         other => other,
     })?;
-    let wall_seconds = start.elapsed().as_secs_f64();
-    save(&trainer, &mut metrics)?;
+    if let Outcome::Interrupted {
+        iteration,
+        checkpoint: Some(saved),
+    } = outcome
+    {
+        return Err(Error::Interrupted(format!(
+            "interrupted after iteration {iteration}; checkpoint saved in {}; continue with `tpi train --resume {}`",
+            saved.display(),
+            run.path().display()
+        )));
+    }
     save_networks(&trainer, &run)?;
+    summarise(
+        &experiment,
+        &trainer,
+        &run,
+        &progress.reports,
+        wall_seconds,
+        args.no_check,
+    )
+}
 
+/// The progress bar and `metrics.csv`, fed by the training loop.
+struct Progress {
+    bar: ProgressBar,
+    metrics: MetricsWriter,
+    reports: Vec<IterationReport>,
+    last: usize,
+}
+
+impl Observer for Progress {
+    fn iteration(&mut self, trainer: &Trainer, report: &IterationReport) -> Result<()> {
+        self.metrics.row(report, &linear_weights(trainer))?;
+        self.bar.inc(1);
+        if report.iteration % 10 == 0 || report.iteration == self.last {
+            self.bar.set_message(format!(
+                "mean|H| {:.3e}  mean H {:+.3e}  {:.1} ms/it",
+                report.mean_abs_h, report.mean_h, report.milliseconds
+            ));
+        }
+        self.reports.push(*report);
+        Ok(())
+    }
+
+    fn before_checkpoint(&mut self) -> Result<()> {
+        self.metrics.flush()
+    }
+}
+
+/// Print the end of a run and write `summary.json` and the learning curves.
+fn summarise(
+    experiment: &Experiment,
+    trainer: &Trainer,
+    run: &RunDir,
+    reports: &[IterationReport],
+    wall_seconds: f64,
+    no_check: bool,
+) -> Result<()> {
     let last = *reports.last().expect("at least one iteration is run");
     let median_ms = crate::bench::median(reports.iter().map(|r| r.milliseconds).collect());
     println!(
@@ -287,7 +317,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     });
     let object = summary.as_object_mut().expect("summary is an object");
     let networks = (trainer.value(), trainer.policy(), trainer.disturbance());
-    for (key, value) in answers(&experiment, networks, args.no_check, "")? {
+    for (key, value) in answers(experiment, networks, no_check, "")? {
         object.insert(key, value);
     }
     if let Some(a) = trainer.averages()
@@ -301,7 +331,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
             "iterates": a.count,
         });
         let networks = (&a.value, &a.policy, a.disturbance.as_ref());
-        for (key, value) in answers(&experiment, networks, args.no_check, &label)? {
+        for (key, value) in answers(experiment, networks, no_check, &label)? {
             average[key] = value;
         }
         object.insert("average".into(), average);

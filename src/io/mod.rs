@@ -6,5 +6,5 @@ pub mod figures;
 mod metrics;
 mod run_dir;
 
-pub use metrics::MetricsWriter;
+pub use metrics::{IterationReport, MetricsWriter};
 pub use run_dir::{RunDir, write_atomic};

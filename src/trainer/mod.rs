@@ -18,8 +18,11 @@
 //! the experiment (`structure.rs`); the phases do not see them.
 
 pub mod memory;
+mod runner;
 mod structure;
 
+pub use crate::io::IterationReport;
+pub use runner::{Checkpoints, Observer, Outcome};
 pub use structure::{Structure, resolve as resolve_structure};
 
 use std::path::Path;
@@ -42,25 +45,6 @@ use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
 use crate::parallel;
 use crate::plant::{self, Plant};
 use crate::state_set::StateSet;
-
-/// What one iteration measured.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IterationReport {
-    /// 1-based iteration number.
-    pub iteration: usize,
-    /// Value loss `mean|H|` on the state set, before the value step.
-    pub mean_abs_h: f64,
-    /// Policy loss `mean(H)`, after the value step, before the policy steps.
-    pub mean_h: f64,
-    /// Agents re-sampled in this iteration's step.
-    pub resets: usize,
-    /// Wall time of the iteration in milliseconds.
-    pub milliseconds: f64,
-    /// Of which: the agents' step, the value phase (with the shared `u(x)`,
-    /// `w(x)` forward, and the policy phase's `F` and `l`, computed during
-    /// the value's step), the policy phase; milliseconds.
-    pub phase_milliseconds: [f64; 3],
-}
 
 /// The disturbance player of TPI: its network and optimiser.
 struct Disturbance {
@@ -304,7 +288,7 @@ impl Trainer {
     }
 
     /// One iteration; an error if a loss or a parameter becomes non-finite.
-    /// Called in a loop, run the loop inside [`in_pool`].
+    /// [`Trainer::run`] runs them in a loop; a loop of its own runs inside [`in_pool`].
     pub fn iterate(&mut self) -> Result<IterationReport> {
         let start = Instant::now();
         let k = self.iteration + 1;
