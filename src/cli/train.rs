@@ -275,7 +275,7 @@ impl Observer for Progress {
     fn iteration(&mut self, trainer: &Trainer, report: &IterationReport) -> Result<()> {
         self.metrics.row(report, &linear_weights(trainer))?;
         self.bar.inc(1);
-        if report.iteration % 10 == 0 || report.iteration == self.last {
+        if report.iteration.is_multiple_of(10) || report.iteration == self.last {
             self.bar.set_message(format!(
                 "mean|H| {:.3e}  mean H {:+.3e}  {:.1} ms/it",
                 report.mean_abs_h, report.mean_h, report.milliseconds

@@ -104,7 +104,7 @@ impl Trainer {
                         checkpoint: save(self, observer)?,
                     });
                 }
-                if checkpoints.is_some_and(|c| k % c.every == 0) && k < until {
+                if checkpoints.is_some_and(|c| k.is_multiple_of(c.every)) && k < until {
                     save(self, observer)?;
                 }
             }
