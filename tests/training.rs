@@ -194,7 +194,7 @@ fn iterate_averages_are_the_means_of_the_iterates_and_leave_training_alone() {
         let average = trainer.averages().expect("an average is kept");
         assert_eq!(average.count as usize, last);
         assert_eq!(average.first, Some(experiment.iterations - last + 1));
-        let averaged = average.policy.linear_weights().unwrap();
+        let averaged = average.networks.policy.linear_weights().unwrap();
         for (a, m) in averaged.iter().zip(&mean) {
             assert!(
                 (a - m).abs() < 1e-6,

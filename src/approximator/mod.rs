@@ -9,11 +9,13 @@
 pub mod fused;
 mod linear;
 mod mlp;
+mod networks;
 mod prior;
 mod quadratic;
 
 pub use linear::LinearMap;
 pub use mlp::{Activation, Dense, Head, LayerValues, Mirror, Mlp, MlpConfig};
+pub use networks::Networks;
 pub use prior::{PriorConfig, PriorForm, PriorValue, PriorValues, symmetrised};
 pub use quadratic::{QuadraticValue, monomials};
 

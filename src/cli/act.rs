@@ -10,9 +10,9 @@ use serde_json::json;
 use crate::approximator::Approximator;
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
-use crate::io::checkpoint;
 use crate::io::export::read_policy;
-use crate::trainer::Trainer;
+use crate::plant;
+use crate::trainer::networks::{self, Weights};
 
 /// Arguments of `tpi act`.
 #[derive(Debug, Args)]
@@ -35,13 +35,14 @@ pub fn run(args: ActArgs) -> Result<()> {
         let compute = Compute::new(BackendKind::default(), imported.precision);
         (imported.policy, compute, imported.inputs, imported.outputs)
     } else {
-        let folder = checkpoint::resolve(&args.policy)?;
-        let state = checkpoint::read_state(&folder)?;
-        let trainer = Trainer::resume(&folder, state.clone(), &state.experiment)?;
-        let labels = trainer.plant().labels().clone();
+        let loaded = networks::load_checkpoint(&args.policy, Weights::Last)?;
+        let experiment = &loaded.state.experiment;
+        let labels = plant::build(&experiment.plant, &Compute::exact())
+            .labels()
+            .clone();
         let (inputs, outputs) = (labels.states, labels.controls);
-        let compute = Compute::new(BackendKind::default(), state.experiment.precision);
-        (trainer.policy().clone(), compute, inputs, outputs)
+        let compute = Compute::new(BackendKind::default(), experiment.precision);
+        (loaded.networks.policy, compute, inputs, outputs)
     };
     let x = parse_state(&args.state, &inputs)?;
     let u = to_vec(

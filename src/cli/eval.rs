@@ -13,7 +13,7 @@ use crate::experiment::Experiment;
 use crate::io::{checkpoint, figures, write_atomic};
 use crate::plant::{self, Plant};
 use crate::plant::{PlantConfig, VehicleModel};
-use crate::trainer::Trainer;
+use crate::trainer::networks::{self, Loaded, Weights};
 
 /// Arguments of `tpi eval`.
 #[derive(Debug, Args)]
@@ -43,8 +43,8 @@ pub fn check_slope(degrees: f64) -> Result<f64> {
     }
 }
 
-/// The full vehicle model of a checkpoint's experiment, and its trained policy.
-pub fn load_vehicle(path: &std::path::Path) -> Result<(Experiment, Box<dyn Plant>, Trainer)> {
+/// The full vehicle model of a checkpoint's experiment, and its trained networks.
+pub fn load_vehicle(path: &std::path::Path) -> Result<(Experiment, Box<dyn Plant>, Loaded)> {
     let folder = checkpoint::resolve(path)?;
     let state = checkpoint::read_state(&folder)?;
     let mut experiment = state.experiment.clone();
@@ -58,27 +58,23 @@ pub fn load_vehicle(path: &std::path::Path) -> Result<(Experiment, Box<dyn Plant
     vehicle.model = VehicleModel::Full;
     let compute = Compute::new(BackendKind::default(), experiment.precision);
     let plant = plant::build(&experiment.plant, &compute);
-    let trainer = Trainer::resume(&folder, state.clone(), &state.experiment)?;
-    Ok((experiment, plant, trainer))
+    let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
+    Ok((experiment, plant, loaded))
 }
 
 /// Simulate, print the metrics, write the CSV.
 pub fn run(args: EvalArgs) -> Result<()> {
     let slope = check_slope(args.slope_deg)?;
-    let (experiment, plant, trainer) = load_vehicle(&args.checkpoint)?;
+    let (experiment, plant, loaded) = load_vehicle(&args.checkpoint)?;
     let compute = Compute::new(BackendKind::default(), experiment.precision);
     let settings = TrackingSettings::default();
-    let policy = burn::module::Module::valid(trainer.policy());
+    let policy = burn::module::Module::valid(&loaded.networks.policy);
     let trajectory = tracking::simulate(plant.as_ref(), &policy, &[slope], settings, &compute)
         .pop()
         .expect("one slope, one trajectory");
     println!(
         "`{}` at iteration {}, slope {} deg, full model, RK4, dt {} s, {} s:",
-        experiment.name,
-        trainer.iteration(),
-        args.slope_deg,
-        settings.dt,
-        settings.duration
+        experiment.name, loaded.state.iteration, args.slope_deg, settings.dt, settings.duration
     );
     println!(
         "  I_phi = {:.4} deg   I_y = {:.4} m",

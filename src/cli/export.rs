@@ -4,10 +4,11 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
+use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::io::checkpoint;
 use crate::io::export::{self, ExportContext, NetworkExport, policy_export, value_export};
-use crate::trainer::Trainer;
+use crate::plant;
+use crate::trainer::networks::{self, Loaded, Weights};
 
 /// Which networks to export.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -29,15 +30,6 @@ pub enum Format {
     Safetensors,
     /// safetensors, and the same as plain JSON beside it (`<stem>.json`).
     Json,
-}
-
-/// Which weights of the networks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Weights {
-    /// The trained iterate, as the run ended.
-    Last,
-    /// The iterate average (`[optimizer.average]`; runs that keep one).
-    Average,
 }
 
 /// Arguments of `tpi export`.
@@ -63,40 +55,14 @@ pub struct ExportArgs {
 
 /// Export and say what was written.
 pub fn run(args: ExportArgs) -> Result<()> {
-    let folder = checkpoint::resolve(&args.checkpoint)?;
-    let state = checkpoint::read_state(&folder)?;
-    let trainer = Trainer::resume(&folder, state.clone(), &state.experiment)?;
-    let (value, policy, disturbance, weights) = match (args.weights, trainer.averages()) {
-        (Weights::Last, _) => (
-            trainer.value(),
-            trainer.policy(),
-            trainer.disturbance(),
-            "last".to_string(),
-        ),
-        (Weights::Average, Some(a)) if a.first.is_some() => (
-            &a.value,
-            &a.policy,
-            a.disturbance.as_ref(),
-            format!(
-                "average of iterations {}..{} ({})",
-                a.first.unwrap_or_default(),
-                state.iteration,
-                a.kind.name()
-            ),
-        ),
-        (Weights::Average, average) => {
-            return Err(Error::input(format!(
-                "{}: {}; export --weights last",
-                folder.display(),
-                match average {
-                    None =>
-                        "this run keeps no iterate average (set [optimizer.average] to keep one)",
-                    Some(_) => "the iterate average's window has not begun at this checkpoint",
-                }
-            )));
-        }
-    };
-    let plant = trainer.plant();
+    let Loaded {
+        folder,
+        state,
+        networks: loaded,
+        weights,
+    } = networks::load_checkpoint(&args.checkpoint, args.weights)?;
+    let (value, policy, disturbance) = (&loaded.value, &loaded.policy, loaded.disturbance.as_ref());
+    let plant = plant::build(&state.experiment.plant, &Compute::exact());
     let controls = plant.labels().controls.clone();
     let disturbances: Vec<(String, String)> = (1..=plant.dims().q)
         .map(|i| (format!("w{i}"), String::new()))

@@ -80,9 +80,9 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
     let radians: Vec<f64> = slopes.iter().map(|s| s.to_radians()).collect();
     let settings = TrackingSettings::default();
     let sweep = |path: &PathBuf| -> Result<Vec<Trajectory>> {
-        let (experiment, plant, trainer) = load_vehicle(path)?;
+        let (experiment, plant, loaded) = load_vehicle(path)?;
         let compute = Compute::new(BackendKind::default(), experiment.precision);
-        let policy = burn::module::Module::valid(trainer.policy());
+        let policy = burn::module::Module::valid(&loaded.networks.policy);
         Ok(tracking::simulate(
             plant.as_ref(),
             &policy,

@@ -252,7 +252,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
             run.path().display()
         )));
     }
-    save_networks(&trainer, &run)?;
+    // The trained networks as burn records beside the checkpoints.
+    trainer.networks().save(run.path(), "")?;
     summarise(
         &experiment,
         &trainer,
@@ -330,7 +331,11 @@ fn summarise(
             "last_iteration": last.iteration,
             "iterates": a.count,
         });
-        let networks = (&a.value, &a.policy, a.disturbance.as_ref());
+        let networks = (
+            &a.networks.value,
+            &a.networks.policy,
+            a.networks.disturbance.as_ref(),
+        );
         for (key, value) in answers(experiment, networks, no_check, &label)? {
             average[key] = value;
         }
@@ -409,24 +414,6 @@ fn answers(
         );
     }
     Ok(entries)
-}
-
-/// The trained networks as burn records (`value.bpk`, `policy.bpk`, `disturbance.bpk`).
-fn save_networks(trainer: &Trainer, run: &RunDir) -> Result<()> {
-    save(trainer.value(), run, "value.bpk")?;
-    save(trainer.policy(), run, "policy.bpk")?;
-    if let Some(disturbance) = trainer.disturbance() {
-        save(disturbance, run, "disturbance.bpk")?;
-    }
-    Ok(())
-}
-
-fn save<M: Module>(module: &M, run: &RunDir, name: &str) -> Result<()> {
-    let path = run.file(name);
-    module
-        .clone()
-        .save_file(&path)
-        .map_err(|e| Error::io(&path, e))
 }
 
 /// Metric column names of the linear weights: omega per monomial, theta and eta per gain.

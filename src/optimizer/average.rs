@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::tensor::Tensor;
 
-use crate::approximator::{Policy, Value};
+use crate::approximator::{Networks, Policy, Value};
 use serde::{Deserialize, Serialize};
 
 /// Iterate averaging (docs/design.md section 13): with constant rates the
@@ -62,12 +62,8 @@ impl Average {
 pub struct Averages {
     /// What kind of average.
     pub kind: Average,
-    /// The averaged value approximator.
-    pub value: Value,
-    /// The averaged control policy.
-    pub policy: Policy,
-    /// The averaged disturbance policy (`None` for DGPI).
-    pub disturbance: Option<Policy>,
+    /// The averaged networks.
+    pub networks: Networks,
     /// Iterates averaged so far.
     pub count: u64,
     /// First iteration averaged (`None` before the window opens).
@@ -77,17 +73,10 @@ pub struct Averages {
 impl Averages {
     /// Averages of nothing yet: copies of the networks, to be overwritten by
     /// the first iterate that enters.
-    pub fn new(
-        kind: Average,
-        value: &Value,
-        policy: &Policy,
-        disturbance: Option<&Policy>,
-    ) -> Self {
+    pub fn new(kind: Average, networks: Networks) -> Self {
         Self {
             kind,
-            value: value.clone(),
-            policy: policy.clone(),
-            disturbance: disturbance.cloned(),
+            networks,
             count: 0,
             first: None,
         }
@@ -109,10 +98,11 @@ impl Averages {
         self.count += 1;
         self.first.get_or_insert(k);
         let weight = self.kind.weight(self.count);
-        self.value = blend(self.value.clone(), value, weight);
-        self.policy = blend(self.policy.clone(), policy, weight);
-        if let (Some(average), Some(current)) = (self.disturbance.take(), disturbance) {
-            self.disturbance = Some(blend(average, current, weight));
+        let a = &mut self.networks;
+        a.value = blend(a.value.clone(), value, weight);
+        a.policy = blend(a.policy.clone(), policy, weight);
+        if let (Some(average), Some(current)) = (a.disturbance.take(), disturbance) {
+            a.disturbance = Some(blend(average, current, weight));
         }
     }
 }

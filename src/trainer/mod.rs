@@ -18,6 +18,7 @@
 //! the experiment (`structure.rs`); the phases do not see them.
 
 pub mod memory;
+pub mod networks;
 mod runner;
 mod structure;
 
@@ -35,10 +36,10 @@ use burn::tensor::{Gradients, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{Approximator, Policy, Value, ValueFunction};
+use crate::approximator::{Approximator, Networks, Policy, Value, ValueFunction};
 use crate::compute::{BackendKind, Compute, scalar};
 use crate::error::{Error, Result};
-use crate::experiment::{Algorithm, Experiment};
+use crate::experiment::Experiment;
 use crate::hamiltonian::{self, PlayerGradients, Players};
 use crate::io::checkpoint::{self, AverageState, CheckpointState};
 use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
@@ -73,33 +74,9 @@ pub struct Trainer {
     average: Option<Averages>,
 }
 
-fn save_module<M: Module>(module: &M, folder: &Path, name: &str) -> Result<()> {
-    let path = folder.join(format!("{name}.bpk"));
-    module
-        .clone()
-        .save_file(&path)
-        .map_err(|e| Error::io(&path, e))
-}
-
 fn save_optimizer(optimizer: &NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
     let path = folder.join(format!("{name}.optim.bpk"));
     optimizer.save(&path).map_err(|e| Error::io(&path, e))
-}
-
-fn load_module<M: Module>(module: M, folder: &Path, name: &str) -> Result<M> {
-    let path = folder.join(format!("{name}.bpk"));
-    if !path.is_file() {
-        return Err(Error::input(format!(
-            "{}: missing from the checkpoint",
-            path.display()
-        )));
-    }
-    module.try_load_file(&path).map_err(|e| {
-        Error::input(format!(
-            "{}: cannot be loaded into the experiment's {name} network (corrupt, or another architecture): {e}",
-            path.display()
-        ))
-    })
 }
 
 fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
@@ -232,43 +209,18 @@ impl Trainer {
         let mut rng = stream(seed, STATE_STREAM);
         let s = &experiment.state_set;
         let state_set = StateSet::new(s, dims.n, &compute, &mut rng);
-        let structure = resolve_structure(experiment, state_set.space())?;
-        let mirror = structure.mirror.as_ref();
+        let structure = resolve_structure(experiment, Some(state_set.space()))?;
         let o = &experiment.optimizer;
-        let disturbance = (experiment.algorithm == Algorithm::Tpi).then(|| Disturbance {
-            network: Policy::new(
-                &experiment.disturbance,
-                dims.n,
-                dims.q,
-                &compute,
-                &mut stream(seed, DISTURBANCE_STREAM),
-                mirror.map(|m| (&m.states[..], &m.disturbances[..])),
-            ),
+        let fresh = networks::fresh(experiment, &structure, &compute);
+        let average = o.average.map(|kind| Averages::new(kind, fresh.clone()));
+        let Networks {
+            value,
+            policy,
+            disturbance,
+        } = fresh;
+        let disturbance = disturbance.map(|network| Disturbance {
+            network,
             optimizer: NetworkOptimizer::new(o, o.lr_disturbance),
-        });
-        let value = Value::new(
-            &experiment.value,
-            dims.n,
-            &compute,
-            &mut stream(seed, VALUE_STREAM),
-            structure.prior.clone(),
-            mirror.map(|m| &m.states[..]),
-        );
-        let policy = Policy::new(
-            &experiment.policy,
-            dims.n,
-            dims.m,
-            &compute,
-            &mut stream(seed, POLICY_STREAM),
-            mirror.map(|m| (&m.states[..], &m.controls[..])),
-        );
-        let average = o.average.map(|kind| {
-            Averages::new(
-                kind,
-                &value,
-                &policy,
-                disturbance.as_ref().map(|d| &d.network),
-            )
         });
         Ok(Self {
             value,
@@ -472,20 +424,14 @@ impl Trainer {
     /// see [`crate::io::checkpoint`]): the networks, their optimiser states and
     /// everything else the next iteration reads.
     pub fn write_checkpoint(&self, folder: &Path) -> Result<()> {
-        save_module(&self.value, folder, "value")?;
+        self.networks().save(folder, "")?;
         save_optimizer(&self.value_optimizer, folder, "value")?;
-        save_module(&self.policy, folder, "policy")?;
         save_optimizer(&self.policy_optimizer, folder, "policy")?;
         if let Some(d) = &self.disturbance {
-            save_module(&d.network, folder, "disturbance")?;
             save_optimizer(&d.optimizer, folder, "disturbance")?;
         }
         if let Some(a) = &self.average {
-            save_module(&a.value, folder, "value.average")?;
-            save_module(&a.policy, folder, "policy.average")?;
-            if let Some(d) = &a.disturbance {
-                save_module(d, folder, "disturbance.average")?;
-            }
+            a.networks.save(folder, networks::AVERAGE_SUFFIX)?;
         }
         checkpoint::write_state(
             folder,
@@ -509,29 +455,26 @@ impl Trainer {
     /// checkpointing); the caller checks that.
     pub fn resume(folder: &Path, state: CheckpointState, experiment: &Experiment) -> Result<Self> {
         let mut trainer = Trainer::new(experiment)?;
-        trainer.value = load_module(trainer.value, folder, "value")?;
-        load_optimizer(&mut trainer.value_optimizer, folder, "value")?;
-        trainer.policy = load_module(trainer.policy, folder, "policy")?;
-        load_optimizer(&mut trainer.policy_optimizer, folder, "policy")?;
-        if let Some(mut d) = trainer.disturbance.take() {
-            d.network = load_module(d.network, folder, "disturbance")?;
-            load_optimizer(&mut d.optimizer, folder, "disturbance")?;
-            trainer.disturbance = Some(d);
+        let loaded = trainer.networks().load(folder, "")?;
+        trainer.value = loaded.value;
+        trainer.policy = loaded.policy;
+        if let (Some(d), Some(network)) = (&mut trainer.disturbance, loaded.disturbance) {
+            d.network = network;
         }
-        if let Some(mut a) = trainer.average.take() {
+        load_optimizer(&mut trainer.value_optimizer, folder, "value")?;
+        load_optimizer(&mut trainer.policy_optimizer, folder, "policy")?;
+        if let Some(d) = &mut trainer.disturbance {
+            load_optimizer(&mut d.optimizer, folder, "disturbance")?;
+        }
+        if let Some(a) = &mut trainer.average {
             let counts = state.average.ok_or_else(|| {
                 Error::input(format!(
                     "{}: no iterate average in this checkpoint, but the experiment asks for one (optimizer.average)",
                     folder.join(checkpoint::STATE_FILE).display()
                 ))
             })?;
-            a.value = load_module(a.value, folder, "value.average")?;
-            a.policy = load_module(a.policy, folder, "policy.average")?;
-            if let Some(d) = a.disturbance.take() {
-                a.disturbance = Some(load_module(d, folder, "disturbance.average")?);
-            }
+            a.networks = a.networks.clone().load(folder, networks::AVERAGE_SUFFIX)?;
             (a.count, a.first) = (counts.count, counts.first);
-            trainer.average = Some(a);
         }
         trainer.state_set.restore(&state.agents, &trainer.compute).ok_or_else(|| {
             Error::input(format!(
@@ -572,6 +515,15 @@ impl Trainer {
     /// The disturbance policy (`None` for DGPI).
     pub fn disturbance(&self) -> Option<&Policy> {
         self.disturbance.as_ref().map(|d| &d.network)
+    }
+
+    /// The three networks (copies: a tensor's clone shares its data).
+    pub fn networks(&self) -> Networks {
+        Networks {
+            value: self.value.clone(),
+            policy: self.policy.clone(),
+            disturbance: self.disturbance.as_ref().map(|d| d.network.clone()),
+        }
     }
 
     /// The averaged networks, if the experiment asks for them.

@@ -34,9 +34,9 @@ fn fail(field: &str, what: String) -> Error {
 }
 
 /// Resolve and check the structure of a validated experiment (in f64 on
-/// burn-flex, whatever the run's backend); `space` gives the states at which
-/// the mirror is checked.
-pub fn resolve(experiment: &Experiment, space: &StateSpace) -> Result<Structure> {
+/// burn-flex, whatever the run's backend); the mirror is checked at states of
+/// `space` (`None`: not checked, for a run checked when it started).
+pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<Structure> {
     let exact = Compute::exact();
     let plant = plant::build(&experiment.plant, &exact);
     let has_networks = matches!(experiment.value, ValueConfig::Mlp(_))
@@ -44,7 +44,7 @@ pub fn resolve(experiment: &Experiment, space: &StateSpace) -> Result<Structure>
             .iter()
             .any(|p| matches!(p, PolicyConfig::Mlp(_)));
     let mirror = experiment.mirror().filter(|_| has_networks);
-    if let Some(m) = &mirror {
+    if let (Some(m), Some(space)) = (&mirror, space) {
         // Its own generator: the check never moves the run's random streams.
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         check_mirror(

@@ -1,0 +1,131 @@
+//! A run's networks from its experiment: zero-initialised for a fresh run,
+//! or read from a checkpoint for `tpi act`, `eval` and `export`, which need
+//! the networks alone (no optimiser states, no state set).
+
+use std::path::{Path, PathBuf};
+
+use clap::ValueEnum;
+
+use super::structure::{self, Structure};
+use super::{DISTURBANCE_STREAM, POLICY_STREAM, VALUE_STREAM, stream};
+use crate::approximator::{Networks, Policy, Value};
+use crate::compute::Compute;
+use crate::error::{Error, Result};
+use crate::experiment::{Algorithm, Experiment};
+use crate::io::checkpoint::{self, CheckpointState};
+
+/// Which weights of a checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Weights {
+    /// The trained iterate, as the run left it.
+    Last,
+    /// The iterate average (`[optimizer.average]`; runs that keep one).
+    Average,
+}
+
+/// File-name suffix of the averaged networks' records.
+pub const AVERAGE_SUFFIX: &str = ".average";
+
+/// Zero-initialised networks of a validated experiment with its structure,
+/// each drawn from its own random stream of the experiment's seed.
+pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) -> Networks {
+    let dims = experiment.plant.dims();
+    let seed = experiment.seed;
+    let mirror = structure.mirror.as_ref();
+    let disturbance = (experiment.algorithm == Algorithm::Tpi).then(|| {
+        Policy::new(
+            &experiment.disturbance,
+            dims.n,
+            dims.q,
+            compute,
+            &mut stream(seed, DISTURBANCE_STREAM),
+            mirror.map(|m| (&m.states[..], &m.disturbances[..])),
+        )
+    });
+    Networks {
+        value: Value::new(
+            &experiment.value,
+            dims.n,
+            compute,
+            &mut stream(seed, VALUE_STREAM),
+            structure.prior.clone(),
+            mirror.map(|m| &m.states[..]),
+        ),
+        policy: Policy::new(
+            &experiment.policy,
+            dims.n,
+            dims.m,
+            compute,
+            &mut stream(seed, POLICY_STREAM),
+            mirror.map(|m| (&m.states[..], &m.controls[..])),
+        ),
+        disturbance,
+    }
+}
+
+/// The `weights` networks of a checkpoint folder and its state (read by
+/// [`checkpoint::read_state`]), and a description of them (`"last"`, or
+/// the iterations the average covers).
+pub fn load(
+    folder: &Path,
+    state: &CheckpointState,
+    weights: Weights,
+) -> Result<(Networks, String)> {
+    let experiment = &state.experiment;
+    let compute = Compute::new(experiment.backend, experiment.precision);
+    // The mirror was checked when the run started.
+    let structure = structure::resolve(experiment, None)?;
+    let networks = fresh(experiment, &structure, &compute);
+    match weights {
+        Weights::Last => Ok((networks.load(folder, "")?, "last".to_string())),
+        Weights::Average => {
+            let window = match (experiment.optimizer.average, state.average) {
+                (Some(kind), Some(counts)) => counts.first.map(|first| (kind, first)),
+                _ => {
+                    return Err(Error::input(format!(
+                        "{}: this run keeps no iterate average (set [optimizer.average] to keep one); use `--weights last`",
+                        folder.display()
+                    )));
+                }
+            };
+            let (kind, first) = window.ok_or_else(|| {
+                Error::input(format!(
+                    "{}: the iterate average's window has not begun at this checkpoint; use `--weights last`",
+                    folder.display()
+                ))
+            })?;
+            let description = format!(
+                "average of iterations {first}..{} ({})",
+                state.iteration,
+                kind.name()
+            );
+            Ok((networks.load(folder, AVERAGE_SUFFIX)?, description))
+        }
+    }
+}
+
+/// A checkpoint's networks with where they came from.
+pub struct Loaded {
+    /// The checkpoint folder.
+    pub folder: PathBuf,
+    /// Its state (iteration, experiment, ...).
+    pub state: CheckpointState,
+    /// The networks.
+    pub networks: Networks,
+    /// Which weights they are (`"last"`, or the average's iterations).
+    pub weights: String,
+}
+
+/// The `weights` networks of a checkpoint folder, or of a run folder's
+/// newest checkpoint.
+pub fn load_checkpoint(path: &Path, weights: Weights) -> Result<Loaded> {
+    let folder = checkpoint::resolve(path)?;
+    let state = checkpoint::read_state(&folder)?;
+    let (networks, weights) = load(&folder, &state, weights)?;
+    Ok(Loaded {
+        folder,
+        state,
+        networks,
+        weights,
+    })
+}
