@@ -24,6 +24,8 @@ pub mod io;
 pub mod optimizer;
 pub mod parallel;
 pub mod plant;
+pub mod reproduce;
 pub mod state_set;
 pub mod trainer;
+pub mod training;
 pub mod validate;

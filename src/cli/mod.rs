@@ -26,7 +26,7 @@ pub struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-pub(crate) enum Command {
+enum Command {
     /// Train on an experiment and write a run folder (metrics, weights, summary).
     Train(train::TrainArgs),
     /// Solve the game algebraic Riccati equation of a linear experiment (the exact answer).

@@ -3,6 +3,7 @@
 mod closed_loop;
 pub mod exact;
 mod riccati;
+pub mod robustness;
 pub mod tracking;
 
 pub use closed_loop::simulate;

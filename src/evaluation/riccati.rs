@@ -3,14 +3,14 @@
 //! This compares the trained gains with it.
 
 use nalgebra::DMatrix;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::gare::{self, GareSolution, dmatrix};
 use crate::plant::LinearPlantConfig;
 
 /// Trained gains beside the exact ones, both row-major `K` (`u = K x`).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RiccatiComparison {
     /// Trained control gains theta.
     pub theta: Vec<f64>,

@@ -9,9 +9,18 @@
 //! Y - y_ref(X)]`; its control is held over each step (sample and hold) and
 //! the plant is integrated by classical RK4.
 
+use std::io::Write;
+use std::path::Path;
+
+use burn::module::Module;
+
 use crate::approximator::{Approximator, Policy};
-use crate::compute::{Compute, to_vec};
-use crate::plant::Plant;
+use crate::compute::{BackendKind, Compute, to_vec};
+use crate::error::{Error, Result};
+use crate::experiment::Experiment;
+use crate::plant::{self, Plant, PlantConfig, VehicleModel};
+use crate::trainer::checkpoint;
+use crate::trainer::networks::{self, Loaded, Weights};
 
 /// Length of one period of the reference path (m).
 pub const PERIOD: f64 = 200.0;
@@ -210,4 +219,84 @@ pub fn simulate(
             .collect();
     }
     out
+}
+
+/// Largest slope accepted, in degrees: `w = sin(beta)` must stay a side slope.
+pub const MAX_SLOPE_DEG: f64 = 45.0;
+
+/// Check a slope in degrees.
+pub fn check_slope(degrees: f64) -> Result<f64> {
+    if degrees.is_finite() && degrees.abs() <= MAX_SLOPE_DEG {
+        Ok(degrees.to_radians())
+    } else {
+        Err(Error::input(format!(
+            "slope {degrees} deg: expected a side slope within +-{MAX_SLOPE_DEG} deg"
+        )))
+    }
+}
+
+/// The full vehicle model of a checkpoint's experiment (the experiment with
+/// `model = "full"`, the plant), and the checkpoint's trained networks.
+pub fn load_vehicle(path: &Path) -> Result<(Experiment, Box<dyn Plant>, Loaded)> {
+    let folder = checkpoint::resolve(path)?;
+    let state = checkpoint::read_state(&folder)?;
+    let mut experiment = state.experiment.clone();
+    let PlantConfig::Vehicle(vehicle) = &mut experiment.plant else {
+        return Err(Error::input(format!(
+            "{}: the tracking evaluation needs a vehicle experiment, this checkpoint is of `{}`",
+            folder.display(),
+            state.experiment.name
+        )));
+    };
+    vehicle.model = VehicleModel::Full;
+    let compute = Compute::new(BackendKind::default(), experiment.precision);
+    let plant = plant::build(&experiment.plant, &compute);
+    let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
+    Ok((experiment, plant, loaded))
+}
+
+/// The trajectory as CSV: time, position, heading, references, errors, controls.
+pub fn csv(t: &Trajectory) -> Vec<u8> {
+    let mut out = Vec::new();
+    writeln!(
+        out,
+        "time_s,x_m,y_m,psi_rad,y_ref_m,phi_ref_rad,e_y_m,e_phi_rad,delta_rad,a_x_m_s2"
+    )
+    .expect("in memory");
+    for i in 0..t.time.len() {
+        let [delta, a_x] = t.controls[i];
+        writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{}",
+            t.time[i],
+            t.x[i],
+            t.y[i],
+            t.psi[i],
+            t.y_ref[i],
+            t.phi_ref[i],
+            t.y[i] - t.y_ref[i],
+            t.psi[i] - t.phi_ref[i],
+            delta,
+            a_x
+        )
+        .expect("in memory");
+    }
+    out
+}
+
+/// The trained policy of a vehicle checkpoint on the full model at each
+/// slope (radians): the checkpoint's experiment, its iteration, and the
+/// trajectories.
+pub fn evaluate(path: &Path, slopes: &[f64]) -> Result<(Experiment, usize, Vec<Trajectory>)> {
+    let (experiment, plant, loaded) = load_vehicle(path)?;
+    let compute = Compute::new(BackendKind::default(), experiment.precision);
+    let policy = loaded.networks.policy.valid();
+    let trajectories = simulate(
+        plant.as_ref(),
+        &policy,
+        slopes,
+        TrackingSettings::default(),
+        &compute,
+    );
+    Ok((experiment, loaded.state.iteration, trajectories))
 }

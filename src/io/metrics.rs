@@ -6,25 +6,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-
-/// What one iteration measured.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct IterationReport {
-    /// 1-based iteration number.
-    pub iteration: usize,
-    /// Value loss `mean|H|` on the state set, before the value step.
-    pub mean_abs_h: f64,
-    /// Policy loss `mean(H)`, after the value step, before the policy steps.
-    pub mean_h: f64,
-    /// Agents re-sampled in this iteration's step.
-    pub resets: usize,
-    /// Wall time of the iteration in milliseconds.
-    pub milliseconds: f64,
-    /// Of which: the agents' step, the value phase (with the shared `u(x)`,
-    /// `w(x)` forward, and the policy phase's `F` and `l`, computed during
-    /// the value's step), the policy phase; milliseconds.
-    pub phase_milliseconds: [f64; 3],
-}
+use crate::trainer::IterationReport;
 
 /// A buffered CSV writer for the metrics of a run.
 pub struct MetricsWriter {

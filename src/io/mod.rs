@@ -1,10 +1,13 @@
-//! Files a run writes: its folder, the per-iteration metrics, checkpoints.
+//! Files a run writes besides its checkpoints: its folder, the per-iteration
+//! metrics, exports and figures.
 
-pub mod checkpoint;
+pub mod evaluation;
 pub mod export;
 pub mod figures;
+mod learning;
 mod metrics;
 mod run_dir;
 
-pub use metrics::{IterationReport, MetricsWriter};
+pub use learning::learning_curves;
+pub use metrics::MetricsWriter;
 pub use run_dir::{RunDir, write_atomic};

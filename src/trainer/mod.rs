@@ -17,12 +17,12 @@
 //! The value prior and the mirror are parts of the approximators, built from
 //! the experiment (`structure.rs`); the phases do not see them.
 
+pub mod checkpoint;
 pub mod memory;
 pub mod networks;
 mod runner;
 mod structure;
 
-pub use crate::io::IterationReport;
 pub use runner::{Checkpoints, Observer, Outcome};
 pub use structure::{Structure, resolve as resolve_structure};
 
@@ -41,11 +41,30 @@ use crate::compute::{BackendKind, Compute, scalar};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::hamiltonian::{self, PlayerGradients, Players};
-use crate::io::checkpoint::{self, AverageState, CheckpointState};
 use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
 use crate::parallel;
 use crate::plant::{self, Plant};
 use crate::state_set::StateSet;
+use checkpoint::{AverageState, CheckpointState};
+
+/// What one iteration measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterationReport {
+    /// 1-based iteration number.
+    pub iteration: usize,
+    /// Value loss `mean|H|` on the state set, before the value step.
+    pub mean_abs_h: f64,
+    /// Policy loss `mean(H)`, after the value step, before the policy steps.
+    pub mean_h: f64,
+    /// Agents re-sampled in this iteration's step.
+    pub resets: usize,
+    /// Wall time of the iteration in milliseconds.
+    pub milliseconds: f64,
+    /// Of which: the agents' step, the value phase (with the shared `u(x)`,
+    /// `w(x)` forward, and the policy phase's `F` and `l`, computed during
+    /// the value's step), the policy phase; milliseconds.
+    pub phase_milliseconds: [f64; 3],
+}
 
 /// The disturbance player of TPI: its network and optimiser.
 struct Disturbance {
@@ -421,7 +440,7 @@ impl Trainer {
     }
 
     /// Write this run's checkpoint into `folder` (the caller makes it atomic,
-    /// see [`crate::io::checkpoint`]): the networks, their optimiser states and
+    /// see [`crate::trainer::checkpoint`]): the networks, their optimiser states and
     /// everything else the next iteration reads.
     pub fn write_checkpoint(&self, folder: &Path) -> Result<()> {
         self.networks().save(folder, "")?;

@@ -12,7 +12,7 @@ use crate::approximator::{Networks, Policy, Value};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
-use crate::io::checkpoint::{self, CheckpointState};
+use crate::trainer::checkpoint::{self, CheckpointState};
 
 /// Which weights of a checkpoint.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

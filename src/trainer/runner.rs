@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::{IterationReport, Trainer, in_pool};
 use crate::error::Result;
-use crate::io::checkpoint;
+use crate::trainer::checkpoint;
 
 /// What the caller of [`Trainer::run`] does alongside the loop.
 pub trait Observer: Send {

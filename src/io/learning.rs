@@ -1,0 +1,160 @@
+//! `learning.png`, a run's learning curves from its `metrics.csv`: for
+//! linear policies each gain against the iteration with the exact `theta*`
+//! dashed (paper Fig. 2); for networks `mean|H|` and `mean H` (paper Fig. 3).
+
+use std::path::{Path, PathBuf};
+
+use plotters::style::{BLACK, BLUE, GREEN, MAGENTA, RED, RGBColor};
+
+use super::figures::{self, Line, Panel};
+use crate::error::{Error, Result};
+use crate::evaluation::{row_major, solve_gare};
+use crate::experiment::Experiment;
+use crate::plant::PlantConfig;
+
+const COLORS: [RGBColor; 5] = [BLUE, RED, GREEN, MAGENTA, BLACK];
+
+/// A run's `metrics.csv`: its column names and rows.
+struct Metrics {
+    header: Vec<String>,
+    rows: Vec<Vec<f64>>,
+}
+
+impl Metrics {
+    fn read(run: &Path) -> Result<Self> {
+        let path = run.join("metrics.csv");
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
+        let mut lines = text.lines();
+        let header = lines
+            .next()
+            .unwrap_or_default()
+            .split(',')
+            .map(str::to_string)
+            .collect();
+        let rows: Vec<Vec<f64>> = lines
+            .map(|l| {
+                l.split(',')
+                    .map(|v| v.parse().unwrap_or(f64::NAN))
+                    .collect()
+            })
+            .collect();
+        if rows.is_empty() {
+            return Err(Error::input(format!(
+                "{}: no iterations recorded",
+                path.display()
+            )));
+        }
+        Ok(Self { header, rows })
+    }
+
+    fn column(&self, name: &str) -> Option<usize> {
+        self.header.iter().position(|h| h == name)
+    }
+
+    /// `(iteration, value)` of column `i`.
+    fn series(&self, i: usize) -> Vec<(f64, f64)> {
+        self.rows
+            .iter()
+            .map(|r| (r[0], r.get(i).copied().unwrap_or(f64::NAN)))
+            .collect()
+    }
+}
+
+/// Draw `learning.png` in a run folder from its metrics.
+pub fn learning_curves(run: &Path) -> Result<PathBuf> {
+    let metrics = Metrics::read(run)?;
+    let experiment = Experiment::load(&run.join("experiment.toml").display().to_string())?;
+    let out = run.join("learning.png");
+    let thetas: Vec<(usize, &str)> = metrics
+        .header
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| h.starts_with("theta_"))
+        .map(|(i, h)| (i, h.as_str()))
+        .collect();
+    match (thetas.is_empty(), &experiment.plant) {
+        (false, PlantConfig::Linear(plant)) => {
+            // A run trained with --no-check may have no exact answer to draw.
+            let star = solve_gare(plant).ok().map(|s| row_major(&s.theta_star));
+            gains(&out, &experiment.name, &metrics, &thetas, star.as_deref())?;
+        }
+        _ => losses(&out, &experiment.name, &metrics)?,
+    }
+    Ok(out)
+}
+
+/// Each gain against the iteration, its exact value dashed where known.
+fn gains(
+    out: &Path,
+    name: &str,
+    metrics: &Metrics,
+    thetas: &[(usize, &str)],
+    star: Option<&[f64]>,
+) -> Result<()> {
+    let last = metrics.rows.last().map_or(0.0, |r| r[0]);
+    // Each exact gain named after its trained one, so the legend maps to the lines.
+    let star_labels: Vec<String> = thetas
+        .iter()
+        .map(|(_, name)| format!("{name}* (exact)"))
+        .collect();
+    let mut curves = Vec::new();
+    for (k, (i, gain)) in thetas.iter().enumerate() {
+        let color = COLORS[k % COLORS.len()];
+        curves.push(Line {
+            points: metrics.series(*i),
+            color,
+            label: gain,
+            dashed: false,
+        });
+        if let Some(star) = star {
+            curves.push(Line {
+                points: vec![(1.0, star[k]), (last, star[k])],
+                color,
+                label: &star_labels[k],
+                dashed: true,
+            });
+        }
+    }
+    figures::panels(
+        out,
+        &[Panel {
+            title: format!("{name}: policy weights theta against the game Riccati answer theta*"),
+            x_label: "iteration",
+            y_label: "theta",
+            lines: curves,
+        }],
+    )
+}
+
+/// `mean|H|` and `mean H` against the iteration.
+fn losses(out: &Path, name: &str, metrics: &Metrics) -> Result<()> {
+    let (abs, mean) = (
+        metrics.column("mean_abs_h").unwrap_or(1),
+        metrics.column("mean_h").unwrap_or(2),
+    );
+    let panel = |title: String, y_label, i, color, label| Panel {
+        title,
+        x_label: "iteration",
+        y_label,
+        lines: vec![Line {
+            points: metrics.series(i),
+            color,
+            label,
+            dashed: false,
+        }],
+    };
+    figures::panels(
+        out,
+        &[
+            panel(
+                format!("{name}: value loss mean|H|"),
+                "mean |H|",
+                abs,
+                BLUE,
+                "mean|H|",
+            ),
+            panel("policy loss mean H".into(), "mean H", mean, RED, "mean H"),
+        ],
+    )
+}

@@ -1,0 +1,358 @@
+//! A training run in its run folder, for `tpi train` and `tpi reproduce`:
+//! everything that can refuse the experiment runs before the folder is
+//! made; the folder then holds the resolved experiment, `metrics.csv`, the
+//! checkpoints, the final networks, `summary.json` and the learning curves.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use burn::module::Module;
+use serde_json::json;
+
+use crate::approximator::{Approximator, Networks, monomials};
+use crate::compute::Compute;
+use crate::error::{Error, Result};
+use crate::evaluation::exact::{self, ExactComparison};
+use crate::evaluation::{RiccatiComparison, compare_with_gare, solve_gare};
+use crate::experiment::Experiment;
+use crate::io::{MetricsWriter, RunDir, learning_curves};
+use crate::plant::{NonlinearExactPlant, PlantConfig};
+use crate::trainer::checkpoint::{self, CheckpointState};
+use crate::trainer::{Checkpoints, IterationReport, Observer, Outcome, Trainer};
+
+/// A run ready to train: its experiment, folder, trainer and metrics file.
+pub struct Run {
+    experiment: Experiment,
+    folder: RunDir,
+    trainer: Trainer,
+    metrics: MetricsWriter,
+    /// Whether the end compares a linear plant with its game Riccati answer.
+    check: bool,
+}
+
+/// The networks' errors against the exact answer, where the plant has one.
+#[derive(Debug, Clone)]
+pub struct Answer {
+    /// Which weights: `None` for the last iterate, else the average's iterations.
+    pub label: Option<String>,
+    /// A linear plant's gains against the game Riccati equation's.
+    pub riccati: Option<RiccatiComparison>,
+    /// `nonlinear-exact`'s networks against its exact solution.
+    pub exact: Option<ExactComparison>,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone)]
+pub struct Summary {
+    /// The last iteration's report.
+    pub last: IterationReport,
+    /// Wall time of the iterations of this invocation.
+    pub wall_seconds: f64,
+    /// Median milliseconds per iteration.
+    pub median_ms: f64,
+    /// Against the exact answer: the last iterate, then the average.
+    pub answers: Vec<Answer>,
+    /// The learning curves' figure.
+    pub learning_curves: PathBuf,
+}
+
+impl Run {
+    /// A fresh run of a checked experiment (`source` names it in errors) in
+    /// `out`, or a new folder under `checkpoints/`. With `check`, a linear
+    /// plant whose game Riccati equation has no stabilising solution is
+    /// refused.
+    pub fn start(
+        experiment: Experiment,
+        source: &str,
+        out: Option<&Path>,
+        check: bool,
+    ) -> Result<Self> {
+        if let PlantConfig::Linear(plant) = &experiment.plant
+            && check
+        {
+            solve_gare(plant).map_err(|e| {
+                Error::input(format!(
+                    "{source}: {e}; there is no exact answer to train towards (--no-check trains anyway)"
+                ))
+            })?;
+        }
+        let trainer = Trainer::new(&experiment).map_err(|e| e.from_source(source))?;
+        let folder = RunDir::create(out, &experiment.name)?;
+        folder.write("experiment.toml", experiment.to_toml().as_bytes())?;
+        let metrics =
+            MetricsWriter::create(&folder.file("metrics.csv"), &weight_columns(&trainer))?;
+        Ok(Self {
+            experiment,
+            folder,
+            trainer,
+            metrics,
+            check,
+        })
+    }
+
+    /// Continue the checkpoint in `folder` (its state `saved`) with
+    /// `experiment`, which may differ from the checkpoint's in settings that
+    /// do not define the problem, in its run folder or in `out`.
+    pub fn resume(
+        folder: &Path,
+        saved: &CheckpointState,
+        experiment: Experiment,
+        out: Option<&Path>,
+        check: bool,
+    ) -> Result<Self> {
+        let source = folder.display().to_string();
+        if let Some(field) = saved.experiment.problem_difference(&experiment) {
+            return Err(Error::input(format!(
+                "cannot resume {source}: `{field}` differs from the checkpoint's (its networks and agents belong to its own `{field}`)"
+            )));
+        }
+        if experiment.iterations <= saved.iteration {
+            return Err(Error::input(format!(
+                "cannot resume {source}: it is at iteration {}; pass --iterations above that",
+                saved.iteration
+            )));
+        }
+        let run_path = match out {
+            Some(out) => out.to_path_buf(),
+            None => checkpoint::run_folder(folder)?,
+        };
+        let trainer = Trainer::resume(folder, saved.clone(), &experiment)?;
+        let run = RunDir::create(Some(&run_path), &experiment.name)?;
+        let columns = weight_columns(&trainer);
+        let metrics = MetricsWriter::resume(&run.file("metrics.csv"), &columns, saved.iteration)?;
+        run.write("experiment.toml", experiment.to_toml().as_bytes())?;
+        Ok(Self {
+            experiment,
+            folder: run,
+            trainer,
+            metrics,
+            check,
+        })
+    }
+
+    /// The run's experiment.
+    pub fn experiment(&self) -> &Experiment {
+        &self.experiment
+    }
+
+    /// The iterations already done (those of a resumed checkpoint).
+    pub fn iteration(&self) -> usize {
+        self.trainer.iteration()
+    }
+
+    /// The run folder.
+    pub fn folder(&self) -> &Path {
+        self.folder.path()
+    }
+
+    /// Train to the experiment's last iteration, then write the networks,
+    /// `summary.json` and the learning curves. `observer` sees each
+    /// iteration after its metrics row. When `stop` is set, the run saves a
+    /// checkpoint and ends with [`Error::Interrupted`].
+    pub fn train(
+        mut self,
+        stop: Option<&AtomicBool>,
+        observer: &mut dyn Observer,
+    ) -> Result<Summary> {
+        let start = Instant::now();
+        let mut recording = Recording {
+            metrics: self.metrics,
+            reports: Vec::new(),
+            observer,
+        };
+        let checkpoints = Checkpoints::of(&self.trainer, self.folder.path());
+        let until = self.experiment.iterations;
+        let outcome = self
+            .trainer
+            .run(until, Some(checkpoints), stop, &mut recording);
+        let wall_seconds = start.elapsed().as_secs_f64();
+        recording.metrics.flush()?;
+        let run = self.folder.path().display().to_string();
+        let outcome = outcome.map_err(|e| match e {
+            Error::Diverged(m) => Error::Diverged(format!(
+                "{m}; the run folder {run} keeps the last checkpoint"
+            )),
+            other => other,
+        })?;
+        if let Outcome::Interrupted {
+            iteration,
+            checkpoint: Some(saved),
+        } = outcome
+        {
+            return Err(Error::Interrupted(format!(
+                "interrupted after iteration {iteration}; checkpoint saved in {}; continue with `tpi train --resume {run}`",
+                saved.display()
+            )));
+        }
+        // The trained networks as burn records beside the checkpoints.
+        self.trainer.networks().save(self.folder.path(), "")?;
+        let reports = recording.reports;
+        let summary = Summary {
+            last: *reports.last().expect("at least one iteration is run"),
+            wall_seconds,
+            median_ms: crate::bench::median(reports.iter().map(|r| r.milliseconds).collect()),
+            answers: answers(&self.experiment, &self.trainer, self.check)?,
+            learning_curves: PathBuf::new(),
+        };
+        let text =
+            serde_json::to_string_pretty(&summary_json(&self.experiment, &self.trainer, &summary))
+                .expect("summary serialises");
+        self.folder.write("summary.json", text.as_bytes())?;
+        Ok(Summary {
+            learning_curves: learning_curves(self.folder.path())?,
+            ..summary
+        })
+    }
+}
+
+/// Writes each iteration's metrics row, keeps the reports, then tells the
+/// caller's observer.
+struct Recording<'a> {
+    metrics: MetricsWriter,
+    reports: Vec<IterationReport>,
+    observer: &'a mut dyn Observer,
+}
+
+impl Observer for Recording<'_> {
+    fn iteration(&mut self, trainer: &Trainer, report: &IterationReport) -> Result<()> {
+        self.metrics.row(report, &linear_weights(trainer))?;
+        self.reports.push(*report);
+        self.observer.iteration(trainer, report)
+    }
+
+    fn before_checkpoint(&mut self) -> Result<()> {
+        self.metrics.flush()?;
+        self.observer.before_checkpoint()
+    }
+}
+
+/// The last iterate's and the average's errors against the exact answer.
+fn answers(experiment: &Experiment, trainer: &Trainer, check: bool) -> Result<Vec<Answer>> {
+    let mut all = vec![answer(experiment, &trainer.networks(), check, None)?];
+    if let Some(a) = trainer.averages()
+        && let Some(first) = a.first
+    {
+        let label = format!("average of iterations {first}..{}", trainer.iteration());
+        all.push(answer(experiment, &a.networks, check, Some(label))?);
+    }
+    Ok(all)
+}
+
+/// The networks' errors against the exact answer, where the plant has one
+/// (a linear plant's game Riccati gains, the nonlinear game's solution).
+fn answer(
+    experiment: &Experiment,
+    networks: &Networks,
+    check: bool,
+    label: Option<String>,
+) -> Result<Answer> {
+    let mut answer = Answer {
+        label,
+        riccati: None,
+        exact: None,
+    };
+    if let PlantConfig::Linear(plant) = &experiment.plant
+        && let (Some(theta), Some(eta)) = (
+            networks.policy.linear_weights(),
+            networks
+                .disturbance
+                .as_ref()
+                .and_then(|d| d.linear_weights()),
+        )
+        && (check || solve_gare(plant).is_ok())
+    {
+        answer.riccati = Some(compare_with_gare(plant, &theta, &eta)?);
+    }
+    if let PlantConfig::NonlinearExact(config) = &experiment.plant {
+        let compute = Compute::new(experiment.backend, experiment.precision);
+        answer.exact = Some(exact::compare(
+            &NonlinearExactPlant::new(config),
+            &networks.value.valid(),
+            &networks.policy.valid(),
+            networks.disturbance.as_ref().map(|d| d.valid()).as_ref(),
+            &compute,
+        ));
+    }
+    Ok(answer)
+}
+
+/// `summary.json`: the run, its final losses, and the errors against the
+/// exact answer (the average's under `average`).
+fn summary_json(experiment: &Experiment, trainer: &Trainer, s: &Summary) -> serde_json::Value {
+    let mut summary = json!({
+        "experiment": experiment.name,
+        "algorithm": experiment.algorithm,
+        "iterations": s.last.iteration,
+        "seed": experiment.seed,
+        "wall_seconds": s.wall_seconds,
+        "median_iteration_ms": s.median_ms,
+        "final_mean_abs_h": s.last.mean_abs_h,
+        "final_mean_h": s.last.mean_h,
+    });
+    let entries = |a: &Answer, into: &mut serde_json::Value| {
+        if let Some(c) = &a.riccati
+            && let serde_json::Value::Object(c) = serde_json::to_value(c).expect("serialises")
+        {
+            into.as_object_mut().expect("an object").extend(c);
+        }
+        if let Some(c) = &a.exact {
+            into["exact"] = serde_json::to_value(c).expect("serialises");
+        }
+    };
+    entries(&s.answers[0], &mut summary);
+    if let (Some(a), Some(answer)) = (trainer.averages(), s.answers.get(1))
+        && let Some(first) = a.first
+    {
+        let mut average = json!({
+            "setting": a.kind,
+            "first_iteration": first,
+            "last_iteration": s.last.iteration,
+            "iterates": a.count,
+        });
+        entries(answer, &mut average);
+        summary["average"] = average;
+    }
+    summary
+}
+
+/// Metric column names of the linear weights: omega per monomial, theta and eta per gain.
+fn weight_columns(trainer: &Trainer) -> Vec<String> {
+    let plant = trainer.plant();
+    let labels = plant.labels();
+    let states = labels.state_names();
+    let mut columns = Vec::new();
+    if trainer.value().linear_weights().is_some() {
+        for (i, j) in monomials(states.len()) {
+            columns.push(format!("omega_{}_{}", states[i], states[j]));
+        }
+    }
+    if trainer.policy().linear_weights().is_some() {
+        for (c, _) in &labels.controls {
+            columns.extend(states.iter().map(|s| format!("theta_{c}_{s}")));
+        }
+    }
+    if trainer
+        .disturbance()
+        .and_then(|d| d.linear_weights())
+        .is_some()
+    {
+        for d in 1..=plant.dims().q {
+            columns.extend(states.iter().map(|s| format!("eta_w{d}_{s}")));
+        }
+    }
+    columns
+}
+
+/// The linear weights of every approximator that has them, in column order.
+fn linear_weights(trainer: &Trainer) -> Vec<f64> {
+    [
+        trainer.value().linear_weights(),
+        trainer.policy().linear_weights(),
+        trainer.disturbance().and_then(|d| d.linear_weights()),
+    ]
+    .into_iter()
+    .flatten()
+    .flatten()
+    .collect()
+}
