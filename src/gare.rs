@@ -184,24 +184,7 @@ pub fn solve(
     gamma: f64,
 ) -> Result<GareSolution, GareError> {
     let n = check_dimensions(a, b, d, q, r)?;
-    for (name, x) in [("A", a), ("B", b), ("D", d), ("Q", q), ("R", r)] {
-        if x.iter().any(|v| !v.is_finite()) {
-            return Err(GareError::NonFinite { matrix: name });
-        }
-    }
-    if !(gamma.is_finite() && gamma > 0.0) {
-        return Err(GareError::InvalidGamma { gamma });
-    }
-    let q = checked_symmetric("Q", q)?;
-    let r = checked_symmetric("R", r)?;
-    let r_chol = r.cholesky().ok_or(GareError::RNotPositiveDefinite)?;
-    let q_min = min_symmetric_eigenvalue(&q)
-        .ok_or_else(|| breakdown(gamma, "the eigenvalues of Q did not converge"))?;
-    if q_min < -PSD_TOL * q.norm() {
-        return Err(GareError::QNotPositiveSemidefinite {
-            min_eigenvalue: q_min,
-        });
-    }
+    let (q, r_chol) = checked_weights([a, b, d, q, r], gamma)?;
 
     // S = B R^-1 B' - gamma^-2 D D'.
     let rinv_bt = r_chol.solve(&b.transpose());
@@ -221,13 +204,58 @@ pub fn solve(
     }
 
     let (residual, relative_residual) = residuals(a, &s, &q, &p);
+    check_solution(a, &s, &p, relative_residual, gamma)?;
+    Ok(GareSolution {
+        theta_star: -(&rinv_bt * &p),
+        eta_star: d.transpose() * &p * g2,
+        p,
+        residual,
+        relative_residual,
+    })
+}
+
+/// The inputs checked (finite, `gamma > 0`, `Q` symmetric PSD, `R` SPD):
+/// `Q` symmetrised and the Cholesky factor of `R`.
+fn checked_weights(
+    [a, b, d, q, r]: [&DMatrix<f64>; 5],
+    gamma: f64,
+) -> Result<(DMatrix<f64>, nalgebra::Cholesky<f64, nalgebra::Dyn>), GareError> {
+    for (name, x) in [("A", a), ("B", b), ("D", d), ("Q", q), ("R", r)] {
+        if x.iter().any(|v| !v.is_finite()) {
+            return Err(GareError::NonFinite { matrix: name });
+        }
+    }
+    if !(gamma.is_finite() && gamma > 0.0) {
+        return Err(GareError::InvalidGamma { gamma });
+    }
+    let q = checked_symmetric("Q", q)?;
+    let r = checked_symmetric("R", r)?;
+    let r_chol = r.cholesky().ok_or(GareError::RNotPositiveDefinite)?;
+    let q_min = min_symmetric_eigenvalue(&q)
+        .ok_or_else(|| breakdown(gamma, "the eigenvalues of Q did not converge"))?;
+    if q_min < -PSD_TOL * q.norm() {
+        return Err(GareError::QNotPositiveSemidefinite {
+            min_eigenvalue: q_min,
+        });
+    }
+    Ok((q, r_chol))
+}
+
+/// `P` solves the equation closely, stabilises `A - S P` and is PSD.
+fn check_solution(
+    a: &DMatrix<f64>,
+    s: &DMatrix<f64>,
+    p: &DMatrix<f64>,
+    relative_residual: f64,
+    gamma: f64,
+) -> Result<(), GareError> {
     if relative_residual.is_nan() || relative_residual > MAX_RELATIVE_RESIDUAL {
         return Err(breakdown(
             gamma,
             &format!("relative residual {relative_residual:.3e} is too large"),
         ));
     }
-    let max_real_part = Schur::try_new(a - &s * &p, f64::EPSILON, DECOMP_MAX_ITER)
+    let max_real_part = Schur::try_new(a - s * p, f64::EPSILON, DECOMP_MAX_ITER)
         .ok_or_else(|| breakdown(gamma, "closed-loop eigenvalues did not converge"))?
         .complex_eigenvalues()
         .iter()
@@ -239,7 +267,7 @@ pub fn solve(
             max_real_part,
         });
     }
-    let p_min = min_symmetric_eigenvalue(&p)
+    let p_min = min_symmetric_eigenvalue(p)
         .ok_or_else(|| breakdown(gamma, "the eigenvalues of P did not converge"))?;
     if p_min < -PSD_TOL * p.norm() {
         return Err(GareError::NotPositiveSemidefinite {
@@ -247,14 +275,7 @@ pub fn solve(
             min_eigenvalue: p_min,
         });
     }
-
-    Ok(GareSolution {
-        theta_star: -(&rinv_bt * &p),
-        eta_star: d.transpose() * &p * g2,
-        p,
-        residual,
-        relative_residual,
-    })
+    Ok(())
 }
 
 /// Returns `n` after checking every shape against `A`.

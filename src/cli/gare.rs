@@ -9,8 +9,9 @@ use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::evaluation::row_major;
 use crate::experiment::Experiment;
+use crate::gare::GareSolution;
 use crate::plant::PlantConfig;
-use crate::plant::{self, linearise};
+use crate::plant::{self, Linearisation, linearise};
 
 /// Arguments of `tpi gare`.
 #[derive(Debug, Args)]
@@ -58,33 +59,45 @@ pub fn run(args: GareArgs) -> Result<()> {
     let compute = Compute::exact();
     let plant = plant::build(&experiment.plant, &compute);
     let linearisation = linearise(plant.as_ref(), &compute);
-    let point = &linearisation.point;
     let linear = matches!(experiment.plant, PlantConfig::Linear(_));
     let solution = linearisation
         .riccati(true)
         .map_err(|e| Error::input(format!("{}: game Riccati equation: {e}", args.experiment)))?;
     if args.json {
-        let mut object = json!({
-            "P": rows(&solution.p),
-            "theta_star": row_major(&solution.theta_star),
-            "eta_star": row_major(&solution.eta_star),
-            "residual": solution.residual,
-        });
-        if !linear {
-            object["linearised"] = json!({
-                "state": point.state,
-                "control": point.control,
-                "A": rows(&linearisation.a),
-                "B": rows(&linearisation.b),
-                "D": rows(&linearisation.d),
-            });
-        }
-        println!("{object}");
-        return Ok(());
+        print_json(&linearisation, &solution, linear);
+    } else {
+        print_text(&experiment.name, &linearisation, &solution, linear);
     }
+    Ok(())
+}
+
+/// The answer as one JSON object (and the linearisation, for a nonlinear plant).
+fn print_json(linearisation: &Linearisation, solution: &GareSolution, linear: bool) {
+    let point = &linearisation.point;
+    let mut object = json!({
+        "P": rows(&solution.p),
+        "theta_star": row_major(&solution.theta_star),
+        "eta_star": row_major(&solution.eta_star),
+        "residual": solution.residual,
+    });
+    if !linear {
+        object["linearised"] = json!({
+            "state": point.state,
+            "control": point.control,
+            "A": rows(&linearisation.a),
+            "B": rows(&linearisation.b),
+            "D": rows(&linearisation.d),
+        });
+    }
+    println!("{object}");
+}
+
+/// The answer in words (after the linearisation, for a nonlinear plant).
+fn print_text(name: &str, linearisation: &Linearisation, solution: &GareSolution, linear: bool) {
+    let point = &linearisation.point;
     println!(
         "Game algebraic Riccati equation of `{}` (gamma = {}):",
-        experiment.name, point.gamma
+        name, point.gamma
     );
     if !linear {
         println!(
@@ -117,7 +130,6 @@ pub fn run(args: GareArgs) -> Result<()> {
         "residual |A'P + PA + Q - PSP|_F = {:.3e} (relative {:.3e})",
         solution.residual, solution.relative_residual
     );
-    Ok(())
 }
 
 /// `[a, b, c]` with 6 decimals.

@@ -284,42 +284,41 @@ fn pairs(list: &Json) -> Option<Vec<(String, String)>> {
         .collect()
 }
 
-/// Read the control policy of an export file.
-pub fn read_policy(
-    path: &Path,
-    compute_for: impl Fn(Precision) -> Compute,
-) -> Result<ImportedPolicy> {
-    let bytes = std::fs::read(path).map_err(|e| bad(path, e))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| bad(path, format!("not a safetensors file: {e}")))?;
-    let file = safetensors::SafeTensors::deserialize(&bytes)
-        .map_err(|e| bad(path, format!("corrupt safetensors file: {e}")))?;
-    let meta: Json = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get(METADATA_KEY))
-        .and_then(|text| serde_json::from_str(text).ok())
-        .ok_or_else(|| {
-            bad(
-                path,
-                "no tpi metadata in the header (not a `tpi export` file)",
-            )
-        })?;
-    let net = &meta["networks"]["policy"];
-    if net.is_null() {
-        return Err(bad(
-            path,
-            "the export holds no control policy (export it with `--what policy` or `all`)",
-        ));
+/// An export file, read: its tensors and its metadata.
+struct ExportFile<'a> {
+    path: &'a Path,
+    file: safetensors::SafeTensors<'a>,
+    meta: Json,
+}
+
+impl<'a> ExportFile<'a> {
+    fn read(path: &'a Path, bytes: &'a [u8]) -> Result<Self> {
+        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| bad(path, format!("not a safetensors file: {e}")))?;
+        let file = safetensors::SafeTensors::deserialize(bytes)
+            .map_err(|e| bad(path, format!("corrupt safetensors file: {e}")))?;
+        let meta: Json = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(METADATA_KEY))
+            .and_then(|text| serde_json::from_str(text).ok())
+            .ok_or_else(|| {
+                bad(
+                    path,
+                    "no tpi metadata in the header (not a `tpi export` file)",
+                )
+            })?;
+        Ok(Self { path, file, meta })
     }
-    let precision: Precision = serde_json::from_value(meta["precision"].clone())
-        .map_err(|e| bad(path, format!("precision: {e}")))?;
-    let compute = compute_for(precision);
-    let read = |name: &Json, shape: &[usize]| -> Result<Vec<f64>> {
+
+    /// The tensor the metadata entry `name` names, checked to be `shape`.
+    fn tensor(&self, name: &Json, shape: &[usize]) -> Result<Vec<f64>> {
+        let path = self.path;
         let name = name
             .as_str()
             .ok_or_else(|| bad(path, "a tensor name is missing"))?;
-        let view = file
+        let view = self
+            .file
             .tensor(name)
             .map_err(|e| bad(path, format!("tensor `{name}`: {e}")))?;
         if view.shape() != shape {
@@ -348,84 +347,117 @@ pub fn read_policy(
                 ));
             }
         })
-    };
+    }
+
+    /// A linear policy `net` with `n` inputs and `k` outputs.
+    fn linear(&self, net: &Json, n: usize, k: usize, compute: &Compute) -> Result<Policy> {
+        let w = self.tensor(&net["weight"], &[n, k])?;
+        // The file holds W [n, k]; the gains are K = W'.
+        let gains: Vec<f64> = (0..k)
+            .flat_map(|j| (0..n).map(move |i| (i, j)))
+            .map(|(i, j)| w[i * k + j])
+            .collect();
+        Ok(Policy::Linear(LinearMap::from_gains(&gains, n, k, compute)))
+    }
+
+    /// A network policy `net` with `n` inputs and `k` outputs.
+    fn mlp(&self, net: &Json, n: usize, k: usize, compute: &Compute) -> Result<Policy> {
+        let path = self.path;
+        let layers = net["layers"]
+            .as_array()
+            .ok_or_else(|| bad(path, "metadata `layers` malformed"))?;
+        let mut values = Vec::new();
+        let mut activation = Activation::Selu;
+        for (i, layer) in layers.iter().enumerate() {
+            let (inputs, outputs) = (
+                layer["inputs"].as_u64().unwrap_or(0) as usize,
+                layer["outputs"].as_u64().unwrap_or(0) as usize,
+            );
+            if i + 1 < layers.len() {
+                activation = serde_json::from_value(layer["activation"].clone())
+                    .map_err(|e| bad(path, format!("layer {i} activation: {e}")))?;
+            }
+            values.push(LayerValues {
+                inputs,
+                outputs,
+                weight: self.tensor(&layer["weight"], &[inputs, outputs])?,
+                bias: self.tensor(&layer["bias"], &[outputs])?,
+            });
+        }
+        let head: Head = serde_json::from_value(net["head"].clone())
+            .map_err(|e| bad(path, format!("head: {e}")))?;
+        let scale: Vec<f64> = serde_json::from_value(net["scale"].clone())
+            .map_err(|e| bad(path, format!("scale: {e}")))?;
+        let fits = values.first().is_some_and(|l| l.inputs == n)
+            && values.windows(2).all(|w| w[0].outputs == w[1].inputs)
+            && values.last().is_some_and(|l| l.outputs == k)
+            && scale.len() == k;
+        if !fits {
+            return Err(bad(
+                path,
+                "the layer sizes do not chain from the inputs to the outputs",
+            ));
+        }
+        let mirror = self.mirror(&net["mirror"], n, k, compute)?;
+        Ok(Policy::Mlp(
+            Mlp::from_values(values, scale, activation, head, compute).with_mirror(mirror),
+        ))
+    }
+
+    /// The policy's mirror, if the metadata gives one.
+    fn mirror(
+        &self,
+        mirror: &Json,
+        n: usize,
+        k: usize,
+        compute: &Compute,
+    ) -> Result<Option<Mirror>> {
+        if mirror.is_null() {
+            return Ok(None);
+        }
+        let signs = |key: &str, len: usize| -> Result<Vec<f64>> {
+            serde_json::from_value::<Vec<f64>>(mirror[key].clone())
+                .ok()
+                .filter(|v| v.len() == len)
+                .ok_or_else(|| {
+                    bad(
+                        self.path,
+                        format!("metadata `networks.policy.mirror.{key}`: expected {len} signs"),
+                    )
+                })
+        };
+        Ok(Some(Mirror::new(
+            &signs("inputs", n)?,
+            &signs("outputs", k)?,
+            compute,
+        )))
+    }
+}
+
+/// Read the control policy of an export file.
+pub fn read_policy(
+    path: &Path,
+    compute_for: impl Fn(Precision) -> Compute,
+) -> Result<ImportedPolicy> {
+    let bytes = std::fs::read(path).map_err(|e| bad(path, e))?;
+    let export = ExportFile::read(path, &bytes)?;
+    let (meta, net) = (&export.meta, &export.meta["networks"]["policy"]);
+    if net.is_null() {
+        return Err(bad(
+            path,
+            "the export holds no control policy (export it with `--what policy` or `all`)",
+        ));
+    }
+    let precision: Precision = serde_json::from_value(meta["precision"].clone())
+        .map_err(|e| bad(path, format!("precision: {e}")))?;
+    let compute = compute_for(precision);
     let inputs = pairs(&meta["inputs"]).ok_or_else(|| bad(path, "metadata `inputs` malformed"))?;
     let outputs = pairs(&net["outputs"])
         .ok_or_else(|| bad(path, "metadata `networks.policy.outputs` malformed"))?;
     let (n, k) = (inputs.len(), outputs.len());
     let policy = match net["kind"].as_str() {
-        Some("linear") => {
-            let w = read(&net["weight"], &[n, k])?;
-            // The file holds W [n, k]; the gains are K = W'.
-            let gains: Vec<f64> = (0..k)
-                .flat_map(|j| (0..n).map(move |i| (i, j)))
-                .map(|(i, j)| w[i * k + j])
-                .collect();
-            Policy::Linear(LinearMap::from_gains(&gains, n, k, &compute))
-        }
-        Some("mlp") => {
-            let layers = net["layers"]
-                .as_array()
-                .ok_or_else(|| bad(path, "metadata `layers` malformed"))?;
-            let mut values = Vec::new();
-            let mut activation = Activation::Selu;
-            for (i, layer) in layers.iter().enumerate() {
-                let (inputs, outputs) = (
-                    layer["inputs"].as_u64().unwrap_or(0) as usize,
-                    layer["outputs"].as_u64().unwrap_or(0) as usize,
-                );
-                if i + 1 < layers.len() {
-                    activation = serde_json::from_value(layer["activation"].clone())
-                        .map_err(|e| bad(path, format!("layer {i} activation: {e}")))?;
-                }
-                values.push(LayerValues {
-                    inputs,
-                    outputs,
-                    weight: read(&layer["weight"], &[inputs, outputs])?,
-                    bias: read(&layer["bias"], &[outputs])?,
-                });
-            }
-            let head: Head = serde_json::from_value(net["head"].clone())
-                .map_err(|e| bad(path, format!("head: {e}")))?;
-            let scale: Vec<f64> = serde_json::from_value(net["scale"].clone())
-                .map_err(|e| bad(path, format!("scale: {e}")))?;
-            let fits = values.first().is_some_and(|l| l.inputs == n)
-                && values.windows(2).all(|w| w[0].outputs == w[1].inputs)
-                && values.last().is_some_and(|l| l.outputs == k)
-                && scale.len() == k;
-            if !fits {
-                return Err(bad(
-                    path,
-                    "the layer sizes do not chain from the inputs to the outputs",
-                ));
-            }
-            let mirror = &net["mirror"];
-            let mirror = if mirror.is_null() {
-                None
-            } else {
-                let signs = |key: &str, len: usize| -> Result<Vec<f64>> {
-                    serde_json::from_value::<Vec<f64>>(mirror[key].clone())
-                        .ok()
-                        .filter(|v| v.len() == len)
-                        .ok_or_else(|| {
-                            bad(
-                                path,
-                                format!(
-                                    "metadata `networks.policy.mirror.{key}`: expected {len} signs"
-                                ),
-                            )
-                        })
-                };
-                Some(Mirror::new(
-                    &signs("inputs", n)?,
-                    &signs("outputs", k)?,
-                    &compute,
-                ))
-            };
-            Policy::Mlp(
-                Mlp::from_values(values, scale, activation, head, &compute).with_mirror(mirror),
-            )
-        }
+        Some("linear") => export.linear(net, n, k, &compute)?,
+        Some("mlp") => export.mlp(net, n, k, &compute)?,
         other => return Err(bad(path, format!("unknown policy kind {other:?}"))),
     };
     Ok(ImportedPolicy {

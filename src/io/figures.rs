@@ -96,18 +96,8 @@ fn draw_panel(
     path: &Path,
 ) -> Result<()> {
     let err = fail(path);
-    let (x0, x1) = bounds(
-        panel
-            .lines
-            .iter()
-            .flat_map(|l| l.points.iter().map(|p| p.0)),
-    );
-    let (y0, y1) = bounds(
-        panel
-            .lines
-            .iter()
-            .flat_map(|l| l.points.iter().map(|p| p.1)),
-    );
+    let points = || panel.lines.iter().flat_map(|l| l.points.iter());
+    let ((x0, x1), (y0, y1)) = (bounds(points().map(|p| p.0)), bounds(points().map(|p| p.1)));
     let mut chart = ChartBuilder::on(area)
         .caption(&panel.title, ("sans-serif", 22))
         .margin(12)

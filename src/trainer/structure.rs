@@ -6,13 +6,11 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{PolicyConfig, ValueConfig};
-use crate::approximator::{PriorValues, symmetrised};
+use crate::approximator::{PolicyConfig, PriorForm, PriorValues, ValueConfig, symmetrised};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
-use crate::plant::MirrorSigns;
-use crate::plant::{self, check_mirror, linearise};
+use crate::plant::{self, MirrorSigns, Plant, check_mirror, linearise};
 use crate::state_set::StateSpace;
 
 /// Random states at which a declared mirror is checked.
@@ -59,45 +57,59 @@ pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<St
     }
     let prior = match experiment.value_prior() {
         None => None,
-        Some((form, given)) => {
-            let point = plant.operating_point();
-            let n = point.state.len();
-            let p = match given {
-                Some(rows) => rows.concat(),
-                None => {
-                    let game = experiment.algorithm == Algorithm::Tpi;
-                    let solution = linearise(plant.as_ref(), &exact)
-                        .riccati(game)
-                        .map_err(|e| {
-                            fail(
-                                "value.prior",
-                                format!(
-                                    "the Riccati equation of the plant linearised at x_e = {:?}, u_e = {:?} has no usable solution ({e}); give `P`, or set `kind = \"none\"`",
-                                    point.state, point.control
-                                ),
-                            )
-                        })?;
-                    solution.p.transpose().iter().copied().collect()
-                }
-            };
-            // Exactly symmetric, and exactly invariant under the mirror.
-            let p: Vec<f64> = (0..n * n)
-                .map(|k| 0.5 * (p[k] + p[(k % n) * n + k / n]))
-                .collect();
-            let p = match &mirror {
-                Some(m) => symmetrised(&p, &m.states),
-                None => p,
-            };
-            let (offset, shift) = form.constants();
-            Some((
-                PriorValues {
-                    p,
-                    state: point.state,
-                    offset,
-                },
-                shift,
-            ))
-        }
+        Some((form, given)) => Some(prior(
+            experiment,
+            plant.as_ref(),
+            form,
+            given,
+            mirror.as_ref(),
+        )?),
     };
     Ok(Structure { prior, mirror })
+}
+
+/// The prior's constants and its network's starting shift: `P` given, or
+/// the Riccati solution of the plant linearised at its operating point (the
+/// game's for TPI), made exactly symmetric and invariant under the mirror.
+fn prior(
+    experiment: &Experiment,
+    plant: &dyn Plant,
+    form: PriorForm,
+    given: Option<&Vec<Vec<f64>>>,
+    mirror: Option<&MirrorSigns>,
+) -> Result<(PriorValues, f64)> {
+    let point = plant.operating_point();
+    let n = point.state.len();
+    let p = match given {
+        Some(rows) => rows.concat(),
+        None => {
+            let game = experiment.algorithm == Algorithm::Tpi;
+            let solution = linearise(plant, &Compute::exact()).riccati(game).map_err(|e| {
+                fail(
+                    "value.prior",
+                    format!(
+                        "the Riccati equation of the plant linearised at x_e = {:?}, u_e = {:?} has no usable solution ({e}); give `P`, or set `kind = \"none\"`",
+                        point.state, point.control
+                    ),
+                )
+            })?;
+            solution.p.transpose().iter().copied().collect()
+        }
+    };
+    let p: Vec<f64> = (0..n * n)
+        .map(|k| 0.5 * (p[k] + p[(k % n) * n + k / n]))
+        .collect();
+    let p = match mirror {
+        Some(m) => symmetrised(&p, &m.states),
+        None => p,
+    };
+    let (offset, shift) = form.constants();
+    Ok((
+        PriorValues {
+            p,
+            state: point.state,
+            offset,
+        },
+        shift,
+    ))
 }
