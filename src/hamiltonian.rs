@@ -101,16 +101,16 @@ pub enum PlayerGradients {
     /// for eta).
     Joined(Gradients),
     /// A backward each to run: the control's, the disturbance's.
-    Seeded(Seed, Seed),
+    Seeded(SeededBackward, SeededBackward),
 }
 
 /// A network's output and the gradient of its loss in it.
-pub struct Seed {
+pub struct SeededBackward {
     output: Tensor<2>,
     gradient: Tensor<2>,
 }
 
-impl Seed {
+impl SeededBackward {
     /// The backward from the output: the network's parameters' gradients.
     /// They are those of the joined backward to the bit: the seed enters as
     /// a product with the gradient of a sum, which is one.
@@ -171,11 +171,11 @@ impl Players {
                 };
                 let (seed_u, seed_w) = (seed(u_leaf), seed(w_leaf));
                 PlayerGradients::Seeded(
-                    Seed {
+                    SeededBackward {
                         output: u,
                         gradient: seed_u,
                     },
-                    Seed {
+                    SeededBackward {
                         output: w,
                         gradient: seed_w.neg(),
                     },

@@ -1,8 +1,11 @@
 //! What the host kernels (the fused layers, the vehicle's terms) share: the
-//! float types they run in, and burn-flex tensors read and made as host
-//! slices, in place.
+//! float types they run in, burn-flex tensors read and made as host slices,
+//! in place, and the registration of their gradients in autodiff's graph.
 
+use burn::backend::autodiff::NodeId;
+use burn::backend::autodiff::grads::Gradients;
 use burn::backend::flex::FlexTensor;
+use burn::backend::{Backend, tensor::FloatTensor};
 use burn::tensor::{Element, TensorData};
 
 /// The float types the host kernels run in.
@@ -146,3 +149,17 @@ macro_rules! by_dtype_impl {
     };
 }
 pub(crate) use by_dtype_impl as by_dtype;
+
+/// Give each tracked parent of a fused operation's autodiff node its
+/// gradient (`ids`: the parents' node ids, `None` where not tracked).
+pub fn register_gradients<B: Backend, const N: usize>(
+    grads: &mut Gradients,
+    ids: [Option<NodeId>; N],
+    gradients: [Option<FloatTensor<B>>; N],
+) {
+    for (id, gradient) in ids.into_iter().zip(gradients) {
+        if let (Some(id), Some(gradient)) = (id, gradient) {
+            grads.register::<B>(id, gradient);
+        }
+    }
+}

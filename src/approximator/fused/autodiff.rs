@@ -12,6 +12,7 @@ use burn::backend::{Backend, tensor::FloatTensor};
 use super::kernels::Wanted;
 use super::{DenseKernels, DenseOps};
 use crate::approximator::Activation;
+use crate::host::register_gradients;
 
 /// What the backward of one layer call reads.
 #[derive(Debug, Clone)]
@@ -35,6 +36,7 @@ impl<B: Backend + DenseKernels> Backward<B, 3> for DenseBackward {
         grads: &mut Gradients,
         _checkpointer: &mut Checkpointer,
     ) {
+        let ids = ops.parents.each_ref().map(|p| p.as_ref().map(|p| p.id));
         let [stacked, weight, bias] = ops.parents;
         let grad = grads.consume::<B>(&ops.node);
         let s = ops.state;
@@ -52,11 +54,7 @@ impl<B: Backend + DenseKernels> Backward<B, 3> for DenseBackward {
             s.tangent,
             wanted,
         );
-        for (parent, gradient) in [stacked, weight, bias].into_iter().zip(gradients) {
-            if let (Some(parent), Some(gradient)) = (parent, gradient) {
-                grads.register::<B>(parent.id, gradient);
-            }
-        }
+        register_gradients::<B, 3>(grads, ids, gradients);
     }
 }
 

@@ -10,6 +10,7 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::{Backend, tensor::FloatTensor};
 
 use super::{VehicleKernels, VehicleOps};
+use crate::host::register_gradients;
 use crate::plant::VehiclePlantConfig;
 
 /// What the backward of one call reads.
@@ -35,11 +36,8 @@ impl<B: Backend + VehicleKernels> Backward<B, 3> for TermsBackward {
         let wanted = ops.parents.each_ref().map(Option::is_some);
         let s = ops.state;
         let gradients = B::vehicle_terms_backward(s.inputs, grad, s.plant, wanted);
-        for (parent, gradient) in ops.parents.into_iter().zip(gradients) {
-            if let (Some(parent), Some(gradient)) = (parent, gradient) {
-                grads.register::<B>(parent.id, gradient);
-            }
-        }
+        let ids = ops.parents.each_ref().map(|p| p.as_ref().map(|p| p.id));
+        register_gradients::<B, 3>(grads, ids, gradients);
     }
 }
 
