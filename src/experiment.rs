@@ -5,7 +5,7 @@
 //! Built-in experiments are the files in `experiments/`, compiled into the
 //! binary so `--experiment aircraft` works from any directory.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -116,20 +116,40 @@ impl Experiment {
                     .join(", ")
             )));
         }
-        let deserializer = toml::de::Deserializer::parse(text)
+        let table: toml::Table = toml::from_str(text)
             .map_err(|e| Error::input(format!("{source}: {}", toml_message(&e, text))))?;
-        let experiment: Experiment =
-            serde_path_to_error::deserialize(deserializer).map_err(|e| {
-                let path = full_path(e.path().to_string(), e.inner(), text);
-                let message = toml_message(e.inner(), text);
-                if path.is_empty() || path == "." {
-                    Error::input(format!("{source}: {message}"))
-                } else {
-                    Error::input(format!("{source}: field `{path}`: {message}"))
-                }
-            })?;
+        let experiment = match table.get("extends") {
+            None => Self::deserialize(text, source)?,
+            Some(_) => {
+                let merged = toml::to_string(&resolve_extends(table, source, 0)?)
+                    .expect("a TOML table serialises");
+                // Lines of the merged text would point nowhere in the files.
+                Self::deserialize(&merged, source).map_err(|e| {
+                    let text = e.to_string();
+                    match text.find(" (line ") {
+                        Some(i) => Error::input(text[..i].to_string()),
+                        None => e,
+                    }
+                })?
+            }
+        };
         experiment.check(source)?;
         Ok(experiment)
+    }
+
+    /// Deserialize experiment text, naming the field (and the line) of an error.
+    fn deserialize(text: &str, source: &str) -> Result<Self> {
+        let deserializer = toml::de::Deserializer::parse(text)
+            .map_err(|e| Error::input(format!("{source}: {}", toml_message(&e, text))))?;
+        serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            let path = full_path(e.path().to_string(), e.inner(), text);
+            let message = toml_message(e.inner(), text);
+            if path.is_empty() || path == "." {
+                Error::input(format!("{source}: {message}"))
+            } else {
+                Error::input(format!("{source}: field `{path}`: {message}"))
+            }
+        })
     }
 
     /// Check every field (again, after command-line overrides); `source` names it in errors.
@@ -247,6 +267,47 @@ impl Experiment {
 /// Names of the built-in experiments, for messages.
 pub fn builtin_names() -> Vec<&'static str> {
     BUILTIN.iter().map(|(name, _)| *name).collect()
+}
+
+/// An experiment table with its `extends` resolved: the base experiment's
+/// table (a built-in name, or a path relative to the extending file) with
+/// this one's keys laid over it, tables merged key by key.
+fn resolve_extends(mut table: toml::Table, source: &str, depth: usize) -> Result<toml::Table> {
+    let Some(base) = table.remove("extends") else {
+        return Ok(table);
+    };
+    let bad = |what: String| Error::input(format!("{source}: field `extends`: {what}"));
+    let name = base
+        .as_str()
+        .ok_or_else(|| bad("expected the name or path of an experiment".into()))?;
+    if depth >= 8 {
+        return Err(bad(format!(
+            "`{name}`: more than 8 levels of `extends` (a cycle?)"
+        )));
+    }
+    let relative = Path::new(source)
+        .parent()
+        .filter(|_| name.ends_with(".toml") && Path::new(source).is_file())
+        .map(|dir| dir.join(name).display().to_string());
+    let (base_source, base_text) =
+        read_source(relative.as_deref().unwrap_or(name)).map_err(|e| bad(e.to_string()))?;
+    let base: toml::Table = toml::from_str(&base_text)
+        .map_err(|e| Error::input(format!("{base_source}: {}", toml_message(&e, &base_text))))?;
+    let mut merged = resolve_extends(base, &base_source, depth + 1)?;
+    merge(&mut merged, table);
+    Ok(merged)
+}
+
+/// Lay `over`'s keys over `base`'s, merging tables key by key.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
 }
 
 /// Resolve `--experiment`: a path if it looks like one, else a built-in name.

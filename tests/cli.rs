@@ -682,3 +682,63 @@ fn iterate_averaging_settings_and_exports_are_checked() {
         }
     }
 }
+
+#[test]
+fn an_experiment_extends_another_key_by_key() {
+    use tpi::experiment::Experiment;
+    // aircraft-decay states only what differs from aircraft.
+    let decay = Experiment::load("aircraft-decay").unwrap();
+    let mut expected = Experiment::load("aircraft").unwrap();
+    expected.name = "aircraft-decay".into();
+    expected.iterations = 8000;
+    expected.optimizer.schedule = decay.optimizer.schedule.clone();
+    assert!(decay.optimizer.schedule.is_some());
+    assert_eq!(decay, expected);
+    // A file extends a file beside it; a key inside a table overrides only itself.
+    let dir = scratch("extends");
+    std::fs::write(dir.join("base.toml"), AIRCRAFT).unwrap();
+    let child = dir.join("child.toml");
+    std::fs::write(
+        &child,
+        "extends = \"base.toml\"\nname = \"child\"\n[plant]\ngamma = 2.0\n",
+    )
+    .unwrap();
+    let e = Experiment::load(child.to_str().unwrap()).unwrap();
+    let tpi::plant::PlantConfig::Linear(p) = &e.plant else {
+        panic!("a linear plant")
+    };
+    assert_eq!((e.name.as_str(), p.gamma), ("child", 2.0));
+    assert_eq!(p.a, {
+        let tpi::plant::PlantConfig::Linear(b) = Experiment::load("aircraft").unwrap().plant else {
+            unreachable!()
+        };
+        b.a
+    });
+    // Bad bases and bad keys are one-line errors naming the field.
+    for (name, text, needles) in [
+        (
+            "unknown",
+            "extends = \"nosuch\"\n",
+            vec!["field `extends`", "nosuch"],
+        ),
+        (
+            "not-a-name",
+            "extends = 3\n",
+            vec!["field `extends`", "expected the name"],
+        ),
+        (
+            "cycle",
+            "extends = \"cycle.toml\"\n",
+            vec!["field `extends`", "levels"],
+        ),
+        (
+            "bad-key",
+            "extends = \"aircraft\"\n[plant]\ngama = 1.0\n",
+            vec!["field `plant`", "gama"],
+        ),
+    ] {
+        let path = dir.join(format!("{name}.toml"));
+        std::fs::write(&path, text).unwrap();
+        assert_input_error(&tpi(&["train", "-e", path.to_str().unwrap()]), &needles);
+    }
+}
