@@ -2,6 +2,7 @@
 //! measurement as `tpi bench`, shorter).
 
 use tpi::bench;
+use tpi::compute::Compute;
 use tpi::experiment::Experiment;
 
 /// The allocator of the `tpi` binary, so both measure the same thing.
@@ -11,7 +12,8 @@ static ALLOCATOR: tpi::allocator::MiMalloc = tpi::allocator::MiMalloc;
 fn main() {
     tpi::allocator::keep_freed_memory();
     let vehicle = Experiment::load("vehicle").expect("built-in experiment");
-    let r = bench::iterations(&vehicle, 3, 15).expect("the vehicle trains");
+    let compute = Compute::new(vehicle.backend, vehicle.precision);
+    let r = bench::iterations(&vehicle, &compute, 3, 15).expect("the vehicle trains");
     println!(
         "vehicle iteration: median {:.2} ms (min {:.2}, max {:.2}); {:.1} GFLOP/s = {:.0}% of a {:?} product",
         r.median_ms,

@@ -66,23 +66,24 @@ pub fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// `warmup` untimed then `iterations` timed iterations of a fresh run.
+/// `warmup` untimed then `iterations` timed iterations of a fresh run on
+/// `compute` (the experiment's backend and precision, fused or plain).
 pub fn iterations(
     experiment: &Experiment,
+    compute: &Compute,
     warmup: usize,
     iterations: usize,
 ) -> Result<IterationBench> {
-    let mut trainer = Trainer::new(experiment)?;
+    let mut trainer = Trainer::with_compute(experiment, compute.clone())?;
     let width = widest_hidden(experiment);
-    let n = experiment.state_set.agents;
+    let n = rows(experiment);
     trainer.run(warmup, None, None, &mut ())?;
     let mut reports = Reports::default();
     trainer.run(warmup + iterations, None, None, &mut reports)?;
     let reports = reports.0;
     // The reference product runs in a pool like the training loop's, under
     // the same threading as the iterations.
-    let compute = Compute::new(experiment.backend, experiment.precision);
-    let gemm_gflops = in_pool(experiment.backend, || gemm_rate(&compute, n, width, width));
+    let gemm_gflops = in_pool(experiment.backend, || gemm_rate(compute, n, width, width));
     let totals: Vec<f64> = reports.iter().map(|r| r.milliseconds).collect();
     let phase = |i: usize| median(reports.iter().map(|r| r.phase_milliseconds[i]).collect());
     let median_ms = median(totals.clone());
@@ -119,6 +120,16 @@ pub fn run(experiment: &Experiment) -> Result<RunBench> {
         run_seconds: start.elapsed().as_secs_f64(),
         median_ms: median(reports.iter().map(|r| r.milliseconds).collect()),
     })
+}
+
+/// Rows of each network pass: the agents, twice with a mirror.
+fn rows(experiment: &Experiment) -> usize {
+    let agents = experiment.state_set.agents;
+    if experiment.mirror().is_some() {
+        2 * agents
+    } else {
+        agents
+    }
 }
 
 /// The reports of every iteration of a run.
@@ -163,12 +174,7 @@ fn pass_flops(mlp: &MlpConfig, inputs: usize, outputs: usize, batch: usize) -> f
 /// is not counted.
 pub fn iteration_flops(experiment: &Experiment) -> f64 {
     let dims = experiment.plant.dims();
-    let agents = experiment.state_set.agents;
-    let n = if experiment.mirror().is_some() {
-        2 * agents
-    } else {
-        agents
-    };
+    let n = rows(experiment);
     let mut flops = 0.0;
     if let ValueConfig::Mlp(m) = &experiment.value {
         flops += 8.0 * pass_flops(m, dims.n, 1, n);

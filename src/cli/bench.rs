@@ -3,7 +3,7 @@
 use clap::Args;
 
 use crate::bench;
-use crate::compute::{BackendKind, Precision};
+use crate::compute::{BackendKind, Compute, Precision};
 use crate::error::Result;
 use crate::experiment::Experiment;
 
@@ -25,6 +25,10 @@ pub struct BenchArgs {
     /// Float precision.
     #[arg(long, value_enum)]
     precision: Option<Precision>,
+    /// Time the plain tensor-op path on burn-flex instead of tpi's fused
+    /// operations (the same numbers to rounding), to see what the fusion buys.
+    #[arg(long)]
+    plain: bool,
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
@@ -62,7 +66,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
             args.warmup, args.iterations, experiment.name
         );
     }
-    let r = bench::iterations(&experiment, args.warmup, args.iterations.max(1))
+    let compute = Compute::new(experiment.backend, experiment.precision);
+    let compute = if args.plain {
+        compute.plain_ops()
+    } else {
+        compute
+    };
+    let r = bench::iterations(&experiment, &compute, args.warmup, args.iterations.max(1))
         .map_err(|e| e.from_source(&args.experiment))?;
     if args.json {
         println!("{}", serde_json::to_string(&r).expect("serialises"));

@@ -220,8 +220,16 @@ impl Trainer {
     /// does not have, a prior with no Riccati solution), or if the run would
     /// not fit the memory available ([`memory`]).
     pub fn new(experiment: &Experiment) -> Result<Self> {
+        Self::with_compute(
+            experiment,
+            Compute::new(experiment.backend, experiment.precision),
+        )
+    }
+
+    /// [`new`](Self::new) on a given compute (e.g. burn-flex with the fused
+    /// operations off, [`Compute::plain_ops`], to time one against the other).
+    pub fn with_compute(experiment: &Experiment, compute: Compute) -> Result<Self> {
         memory::check(experiment, memory::available())?;
-        let compute = Compute::new(experiment.backend, experiment.precision);
         let plant = plant::build(&experiment.plant, &compute);
         let dims = plant.dims();
         let seed = experiment.seed;
