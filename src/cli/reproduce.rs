@@ -56,8 +56,12 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         slopes_deg: parse_range(&args.slopes_deg)?,
         folder,
     };
+    let runs = match args.which {
+        Which::Vehicle => "TPI then DGPI, ",
+        Which::Aircraft => "",
+    };
     eprintln!(
-        "training `{name}` for seeds {} (TPI then DGPI for the vehicle), one run after the other, in {}",
+        "training `{name}` for seeds {} ({runs}one run after the other; finished runs are kept) in {}",
         seeds.join(","),
         options.folder.display()
     );
