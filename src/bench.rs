@@ -76,7 +76,7 @@ pub fn iterations(
 ) -> Result<IterationBench> {
     let mut trainer = Trainer::with_compute(experiment, compute.clone())?;
     let width = widest_hidden(experiment);
-    let n = rows(experiment);
+    let n = experiment.rows();
     trainer.run(warmup, None, None, &mut ())?;
     let mut reports = Reports::default();
     trainer.run(warmup + iterations, None, None, &mut reports)?;
@@ -122,16 +122,6 @@ pub fn run(experiment: &Experiment) -> Result<RunBench> {
     })
 }
 
-/// Rows of each network pass: the agents, twice with a mirror.
-fn rows(experiment: &Experiment) -> usize {
-    let agents = experiment.state_set.agents;
-    if experiment.mirror().is_some() {
-        2 * agents
-    } else {
-        agents
-    }
-}
-
 /// The reports of every iteration of a run.
 #[derive(Default)]
 struct Reports(Vec<IterationReport>);
@@ -174,7 +164,7 @@ fn pass_flops(mlp: &MlpConfig, inputs: usize, outputs: usize, batch: usize) -> f
 /// is not counted.
 pub fn iteration_flops(experiment: &Experiment) -> f64 {
     let dims = experiment.plant.dims();
-    let n = rows(experiment);
+    let n = experiment.rows();
     let mut flops = 0.0;
     if let ValueConfig::Mlp(m) = &experiment.value {
         flops += 8.0 * pass_flops(m, dims.n, 1, n);

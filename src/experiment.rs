@@ -225,6 +225,25 @@ impl Experiment {
         }
     }
 
+    /// The mirror the networks keep: [`mirror`](Self::mirror) where any
+    /// approximator is a network (linear ones and the quadratic value ignore it).
+    pub fn network_mirror(&self) -> Option<MirrorSigns> {
+        let has_networks = matches!(self.value, ValueConfig::Mlp(_))
+            || [&self.policy, &self.disturbance]
+                .iter()
+                .any(|p| matches!(p, PolicyConfig::Mlp(_)));
+        self.mirror().filter(|_| has_networks)
+    }
+
+    /// Rows of every network pass: the agents, twice with a mirror.
+    pub fn rows(&self) -> usize {
+        let agents = self.state_set.agents;
+        match self.network_mirror() {
+            Some(_) => 2 * agents,
+            None => agents,
+        }
+    }
+
     /// Check every field and their consistency; on failure, the field and what is expected.
     fn validate(&self) -> Check {
         if self.name.trim().is_empty() {

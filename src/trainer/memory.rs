@@ -51,11 +51,7 @@ pub fn estimate(experiment: &Experiment) -> Estimate {
         .iter()
         .map(|(m, _)| m.hidden.iter().sum::<usize>())
         .sum();
-    let rows_per_agent = if experiment.mirror().is_some() && !networks.is_empty() {
-        2.0
-    } else {
-        1.0
-    };
+    let rows_per_agent = (experiment.rows() / experiment.state_set.agents) as f64;
     let float = match experiment.precision {
         Precision::F32 => 4.0,
         Precision::F64 => 8.0,

@@ -6,7 +6,7 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{PolicyConfig, PriorForm, PriorValues, ValueConfig, symmetrised};
+use crate::approximator::{PriorForm, PriorValues, symmetrised};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
@@ -37,11 +37,7 @@ fn fail(field: &str, what: String) -> Error {
 pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<Structure> {
     let exact = Compute::exact();
     let plant = plant::build(&experiment.plant, &exact);
-    let has_networks = matches!(experiment.value, ValueConfig::Mlp(_))
-        || [&experiment.policy, &experiment.disturbance]
-            .iter()
-            .any(|p| matches!(p, PolicyConfig::Mlp(_)));
-    let mirror = experiment.mirror().filter(|_| has_networks);
+    let mirror = experiment.network_mirror();
     if let (Some(m), Some(space)) = (&mirror, space) {
         // Its own generator: the check never moves the run's random streams.
         let mut rng = ChaCha8Rng::seed_from_u64(0);
