@@ -45,6 +45,9 @@ pub struct IterationBench {
     pub gemm_gflops: f64,
     /// `achieved_gflops / gemm_gflops`.
     pub fraction_of_gemm: f64,
+    /// Median milliseconds of one forward and backward of the plant's `F`
+    /// and `l` on the rows ([`plant_ms`]).
+    pub plant_ms: f64,
 }
 
 /// Timing of a whole run (for the aircraft).
@@ -84,6 +87,7 @@ pub fn iterations(
     // The reference product runs in a pool like the training loop's, under
     // the same threading as the iterations.
     let gemm_gflops = in_pool(experiment.backend, || gemm_rate(compute, n, width, width));
+    let plant_ms = in_pool(experiment.backend, || plant_ms(&trainer, compute, n));
     let totals: Vec<f64> = reports.iter().map(|r| r.milliseconds).collect();
     let phase = |i: usize| median(reports.iter().map(|r| r.phase_milliseconds[i]).collect());
     let median_ms = median(totals.clone());
@@ -104,6 +108,7 @@ pub fn iterations(
         gemm_shape: [n, width, width],
         gemm_gflops,
         fraction_of_gemm: achieved_gflops / gemm_gflops,
+        plant_ms,
     })
 }
 
@@ -177,6 +182,34 @@ pub fn iteration_flops(experiment: &Experiment) -> f64 {
         flops += 4.0 * pass_flops(m, dims.n, dims.q, n);
     }
     flops
+}
+
+/// Milliseconds of one forward and backward of the plant's `F` and `l` on
+/// `rows` states of the trainer's state set, as the policy phase runs them
+/// (the agents' step and the value phase run one more forward each): the
+/// median of 20 after 3 warm-ups.
+pub fn plant_ms(trainer: &Trainer, compute: &Compute, rows: usize) -> f64 {
+    let dims = trainer.plant().dims();
+    let states = trainer.state_set().states();
+    let copies = rows.div_ceil(states.dims()[0]).max(1);
+    let x = Tensor::cat(vec![states; copies], 0).narrow(0, 0, rows);
+    let small = |cols: usize| compute.tensor(vec![0.01; rows * cols], rows, cols);
+    let (u, w) = (small(dims.m), small(dims.q));
+    let mut times = Vec::new();
+    for rep in 0..23 {
+        let start = Instant::now();
+        let (u, w) = (
+            u.clone().autodiff().require_grad(),
+            w.clone().autodiff().require_grad(),
+        );
+        let (f, l) = trainer.plant().terms(x.clone(), u.clone(), w);
+        let grads = (f.sum() + l.sum()).backward();
+        let _ = u.grad(&grads).map(|g| to_vec(g.slice([0..1, 0..1])));
+        if rep >= 3 {
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    median(times)
 }
 
 /// GFLOP/s of an `[m, k] x [k, n]` product: the best of 40 after 3 warm-ups

@@ -21,14 +21,23 @@ use crate::validate::{Check, invalid};
 pub const BUILTIN: &[(&str, &str)] = &[
     ("aircraft", include_str!("../experiments/aircraft.toml")),
     (
+        "aircraft-expression",
+        include_str!("../experiments/aircraft-expression.toml"),
+    ),
+    (
         "aircraft-decay",
         include_str!("../experiments/aircraft-decay.toml"),
     ),
     ("vehicle", include_str!("../experiments/vehicle.toml")),
     (
+        "vehicle-expression",
+        include_str!("../experiments/vehicle-expression.toml"),
+    ),
+    (
         "vehicle-paper",
         include_str!("../experiments/vehicle-paper.toml"),
     ),
+    ("pendulum", include_str!("../experiments/pendulum.toml")),
     (
         "nonlinear-exact",
         include_str!("../experiments/nonlinear-exact.toml"),
@@ -213,7 +222,7 @@ impl Experiment {
                 controls: controls.clone(),
                 disturbances: disturbances.clone(),
             }),
-            (None, PlantConfig::Linear(_)) => {
+            (None, plant) if plant.as_linear().is_some() => {
                 let d = self.plant.dims();
                 Some(MirrorSigns {
                     states: vec![-1.0; d.n],

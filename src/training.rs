@@ -68,10 +68,10 @@ impl Run {
         out: Option<&Path>,
         check: bool,
     ) -> Result<Self> {
-        if let PlantConfig::Linear(plant) = &experiment.plant
+        if let Some(plant) = experiment.plant.as_linear()
             && check
         {
-            solve_gare(plant).map_err(|e| {
+            solve_gare(&plant).map_err(|e| {
                 Error::input(format!(
                     "{source}: {e}; there is no exact answer to train towards (--no-check trains anyway)"
                 ))
@@ -252,7 +252,7 @@ fn answer(
         riccati: None,
         exact: None,
     };
-    if let PlantConfig::Linear(plant) = &experiment.plant
+    if let Some(plant) = experiment.plant.as_linear()
         && let (Some(theta), Some(eta)) = (
             networks.policy.linear_weights(),
             networks
@@ -260,9 +260,9 @@ fn answer(
                 .as_ref()
                 .and_then(|d| d.linear_weights()),
         )
-        && (check || solve_gare(plant).is_ok())
+        && (check || solve_gare(&plant).is_ok())
     {
-        answer.riccati = Some(compare_with_gare(plant, &theta, &eta)?);
+        answer.riccati = Some(compare_with_gare(&plant, &theta, &eta)?);
     }
     if let PlantConfig::NonlinearExact(config) = &experiment.plant {
         let compute = Compute::new(experiment.backend, experiment.precision);

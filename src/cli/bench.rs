@@ -100,5 +100,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
         r.gemm_gflops,
         100.0 * r.fraction_of_gemm
     );
+    println!(
+        "  the plant's F and l: {:.2} ms per forward and backward on the {} rows ({:.0}% of an iteration; the agents' step and the value phase run one more forward each)",
+        r.plant_ms,
+        experiment.rows(),
+        100.0 * r.plant_ms / r.median_ms
+    );
     Ok(())
 }

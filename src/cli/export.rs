@@ -64,9 +64,7 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let (value, policy, disturbance) = (&loaded.value, &loaded.policy, loaded.disturbance.as_ref());
     let plant = plant::build(&state.experiment.plant, &Compute::exact());
     let controls = plant.labels().controls.clone();
-    let disturbances: Vec<(String, String)> = (1..=plant.dims().q)
-        .map(|i| (format!("w{i}"), String::new()))
-        .collect();
+    let disturbances = plant.labels().disturbances(plant.dims().q);
     let mut networks: Vec<NetworkExport> = Vec::new();
     if matches!(args.what, What::Policy | What::All) {
         networks.push(policy_export("policy", policy, &controls));

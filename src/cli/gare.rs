@@ -10,7 +10,6 @@ use crate::error::{Error, Result};
 use crate::evaluation::row_major;
 use crate::experiment::Experiment;
 use crate::gare::GareSolution;
-use crate::plant::PlantConfig;
 use crate::plant::{self, Linearisation, linearise};
 
 /// Arguments of `tpi gare`.
@@ -59,7 +58,7 @@ pub fn run(args: GareArgs) -> Result<()> {
     let compute = Compute::exact();
     let plant = plant::build(&experiment.plant, &compute);
     let linearisation = linearise(plant.as_ref(), &compute);
-    let linear = matches!(experiment.plant, PlantConfig::Linear(_));
+    let linear = experiment.plant.as_linear().is_some();
     let solution = linearisation
         .riccati(true)
         .map_err(|e| Error::input(format!("{}: game Riccati equation: {e}", args.experiment)))?;

@@ -10,7 +10,6 @@ use super::figures::{self, Line, Panel};
 use crate::error::{Error, Result};
 use crate::evaluation::{row_major, solve_gare};
 use crate::experiment::Experiment;
-use crate::plant::PlantConfig;
 
 const COLORS: [RGBColor; 5] = [BLUE, RED, GREEN, MAGENTA, BLACK];
 
@@ -73,10 +72,10 @@ pub fn learning_curves(run: &Path) -> Result<PathBuf> {
         .filter(|(_, h)| h.starts_with("theta_"))
         .map(|(i, h)| (i, h.as_str()))
         .collect();
-    match (thetas.is_empty(), &experiment.plant) {
-        (false, PlantConfig::Linear(plant)) => {
+    match (thetas.is_empty(), experiment.plant.as_linear()) {
+        (false, Some(plant)) => {
             // A run trained with --no-check may have no exact answer to draw.
-            let star = solve_gare(plant).ok().map(|s| row_major(&s.theta_star));
+            let star = solve_gare(&plant).ok().map(|s| row_major(&s.theta_star));
             gains(&out, &experiment.name, &metrics, &thetas, star.as_deref())?;
         }
         _ => losses(&out, &experiment.name, &metrics)?,

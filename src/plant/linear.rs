@@ -79,7 +79,7 @@ pub(crate) fn validate(p: &LinearPlantConfig) -> Check<Dims> {
         &format!("m x m, m = {m} columns of B"),
     )?;
     positive("plant.gamma", p.gamma)?;
-    cost_weights(&p.q, &p.r)?;
+    cost_weights(&p.q, &p.r, ["plant.Q", "plant.R"])?;
     for (field, names, len) in [
         ("plant.state_names", &p.state_names, n),
         ("plant.control_names", &p.control_names, m),
@@ -97,11 +97,12 @@ pub(crate) fn validate(p: &LinearPlantConfig) -> Check<Dims> {
 }
 
 /// `Q` symmetric positive semidefinite and `R` symmetric positive definite,
-/// so that the utility is a cost (checked to a relative 1e-10).
-fn cost_weights(q: &[Vec<f64>], r: &[Vec<f64>]) -> Check {
+/// so that the utility is a cost (checked to a relative 1e-10); `fields`
+/// name them in errors.
+pub(super) fn cost_weights(q: &[Vec<f64>], r: &[Vec<f64>], fields: [&str; 2]) -> Check {
     for (field, m, definite) in [
-        ("plant.Q", dmatrix(q), false),
-        ("plant.R", dmatrix(r), true),
+        (fields[0], dmatrix(q), false),
+        (fields[1], dmatrix(r), true),
     ] {
         let scale = m.norm().max(f64::MIN_POSITIVE);
         if (&m - m.transpose()).norm() > 1e-10 * scale {
@@ -191,7 +192,7 @@ fn units(given: &[String], k: usize) -> Vec<String> {
 }
 
 /// Row-wise quadratic form `z' M z` of a batch `z` `[N, k]`, as `[N, 1]`.
-fn quadratic_form(z: Tensor<2>, m: &Tensor<2>) -> Tensor<2> {
+pub(super) fn quadratic_form(z: Tensor<2>, m: &Tensor<2>) -> Tensor<2> {
     (z.clone().matmul(m.clone()) * z).sum_dim(1)
 }
 

@@ -3,6 +3,7 @@
 //! reaches the policies through them; it never needs an affine split. The
 //! vehicle also has them as one fused operation ([`fused`]) for training.
 
+mod expression;
 pub mod fused;
 mod linear;
 mod linearise;
@@ -10,11 +11,14 @@ mod nonlinear_exact;
 mod symmetry;
 mod vehicle;
 
+pub use expression::{ExpressionPlant, ExpressionPlantConfig, OperatingPointConfig};
 pub use linear::{LinearPlant, LinearPlantConfig};
 pub use linearise::{Linearisation, OperatingPoint, linearise};
 pub use nonlinear_exact::{NONLINEAR_EXACT_DIMS, NonlinearExactConfig, NonlinearExactPlant};
 pub use symmetry::{MirrorSigns, SymmetryConfig, check_mirror};
 pub use vehicle::{VEHICLE_DIMS, VehicleModel, VehiclePlant, VehiclePlantConfig, VehicleUtility};
+
+use std::borrow::Cow;
 
 use burn::tensor::Tensor;
 
@@ -33,6 +37,8 @@ pub enum PlantConfig {
     Vehicle(VehiclePlantConfig),
     /// A nonlinear game with a known solution (converse HJI construction).
     NonlinearExact(NonlinearExactConfig),
+    /// Dynamics and cost written as formulas in the file.
+    Expression(ExpressionPlantConfig),
 }
 
 impl PlantConfig {
@@ -42,6 +48,7 @@ impl PlantConfig {
             PlantConfig::Linear(p) => linear::validate(p),
             PlantConfig::Vehicle(p) => vehicle::validate(p),
             PlantConfig::NonlinearExact(p) => nonlinear_exact::validate(p),
+            PlantConfig::Expression(p) => expression::validate(p),
         }
     }
 
@@ -55,6 +62,7 @@ impl PlantConfig {
             },
             PlantConfig::Vehicle(_) => VEHICLE_DIMS,
             PlantConfig::NonlinearExact(_) => NONLINEAR_EXACT_DIMS,
+            PlantConfig::Expression(p) => p.dims(),
         }
     }
 
@@ -64,6 +72,18 @@ impl PlantConfig {
             PlantConfig::Linear(p) => p.gamma = gamma,
             PlantConfig::Vehicle(p) => p.utility.gamma = gamma,
             PlantConfig::NonlinearExact(p) => p.gamma = gamma,
+            PlantConfig::Expression(p) => p.gamma = gamma,
+        }
+    }
+
+    /// The plant as matrices when it is linear with a quadratic cost (a
+    /// linear plant, or formulas that are), so that the game Riccati
+    /// equation is its exact answer.
+    pub fn as_linear(&self) -> Option<Cow<'_, LinearPlantConfig>> {
+        match self {
+            PlantConfig::Linear(p) => Some(Cow::Borrowed(p)),
+            PlantConfig::Expression(p) => p.as_linear().map(Cow::Owned),
+            PlantConfig::Vehicle(_) | PlantConfig::NonlinearExact(_) => None,
         }
     }
 }
@@ -79,14 +99,16 @@ pub struct Dims {
     pub q: usize,
 }
 
-/// Names and units (empty where unknown) of the states and controls, in
-/// order, for metrics, exports and `tpi act`.
+/// Names and units (empty where unknown) of the states, controls and
+/// disturbances, in order, for metrics, exports and `tpi act`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Labels {
     /// `(name, unit)` per state.
     pub states: Vec<(String, String)>,
     /// `(name, unit)` per control.
     pub controls: Vec<(String, String)>,
+    /// `(name, unit)` per disturbance; empty where the plant names none.
+    disturbances: Vec<(String, String)>,
 }
 
 impl Labels {
@@ -101,7 +123,22 @@ impl Labels {
         Self {
             states: pair(state_names, state_units),
             controls: pair(control_names, control_units),
+            disturbances: Vec::new(),
         }
+    }
+
+    /// The same with the disturbances named.
+    pub fn with_disturbances(mut self, names: &[String], units: &[String]) -> Self {
+        self.disturbances = names.iter().cloned().zip(units.iter().cloned()).collect();
+        self
+    }
+
+    /// `(name, unit)` per disturbance, `w1..wq` where the plant names none.
+    pub fn disturbances(&self, q: usize) -> Vec<(String, String)> {
+        if self.disturbances.len() == q {
+            return self.disturbances.clone();
+        }
+        (1..=q).map(|i| (format!("w{i}"), String::new())).collect()
     }
 
     /// The state names alone.
@@ -140,5 +177,6 @@ pub fn build(config: &PlantConfig, compute: &Compute) -> Box<dyn Plant> {
         PlantConfig::Linear(config) => Box::new(LinearPlant::new(config, compute)),
         PlantConfig::Vehicle(config) => Box::new(VehiclePlant::new(config, compute)),
         PlantConfig::NonlinearExact(config) => Box::new(NonlinearExactPlant::new(config)),
+        PlantConfig::Expression(config) => Box::new(ExpressionPlant::new(config, compute)),
     }
 }

@@ -1,0 +1,557 @@
+//! The expression plant (`kind = "expression"`) against independent truth:
+//! the built-in linear plant and vehicle it rewrites, Rust's f64 functions
+//! and central differences, and one clear error for each kind of bad input.
+
+mod common;
+
+use std::collections::BTreeMap;
+
+use burn::module::Module;
+use burn::tensor::Tensor;
+use common::{assert_close, f64_compute, host, random, rng, scratch, tpi};
+use rand::Rng;
+use tpi::approximator::Approximator;
+use tpi::compute::{BackendKind, Compute, Precision};
+use tpi::error::Error;
+use tpi::evaluation::{compare_with_gare, simulate};
+use tpi::experiment::Experiment;
+use tpi::plant::{self, ExpressionPlantConfig, Plant, PlantConfig, linearise};
+use tpi::trainer::Trainer;
+
+const PENDULUM: &str = include_str!("../experiments/pendulum.toml");
+
+/// `[rows, cols]` of uniform values in `[low_j, high_j]` per column, and the host copy.
+fn uniform_in(
+    compute: &Compute,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    rows: usize,
+    bounds: &[(f64, f64)],
+) -> (Tensor<2>, Vec<f64>) {
+    let v: Vec<f64> = (0..rows)
+        .flat_map(|_| {
+            bounds
+                .iter()
+                .map(|&(a, b)| rng.random_range(a..b))
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    (compute.tensor(v.clone(), rows, bounds.len()), v)
+}
+
+fn terms(plant: &dyn Plant, x: &Tensor<2>, u: &Tensor<2>, w: &Tensor<2>) -> (Vec<f64>, Vec<f64>) {
+    let (f, l) = plant.terms(x.clone(), u.clone(), w.clone());
+    (host(f), host(l))
+}
+
+#[test]
+fn aircraft_expression_is_the_linear_aircraft() {
+    let compute = f64_compute();
+    let linear = Experiment::load("aircraft").unwrap();
+    let written = Experiment::load("aircraft-expression").unwrap();
+    // Detected linear: the same matrices, to the bit.
+    let (PlantConfig::Linear(matrices), Some(detected)) =
+        (&linear.plant, written.plant.as_linear())
+    else {
+        panic!("aircraft is linear and aircraft-expression is detected so")
+    };
+    assert_eq!(
+        (
+            &detected.a,
+            &detected.b,
+            &detected.d,
+            &detected.q,
+            &detected.r
+        ),
+        (
+            &matrices.a,
+            &matrices.b,
+            &matrices.d,
+            &matrices.q,
+            &matrices.r
+        )
+    );
+    let (a, b) = (
+        plant::build(&linear.plant, &compute),
+        plant::build(&written.plant, &compute),
+    );
+    let mut g = rng(1);
+    let (x, _) = random(&compute, &mut g, 64, 3, 2.0);
+    let (u, _) = random(&compute, &mut g, 64, 1, 2.0);
+    let (w, _) = random(&compute, &mut g, 64, 1, 2.0);
+    let (fa, la) = terms(a.as_ref(), &x, &u, &w);
+    let (fb, lb) = terms(b.as_ref(), &x, &u, &w);
+    assert_close("F", &fb, &fa, 1e-12);
+    assert_close("l", &lb, &la, 1e-12);
+    let (fd, ld) = (
+        host(b.dynamics(x.clone(), u.clone(), w.clone())),
+        host(b.utility(x, u, w)),
+    );
+    assert_eq!(
+        (fd, ld),
+        (fb, lb),
+        "dynamics and utility alone are terms' values"
+    );
+}
+
+/// The last iterate's and the average's theta errors of a whole run.
+fn theta_errors(experiment: &Experiment) -> (f64, f64) {
+    let mut trainer = Trainer::new(experiment).unwrap();
+    trainer
+        .run(experiment.iterations, None, None, &mut ())
+        .unwrap();
+    let plant = experiment.plant.as_linear().expect("a linear plant");
+    let error = |policy: &tpi::approximator::Policy, disturbance: &tpi::approximator::Policy| {
+        compare_with_gare(
+            &plant,
+            &policy.linear_weights().unwrap(),
+            &disturbance.linear_weights().unwrap(),
+        )
+        .unwrap()
+        .theta_rel_error
+    };
+    let last = error(trainer.policy(), trainer.disturbance().unwrap());
+    let average = trainer
+        .averages()
+        .expect("aircraft averages")
+        .networks
+        .clone();
+    (
+        last,
+        error(&average.policy, average.disturbance.as_ref().unwrap()),
+    )
+}
+
+#[test]
+fn aircraft_expression_trains_to_the_aircraft_s_theta_error() {
+    for precision in [Precision::F64, Precision::F32] {
+        let [mut linear, mut written] =
+            ["aircraft", "aircraft-expression"].map(|e| Experiment::load(e).unwrap());
+        linear.precision = precision;
+        written.precision = precision;
+        let (a, b) = (theta_errors(&linear), theta_errors(&written));
+        match precision {
+            // Sums of products in another order: the runs agree to rounding.
+            Precision::F64 => {
+                for (x, y) in [(a.0, b.0), (a.1, b.1)] {
+                    assert!((x - y).abs() <= 1e-9 * y, "{a:?} vs {b:?}");
+                }
+            }
+            // f32 rounding makes two runs of the same noise level.
+            Precision::F32 => {
+                assert!(a.1 < 1e-3 && b.1 < 1e-3, "averaged errors {a:?} vs {b:?}");
+                assert!((a.0 - b.0).abs() < 1e-3, "last iterates {a:?} vs {b:?}");
+            }
+        }
+    }
+}
+
+/// Random states in the vehicle's state set, controls and slopes.
+fn vehicle_batch(compute: &Compute, seed: u64) -> [Tensor<2>; 3] {
+    let mut g = rng(seed);
+    let x = uniform_in(
+        compute,
+        &mut g,
+        128,
+        &[
+            (5.0, 15.0),
+            (-3.0, 3.0),
+            (-2.0, 2.0),
+            (-1.0, 1.0),
+            (-4.0, 4.0),
+        ],
+    );
+    let u = uniform_in(compute, &mut g, 128, &[(-0.35, 0.35), (-5.0, 5.0)]);
+    let w = uniform_in(compute, &mut g, 128, &[(-0.2, 0.2)]);
+    [x.0, u.0, w.0]
+}
+
+/// `vehicle-expression` with its cost as `Q` and `R` about `x_e`.
+const VEHICLE_QR: &str = "Q = [[0.5, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0.1, 0, 0], [0, 0, 0, 36, 0], [0, 0, 0, 0, 20]]\nR = [[0.1, 0], [0, 0.3]]";
+
+#[test]
+fn vehicle_expression_gives_the_built_in_vehicle_s_terms_in_both_precisions() {
+    let built_in = Experiment::load("vehicle").unwrap();
+    let text = include_str!("../experiments/vehicle-expression.toml");
+    let cost = text.lines().find(|l| l.starts_with("cost = ")).unwrap();
+    let written = [
+        Experiment::load("vehicle-expression").unwrap(),
+        Experiment::from_toml(&text.replacen(cost, VEHICLE_QR, 1), "qr.toml").unwrap(),
+    ];
+    for ((precision, tol), written) in [(Precision::F64, 1e-9), (Precision::F32, 2e-5)]
+        .into_iter()
+        .flat_map(|p| written.iter().map(move |w| (p, w)))
+    {
+        let compute = Compute::new(BackendKind::Flex, precision);
+        let [x, u, w] = vehicle_batch(&compute, 2);
+        let b = plant::build(&written.plant, &compute);
+        let (fb, lb) = terms(b.as_ref(), &x, &u, &w);
+        // Against the fused kernel and the built-in's plain tensor expressions.
+        for reference in [compute.clone(), compute.clone().plain_ops()] {
+            let a = plant::build(&built_in.plant, &reference);
+            let (fa, la) = terms(a.as_ref(), &x, &u, &w);
+            assert_close(&format!("F {precision:?}"), &fb, &fa, tol);
+            assert_close(&format!("l {precision:?}"), &lb, &la, tol);
+        }
+    }
+}
+
+/// Gradients of `sum(F .* c) + sum(l .* d)` in `u` and `w`, random `c`, `d`.
+fn input_gradients(plant: &dyn Plant, compute: &Compute, seed: u64) -> (Vec<f64>, Vec<f64>) {
+    let [x, u, w] = vehicle_batch(compute, seed).map(|t| t.autodiff());
+    let (u, w) = (u.require_grad(), w.require_grad());
+    let mut g = rng(seed + 1);
+    let (c, _) = random(compute, &mut g, 128, 5, 1.0);
+    let (d, _) = random(compute, &mut g, 128, 1, 1.0);
+    let (f, l) = plant.terms(x, u.clone(), w.clone());
+    let grads = ((f * c.autodiff()).sum() + (l * d.autodiff()).sum()).backward();
+    (host(u.grad(&grads).unwrap()), host(w.grad(&grads).unwrap()))
+}
+
+#[test]
+fn vehicle_expression_gradients_in_u_and_w_are_the_built_in_s() {
+    let compute = f64_compute();
+    let written = plant::build(
+        &Experiment::load("vehicle-expression").unwrap().plant,
+        &compute,
+    );
+    let (du, dw) = input_gradients(written.as_ref(), &compute, 3);
+    for reference in [compute.clone(), compute.clone().plain_ops()] {
+        let built_in = plant::build(&Experiment::load("vehicle").unwrap().plant, &reference);
+        let (eu, ew) = input_gradients(built_in.as_ref(), &reference, 3);
+        assert_close("dL/du", &du, &eu, 1e-9);
+        assert_close("dL/dw", &dw, &ew, 1e-9);
+    }
+}
+
+#[test]
+fn vehicle_expression_linearises_as_the_built_in_vehicle() {
+    let compute = f64_compute();
+    let [a, b] = ["vehicle", "vehicle-expression"]
+        .map(|e| plant::build(&Experiment::load(e).unwrap().plant, &compute));
+    // Q and R from the cost formula's second derivatives: exactly the weights.
+    assert_eq!(a.operating_point(), b.operating_point());
+    let (la, lb) = (
+        linearise(a.as_ref(), &compute),
+        linearise(b.as_ref(), &compute),
+    );
+    for (m, n) in [(&la.a, &lb.a), (&la.b, &lb.b), (&la.d, &lb.d)] {
+        assert!((m - n).norm() <= 1e-12 * m.norm(), "{m} vs {n}");
+    }
+    assert!(
+        Experiment::load("vehicle-expression")
+            .unwrap()
+            .plant
+            .as_linear()
+            .is_none()
+    );
+}
+
+/// A two-state plant whose first formula is `formula`.
+fn plant_with(formula: &str) -> PlantConfig {
+    PlantConfig::Expression(ExpressionPlantConfig {
+        states: vec!["x".into(), "y".into()],
+        state_units: vec![],
+        controls: vec!["u".into()],
+        control_units: vec![],
+        disturbances: vec!["w".into()],
+        disturbance_units: vec![],
+        dynamics: vec![formula.into(), "u + w".into()],
+        cost: Some("x^2 + y^2 + u^2".into()),
+        q: None,
+        r: None,
+        gamma: 1.0,
+        parameters: BTreeMap::new(),
+        operating_point: None,
+    })
+}
+
+#[test]
+fn every_function_and_operator_matches_f64_and_central_differences() {
+    type F = fn(f64, f64) -> f64;
+    let cases: &[(&str, F)] = &[
+        ("sin(x)", |x, _| x.sin()),
+        ("cos(x) - 1", |x, _| x.cos() - 1.0),
+        ("tan(x)", |x, _| x.tan()),
+        ("asin(x)", |x, _| x.asin()),
+        ("acos(x) - pi/2", |x, _| {
+            x.acos() - std::f64::consts::FRAC_PI_2
+        }),
+        ("atan(x)", |x, _| x.atan()),
+        ("atan2(y, x + 2)", |x, y| y.atan2(x + 2.0)),
+        ("atan2(y, 2)", |_, y| y.atan2(2.0)),
+        ("sinh(x)", |x, _| x.sinh()),
+        ("cosh(x) - 1", |x, _| x.cosh() - 1.0),
+        ("tanh(x)", |x, _| x.tanh()),
+        ("exp(x) - 1", |x, _| x.exp() - 1.0),
+        ("log(x + 2) - log(2)", |x, _| (x + 2.0).ln() - 2f64.ln()),
+        ("sqrt(x + 1) - 1", |x, _| (x + 1.0).sqrt() - 1.0),
+        ("abs(x)*y", |x, y| x.abs() * y),
+        ("sign(x)*y", |x, y| x.signum() * y),
+        ("min(x, y)", |x, y| x.min(y)),
+        ("max(x, y)", |x, y| x.max(y)),
+        ("min(x, 0.1)", |x, _| x.min(0.1)),
+        ("max(-0.1, x)", |x, _| x.max(-0.1)),
+        ("x^3", |x, _| x * x * x),
+        ("(x + 2)^-2 - 0.25", |x, _| {
+            1.0 / ((x + 2.0) * (x + 2.0)) - 0.25
+        }),
+        ("(x + 2)^0.5 - sqrt(2)", |x, _| {
+            (x + 2.0).sqrt() - 2f64.sqrt()
+        }),
+        ("2^x - 1", |x, _| 2f64.powf(x) - 1.0),
+        ("(x + 2)^(y + 1) - 2", |x, y| (x + 2.0).powf(y + 1.0) - 2.0),
+        ("1/(y + 2) - 0.5", |_, y| 1.0 / (y + 2.0) - 0.5),
+        ("3 - (x + 3)", |x, _| -x),
+        ("x/(y + 2)/2", |x, y| x / (y + 2.0) / 2.0),
+        // Precedence: `^` above unary minus above `* /` above `+ -`.
+        ("-x^2", |x, _| -(x * x)),
+        ("2^-1*x", |x, _| 0.5 * x),
+        ("2^3^2*x", |x, _| 512.0 * x),
+        ("x**2 - -y", |x, y| x * x + y),
+        ("1e-3*x + 2.5E+1*y", |x, y| 1e-3 * x + 25.0 * y),
+        ("x - y - x", |_, y| -y),
+        ("(x - 2*y)*-3", |x, y| -3.0 * (x - 2.0 * y)),
+    ];
+    let compute = f64_compute();
+    let (x, xs) = random(&compute, &mut rng(4), 16, 2, 0.5);
+    let u = compute.zeros(16, 1);
+    for &(formula, f) in cases {
+        let config = plant_with(formula);
+        config
+            .validate()
+            .unwrap_or_else(|e| panic!("{formula}: {e:?}"));
+        let plant = plant::build(&config, &compute);
+        let x = x.clone().autodiff().require_grad();
+        let xdot = plant
+            .dynamics(x.clone(), u.clone(), u.clone())
+            .narrow(1, 0, 1);
+        let grads = xdot.clone().sum().backward();
+        let (values, gradient) = (host(xdot), host(x.grad(&grads).unwrap()));
+        let h = 1e-6;
+        for (i, p) in xs.chunks(2).enumerate() {
+            let (a, b) = (p[0], p[1]);
+            assert_close(formula, &[values[i]], &[f(a, b)], 1e-13);
+            let fd = [
+                (f(a + h, b) - f(a - h, b)) / (2.0 * h),
+                (f(a, b + h) - f(a, b - h)) / (2.0 * h),
+            ];
+            assert_close(
+                &format!("d({formula})"),
+                &gradient[2 * i..2 * i + 2],
+                &fd,
+                1e-6,
+            );
+        }
+    }
+}
+
+/// The input error of loading `text` as `bad.toml`.
+fn load_error(text: &str) -> String {
+    match Experiment::from_toml(text, "bad.toml") {
+        Err(Error::Input(message)) => message,
+        other => panic!("expected an input error, got {:?}", other.map(|e| e.name)),
+    }
+}
+
+#[test]
+fn bad_formulas_name_the_file_the_field_and_the_column() {
+    let cases: &[(&str, &str, &[&str])] = &[
+        (
+            "g/l*sin(theta)",
+            "g/l*sin(thta)",
+            &[
+                "`plant.dynamics[1]`",
+                "column 9",
+                "unknown name `thta`",
+                "theta, omega",
+            ],
+        ),
+        (
+            "g/l*sin(theta)",
+            "g/l*sin(theta",
+            &["`plant.dynamics[1]`", "column 8", "`(` is never closed"],
+        ),
+        (
+            "g/l*sin(theta)",
+            "g/l*sin(theta))",
+            &["column 15", "`)` without a `(`"],
+        ),
+        (
+            "g/l*sin(theta)",
+            "g/l**/sin(theta)",
+            &["`plant.dynamics[1]`", "column 6", "syntax error"],
+        ),
+        (
+            "\"omega\",\n",
+            "",
+            &[
+                "`plant.dynamics`",
+                "expected 2 formulas, one per state (theta, omega)",
+                "got 1",
+            ],
+        ),
+        (
+            "0.1*u^2\"",
+            "0.1*u^2 + w^2\"",
+            &[
+                "`plant.cost`",
+                "column 35",
+                "may not use the disturbance `w`",
+            ],
+        ),
+        (
+            "c = 0.1",
+            "c = 0.1\ntheta = 1.0",
+            &["`plant.parameters.theta`", "shadows the state `theta`"],
+        ),
+        ("\"omega\",", "\" \",", &["`plant.dynamics[0]`", "empty"]),
+        (
+            "c = 0.1",
+            "c = inf",
+            &["`plant.parameters.c`", "expected a finite number, got inf"],
+        ),
+        (
+            "\"omega\",",
+            "\"omega + 1/0\",",
+            &["`plant.dynamics[0]`", "column 9", "`1/0` is inf"],
+        ),
+        (
+            "sin(theta)",
+            "sin(theta, omega)",
+            &[
+                "`plant.dynamics[1]`",
+                "column 5",
+                "`sin` takes 1 argument, got 2",
+            ],
+        ),
+        (
+            "sin(theta)",
+            "min(theta)",
+            &["`min` takes 2 arguments, got 1"],
+        ),
+        ("sin(theta)", "sine(theta)", &["unknown function `sine`"]),
+        ("sin(theta)", "sin", &["`sin` is a function"]),
+        (
+            "\"omega\",",
+            "\"omega + 1\",",
+            &["`plant.operating_point`", "dtheta/dt = 1"],
+        ),
+        (
+            "0.1*u^2\"",
+            "0.1*u^2 + u\"",
+            &["`plant.cost`", "zero and smallest", "`u`"],
+        ),
+        (
+            "0.1*u^2\"",
+            "0.1*u^2 + theta*u\"",
+            &["`plant.cost`", "cross term"],
+        ),
+        (
+            "0.1*u^2\"",
+            "0.1*omega^2\"",
+            &["`plant.cost`", "positive definite"],
+        ),
+        (
+            "gamma = 2.0",
+            "gamma = 2.0\nR = [[1.0]]",
+            &["`plant.cost`", "not both"],
+        ),
+        (
+            "\"omega\"]",
+            "\"omega dot\"]",
+            &["`plant.states`", "`omega dot` is not a name"],
+        ),
+        (
+            "controls = [\"u\"]",
+            "controls = [\"theta\"]",
+            &["`plant.controls`", "already one of the states"],
+        ),
+        (
+            "[\"N m\"]\ndisturbances",
+            "[\"N m\", \"s\"]\ndisturbances",
+            &["`plant.control_units`", "expected 1 units"],
+        ),
+        (
+            "states = [\"theta\"",
+            "states = [\"pi\"",
+            &["`plant.states`", "`pi` is the constant"],
+        ),
+        (
+            "\"omega\",",
+            "\"omega + (-2)^theta\",",
+            &["column 10", "positive base"],
+        ),
+    ];
+    for &(from, to, needles) in cases {
+        assert!(PENDULUM.contains(from), "{from:?} not in pendulum.toml");
+        let message = load_error(&PENDULUM.replacen(from, to, 1));
+        let first = message.lines().next().unwrap();
+        assert!(first.starts_with("bad.toml: field "), "{message}");
+        for needle in needles {
+            assert!(first.contains(needle), "`{needle}` missing from: {message}");
+        }
+    }
+}
+
+#[test]
+fn a_bad_formula_is_one_line_with_a_caret_and_leaves_no_run_folder() {
+    let dir = scratch("expression");
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, PENDULUM.replacen("sin(theta)", "sin(thta)", 1)).unwrap();
+    let out = dir.join("run");
+    let output = tpi(&[
+        "train",
+        "-e",
+        path.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(
+        lines.len(),
+        3,
+        "the message, the formula, the caret: {stderr}"
+    );
+    assert!(
+        lines[0].starts_with("error: ")
+            && lines[0]
+                .contains("bad.toml: field `plant.dynamics[1]`: column 9: unknown name `thta`"),
+        "{stderr}"
+    );
+    let column = lines[2].find('^').unwrap();
+    assert_eq!(&lines[1][column..column + 4], "thta", "{stderr}");
+    assert!(!out.exists(), "no run folder for a bad experiment");
+}
+
+#[test]
+fn a_short_pendulum_run_learns_to_hold_it_up() {
+    // From 1 rad (57 deg) off upright, released at rest, the closed loop
+    // without disturbance comes back within 0.05 rad in 5 s; zero torque
+    // lets it fall (|theta| leaves 1.5 rad).
+    let mut experiment = Experiment::load("pendulum").unwrap();
+    experiment.iterations = 1000;
+    let mut trainer = Trainer::new(&experiment).unwrap();
+    trainer
+        .run(experiment.iterations, None, None, &mut ())
+        .unwrap();
+    let compute = Compute::new(experiment.backend, experiment.precision);
+    let initial = vec![vec![1.0, 0.0], vec![-1.0, 0.0]];
+    let path = simulate(
+        trainer.plant(),
+        &trainer.policy().valid(),
+        &initial,
+        500,
+        0.01,
+        &compute,
+    );
+    let last = path.last().unwrap();
+    assert!(
+        last[0].abs() < 0.05 && last[2].abs() < 0.05,
+        "angles after 5 s: {} and {} rad",
+        last[0],
+        last[2]
+    );
+}
