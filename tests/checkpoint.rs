@@ -19,10 +19,19 @@ fn s(p: &Path) -> &str {
 
 /// The vehicle at test scale: 16 agents, one hidden layer of 8 per network.
 fn small_vehicle(dir: &Path) -> PathBuf {
-    let text = include_str!("../experiments/vehicle.toml")
+    small(
+        dir,
+        include_str!("../experiments/vehicle.toml"),
+        "small-vehicle",
+    )
+}
+
+/// An experiment's text at the small vehicle's scale, written as `name.toml`.
+fn small(dir: &Path, text: &str, name: &str) -> PathBuf {
+    let text = text
         .replace("hidden = [256, 256, 256]", "hidden = [8, 8]")
         .replace("agents = 512 ", "agents = 16 ");
-    let path = dir.join("small-vehicle.toml");
+    let path = dir.join(format!("{name}.toml"));
     std::fs::write(&path, text).unwrap();
     path
 }
@@ -145,6 +154,11 @@ fn a_resumed_aircraft_run_is_bit_identical() {
 fn a_resumed_vehicle_run_is_bit_identical() {
     let dir = scratch("vehicle");
     let experiment = small_vehicle(&dir);
+    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
+    // The same with the plant written as formulas.
+    let dir = scratch("vehicle-expression");
+    let text = include_str!("../experiments/vehicle-expression.toml");
+    let experiment = small(&dir, text, "small-vehicle-expression");
     assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
 }
 

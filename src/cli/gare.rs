@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::evaluation::row_major;
 use crate::experiment::Experiment;
 use crate::gare::GareSolution;
-use crate::plant::{self, Linearisation, linearise};
+use crate::plant::{self, Linearisation, PlantConfig, linearise};
 
 /// Arguments of `tpi gare`.
 #[derive(Debug, Args)]
@@ -66,6 +66,11 @@ pub fn run(args: GareArgs) -> Result<()> {
         print_json(&linearisation, &solution, linear);
     } else {
         print_text(&experiment.name, &linearisation, &solution, linear);
+        if linear && matches!(experiment.plant, PlantConfig::Expression(_)) {
+            println!(
+                "(the formulas are linear in x, u, w and the cost is quadratic: this is the plant's exact answer)"
+            );
+        }
     }
     Ok(())
 }

@@ -5,6 +5,7 @@
 
 mod expression;
 pub mod fused;
+mod library;
 mod linear;
 mod linearise;
 mod nonlinear_exact;
@@ -12,6 +13,7 @@ mod symmetry;
 mod vehicle;
 
 pub use expression::{ExpressionPlant, ExpressionPlantConfig, OperatingPointConfig};
+pub use library::{BuildPlant, LibraryPlantConfig};
 pub use linear::{LinearPlant, LinearPlantConfig};
 pub use linearise::{Linearisation, OperatingPoint, linearise};
 pub use nonlinear_exact::{NONLINEAR_EXACT_DIMS, NonlinearExactConfig, NonlinearExactPlant};
@@ -39,6 +41,8 @@ pub enum PlantConfig {
     NonlinearExact(NonlinearExactConfig),
     /// Dynamics and cost written as formulas in the file.
     Expression(ExpressionPlantConfig),
+    /// A plant implemented in Rust, attached in code ([`LibraryPlantConfig::new`]).
+    Library(LibraryPlantConfig),
 }
 
 impl PlantConfig {
@@ -49,6 +53,7 @@ impl PlantConfig {
             PlantConfig::Vehicle(p) => vehicle::validate(p),
             PlantConfig::NonlinearExact(p) => nonlinear_exact::validate(p),
             PlantConfig::Expression(p) => expression::validate(p),
+            PlantConfig::Library(p) => library::validate(p),
         }
     }
 
@@ -63,16 +68,19 @@ impl PlantConfig {
             PlantConfig::Vehicle(_) => VEHICLE_DIMS,
             PlantConfig::NonlinearExact(_) => NONLINEAR_EXACT_DIMS,
             PlantConfig::Expression(p) => p.dims(),
+            PlantConfig::Library(p) => p.dims(),
         }
     }
 
-    /// Set the disturbance attenuation level `gamma`.
+    /// Set the disturbance attenuation level `gamma` (a library plant's is
+    /// its code's: unchanged).
     pub fn set_gamma(&mut self, gamma: f64) {
         match self {
             PlantConfig::Linear(p) => p.gamma = gamma,
             PlantConfig::Vehicle(p) => p.utility.gamma = gamma,
             PlantConfig::NonlinearExact(p) => p.gamma = gamma,
             PlantConfig::Expression(p) => p.gamma = gamma,
+            PlantConfig::Library(_) => {}
         }
     }
 
@@ -83,7 +91,9 @@ impl PlantConfig {
         match self {
             PlantConfig::Linear(p) => Some(Cow::Borrowed(p)),
             PlantConfig::Expression(p) => p.as_linear().map(Cow::Owned),
-            PlantConfig::Vehicle(_) | PlantConfig::NonlinearExact(_) => None,
+            PlantConfig::Vehicle(_) | PlantConfig::NonlinearExact(_) | PlantConfig::Library(_) => {
+                None
+            }
         }
     }
 }
@@ -178,5 +188,6 @@ pub fn build(config: &PlantConfig, compute: &Compute) -> Box<dyn Plant> {
         PlantConfig::Vehicle(config) => Box::new(VehiclePlant::new(config, compute)),
         PlantConfig::NonlinearExact(config) => Box::new(NonlinearExactPlant::new(config)),
         PlantConfig::Expression(config) => Box::new(ExpressionPlant::new(config, compute)),
+        PlantConfig::Library(config) => config.build(compute),
     }
 }
