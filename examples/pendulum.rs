@@ -95,7 +95,7 @@ struct Progress;
 
 impl Observer for Progress {
     fn iteration(&mut self, _: &Trainer, report: &IterationReport) -> Result<()> {
-        if report.iteration % 500 == 0 {
+        if report.iteration.is_multiple_of(500) {
             println!(
                 "  iteration {:>5}: mean|H| {:.3e}",
                 report.iteration, report.mean_abs_h

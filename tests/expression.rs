@@ -555,3 +555,16 @@ fn a_short_pendulum_run_learns_to_hold_it_up() {
         last[2]
     );
 }
+
+#[test]
+fn the_readme_shows_the_pendulum_s_plant_as_it_is_shipped() {
+    let readme = include_str!("../README.md");
+    let (start, end) = (
+        PENDULUM.find("[plant]").unwrap(),
+        PENDULUM.find("[state_set]").unwrap(),
+    );
+    assert!(
+        readme.contains(PENDULUM[start..end].trim_end()),
+        "README.md's pendulum differs from experiments/pendulum.toml"
+    );
+}
