@@ -389,6 +389,10 @@ fn full_path(path: String, e: &toml::de::Error, text: &str) -> String {
             .and_then(|rest| rest.find("\n["))
             .map_or(table.len(), |i| i + 1);
         let table = &table[..end];
+        // A missing field has no line of its own to find.
+        if e.message().starts_with("missing field") {
+            return None;
+        }
         let quoted = e.message().split('`').nth(1)?;
         let line = table
             .lines()

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use burn::module::Module;
 use burn::tensor::Tensor;
-use common::{assert_close, f64_compute, host, random, rng, scratch, tpi};
+use common::{assert_close, f64_compute, host, ok, random, rng, scratch, tpi};
 use rand::Rng;
 use tpi::approximator::Approximator;
 use tpi::compute::{BackendKind, Compute, Precision};
@@ -566,5 +566,66 @@ fn the_readme_shows_the_pendulum_s_plant_as_it_is_shipped() {
     assert!(
         readme.contains(PENDULUM[start..end].trim_end()),
         "README.md's pendulum differs from experiments/pendulum.toml"
+    );
+}
+
+#[test]
+fn a_formula_plant_goes_through_every_command() {
+    let dir = scratch("expression-commands");
+    let (run, export) = (dir.join("run"), dir.join("policy.safetensors"));
+    let (run_s, export_s) = (run.to_str().unwrap(), export.to_str().unwrap());
+    let file = dir.join("pendulum.toml");
+    std::fs::write(&file, PENDULUM).unwrap();
+    let file_s = file.to_str().unwrap();
+    ok(&[
+        "train",
+        "-e",
+        file_s,
+        "--iterations",
+        "20",
+        "--quiet",
+        "--out",
+        run_s,
+    ]);
+    ok(&["train", "--resume", run_s, "--iterations", "30", "--quiet"]);
+    let exported = ok(&[
+        "export",
+        "--checkpoint",
+        run_s,
+        "--what",
+        "all",
+        "--out",
+        export_s,
+    ]);
+    assert!(exported.contains("at iteration 30"), "{exported}");
+    let meta = std::fs::read(&export).unwrap();
+    let text = String::from_utf8_lossy(&meta);
+    assert!(
+        text.contains("theta") && text.contains("N m"),
+        "names and units in the metadata"
+    );
+    let act = ok(&["act", "--policy", export_s, "--state", "0.3,0"]);
+    assert!(act.starts_with("u = ") && act.contains("N m"), "{act}");
+    ok(&["plot", run_s]);
+    assert!(run.join("learning.png").exists());
+    let bench = ok(&[
+        "bench",
+        "-e",
+        file_s,
+        "--iterations",
+        "2",
+        "--warmup",
+        "1",
+        "--json",
+    ]);
+    let bench: serde_json::Value = serde_json::from_str(&bench).unwrap();
+    assert!(bench["plant_ms"].as_f64().unwrap() > 0.0);
+    let gare = ok(&["gare", "-e", file_s, "--json"]);
+    let gare: serde_json::Value = serde_json::from_str(&gare).unwrap();
+    assert_eq!(gare["linearised"]["A"][1][0], 9.81, "g/l, linearised");
+    let gare = ok(&["gare", "-e", "aircraft-expression"]);
+    assert!(
+        gare.contains("exact answer") && !gare.contains("linearised"),
+        "{gare}"
     );
 }

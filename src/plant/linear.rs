@@ -183,7 +183,7 @@ impl LinearPlant {
 }
 
 /// Given units, or empty strings (unknown).
-fn units(given: &[String], k: usize) -> Vec<String> {
+pub(super) fn units(given: &[String], k: usize) -> Vec<String> {
     if given.is_empty() {
         vec![String::new(); k]
     } else {

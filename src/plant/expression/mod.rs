@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use self::expr::{Expr, Function, Point, Symbol};
 use self::parse::{Scope, parse};
 use self::tape::{Batch, Tape};
-use super::linear::{LinearPlantConfig, cost_weights, quadratic_form};
+use super::linear::{LinearPlantConfig, cost_weights, quadratic_form, units};
 use super::{Dims, Labels, OperatingPoint, Plant};
 use crate::compute::Compute;
 use crate::validate::{Check, invalid, matrix, positive};
@@ -513,13 +513,6 @@ impl ExpressionPlant {
                 u_e: row(&c.point.control),
             })),
         };
-        let units = |given: &[String], k: usize| {
-            if given.is_empty() {
-                vec![String::new(); k]
-            } else {
-                given.to_vec()
-            }
-        };
         let labels = Labels::new(
             &config.states,
             &units(&config.state_units, c.dims.n),
@@ -605,5 +598,116 @@ impl Plant for ExpressionPlant {
 
     fn labels(&self) -> &Labels {
         &self.labels
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The symbolic first and second derivatives (what the operating point's
+    /// checks, `Q`, `R` and the linear matrices come from) against central
+    /// differences of the host evaluation, for every function and operator.
+    #[test]
+    fn symbolic_derivatives_match_central_differences() {
+        let formulas = [
+            "sin(x*y)",
+            "cos(x) * y",
+            "tan(x)",
+            "asin(x)",
+            "acos(x)",
+            "atan(x*y)",
+            "atan2(y, x + 2)",
+            "sinh(x) * y",
+            "cosh(x*y)",
+            "tanh(x - y)",
+            "exp(x*y)",
+            "log(x + 2)",
+            "sqrt(x + y + 2)",
+            "abs(x) * y^2",
+            "sign(x) * y^3",
+            "min(x^2, y)",
+            "max(x, y)^2",
+            "x^3 * y",
+            "(x + 2)^-2",
+            "(x + 2)^0.5",
+            "2^(x*y)",
+            "(x + 2)^(y + 1)",
+            "1/(y + 2)",
+            "x/(y + 2)",
+            "-x^2 * y",
+        ];
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let (states, controls, none) = (names(&["x", "y"]), names(&["u"]), names(&["w"]));
+        let parameters = BTreeMap::new();
+        let scope = Scope {
+            states: &states,
+            controls: &controls,
+            disturbances: &none,
+            parameters: &parameters,
+            disturbances_allowed: true,
+        };
+        let symbols = [Symbol::State(0), Symbol::State(1)];
+        let at = |e: &Expr, x: f64, y: f64| {
+            e.at(&Point {
+                x: &[x, y],
+                u: &[0.0],
+                w: &[0.0],
+            })
+        };
+        let h = 1e-4;
+        for text in formulas {
+            let f = parse(text, &scope).unwrap();
+            for (x, y) in [(0.3, -0.2), (-0.4, 0.35)] {
+                let shifted = |i: usize, d: f64| if i == 0 { (x + d, y) } else { (x, y + d) };
+                for (i, a) in symbols.iter().enumerate() {
+                    let (p, m) = (shifted(i, h), shifted(i, -h));
+                    let fd = (at(&f, p.0, p.1) - at(&f, m.0, m.1)) / (2.0 * h);
+                    let da = f.derivative(*a);
+                    let got = at(&da, x, y);
+                    assert!(
+                        (got - fd).abs() < 1e-6 * fd.abs().max(1.0),
+                        "d{text}/d{i}: {got} vs {fd}"
+                    );
+                    for (j, b) in symbols.iter().enumerate() {
+                        let dab = da.derivative(*b);
+                        let (p, m) = (shifted(j, h), shifted(j, -h));
+                        let fd = (at(&da, p.0, p.1) - at(&da, m.0, m.1)) / (2.0 * h);
+                        let got = at(&dab, x, y);
+                        assert!(
+                            (got - fd).abs() < 1e-6 * fd.abs().max(1.0),
+                            "d2{text}/d{i}d{j}: {got} vs {fd}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The structural degree decides linearity.
+    #[test]
+    fn degrees() {
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let (states, controls, none) = (names(&["x", "y"]), names(&["u"]), names(&["w"]));
+        let parameters = BTreeMap::from([("k".to_string(), 2.0)]);
+        let scope = Scope {
+            states: &states,
+            controls: &controls,
+            disturbances: &none,
+            parameters: &parameters,
+            disturbances_allowed: true,
+        };
+        for (text, degree) in [
+            ("3*x - k*y/4 + u - w", Some(1)),
+            ("sin(k)*x", Some(1)),
+            ("x*y + u^2", Some(2)),
+            ("(x + y)^3", Some(3)),
+            ("x/y", None),
+            ("sin(x)", None),
+            ("x^0.5", None),
+            ("2^x", None),
+        ] {
+            assert_eq!(parse(text, &scope).unwrap().degree(), degree, "{text}");
+        }
     }
 }
