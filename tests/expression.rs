@@ -312,15 +312,21 @@ fn every_function_and_operator_matches_f64_and_central_differences() {
         ("x - y - x", |_, y| -y),
         ("(x - 2*y)*-3", |x, y| -3.0 * (x - 2.0 * y)),
     ];
-    let compute = f64_compute();
-    let (x, xs) = random(&compute, &mut rng(4), 16, 2, 0.5);
+    for backend in [BackendKind::Flex, BackendKind::Ndarray] {
+        check_cases(cases, &Compute::new(backend, Precision::F64));
+    }
+}
+
+/// Each formula's values and gradients on `compute` against its closure.
+fn check_cases(cases: &[(&str, fn(f64, f64) -> f64)], compute: &Compute) {
+    let (x, xs) = random(compute, &mut rng(4), 16, 2, 0.5);
     let u = compute.zeros(16, 1);
     for &(formula, f) in cases {
         let config = plant_with(formula);
         config
             .validate()
             .unwrap_or_else(|e| panic!("{formula}: {e:?}"));
-        let plant = plant::build(&config, &compute);
+        let plant = plant::build(&config, compute);
         let x = x.clone().autodiff().require_grad();
         let xdot = plant
             .dynamics(x.clone(), u.clone(), u.clone())
