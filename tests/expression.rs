@@ -265,10 +265,12 @@ fn plant_with(formula: &str) -> PlantConfig {
     })
 }
 
+/// A formula and the same function in Rust.
+type Case = (&'static str, fn(f64, f64) -> f64);
+
 #[test]
 fn every_function_and_operator_matches_f64_and_central_differences() {
-    type F = fn(f64, f64) -> f64;
-    let cases: &[(&str, F)] = &[
+    let cases: &[Case] = &[
         ("sin(x)", |x, _| x.sin()),
         ("cos(x) - 1", |x, _| x.cos() - 1.0),
         ("tan(x)", |x, _| x.tan()),
@@ -318,7 +320,7 @@ fn every_function_and_operator_matches_f64_and_central_differences() {
 }
 
 /// Each formula's values and gradients on `compute` against its closure.
-fn check_cases(cases: &[(&str, fn(f64, f64) -> f64)], compute: &Compute) {
+fn check_cases(cases: &[Case], compute: &Compute) {
     let (x, xs) = random(compute, &mut rng(4), 16, 2, 0.5);
     let u = compute.zeros(16, 1);
     for &(formula, f) in cases {
