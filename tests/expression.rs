@@ -261,6 +261,7 @@ fn plant_with(formula: &str) -> PlantConfig {
         r: None,
         gamma: 1.0,
         parameters: BTreeMap::new(),
+        definitions: BTreeMap::new(),
         operating_point: None,
     })
 }
@@ -636,4 +637,69 @@ fn a_formula_plant_goes_through_every_command() {
         gare.contains("exact answer") && !gare.contains("linearised"),
         "{gare}"
     );
+}
+
+#[test]
+fn definitions_are_substituted_and_bad_ones_named() {
+    let text = include_str!("../experiments/vehicle-expression.toml");
+    let forces = "F_yr = \"k_r*(v_y - b*omega_r)/v_x\"";
+    let cost = "20*y^2";
+    let with = |extra: &str, cost_term: &str| {
+        text.replacen(forces, &format!("{forces}\n{extra}"), 1)
+            .replacen(cost, cost_term, 1)
+    };
+    // A definition in the cost is the formula itself.
+    let lane = Experiment::from_toml(&with("lane = \"20*y^2\"", "lane"), "lane.toml").unwrap();
+    let original = Experiment::load("vehicle-expression").unwrap();
+    let compute = f64_compute();
+    let [x, u, w] = vehicle_batch(&compute, 5);
+    let (a, b) = (
+        plant::build(&original.plant, &compute),
+        plant::build(&lane.plant, &compute),
+    );
+    assert_eq!(terms(a.as_ref(), &x, &u, &w), terms(b.as_ref(), &x, &u, &w));
+    let cases: &[(String, &[&str])] = &[
+        (
+            text.replacen("k_f*(slip_f - delta)", "k_f*(slip_f - dleta)", 1),
+            &[
+                "`plant.definitions.F_yf`",
+                "column 15",
+                "unknown name `dleta`",
+            ],
+        ),
+        (
+            text.replacen(
+                "(v_y + a*omega_r)/v_x\"",
+                "(v_y + a*omega_r)/v_x + F_yf\"",
+                1,
+            ),
+            &["`plant.definitions.", "in a cycle: F_yf -> slip_f -> F_yf"],
+        ),
+        (
+            with("y = \"2\"", cost),
+            &["`plant.definitions.y`", "already a signal"],
+        ),
+        (
+            with("g = \"2\"", cost),
+            &["`plant.definitions.g`", "or a parameter"],
+        ),
+        (
+            with("sin = \"2\"", cost),
+            &["`plant.definitions.sin`", "is a function"],
+        ),
+        (
+            with("slope = \"g*w\"", "20*y^2 + 0*slope"),
+            &[
+                "`plant.cost`",
+                "may not use `slope`: it reads a disturbance",
+            ],
+        ),
+    ];
+    for (bad, needles) in cases {
+        let message = load_error(bad);
+        let first = message.lines().next().unwrap();
+        for needle in needles.iter() {
+            assert!(first.contains(needle), "`{needle}` missing from: {message}");
+        }
+    }
 }

@@ -205,6 +205,17 @@ impl Expr {
         }
     }
 
+    /// Whether it reads a disturbance anywhere.
+    pub fn reads_disturbance(&self) -> bool {
+        match self {
+            Number(_) => false,
+            Expr::Symbol(s) => matches!(s, Symbol::Disturbance(_)),
+            Expr::Neg(a) => a.reads_disturbance(),
+            Expr::Binary(_, a, b) => a.reads_disturbance() || b.reads_disturbance(),
+            Expr::Call(_, args) => args.iter().any(Expr::reads_disturbance),
+        }
+    }
+
     /// Its degree as a polynomial in the signals, `None` where it is not one
     /// (a function of a signal, a division by one, a non-integer power).
     pub fn degree(&self) -> Option<u32> {

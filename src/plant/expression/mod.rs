@@ -17,7 +17,7 @@ use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
 use self::expr::{Expr, Function, Point, Symbol};
-use self::parse::{Scope, parse};
+use self::parse::{Scope, names_in, parse};
 use self::tape::{Batch, Tape};
 use super::linear::{LinearPlantConfig, cost_weights, quadratic_form, units};
 use super::{Dims, Labels, OperatingPoint, Plant};
@@ -60,6 +60,10 @@ pub struct ExpressionPlantConfig {
     /// Named constants, usable in every formula.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub parameters: BTreeMap<String, f64>,
+    /// Named formulas, usable in the dynamics, the cost and each other (in
+    /// any order, without cycles); each is computed once per call.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub definitions: BTreeMap<String, String>,
     /// Where `tpi gare` and the value prior linearise (default the origin):
     /// an equilibrium at which the cost is zero and smallest.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -164,6 +168,7 @@ fn compile(p: &ExpressionPlantConfig) -> Check<Compiled> {
     let dims = p.dims();
     names(p)?;
     parameters(p)?;
+    let definitions = definitions(p)?;
     positive("plant.gamma", p.gamma)?;
     if p.dynamics.len() != dims.n {
         return invalid(
@@ -181,6 +186,7 @@ fn compile(p: &ExpressionPlantConfig) -> Check<Compiled> {
         controls: &p.controls,
         disturbances: &p.disturbances,
         parameters: &p.parameters,
+        definitions: &definitions,
         disturbances_allowed: true,
     };
     let dynamics = p
@@ -331,6 +337,76 @@ fn parameters(p: &ExpressionPlantConfig) -> Check {
             return invalid(&field, format!("expected a finite number, got {value}"));
         }
     }
+    Ok(())
+}
+
+/// The definitions parsed, each after those it uses; a cycle is an error.
+fn definitions(p: &ExpressionPlantConfig) -> Check<BTreeMap<String, Expr>> {
+    let field = |name: &str| format!("plant.definitions.{name}");
+    let mut uses = BTreeMap::new();
+    for (name, text) in &p.definitions {
+        identifier(&field(name), name)?;
+        let taken = [&p.states, &p.controls, &p.disturbances]
+            .iter()
+            .any(|names| names.contains(name))
+            || p.parameters.contains_key(name);
+        if taken {
+            return invalid(
+                &field(name),
+                format!("`{name}` is already a signal or a parameter: rename the definition"),
+            );
+        }
+        let names = names_in(text).map_err(|e| (field(name), e.describe(text)))?;
+        uses.insert(name.as_str(), names);
+    }
+    let mut done: BTreeMap<String, Expr> = BTreeMap::new();
+    for name in p.definitions.keys() {
+        define(p, name, &uses, &mut Vec::new(), &mut done)?;
+    }
+    Ok(done)
+}
+
+/// Parse definition `name` after the ones it uses (depth first; `path` is
+/// the chain being defined, to name a cycle).
+fn define<'a>(
+    p: &ExpressionPlantConfig,
+    name: &'a str,
+    uses: &BTreeMap<&'a str, Vec<String>>,
+    path: &mut Vec<&'a str>,
+    done: &mut BTreeMap<String, Expr>,
+) -> Check {
+    if done.contains_key(name) {
+        return Ok(());
+    }
+    let field = format!("plant.definitions.{name}");
+    if let Some(start) = path.iter().position(|n| *n == name) {
+        let cycle: Vec<&str> = path[start..].iter().copied().chain([name]).collect();
+        return invalid(
+            &field,
+            format!(
+                "the definitions use each other in a cycle: {}",
+                cycle.join(" -> ")
+            ),
+        );
+    }
+    path.push(name);
+    for used in &uses[name] {
+        if let Some((dependency, _)) = uses.get_key_value(used.as_str()) {
+            define(p, dependency, uses, path, done)?;
+        }
+    }
+    path.pop();
+    let text = &p.definitions[name];
+    let scope = Scope {
+        states: &p.states,
+        controls: &p.controls,
+        disturbances: &p.disturbances,
+        parameters: &p.parameters,
+        definitions: done,
+        disturbances_allowed: true,
+    };
+    let formula = parse(text, &scope).map_err(|e| (field, e.describe(text)))?;
+    done.insert(name.to_string(), formula);
     Ok(())
 }
 
@@ -641,12 +717,13 @@ mod tests {
         ];
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         let (states, controls, none) = (names(&["x", "y"]), names(&["u"]), names(&["w"]));
-        let parameters = BTreeMap::new();
+        let (parameters, definitions) = (BTreeMap::new(), BTreeMap::new());
         let scope = Scope {
             states: &states,
             controls: &controls,
             disturbances: &none,
             parameters: &parameters,
+            definitions: &definitions,
             disturbances_allowed: true,
         };
         let symbols = [Symbol::State(0), Symbol::State(1)];
@@ -692,11 +769,13 @@ mod tests {
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         let (states, controls, none) = (names(&["x", "y"]), names(&["u"]), names(&["w"]));
         let parameters = BTreeMap::from([("k".to_string(), 2.0)]);
+        let definitions = BTreeMap::new();
         let scope = Scope {
             states: &states,
             controls: &controls,
             disturbances: &none,
             parameters: &parameters,
+            definitions: &definitions,
             disturbances_allowed: true,
         };
         for (text, degree) in [

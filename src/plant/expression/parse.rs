@@ -26,6 +26,8 @@ pub struct Scope<'a> {
     pub disturbances: &'a [String],
     /// Named constants.
     pub parameters: &'a BTreeMap<String, f64>,
+    /// Named formulas already parsed (a use is the formula itself).
+    pub definitions: &'a BTreeMap<String, Expr>,
     /// Whether disturbances may appear: not in the cost, whose
     /// `-gamma^2 |w|^2` is the game's and added by tpi.
     pub disturbances_allowed: bool,
@@ -88,6 +90,25 @@ pub fn parse(text: &str, scope: &Scope) -> Result<Expr, ParseError> {
     let mut pairs = Grammar::parse(Rule::formula, text).map_err(syntax_error)?;
     let expr = pairs.next().expect("a formula holds one expression");
     Ok(expression(expr.into_inner(), text, scope)?.expr)
+}
+
+/// The names `text` uses (signals, parameters, definitions, functions), in
+/// order, from pest's tokens: what a definition depends on, before any of
+/// them is parsed.
+pub fn names_in(text: &str) -> Result<Vec<String>, ParseError> {
+    if text.trim().is_empty() {
+        return Err(ParseError::at(
+            0,
+            "expected an expression, got an empty string",
+        ));
+    }
+    parentheses(text)?;
+    let pairs = Grammar::parse(Rule::formula, text).map_err(syntax_error)?;
+    Ok(pairs
+        .flatten()
+        .filter(|p| p.as_rule() == Rule::name)
+        .map(|p| p.as_str().to_string())
+        .collect())
 }
 
 /// One `expr` pair's contents, with precedence.
@@ -220,6 +241,17 @@ fn resolve(name: &str, offset: usize, scope: &Scope) -> Result<Expr, ParseError>
     if let Some(value) = scope.parameters.get(name) {
         return Ok(Expr::Number(*value));
     }
+    if let Some(formula) = scope.definitions.get(name) {
+        if !scope.disturbances_allowed && formula.reads_disturbance() {
+            return Err(ParseError::at(
+                offset,
+                format!(
+                    "the cost may not use `{name}`: it reads a disturbance, and tpi adds the game's `- gamma^2 |w|^2` itself"
+                ),
+            ));
+        }
+        return Ok(formula.clone());
+    }
     if name == "pi" {
         return Ok(Expr::Number(std::f64::consts::PI));
     }
@@ -233,11 +265,13 @@ fn resolve(name: &str, offset: usize, scope: &Scope) -> Result<Expr, ParseError>
         (!names.is_empty()).then(|| format!("{what} {}", names.join(", ")))
     };
     let parameters: Vec<String> = scope.parameters.keys().cloned().collect();
+    let definitions: Vec<String> = scope.definitions.keys().cloned().collect();
     let known: Vec<String> = [
         list("states", scope.states),
         list("controls", scope.controls),
         list("disturbances", scope.disturbances).filter(|_| scope.disturbances_allowed),
         list("parameters", &parameters),
+        list("definitions", &definitions),
     ]
     .into_iter()
     .flatten()
