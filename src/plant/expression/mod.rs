@@ -181,14 +181,7 @@ fn compile(p: &ExpressionPlantConfig) -> Check<Compiled> {
             ),
         );
     }
-    let scope = Scope {
-        states: &p.states,
-        controls: &p.controls,
-        disturbances: &p.disturbances,
-        parameters: &p.parameters,
-        definitions: &definitions,
-        disturbances_allowed: true,
-    };
+    let scope = scope(p, &definitions);
     let dynamics = p
         .dynamics
         .iter()
@@ -254,6 +247,18 @@ fn compile(p: &ExpressionPlantConfig) -> Check<Compiled> {
             gamma: p.gamma,
         },
     })
+}
+
+/// The names the plant's formulas may use, disturbances included.
+fn scope<'a>(p: &'a ExpressionPlantConfig, definitions: &'a BTreeMap<String, Expr>) -> Scope<'a> {
+    Scope {
+        states: &p.states,
+        controls: &p.controls,
+        disturbances: &p.disturbances,
+        parameters: &p.parameters,
+        definitions,
+        disturbances_allowed: true,
+    }
 }
 
 /// Names are identifiers, unique, not `pi` or a function; units match them.
@@ -397,15 +402,7 @@ fn define<'a>(
     }
     path.pop();
     let text = &p.definitions[name];
-    let scope = Scope {
-        states: &p.states,
-        controls: &p.controls,
-        disturbances: &p.disturbances,
-        parameters: &p.parameters,
-        definitions: done,
-        disturbances_allowed: true,
-    };
-    let formula = parse(text, &scope).map_err(|e| (field, e.describe(text)))?;
+    let formula = parse(text, &scope(p, done)).map_err(|e| (field, e.describe(text)))?;
     done.insert(name.to_string(), formula);
     Ok(())
 }
