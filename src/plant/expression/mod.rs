@@ -544,8 +544,9 @@ fn weights(p: &ExpressionPlantConfig, l: &Expr, x_e: &[f64], u_e: &[f64]) -> Che
 pub struct ExpressionPlant {
     dims: Dims,
     tape: Tape,
-    /// Tape roots of `xdot`, in the states' order.
-    dynamics: Vec<usize>,
+    /// Tape roots of `xdot` in the states' order, then the cost formula's
+    /// (if the cost is one): what [`Plant::terms`] evaluates.
+    roots: Vec<usize>,
     cost: CostTerms,
     gamma_sq: f64,
     point: OperatingPoint,
@@ -573,14 +574,17 @@ impl ExpressionPlant {
     pub fn new(config: &ExpressionPlantConfig, compute: &Compute) -> Self {
         let c = compile(config).expect("the experiment was validated");
         let mut tape = Tape::default();
-        let dynamics = c.dynamics.iter().map(|f| tape.push(f)).collect();
+        let mut roots: Vec<usize> = c.dynamics.iter().map(|f| tape.push(f)).collect();
         let row = |v: &[f64]| {
             v.iter()
                 .any(|x| *x != 0.0)
                 .then(|| compute.tensor(v.to_vec(), 1, v.len()))
         };
         let cost = match &c.cost {
-            Cost::Formula(l) => CostTerms::Formula(tape.push(l)),
+            Cost::Formula(l) => {
+                roots.push(tape.push(l));
+                CostTerms::Formula(roots[c.dims.n])
+            }
             Cost::Quadratic => CostTerms::Quadratic(Box::new(QuadraticCost {
                 q: compute.matrix(&c.point.q),
                 r: compute.matrix(&c.point.r),
@@ -601,7 +605,7 @@ impl ExpressionPlant {
         Self {
             dims: c.dims,
             tape,
-            dynamics,
+            roots,
             cost,
             gamma_sq: config.gamma * config.gamma,
             point: c.point,
@@ -627,19 +631,6 @@ impl ExpressionPlant {
         };
         cost - batch.w.clone().square().sum_dim(1) * self.gamma_sq
     }
-
-    /// The tape roots of a call: `xdot`'s (when asked) and the cost formula's.
-    fn roots(&self, dynamics: bool, cost: bool) -> Vec<usize> {
-        let mut roots = if dynamics {
-            self.dynamics.clone()
-        } else {
-            Vec::new()
-        };
-        if let (true, CostTerms::Formula(root)) = (cost, &self.cost) {
-            roots.push(*root);
-        }
-        roots
-    }
 }
 
 impl Plant for ExpressionPlant {
@@ -649,19 +640,23 @@ impl Plant for ExpressionPlant {
 
     fn dynamics(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
         let batch = Batch { x, u, w };
-        Tensor::cat(self.tape.evaluate(&self.roots(true, false), &batch), 1)
+        let dynamics = &self.roots[..self.dims.n];
+        Tensor::cat(self.tape.evaluate(dynamics, &batch), 1)
     }
 
     fn utility(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
         let batch = Batch { x, u, w };
-        let cost = self.tape.evaluate(&self.roots(false, true), &batch).pop();
+        let cost = match self.cost {
+            CostTerms::Formula(root) => self.tape.evaluate(&[root], &batch).pop(),
+            CostTerms::Quadratic(_) => None,
+        };
         self.utility_from(cost, &batch)
     }
 
     /// Both from one walk of the tape, so shared subexpressions run once.
     fn terms(&self, x: Tensor<2>, u: Tensor<2>, w: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         let batch = Batch { x, u, w };
-        let mut values = self.tape.evaluate(&self.roots(true, true), &batch);
+        let mut values = self.tape.evaluate(&self.roots, &batch);
         let cost = (values.len() > self.dims.n).then(|| values.pop().expect("the cost's root"));
         let utility = self.utility_from(cost, &batch);
         (Tensor::cat(values, 1), utility)

@@ -92,7 +92,7 @@ impl Tape {
             Node::Symbol(s) => Value::Tensor(column(batch, *s)),
             Node::Neg(a) => match child(*a) {
                 Value::Tensor(t) => Value::Tensor(t.neg()),
-                Value::Number(c) => Value::Number(-c),
+                Value::Number(_) => unreachable!("the parser folds constant negations"),
             },
             Node::Binary(op, a, b) => {
                 let (a, b) = (child(*a), child(*b));
