@@ -12,10 +12,13 @@ use std::time::Instant;
 use clap::ValueEnum;
 
 use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::ControllerSpec;
+use crate::evaluation::audit::{AuditSettings, ControllerAudit, DEFAULT_HORIZON, audit_all};
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking;
 use crate::experiment::{Algorithm, Experiment};
-use crate::io::{evaluation, write_atomic};
+use crate::io::audit::AuditHeader;
+use crate::io::{self, evaluation, write_atomic};
 use crate::trainer::Observer;
 use crate::trainer::checkpoint;
 use crate::training::{Run, Summary};
@@ -77,10 +80,13 @@ pub fn reproduce(options: &Options, observer: &mut dyn Observer) -> Result<PathB
         run_seed(options, seed, &options.folder, observer)?;
         return Ok(options.folder.join("report.md"));
     }
-    let mut ranges = Vec::new();
+    let (mut ranges, mut audits) = (Vec::new(), Vec::new());
     for &seed in &options.seeds {
         let folder = options.folder.join(format!("seed{seed}"));
-        ranges.extend(run_seed(options, seed, &folder, observer)?);
+        if let Some((r, a)) = run_seed(options, seed, &folder, observer)? {
+            ranges.push(r);
+            audits.push(a);
+        }
     }
     let seeds: Vec<String> = options.seeds.iter().map(u64::to_string).collect();
     let seeds = seeds.join(",");
@@ -91,6 +97,7 @@ pub fn reproduce(options: &Options, observer: &mut dyn Observer) -> Result<PathB
     );
     if options.which == Which::Vehicle {
         report.push_str(&robustness::seeds_table(&options.seeds, &ranges));
+        report.push_str(&io::audit::seeds_table(&options.seeds, &audits));
     }
     let path = options.folder.join("report.md");
     write_atomic(&path, report.as_bytes())?;
@@ -136,13 +143,13 @@ fn train(
     run.train(None, observer).map(Some)
 }
 
-/// Train, evaluate and report one seed in `folder`; the vehicle's ranges.
+/// Train, evaluate and report one seed in `folder`; the vehicle's ranges and audits.
 fn run_seed(
     options: &Options,
     seed: u64,
     folder: &Path,
     observer: &mut dyn Observer,
-) -> Result<Option<Ranges>> {
+) -> Result<Option<(Ranges, Vec<ControllerAudit>)>> {
     std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
     let start = Instant::now();
     let (body, ranges, train_seconds) = match options.which {
@@ -160,15 +167,19 @@ fn run_seed(
             let (experiment, _, mut one) = tracking::evaluate(&tpi, &[1f64.to_radians()])?;
             let trajectory = one.pop().expect("one slope, one trajectory");
             evaluation::write_tracking(folder, &experiment.name, 1.0, &trajectory)?;
-            let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?;
+            let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?
+                .with_controllers(&tpi, &[ControllerSpec::Riccati])?;
             evaluation::write_sweep(folder, &sweep)?;
+            let audit = audit_seed(&tpi, &dgpi, folder)?;
             let body = format!(
                 "## Learning curves (paper Fig. 3)\n\n![TPI](tpi/learning.png)\n\n![DGPI](dgpi/learning.png)\n\n\
                  ## Tracking at 1 deg slope, TPI (paper Fig. 4)\n\n![tracking](eval-slope-1deg.png)\n\n\
-                 ## Robustness (paper Fig. 5)\n\n![robustness](robustness.png)\n\n{}",
-                sweep.table()
+                 ## Robustness (paper Fig. 5; the Riccati controller beside)\n\n![robustness](robustness.png)\n\n{}\n\
+                 ## Audit against the worst disturbance (`tpi audit`)\n\n![gain](audit/audit-gain.png)\n\n{}",
+                sweep.table(),
+                audit.0
             );
-            (body, Some(sweep.ranges()), seconds)
+            (body, Some((sweep.ranges(), audit.1)), seconds)
         }
     };
     let report = format!(
@@ -180,6 +191,26 @@ fn run_seed(
     );
     write_atomic(&folder.join("report.md"), report.as_bytes())?;
     Ok(ranges)
+}
+
+/// Audit TPI, DGPI and the Riccati controller with the defaults into
+/// `folder/audit`: the tables, and the audits.
+fn audit_seed(tpi: &Path, dgpi: &Path, folder: &Path) -> Result<(String, Vec<ControllerAudit>)> {
+    let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
+    let settings = AuditSettings::defaults(&experiment, DEFAULT_HORIZON);
+    eprintln!(
+        "auditing TPI, DGPI and the Riccati controller of {} ...",
+        folder.display()
+    );
+    let specs = [
+        ControllerSpec::Trained(tpi.to_path_buf()),
+        ControllerSpec::Trained(dgpi.to_path_buf()),
+        ControllerSpec::Riccati,
+    ];
+    let (target, starts, audits) = audit_all(experiment, &specs, &settings, &mut |_, _, _| {})?;
+    let header = AuditHeader::new(&target, &settings, starts.len());
+    io::audit::write(&folder.join("audit"), &header, &audits)?;
+    Ok((io::audit::table(&header, &audits), audits))
 }
 
 /// The aircraft run's gains against `theta*`: from its summary, or from

@@ -5,6 +5,7 @@ mod common;
 
 use common::f64_compute;
 use tpi::approximator::{LinearMap, Policy};
+use tpi::evaluation::audit::controller::Law;
 use tpi::evaluation::tracking::{TrackingSettings, Trajectory, reference, rms, simulate};
 use tpi::experiment::Experiment;
 use tpi::plant::{self, Plant};
@@ -61,8 +62,8 @@ fn full_vehicle() -> Box<dyn Plant> {
     plant::build(&experiment.plant, &f64_compute())
 }
 
-fn zero_policy() -> Policy {
-    Policy::Linear(LinearMap::zeros(5, 2, &f64_compute()))
+fn zero_policy() -> Law {
+    Law::Policy(Policy::Linear(LinearMap::zeros(5, 2, &f64_compute())))
 }
 
 #[test]

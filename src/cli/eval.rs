@@ -1,12 +1,16 @@
-//! `tpi eval`: the trained policy on the double lane change with a road slope
-//! (the `full` vehicle model, whatever model it was trained on).
+//! `tpi eval`: a controller on the double lane change with a road slope (the
+//! `full` vehicle model, whatever model it was trained on): a trained
+//! policy, or `--controller riccati` / `formula:...` / an export.
 
 use std::path::PathBuf;
 
 use clap::Args;
+use serde_json::json;
 
-use crate::error::Result;
-use crate::evaluation::tracking::{self, TrackingSettings, check_slope};
+use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::ControllerSpec;
+use crate::evaluation::tracking::{self, TrackingSettings, Trajectory, check_slope};
+use crate::experiment::Experiment;
 use crate::io;
 use crate::trainer::checkpoint;
 
@@ -14,24 +18,67 @@ use crate::trainer::checkpoint;
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// A checkpoint folder, or a run folder (its newest checkpoint), of a vehicle run.
-    #[arg(long)]
-    checkpoint: PathBuf,
+    #[arg(long, required_unless_present = "controller")]
+    checkpoint: Option<PathBuf>,
+    /// Another controller instead: `riccati` (the linearisation's game controller,
+    /// saturated as the policy would be), `formula:EXPR;EXPR`, or an export file; the
+    /// plant is --experiment's, or --checkpoint's.
+    #[arg(long, short, allow_hyphen_values = true)]
+    controller: Option<String>,
+    /// The vehicle experiment of --controller (default: --checkpoint's).
+    #[arg(long, short)]
+    experiment: Option<String>,
     /// Road side slope beta in degrees (w = sin(beta)).
     #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     slope_deg: f64,
-    /// Folder for the trajectory CSV (default: the run folder).
+    /// Folder for the trajectory CSV (default: the run folder, or
+    /// `checkpoints/eval-<experiment>-<controller>`).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Print one JSON object (the metrics and the files written).
+    #[arg(long)]
+    json: bool,
 }
 
 /// Simulate, print the metrics, write the CSV.
 pub fn run(args: EvalArgs) -> Result<()> {
     let slope = check_slope(args.slope_deg)?;
-    let (experiment, iteration, mut trajectories) = tracking::evaluate(&args.checkpoint, &[slope])?;
-    let trajectory = trajectories.pop().expect("one slope, one trajectory");
+    let (experiment, label, iteration, trajectory) = simulate(&args, slope)?;
     let settings = TrackingSettings::default();
+    let folder = match (&args.out, &args.checkpoint, &args.controller) {
+        (Some(out), _, _) => out.clone(),
+        (None, Some(path), None) => checkpoint::run_folder(path)?,
+        (None, _, Some(_)) => PathBuf::from(format!(
+            "checkpoints/eval-{}-{}",
+            experiment.name,
+            label.replace(|c: char| !c.is_ascii_alphanumeric(), "-")
+        )),
+        (None, None, None) => unreachable!("clap requires one of them"),
+    };
+    let (path, figure) =
+        io::evaluation::write_tracking(&folder, &experiment.name, args.slope_deg, &trajectory)?;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "experiment": experiment.name,
+                "controller": label,
+                "iteration": iteration,
+                "slope_deg": args.slope_deg,
+                "i_phi_deg": trajectory.i_phi_degrees(),
+                "i_y_m": trajectory.i_y(),
+                "stopped_at_s": trajectory.stopped_at,
+                "duration_s": settings.duration,
+                "dt_s": settings.dt,
+                "csv": path,
+                "figure": figure,
+            })
+        );
+        return Ok(());
+    }
+    let at = iteration.map_or(String::new(), |i| format!(" at iteration {i}"));
     println!(
-        "`{}` at iteration {iteration}, slope {} deg, full model, RK4, dt {} s, {} s:",
+        "`{}` ({label}){at}, slope {} deg, full model, RK4, dt {} s, {} s:",
         experiment.name, args.slope_deg, settings.dt, settings.duration
     );
     println!(
@@ -45,12 +92,43 @@ pub fn run(args: EvalArgs) -> Result<()> {
             tracking::MIN_SPEED
         );
     }
-    let folder = match args.out {
-        Some(out) => out,
-        None => checkpoint::run_folder(&args.checkpoint)?,
-    };
-    let (path, figure) =
-        io::evaluation::write_tracking(&folder, &experiment.name, args.slope_deg, &trajectory)?;
     println!("  trajectory: {} and {}", path.display(), figure.display());
     Ok(())
+}
+
+/// The experiment, the controller's label, the checkpoint's iteration and the run.
+fn simulate(
+    args: &EvalArgs,
+    slope: f64,
+) -> Result<(Experiment, String, Option<usize>, Trajectory)> {
+    let Some(text) = &args.controller else {
+        let path = args.checkpoint.as_ref().expect("clap requires one of them");
+        let (experiment, iteration, mut runs) = tracking::evaluate(path, &[slope])?;
+        let algorithm = match experiment.algorithm {
+            crate::experiment::Algorithm::Tpi => "TPI",
+            crate::experiment::Algorithm::Dgpi => "DGPI",
+        };
+        let label = format!("{algorithm} seed {}", experiment.seed);
+        return Ok((
+            experiment,
+            label,
+            Some(iteration),
+            runs.pop().expect("one slope"),
+        ));
+    };
+    let spec = ControllerSpec::parse(text)?;
+    let experiment = match (&args.experiment, &args.checkpoint) {
+        (Some(name), _) => Experiment::load(name)?,
+        (None, Some(path)) => checkpoint::read_state(&checkpoint::resolve(path)?)?.experiment,
+        (None, None) => match spec.experiment()? {
+            Some(e) => e,
+            None => {
+                return Err(Error::input(
+                    "--experiment: needed with --controller to know the vehicle (e.g. -e vehicle)",
+                ));
+            }
+        },
+    };
+    let (label, mut runs) = tracking::evaluate_controller(&spec, &experiment, &[slope])?;
+    Ok((experiment, label, None, runs.pop().expect("one slope")))
 }

@@ -1,6 +1,7 @@
 //! The `tpi` command line: argument parsing and one module per subcommand.
 
 mod act;
+mod audit;
 mod bench;
 mod eval;
 mod export;
@@ -41,6 +42,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Compare a TPI and a DGPI policy over a range of road slopes (paper Fig. 5).
     Robustness(robustness::RobustnessArgs),
+    /// Audit controllers against the worst disturbance: worst-case cost from starts, attained L2 gain.
+    Audit(audit::AuditArgs),
     /// Draw a run's learning curves (learning.png in the run folder).
     Plot(plot::PlotArgs),
     /// Reproduce the paper's comparison (`vehicle`: TPI vs DGPI over road slopes; `aircraft`).
@@ -62,6 +65,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Bench(args) => bench::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Robustness(args) => robustness::run(args),
+        Command::Audit(args) => audit::run(args),
         Command::Plot(args) => plot::run(args),
         Command::Reproduce(args) => reproduce::run(args),
     }

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::ControllerSpec;
 use crate::evaluation::robustness;
 use crate::evaluation::tracking::check_slope;
 use crate::io;
@@ -23,6 +24,10 @@ pub struct RobustnessArgs {
     /// Slopes in degrees as `first:last:step`.
     #[arg(long, default_value = "-10:10:1", allow_hyphen_values = true)]
     slopes_deg: String,
+    /// Also drive another controller (repeatable): `riccati`, `formula:EXPR;EXPR` or an
+    /// export file, on the TPI run's vehicle.
+    #[arg(long = "controller", short, allow_hyphen_values = true)]
+    controllers: Vec<String>,
     /// Folder for robustness.csv and robustness.png (default: the TPI run folder).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -67,7 +72,13 @@ pub fn parse_range(text: &str) -> Result<Vec<f64>> {
 pub fn run(args: RobustnessArgs) -> Result<()> {
     let slopes = parse_range(&args.slopes_deg)?;
     eprintln!("simulating {} slopes for each policy ...", slopes.len());
-    let sweep = robustness::sweep(&args.tpi, &args.dgpi, &slopes)?;
+    let specs = args
+        .controllers
+        .iter()
+        .map(|c| ControllerSpec::parse(c))
+        .collect::<Result<Vec<_>>>()?;
+    let sweep =
+        robustness::sweep(&args.tpi, &args.dgpi, &slopes)?.with_controllers(&args.tpi, &specs)?;
     println!("{}", sweep.table());
     let folder = match args.out {
         Some(out) => out,

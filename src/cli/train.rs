@@ -18,11 +18,18 @@ use crate::trainer::checkpoint;
 use crate::trainer::{IterationReport, Observer, Trainer};
 use crate::training::{Answer, Run};
 
+/// `--experiment`'s help: the built-in names from the table that loads them.
+pub fn experiment_help() -> String {
+    format!(
+        "Built-in experiment name ({}) or path to a TOML file",
+        crate::experiment::builtin_names().join(", ")
+    )
+}
+
 /// Arguments of `tpi train`; every override replaces the experiment file's value.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Built-in experiment name (`aircraft`, `aircraft-decay`, `vehicle`) or path to a TOML file.
-    #[arg(long, short, required_unless_present = "resume")]
+    #[arg(long, short, required_unless_present = "resume", help = experiment_help())]
     experiment: Option<String>,
     /// Continue from a checkpoint folder, or from the newest checkpoint of a run folder.
     /// `--iterations` may extend the run; settings that define the problem may not change.

@@ -1,7 +1,9 @@
 //! Checks of a trained controller against independent truth.
 
+pub mod audit;
 mod closed_loop;
 pub mod exact;
+pub mod hinf;
 mod riccati;
 pub mod robustness;
 pub mod tracking;

@@ -7,6 +7,8 @@ use std::path::Path;
 
 use super::tracking::{self, Trajectory};
 use crate::error::Result;
+use crate::evaluation::audit::controller::ControllerSpec;
+use crate::trainer::checkpoint;
 
 /// The paper's ranges (max - min over -10..10 deg): I_phi (deg) and I_y (m), TPI then DGPI.
 pub const PAPER_RANGES: [[f64; 2]; 2] = [[0.24, 1.20], [0.004, 0.233]];
@@ -20,6 +22,8 @@ pub struct Sweep {
     pub tpi: Vec<Trajectory>,
     /// DGPI's trajectory per slope.
     pub dgpi: Vec<Trajectory>,
+    /// Other controllers (`--controller riccati`, ...): label and trajectory per slope.
+    pub others: Vec<(String, Vec<Trajectory>)>,
 }
 
 /// A sweep's ranges of TPI's and DGPI's `I_phi` (deg) and `I_y` (m), their
@@ -44,7 +48,21 @@ pub fn sweep(tpi: &Path, dgpi: &Path, slopes_deg: &[f64]) -> Result<Sweep> {
         slopes_deg: slopes_deg.to_vec(),
         tpi: tracking::evaluate(tpi, &radians)?.2,
         dgpi: tracking::evaluate(dgpi, &radians)?.2,
+        others: Vec::new(),
     })
+}
+
+impl Sweep {
+    /// The same sweep with `specs` driven too, on the TPI run's experiment.
+    pub fn with_controllers(mut self, tpi: &Path, specs: &[ControllerSpec]) -> Result<Self> {
+        let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
+        let radians: Vec<f64> = self.slopes_deg.iter().map(|s| s.to_radians()).collect();
+        for spec in specs {
+            self.others
+                .push(tracking::evaluate_controller(spec, &experiment, &radians)?);
+        }
+        Ok(self)
+    }
 }
 
 fn range(values: &[f64]) -> f64 {
@@ -119,6 +137,28 @@ impl Sweep {
             PAPER_RANGES[1][0],
             PAPER_RANGES[1][1]
         );
+        for (label, runs) in &self.others {
+            let [phi, y] = metrics(runs);
+            let _ = write!(
+                table,
+                "\n| {label}: slope [deg] | I_phi [deg] | I_y [m] |\n|---|---|---|\n"
+            );
+            for (i, slope) in self.slopes_deg.iter().enumerate() {
+                let _ = writeln!(
+                    table,
+                    "| {slope} | {:.4}{} | {:.4} |",
+                    phi[i],
+                    stopped(&runs[i]),
+                    y[i]
+                );
+            }
+            let _ = writeln!(
+                table,
+                "| range (max - min) | {:.4} | {:.4} |",
+                range(&phi),
+                range(&y)
+            );
+        }
         if r.stopped {
             table.push_str(&format!(
                 "\nRuns marked \"stopped\" left the model's range (v_x below {} m/s); their metrics cover the part before.\n",
@@ -132,11 +172,17 @@ impl Sweep {
     pub fn csv(&self) -> String {
         let [[tpi_phi, tpi_y], [dgpi_phi, dgpi_y]] = self.metrics();
         let mut csv = String::from(
-            "slope_deg,tpi_i_phi_deg,tpi_i_y_m,dgpi_i_phi_deg,dgpi_i_y_m,tpi_stopped_s,dgpi_stopped_s\n",
+            "slope_deg,tpi_i_phi_deg,tpi_i_y_m,dgpi_i_phi_deg,dgpi_i_y_m,tpi_stopped_s,dgpi_stopped_s",
         );
+        let others: Vec<[Vec<f64>; 2]> = self.others.iter().map(|(_, r)| metrics(r)).collect();
+        for (label, _) in &self.others {
+            let name = label.replace(|c: char| !c.is_ascii_alphanumeric(), "_");
+            let _ = write!(csv, ",{name}_i_phi_deg,{name}_i_y_m");
+        }
+        csv.push('\n');
         let at = |t: &Trajectory| t.stopped_at.map_or(String::new(), |s| s.to_string());
         for (i, slope) in self.slopes_deg.iter().enumerate() {
-            let _ = writeln!(
+            let _ = write!(
                 csv,
                 "{slope},{},{},{},{},{},{}",
                 tpi_phi[i],
@@ -146,6 +192,10 @@ impl Sweep {
                 at(&self.tpi[i]),
                 at(&self.dgpi[i])
             );
+            for [phi, y] in &others {
+                let _ = write!(csv, ",{},{}", phi[i], y[i]);
+            }
+            csv.push('\n');
         }
         csv
     }

@@ -14,9 +14,9 @@ use std::path::Path;
 
 use burn::module::Module;
 
-use crate::approximator::{Approximator, Policy};
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::{self, ControllerSpec, Law};
 use crate::experiment::Experiment;
 use crate::plant::{self, Plant, PlantConfig, VehicleModel};
 use crate::trainer::checkpoint;
@@ -157,7 +157,7 @@ fn add(state: &State, rate: &State, h: f64) -> State {
 /// `plant` must be the `full` vehicle.
 pub fn simulate(
     plant: &dyn Plant,
-    policy: &Policy,
+    law: &Law,
     slopes: &[f64],
     settings: TrackingSettings,
     compute: &Compute,
@@ -181,7 +181,7 @@ pub fn simulate(
                 [s[0], s[1], s[2], s[3] - phi_ref, s[4] - y_ref]
             })
             .collect();
-        let u: Vec<f64> = to_vec(policy.forward(compute.tensor(observation, b, 5)));
+        let u: Vec<f64> = to_vec(law.control(compute.tensor(observation, b, 5)));
         let u: Vec<[f64; 2]> = u.chunks(2).map(|c| [c[0], c[1]]).collect();
         for (trajectory, (s, u)) in out.iter_mut().zip(state.iter().zip(&u)) {
             if trajectory.stopped_at.is_some() {
@@ -235,22 +235,28 @@ pub fn check_slope(degrees: f64) -> Result<f64> {
     }
 }
 
+/// The full vehicle model of a vehicle experiment (the experiment with
+/// `model = "full"`), or an error naming `source`.
+fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, Box<dyn Plant>)> {
+    let mut full = experiment.clone();
+    let PlantConfig::Vehicle(vehicle) = &mut full.plant else {
+        return Err(Error::input(format!(
+            "{source}: the tracking evaluation needs a vehicle experiment, this is `{}`",
+            experiment.name
+        )));
+    };
+    vehicle.model = VehicleModel::Full;
+    let compute = Compute::new(BackendKind::default(), full.precision);
+    let plant = plant::build(&full.plant, &compute);
+    Ok((full, plant))
+}
+
 /// The full vehicle model of a checkpoint's experiment (the experiment with
 /// `model = "full"`, the plant), and the checkpoint's trained networks.
 pub fn load_vehicle(path: &Path) -> Result<(Experiment, Box<dyn Plant>, Loaded)> {
     let folder = checkpoint::resolve(path)?;
     let state = checkpoint::read_state(&folder)?;
-    let mut experiment = state.experiment.clone();
-    let PlantConfig::Vehicle(vehicle) = &mut experiment.plant else {
-        return Err(Error::input(format!(
-            "{}: the tracking evaluation needs a vehicle experiment, this checkpoint is of `{}`",
-            folder.display(),
-            state.experiment.name
-        )));
-    };
-    vehicle.model = VehicleModel::Full;
-    let compute = Compute::new(BackendKind::default(), experiment.precision);
-    let plant = plant::build(&experiment.plant, &compute);
+    let (experiment, plant) = full_model(&state.experiment, &folder.display().to_string())?;
     let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
     Ok((experiment, plant, loaded))
 }
@@ -290,13 +296,34 @@ pub fn csv(t: &Trajectory) -> Vec<u8> {
 pub fn evaluate(path: &Path, slopes: &[f64]) -> Result<(Experiment, usize, Vec<Trajectory>)> {
     let (experiment, plant, loaded) = load_vehicle(path)?;
     let compute = Compute::new(BackendKind::default(), experiment.precision);
-    let policy = loaded.networks.policy.valid();
+    let law = Law::Policy(loaded.networks.policy.valid());
     let trajectories = simulate(
         plant.as_ref(),
-        &policy,
+        &law,
         slopes,
         TrackingSettings::default(),
         &compute,
     );
     Ok((experiment, loaded.state.iteration, trajectories))
+}
+
+/// Any controller `spec` names (a checkpoint, an export, `riccati`, a
+/// formula) for the vehicle `experiment`, on the full model at each slope
+/// (radians): its label and the trajectories.
+pub fn evaluate_controller(
+    spec: &ControllerSpec,
+    experiment: &Experiment,
+    slopes: &[f64],
+) -> Result<(String, Vec<Trajectory>)> {
+    let (full, plant) = full_model(experiment, &experiment.name)?;
+    let compute = Compute::new(BackendKind::default(), full.precision);
+    let controller = controller::load(spec, experiment, &compute)?;
+    let trajectories = simulate(
+        plant.as_ref(),
+        &controller.law.valid(),
+        slopes,
+        TrackingSettings::default(),
+        &compute,
+    );
+    Ok((controller.label, trajectories))
 }

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use plotters::style::{BLUE, RED};
+use plotters::style::{BLUE, CYAN, GREEN, MAGENTA, RED};
 
 use super::figures::{self, Line, Panel};
 use super::write_atomic;
@@ -38,6 +38,17 @@ pub fn write_sweep(folder: &Path, sweep: &Sweep) -> Result<()> {
     write_atomic(&folder.join("robustness.csv"), sweep.csv().as_bytes())?;
     write_atomic(&folder.join("robustness.md"), sweep.table().as_bytes())?;
     let [[tpi_phi, tpi_y], [dgpi_phi, dgpi_y]] = sweep.metrics();
+    let others: Vec<[Vec<f64>; 2]> = sweep
+        .others
+        .iter()
+        .map(|(_, runs)| {
+            [
+                runs.iter().map(|t| t.i_phi_degrees()).collect(),
+                runs.iter().map(|t| t.i_y()).collect(),
+            ]
+        })
+        .collect();
+    let colors = [GREEN, MAGENTA, CYAN];
     let line = |values: &[f64], label, color, dashed| Line {
         points: sweep
             .slopes_deg
@@ -56,19 +67,37 @@ pub fn write_sweep(folder: &Path, sweep: &Sweep) -> Result<()> {
                 title: "yaw angle precision I_phi against the road slope".into(),
                 x_label: "slope beta [deg]",
                 y_label: "I_phi [deg]",
-                lines: vec![
+                lines: [
                     line(&tpi_phi, "TPI", BLUE, false),
                     line(&dgpi_phi, "DGPI", RED, true),
-                ],
+                ]
+                .into_iter()
+                .chain(
+                    others
+                        .iter()
+                        .zip(&sweep.others)
+                        .enumerate()
+                        .map(|(i, ([phi, _], (label, _)))| line(phi, label, colors[i % 3], false)),
+                )
+                .collect(),
             },
             Panel {
                 title: "lateral precision I_y against the road slope".into(),
                 x_label: "slope beta [deg]",
                 y_label: "I_y [m]",
-                lines: vec![
+                lines: [
                     line(&tpi_y, "TPI", BLUE, false),
                     line(&dgpi_y, "DGPI", RED, true),
-                ],
+                ]
+                .into_iter()
+                .chain(
+                    others
+                        .iter()
+                        .zip(&sweep.others)
+                        .enumerate()
+                        .map(|(i, ([_, y], (label, _)))| line(y, label, colors[i % 3], false)),
+                )
+                .collect(),
             },
         ],
     )

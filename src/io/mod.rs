@@ -1,6 +1,7 @@
 //! Files a run writes besides its checkpoints: its folder, the per-iteration
 //! metrics, exports and figures.
 
+pub mod audit;
 pub mod evaluation;
 pub mod export;
 pub mod figures;

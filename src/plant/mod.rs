@@ -12,7 +12,7 @@ mod nonlinear_exact;
 mod symmetry;
 mod vehicle;
 
-pub use expression::{ExpressionPlant, ExpressionPlantConfig, OperatingPointConfig};
+pub use expression::{ExpressionPlant, ExpressionPlantConfig, FormulaLaw, OperatingPointConfig};
 pub use library::{BuildPlant, LibraryPlantConfig};
 pub use linear::{LinearPlant, LinearPlantConfig};
 pub use linearise::{Linearisation, OperatingPoint, linearise};

@@ -8,8 +8,11 @@
 //! reaches the policies through them as through the built-in plants.
 
 mod expr;
+mod law;
 mod parse;
 mod tape;
+
+pub use law::FormulaLaw;
 
 use std::collections::BTreeMap;
 

@@ -1,0 +1,824 @@
+//! The audit (docs/design.md section 15): how robust a controller is,
+//! measured against the worst disturbance a gradient search through the
+//! differentiable closed loop finds.
+//!
+//! - **Worst-case cost** from starts `x0`: `sup_w J_T(x0; w)`, `J_T = int_0^T
+//!   [c(x, u(x)) - gamma^2 |w|^2] dt`, beside `J` with `w = 0`, with TPI's
+//!   trained disturbance, the trained value `V(x0)` and the exact `V*(x0)`
+//!   where it is known. The saddle point's controller has `sup J = V*`; the
+//!   excess is what a controller's imperfection costs.
+//! - **Attained L2 gain** from the operating point: `g(r) = sqrt(sup int c dt
+//!   / int |w|^2 dt)` over signals of energy `r^2`, beside `gamma`, and the
+//!   closed loop's H-infinity norm (exact for a linear loop, of the
+//!   linearisation otherwise), which `g` approaches as `T` grows.
+
+pub mod controller;
+pub mod rollout;
+pub mod search;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+
+use self::controller::{Controller, Law, jacobian};
+use self::rollout::{Disturbance, Horizon, Integrator};
+use self::search::{Ascent, AscentSettings, Objective, Problem, RowEnd, ascend};
+use super::hinf::{hinf_norm, output_weight};
+use crate::approximator::Approximator;
+use crate::compute::{Compute, to_vec};
+use crate::error::{Error, Result};
+use crate::experiment::Experiment;
+use crate::gare::dmatrix;
+use crate::plant::{self, NonlinearExactPlant, Plant, PlantConfig, linearise};
+use crate::state_set::StateSpace;
+
+/// Where the worst-case cost is searched from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Starts {
+    /// Draws from the experiment's initial distribution with a seed.
+    Drawn {
+        /// How many.
+        count: usize,
+        /// The generator's seed.
+        seed: u64,
+    },
+    /// Given states.
+    Given(Vec<Vec<f64>>),
+}
+
+/// Every setting of an audit.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AuditSettings {
+    /// Horizon `T` (s).
+    pub horizon: f64,
+    /// Step (s), the disturbance constant over each.
+    pub dt: f64,
+    /// Integrator.
+    pub integrator: Integrator,
+    /// Starts of the worst-case cost.
+    pub starts: Starts,
+    /// Signals searched per start and per amplitude (the first from `w = 0`
+    /// or a constant, the rest random).
+    pub restarts: usize,
+    /// `|w_i| <= w_max_i`, where bounded.
+    pub w_max: Option<Vec<f64>>,
+    /// Amplitudes `r` of the gain search, `int |w|^2 dt = r^2`.
+    pub amplitudes: Vec<f64>,
+    /// Step budget and tolerance of each ascent.
+    pub ascent: AscentSettings,
+    /// Search the worst-case cost at `T / 2` too, for the note when the
+    /// horizon changes it (the gain is always searched at `T / 2` too).
+    pub horizon_check: bool,
+}
+
+/// Default horizon (s), starts, ascent steps and tolerance.
+pub const DEFAULT_HORIZON: f64 = 10.0;
+const DEFAULT_STARTS: usize = 64;
+const DEFAULT_STEPS: usize = 30;
+const DEFAULT_TOLERANCE: f64 = 1e-4;
+
+impl AuditSettings {
+    /// The defaults for `experiment` at horizon `horizon`: 64 starts drawn
+    /// with seed 0; RK4 at `dt = T / 200`, or the training's step where that
+    /// is longer; one restart; `w` bounded by the disturbance network's scale
+    /// where it has one; amplitudes 1, 3, 10, 30 and 100% of `w_max sqrt(T)`
+    /// (a constant `w` at the bound), else 0.1 and 1; 30 evaluations per
+    /// ascent.
+    pub fn defaults(experiment: &Experiment, horizon: f64) -> Self {
+        let mut settings = Self {
+            horizon,
+            dt: (horizon / 200.0).max(experiment.state_set.dt),
+            integrator: Integrator::Rk4,
+            starts: Starts::Drawn {
+                count: DEFAULT_STARTS,
+                seed: 0,
+            },
+            restarts: 1,
+            w_max: controller::disturbance_bound(experiment),
+            amplitudes: Vec::new(),
+            ascent: AscentSettings {
+                steps: DEFAULT_STEPS,
+                tolerance: DEFAULT_TOLERANCE,
+            },
+            horizon_check: false,
+        };
+        settings.amplitudes = settings.default_amplitudes();
+        settings
+    }
+
+    /// 1, 3, 10, 30 and 100% of `w_max sqrt(T)` where `w` is bounded, else 0.1 and 1.
+    pub fn default_amplitudes(&self) -> Vec<f64> {
+        match &self.w_max {
+            Some(b) => {
+                let top = b.iter().copied().fold(0.0, f64::max) * self.horizon.sqrt();
+                [0.01, 0.03, 0.1, 0.3, 1.0]
+                    .iter()
+                    .map(|f| f * top)
+                    .collect()
+            }
+            None => vec![0.1, 1.0],
+        }
+    }
+
+    /// The rollout's horizon.
+    pub fn horizon(&self) -> Horizon {
+        Horizon {
+            dt: self.dt,
+            steps: (self.horizon / self.dt).round().max(1.0) as usize,
+            integrator: self.integrator,
+        }
+    }
+}
+
+/// One start's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct StartAudit {
+    /// `x0`.
+    pub state: Vec<f64>,
+    /// `J` with `w = 0`.
+    pub j_zero: f64,
+    /// `J` with the trained disturbance network (TPI).
+    pub j_trained_disturbance: Option<f64>,
+    /// `sup J` found (infinite where unbounded).
+    pub j_worst: f64,
+    /// `sup J` found at `T / 2`.
+    pub j_worst_half_horizon: Option<f64>,
+    /// The trained value `V(x0)`.
+    pub v_trained: Option<f64>,
+    /// The exact `V*(x0)`.
+    pub v_star: Option<f64>,
+    /// How the search ended: `converged`, `budget` or `unbounded`.
+    pub search: &'static str,
+    /// Whether the worst disturbance drove the state out of the state set.
+    pub left_state_set: bool,
+}
+
+/// The gain at one amplitude.
+#[derive(Debug, Clone, Serialize)]
+pub struct GainAudit {
+    /// `r`.
+    pub amplitude: f64,
+    /// `g_T(r)`, the best over the restarts (infinite where unbounded).
+    pub gain: f64,
+    /// `g_{T/2}(r)`.
+    pub gain_half_horizon: Option<f64>,
+    /// `g` extrapolated to `T -> inf` (`g^2` linear in `1/T^2`), never below `g_T`.
+    pub gain_extrapolated: Option<f64>,
+    /// `int |w|^2 dt` of the worst signal (below `r^2` where `w_max` binds).
+    pub energy: f64,
+    /// How the best restart's search ended.
+    pub search: &'static str,
+    /// `g < gamma`: the controller attains the level at this amplitude.
+    pub attains_gamma: bool,
+}
+
+/// The closed loop's H-infinity norm at the operating point.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopNorm {
+    /// `|G|_inf` from `w` to `z`.
+    pub value: f64,
+    /// Exact (a linear plant under a linear controller), or the linearisation's.
+    pub exact: bool,
+}
+
+/// The worst disturbance found from one start and the states it drives.
+#[derive(Debug, Clone, Serialize)]
+pub struct WorstCase {
+    /// Which start (an index into `starts`).
+    pub start: usize,
+    /// Time of each sample (s).
+    pub time: Vec<f64>,
+    /// `w` per step, `[steps][q]`.
+    pub disturbance: Vec<Vec<f64>>,
+    /// `x` per sample, `[steps + 1][n]`.
+    pub states: Vec<Vec<f64>>,
+}
+
+/// One controller's audit.
+#[derive(Debug, Clone, Serialize)]
+pub struct ControllerAudit {
+    /// Its label.
+    pub label: String,
+    /// Per start.
+    pub starts: Vec<StartAudit>,
+    /// Per amplitude.
+    pub gains: Vec<GainAudit>,
+    /// `int c dt` from the operating point with `w = 0`: zero for a
+    /// controller that holds it; otherwise `g(r)` grows like `1 / r` as the
+    /// amplitude falls.
+    pub cost_at_rest: f64,
+    /// The loop's norm, where the loop is stable and linearisable.
+    pub norm: Option<LoopNorm>,
+    /// The start with the largest `sup J`.
+    pub worst: Option<WorstCase>,
+    /// Notes: a horizon that changes the answer, an unconverged ascent.
+    pub notes: Vec<String>,
+    /// Rollouts with a backward made: each ascent's evaluations.
+    pub evaluations: usize,
+    /// Wall time of the audit (s).
+    pub seconds: f64,
+}
+
+impl ControllerAudit {
+    /// Mean and largest finite `sup J` over the starts, and how many are unbounded.
+    pub fn worst_cost(&self) -> (f64, f64, usize) {
+        let finite: Vec<f64> = self
+            .starts
+            .iter()
+            .map(|s| s.j_worst)
+            .filter(|v| v.is_finite())
+            .collect();
+        let mean = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+        let max = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (mean, max, self.starts.len() - finite.len())
+    }
+
+    /// Mean and largest `(sup J - V*) / V*` where `V*` is known.
+    pub fn excess(&self) -> Option<(f64, f64)> {
+        let rel: Vec<f64> = self
+            .starts
+            .iter()
+            .filter_map(|s| Some((s.j_worst - s.v_star?) / s.v_star?))
+            .collect();
+        (!rel.is_empty()).then(|| {
+            (
+                rel.iter().sum::<f64>() / rel.len() as f64,
+                rel.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            )
+        })
+    }
+}
+
+/// `V*(x)`, where it is known.
+pub type ExactValue = Box<dyn Fn(&[f64]) -> f64>;
+
+/// The plant an audit runs on, with what it knows exactly.
+pub struct AuditPlant {
+    /// The experiment.
+    pub experiment: Experiment,
+    /// Its plant, in the audit's compute.
+    pub plant: Box<dyn Plant>,
+    /// Where tensors live.
+    pub compute: Compute,
+}
+
+impl AuditPlant {
+    /// Build the experiment's plant in `compute`.
+    pub fn new(experiment: Experiment, compute: Compute) -> Self {
+        let plant = plant::build(&experiment.plant, &compute);
+        Self {
+            experiment,
+            plant,
+            compute,
+        }
+    }
+
+    /// `gamma`.
+    pub fn gamma(&self) -> f64 {
+        self.plant.operating_point().gamma
+    }
+
+    /// The exact value at `x`, where known: `x'Px` for a linear plant, the
+    /// formula for `nonlinear-exact`.
+    pub fn v_star(&self) -> Option<ExactValue> {
+        if let Some(linear) = self.experiment.plant.as_linear() {
+            let solution = super::solve_gare(&linear).ok()?;
+            let p = solution.p;
+            return Some(Box::new(move |x: &[f64]| {
+                let x = nalgebra::DVector::from_column_slice(x);
+                (x.transpose() * &p * &x)[(0, 0)]
+            }));
+        }
+        if let PlantConfig::NonlinearExact(config) = &self.experiment.plant {
+            let exact = NonlinearExactPlant::new(config);
+            return Some(Box::new(move |x: &[f64]| exact.solution([x[0], x[1]]).0));
+        }
+        None
+    }
+
+    /// The starts the settings name, checked against the plant.
+    pub fn starts(&self, starts: &Starts) -> Result<Vec<Vec<f64>>> {
+        let n = self.plant.dims().n;
+        match starts {
+            Starts::Drawn { count, seed } => {
+                let space = StateSpace::new(&self.experiment.state_set);
+                let mut rng = ChaCha8Rng::seed_from_u64(*seed);
+                Ok((0..*count).map(|_| space.sample(&mut rng)).collect())
+            }
+            Starts::Given(states) => {
+                if let Some((i, s)) = states.iter().enumerate().find(|(_, s)| s.len() != n) {
+                    return Err(Error::input(format!(
+                        "--starts: state {} has {} values, the plant has {n} states",
+                        i + 1,
+                        s.len()
+                    )));
+                }
+                Ok(states.clone())
+            }
+        }
+    }
+
+    /// The loop's H-infinity norm at the operating point under `law`.
+    pub fn loop_norm(&self, law: &Law) -> Option<LoopNorm> {
+        let exact_compute = Compute::exact();
+        let exact_plant = plant::build(&self.experiment.plant, &exact_compute);
+        let lin = linearise(exact_plant.as_ref(), &exact_compute);
+        let k = jacobian(law, &lin.point.state, lin.b.ncols(), &self.compute)?;
+        let a = &lin.a + &lin.b * &k;
+        let m = output_weight(&dmatrix(&lin.point.q), &dmatrix(&lin.point.r), &k);
+        let linear_law = match law {
+            Law::Policy(crate::approximator::Policy::Linear(_)) => true,
+            Law::Riccati(f) => f.saturation.is_none(),
+            _ => false,
+        };
+        let value = hinf_norm(&a, &lin.d, &m);
+        value.is_finite().then_some(LoopNorm {
+            value,
+            exact: linear_law && self.experiment.plant.as_linear().is_some(),
+        })
+    }
+}
+
+/// Audit every controller `specs` names on `experiment`: the plant, the
+/// starts and the audits, in order. `progress` sees every ascent step.
+pub fn audit_all(
+    experiment: Experiment,
+    specs: &[controller::ControllerSpec],
+    settings: &AuditSettings,
+    progress: &mut Progress,
+) -> Result<(AuditPlant, Vec<Vec<f64>>, Vec<ControllerAudit>)> {
+    let compute = controller::compute_for(&experiment);
+    let controllers = specs
+        .iter()
+        .map(|s| controller::load(s, &experiment, &compute))
+        .collect::<Result<Vec<_>>>()?;
+    let target = AuditPlant::new(experiment, compute);
+    let starts = target.starts(&settings.starts)?;
+    let audits = controllers
+        .iter()
+        .map(|c| audit(&target, c, settings, &starts, progress))
+        .collect::<Result<Vec<_>>>()?;
+    Ok((target, starts, audits))
+}
+
+/// The name of a search's end.
+fn end_name(end: RowEnd) -> &'static str {
+    match end {
+        RowEnd::Converged => "converged",
+        RowEnd::Budget => "budget",
+        RowEnd::Unbounded => "unbounded",
+    }
+}
+
+/// A progress callback: `(what, evaluations done, best value so far)`.
+pub type Progress<'a> = dyn FnMut(&str, usize, f64) + 'a;
+
+/// Audit one controller.
+pub fn audit(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+    progress: &mut Progress,
+) -> Result<ControllerAudit> {
+    let start = std::time::Instant::now();
+    let mut notes = Vec::new();
+    let mut evaluations = 0;
+    let mut counted = |what: &str, k: usize, best: f64| {
+        evaluations += 1;
+        progress(what, k, best);
+    };
+    let (starts_audit, worst) = worst_cost(
+        target,
+        controller,
+        settings,
+        starts,
+        &mut notes,
+        &mut counted,
+    )?;
+    let gains = gains(target, controller, settings, &mut notes, &mut counted)?;
+    let x_e = target.plant.operating_point().state;
+    let cost_at_rest = problem(target, controller, x_e, 1, settings.horizon())
+        .rollout(&Disturbance::Zero)
+        .0[0];
+    Ok(ControllerAudit {
+        label: controller.label.clone(),
+        starts: starts_audit,
+        gains,
+        cost_at_rest,
+        norm: target.loop_norm(&controller.law),
+        worst,
+        notes,
+        evaluations,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// A projection onto the bound `|w_i| <= w_max_i`.
+fn clip(w_max: &Option<Vec<f64>>, signal: &mut [f64]) {
+    if let Some(bound) = w_max {
+        for (i, v) in signal.iter_mut().enumerate() {
+            let b = bound[i % bound.len()];
+            *v = v.clamp(-b, b);
+        }
+    }
+}
+
+/// The problem of `rows` starts `x0` over `horizon`.
+fn problem<'a>(
+    target: &'a AuditPlant,
+    controller: &'a Controller,
+    x0: Vec<f64>,
+    rows: usize,
+    horizon: Horizon,
+) -> Problem<'a> {
+    let gamma = target.gamma();
+    Problem {
+        plant: target.plant.as_ref(),
+        law: &controller.law,
+        compute: &target.compute,
+        x0,
+        rows,
+        horizon,
+        gamma_sq: gamma * gamma,
+    }
+}
+
+/// Random signals `[rows][steps][q]` with entries `N(0, sigma^2)`.
+fn noise(rows: usize, per_row: usize, sigma: f64, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, sigma).expect("a positive spread");
+    (0..rows * per_row)
+        .map(|_| normal.sample(&mut rng))
+        .collect()
+}
+
+/// The states of every row at every step, `[B][steps + 1][n]`.
+fn host_states(states: Vec<burn::tensor::Tensor<2>>, rows: usize) -> Vec<Vec<Vec<f64>>> {
+    let n = states[0].dims()[1];
+    let all = to_vec(burn::tensor::Tensor::cat(states, 1));
+    let per_row = all.len() / rows.max(1);
+    (0..rows)
+        .map(|r| {
+            all[r * per_row..(r + 1) * per_row]
+                .chunks(n)
+                .map(<[f64]>::to_vec)
+                .collect()
+        })
+        .collect()
+}
+
+/// `sup J` from every start (restart-major rows), its ascent.
+fn search_cost(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+    horizon: Horizon,
+    progress: &mut Progress,
+    what: &str,
+) -> (Ascent, Vec<Vec<Vec<f64>>>) {
+    let restarts = settings.restarts.max(1);
+    let rows = starts.len() * restarts;
+    let x0: Vec<f64> = (0..restarts).flat_map(|_| starts.concat()).collect();
+    let p = problem(target, controller, x0, rows, horizon);
+    let per_row = horizon.steps * p.q();
+    let sigma = settings
+        .w_max
+        .as_ref()
+        .map_or(0.1, |b| 0.1 * b.iter().copied().fold(0.0, f64::max));
+    let mut w = noise(rows, per_row, sigma, 1);
+    let first = problem(target, controller, starts.concat(), starts.len(), horizon);
+    w[..starts.len() * per_row].copy_from_slice(&linear_worst_case(target, &first, settings));
+    let ascent = ascend(
+        &p,
+        Objective::Cost,
+        w,
+        &|_, s| clip(&settings.w_max, s),
+        settings.ascent,
+        &mut |k, best| progress(what, k, best),
+    );
+    let states = host_states(p.evaluate(&ascent.w, Objective::Cost).states, rows);
+    (ascent, states)
+}
+
+/// The first restart's signals: the linearisation's worst disturbance `w* =
+/// L (x - x_e)` along the closed loop it drives, within the bound (a start
+/// near the answer for a controller near the linearisation's); zero where
+/// the linearisation has no game Riccati solution.
+fn linear_worst_case(target: &AuditPlant, p: &Problem, settings: &AuditSettings) -> Vec<f64> {
+    let (b, k, q) = (p.rows, p.horizon.steps, p.q());
+    let Ok(parts) = controller::riccati_gain(&target.experiment) else {
+        return vec![0.0; b * k * q];
+    };
+    let zero = vec![0.0; q];
+    let feedback = controller::LinearFeedback::new(
+        parts.disturbance_gain,
+        parts.state.clone(),
+        zero,
+        None,
+        &target.compute,
+    );
+    let states = host_states(p.rollout(&Disturbance::Linear(&feedback)).1, b);
+    let l = &feedback.gain;
+    let mut w: Vec<f64> = states
+        .iter()
+        .flat_map(|row| {
+            row[..k].iter().flat_map(|x| {
+                (0..q).map(|i| {
+                    (0..x.len())
+                        .map(|j| l[(i, j)] * (x[j] - parts.state[j]))
+                        .sum::<f64>()
+                })
+            })
+        })
+        .collect();
+    if w.iter().any(|v| !v.is_finite()) {
+        return vec![0.0; b * k * q];
+    }
+    clip(&settings.w_max, &mut w);
+    w
+}
+
+/// The best restart of start `s` among `starts` rows per restart.
+fn best_restart(values: &[f64], count: usize, s: usize) -> usize {
+    (0..values.len() / count.max(1))
+        .map(|r| r * count + s)
+        .max_by(|a, b| values[*a].total_cmp(&values[*b]))
+        .expect("one restart at least")
+}
+
+/// The first sample where a rollout of `rows` rows is not finite: `(row, step)`.
+fn first_failure(states: &[Vec<Vec<f64>>]) -> Option<(usize, usize)> {
+    let steps = states.first()?.len();
+    (0..steps).find_map(|k| {
+        states
+            .iter()
+            .position(|row| row[k].iter().any(|v| !v.is_finite()))
+            .map(|r| (r, k))
+    })
+}
+
+/// The worst-case cost from every start, and the worst start's trajectory.
+fn worst_cost(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+    notes: &mut Vec<String>,
+    progress: &mut Progress,
+) -> Result<(Vec<StartAudit>, Option<WorstCase>)> {
+    let horizon = settings.horizon();
+    let count = starts.len();
+    let n = target.plant.dims().n;
+    let p = problem(target, controller, starts.concat(), count, horizon);
+    let zero = p.rollout(&Disturbance::Zero);
+    if zero.0.iter().any(|v| !v.is_finite()) {
+        let states = host_states(zero.1, count);
+        let (row, step) = first_failure(&states).unwrap_or((0, horizon.steps));
+        return Err(Error::input(format!(
+            "`{}` under {}: the closed loop is not finite from start {} (x0 = {:?}) at t = {:.3} s with w = 0: the plant's formulas overflow there",
+            target.experiment.name,
+            controller.label,
+            row + 1,
+            starts[row],
+            step as f64 * horizon.dt
+        )));
+    }
+    let trained = controller
+        .disturbance
+        .as_ref()
+        .map(|d| p.rollout(&Disturbance::Feedback(d)).0);
+    let values = controller.value.as_ref().map(|v| {
+        let x =
+            target
+                .compute
+                .tensor_on(starts.concat(), count, n, &target.compute.autodiff_device());
+        to_vec(v.forward(x))
+    });
+    let (ascent, states) = search_cost(
+        target,
+        controller,
+        settings,
+        starts,
+        horizon,
+        progress,
+        &format!("{}: sup J", controller.label),
+    );
+    let half = settings.horizon_check.then(|| {
+        let half = Horizon {
+            steps: (horizon.steps / 2).max(1),
+            ..horizon
+        };
+        search_cost(
+            target,
+            controller,
+            settings,
+            starts,
+            half,
+            progress,
+            &format!("{}: sup J at T/2", controller.label),
+        )
+        .0
+    });
+    let v_star = target.v_star();
+    let space = StateSpace::new(&target.experiment.state_set);
+    let mut audits = Vec::with_capacity(count);
+    let (mut budget, mut horizon_sensitive) = (0, 0);
+    for s in 0..count {
+        let best = best_restart(&ascent.value, count, s);
+        let end = ascent.end[best];
+        let j_worst = match end {
+            RowEnd::Unbounded => f64::INFINITY,
+            _ => ascent.j[best],
+        };
+        let j_half = half.as_ref().map(|h| h.j[best_restart(&h.value, count, s)]);
+        if let Some(jh) = j_half
+            && j_worst.is_finite()
+            && (j_worst - jh).abs() > 0.01 * j_worst.abs()
+        {
+            horizon_sensitive += 1;
+        }
+        budget += usize::from(end == RowEnd::Budget);
+        audits.push(StartAudit {
+            state: starts[s].clone(),
+            j_zero: zero.0[s],
+            j_trained_disturbance: trained.as_ref().map(|t| t[s]),
+            j_worst,
+            j_worst_half_horizon: j_half,
+            v_trained: values.as_ref().map(|v| v[s]),
+            v_star: v_star.as_ref().map(|f| f(&starts[s])),
+            search: end_name(end),
+            left_state_set: !states[best].iter().all(|x| space.contains(x)),
+        });
+    }
+    if budget > 0 {
+        notes.push(format!(
+            "sup J: the ascent had not converged in {} evaluations at {budget} of {count} starts (raise --steps)",
+            settings.ascent.steps
+        ));
+    }
+    if horizon_sensitive > 0 {
+        notes.push(format!(
+            "sup J: at {horizon_sensitive} of {count} starts the value at T = {} s differs from T/2's by more than 1%: a longer --horizon may change it",
+            horizon.time()
+        ));
+    }
+    let worst = (0..count)
+        .filter(|s| audits[*s].j_worst.is_finite())
+        .max_by(|a, b| audits[*a].j_worst.total_cmp(&audits[*b].j_worst))
+        .map(|s| {
+            let best = best_restart(&ascent.value, count, s);
+            let q = target.plant.dims().q;
+            let per_row = horizon.steps * q;
+            WorstCase {
+                start: s,
+                time: (0..=horizon.steps).map(|k| k as f64 * horizon.dt).collect(),
+                disturbance: ascent.w[best * per_row..(best + 1) * per_row]
+                    .chunks(q)
+                    .map(<[f64]>::to_vec)
+                    .collect(),
+                states: states[best].clone(),
+            }
+        });
+    Ok((audits, worst))
+}
+
+/// The signals a gain search starts from, for restart `k` of `restarts`: a
+/// constant, one period of a sine over the horizon, then noise.
+fn gain_start(k: usize, steps: usize, q: usize, dt: f64, seed: u64) -> Vec<f64> {
+    let period = steps as f64 * dt;
+    match k {
+        0 => vec![1.0; steps * q],
+        1 => (0..steps * q)
+            .map(|i| (2.0 * std::f64::consts::PI * (i / q) as f64 * dt / period).sin() + 0.5)
+            .collect(),
+        _ => noise(1, steps * q, 1.0, seed + k as u64),
+    }
+}
+
+/// `g_T(r)` per amplitude at `horizon` (the best restart): `(gain, energy, end)`.
+fn search_gain(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    horizon: Horizon,
+    progress: &mut Progress,
+    what: &str,
+) -> Vec<(f64, f64, RowEnd)> {
+    let amplitudes = &settings.amplitudes;
+    let restarts = settings.restarts.max(3);
+    let rows = amplitudes.len() * restarts;
+    let x_e = target.plant.operating_point().state;
+    let x0: Vec<f64> = (0..rows).flat_map(|_| x_e.clone()).collect();
+    let p = problem(target, controller, x0, rows, horizon);
+    let q = p.q();
+    let dt = horizon.dt;
+    let w: Vec<f64> = (0..rows)
+        .flat_map(|row| gain_start(row % restarts, horizon.steps, q, dt, 7))
+        .collect();
+    let project = |row: usize, s: &mut [f64]| {
+        let r = amplitudes[row / restarts];
+        let norm = (dt * s.iter().map(|v| v * v).sum::<f64>()).sqrt();
+        if norm > 0.0 {
+            s.iter_mut().for_each(|v| *v *= r / norm);
+        }
+        clip(&settings.w_max, s);
+    };
+    let ascent = ascend(
+        &p,
+        Objective::Gain,
+        w,
+        &project,
+        settings.ascent,
+        &mut |k, best| progress(what, k, best),
+    );
+    (0..amplitudes.len())
+        .map(|a| {
+            (0..restarts)
+                .map(|k| {
+                    let row = a * restarts + k;
+                    let gain = match ascent.end[row] {
+                        RowEnd::Unbounded => f64::INFINITY,
+                        _ => (ascent.value[row] / ascent.energy[row]).max(0.0).sqrt(),
+                    };
+                    (gain, ascent.energy[row], ascent.end[row])
+                })
+                .max_by(|x, y| x.0.total_cmp(&y.0))
+                .expect("three restarts")
+        })
+        .collect()
+}
+
+/// The attained gain at every amplitude, at `T` and `T / 2`, extrapolated.
+fn gains(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    notes: &mut Vec<String>,
+    progress: &mut Progress,
+) -> Result<Vec<GainAudit>> {
+    if settings.amplitudes.is_empty() {
+        return Ok(Vec::new());
+    }
+    let horizon = settings.horizon();
+    let gamma = target.gamma();
+    let full = search_gain(
+        target,
+        controller,
+        settings,
+        horizon,
+        progress,
+        &format!("{}: gain", controller.label),
+    );
+    let half = (horizon.steps >= 2).then(|| {
+        let half = Horizon {
+            steps: horizon.steps / 2,
+            ..horizon
+        };
+        search_gain(
+            target,
+            controller,
+            settings,
+            half,
+            progress,
+            &format!("{}: gain at T/2", controller.label),
+        )
+    });
+    let mut out = Vec::new();
+    for (a, &(gain, energy, end)) in full.iter().enumerate() {
+        let gain_half = half.as_ref().map(|h| h[a].0);
+        let extrapolated = gain_half.map(|gh| {
+            let g2 = (4.0 * gain * gain - gh * gh) / 3.0;
+            g2.max(gain * gain).sqrt()
+        });
+        if let Some(gh) = gain_half
+            && gain.is_finite()
+            && (gain - gh).abs() > 0.01 * gain
+        {
+            notes.push(format!(
+                    "gain at r = {:.4}: {gain:.4} at T = {} s against {gh:.4} at T/2 (more than 1%): the extrapolation in T is the better estimate",
+                    settings.amplitudes[a],
+                    horizon.time()
+                ));
+        }
+        if end == RowEnd::Budget {
+            notes.push(format!(
+                "gain at r = {:.4}: the ascent had not converged in {} evaluations (raise --steps)",
+                settings.amplitudes[a], settings.ascent.steps
+            ));
+        }
+        let best = extrapolated.unwrap_or(gain);
+        out.push(GainAudit {
+            amplitude: settings.amplitudes[a],
+            gain,
+            gain_half_horizon: gain_half,
+            gain_extrapolated: extrapolated,
+            energy,
+            search: end_name(end),
+            attains_gamma: best < gamma,
+        });
+    }
+    Ok(out)
+}

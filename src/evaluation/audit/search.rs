@@ -1,0 +1,348 @@
+//! Gradient ascent on the disturbance signal through the rollout
+//! (docs/design.md section 15). Rows of the batch (starts, amplitudes,
+//! restarts) are independent problems: each keeps its own step size, grown
+//! after an accepted step and cut after a rejected one, so no row waits for
+//! another's scale. The step is taken along the L2 gradient (the gradient
+//! per step divided by `dt`), with size `alpha / (2 gamma^2)` at first: the
+//! Newton step of the `-gamma^2 |w|^2` term alone, so a step means the same
+//! at any `dt`.
+
+use burn::tensor::Tensor;
+
+use super::controller::Law;
+use super::rollout::{Disturbance, Horizon, rollout, step, zero_disturbance};
+use crate::compute::{Compute, to_vec};
+use crate::plant::Plant;
+
+/// What a search maximises per row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Objective {
+    /// `J = int [c - gamma^2 |w|^2] dt`, `w` within its bound.
+    Cost,
+    /// `int c dt` with `int |w|^2 dt = r^2` (the gain's numerator).
+    Gain,
+}
+
+/// The closed loop, its batch of starts and the horizon: what is searched.
+pub struct Problem<'a> {
+    /// The plant.
+    pub plant: &'a dyn Plant,
+    /// The controller.
+    pub law: &'a Law,
+    /// Where tensors live.
+    pub compute: &'a Compute,
+    /// Starts, `[B, n]` row-major.
+    pub x0: Vec<f64>,
+    /// Rows `B`.
+    pub rows: usize,
+    /// The horizon.
+    pub horizon: Horizon,
+    /// `gamma^2`.
+    pub gamma_sq: f64,
+}
+
+/// One evaluation of a batch of signals: per row `J`, `int c dt`,
+/// `int |w|^2 dt`, the gradient of the objective (the signal's layout), and
+/// the states passed.
+pub struct Evaluation {
+    /// `J` per row.
+    pub j: Vec<f64>,
+    /// `int c dt` per row.
+    pub cost: Vec<f64>,
+    /// `int |w|^2 dt` per row.
+    pub energy: Vec<f64>,
+    /// `d objective / d w`, row-major `[B][steps][q]`.
+    pub gradient: Vec<f64>,
+    /// States `[steps + 1]` of `[B, n]`, detached.
+    pub states: Vec<Tensor<2>>,
+}
+
+impl Problem<'_> {
+    /// `q`, the disturbances per step.
+    pub fn q(&self) -> usize {
+        self.plant.dims().q
+    }
+
+    /// The starts as a tensor on the autodiff device.
+    fn starts(&self) -> Tensor<2> {
+        let n = self.plant.dims().n;
+        self.compute.tensor_on(
+            self.x0.clone(),
+            self.rows,
+            n,
+            &self.compute.autodiff_device(),
+        )
+    }
+
+    /// Roll out the signals `w` (row-major `[B][steps][q]`) and differentiate `objective`.
+    pub fn evaluate(&self, w: &[f64], objective: Objective) -> Evaluation {
+        let (b, k, q) = (self.rows, self.horizon.steps, self.q());
+        let time_major = transpose_steps(w, b, k, q);
+        let device = self.compute.autodiff_device();
+        let signal = |first: usize, len: usize| {
+            let values = time_major[first * b * q..(first + len) * b * q].to_vec();
+            self.compute.tensor_on(values, len * b, q, &device)
+        };
+        let slices = |signal: &Tensor<2>, len: usize| -> Vec<Tensor<2>> {
+            (0..len)
+                .map(|i| signal.clone().narrow(0, i * b, b))
+                .collect()
+        };
+        let x0 = self.starts();
+        let zero_w = zero_disturbance(self.plant, &x0);
+        // Forward without a graph, keeping each segment's start.
+        let mut states = vec![x0.clone()];
+        let mut starts = Vec::new();
+        let mut j_total: Option<Tensor<2>> = None;
+        let mut x = x0;
+        for first in (0..k).step_by(SEGMENT) {
+            let len = SEGMENT.min(k - first);
+            starts.push((first, len, x.clone()));
+            let steps = slices(&signal(first, len), len);
+            for i in 0..len {
+                let w = Disturbance::Signal(&steps);
+                let (next, dj) = step(self.plant, self.law, x, &w, i, self.horizon, &zero_w);
+                j_total = Some(match j_total {
+                    Some(j) => j + dj,
+                    None => dj,
+                });
+                x = next;
+                states.push(x.clone());
+            }
+        }
+        // Then segment by segment from the last, each forward again with its
+        // graph and its backward seeded with dJ/dx at its end, which the
+        // later segment's backward gave (the costate).
+        let mut costate: Option<Tensor<2>> = None;
+        let mut parts = Vec::with_capacity(starts.len());
+        for (first, len, start) in starts.into_iter().rev() {
+            let start = start.require_grad();
+            let leaf = signal(first, len).require_grad();
+            let steps = slices(&leaf, len);
+            let (mut end, mut j) = (start.clone(), None::<Tensor<2>>);
+            for i in 0..len {
+                let w = Disturbance::Signal(&steps);
+                let (next, dj) = step(self.plant, self.law, end, &w, i, self.horizon, &zero_w);
+                j = Some(match j {
+                    Some(j) => j + dj,
+                    None => dj,
+                });
+                end = next;
+            }
+            let mut target = j.expect("a segment has a step").sum();
+            if let Some(lambda) = costate.take() {
+                target = target + (end * lambda).sum();
+            }
+            let grads = target.backward();
+            parts.push(
+                leaf.grad(&grads)
+                    .unwrap_or_else(|| self.compute.zeros(len * b, q)),
+            );
+            costate = start.grad(&grads);
+        }
+        parts.reverse();
+        let mut gradient = transpose_steps_back(&to_vec(Tensor::cat(parts, 0)), b, k, q);
+        let j = to_vec(j_total.expect("a rollout has a step"));
+        let dt = self.horizon.dt;
+        let per_row = k * q;
+        let energy: Vec<f64> = (0..b)
+            .map(|row| {
+                dt * w[row * per_row..(row + 1) * per_row]
+                    .iter()
+                    .map(|v| v * v)
+                    .sum::<f64>()
+            })
+            .collect();
+        // int c dt = J + gamma^2 int |w|^2 dt, whose gradient adds 2 gamma^2 w dt.
+        let cost: Vec<f64> = j
+            .iter()
+            .zip(&energy)
+            .map(|(j, e)| j + self.gamma_sq * e)
+            .collect();
+        if objective == Objective::Gain {
+            for (g, v) in gradient.iter_mut().zip(w) {
+                *g += 2.0 * self.gamma_sq * v * dt;
+            }
+        }
+        Evaluation {
+            j,
+            cost,
+            energy,
+            gradient,
+            states,
+        }
+    }
+
+    /// The rollout with `w = 0` or a trained disturbance, no gradient: `J`
+    /// per row and the states passed.
+    pub fn rollout(&self, w: &Disturbance) -> (Vec<f64>, Vec<Tensor<2>>) {
+        let totals = rollout(self.plant, self.law, self.starts(), w, self.horizon);
+        (to_vec(totals.j), totals.states)
+    }
+}
+
+/// Steps per separately differentiated segment of a rollout: burn's
+/// backward builds its tape in more than linear time in the graph's size, so
+/// a long rollout is differentiated piece by piece, each piece seeded with
+/// the costate `dJ/dx` at its end (what the later piece's backward gave).
+const SEGMENT: usize = 25;
+
+/// `[B][steps][q]` to `[steps][B][q]`.
+fn transpose_steps(w: &[f64], b: usize, k: usize, q: usize) -> Vec<f64> {
+    (0..k)
+        .flat_map(|step| (0..b).flat_map(move |row| (0..q).map(move |j| (row * k + step) * q + j)))
+        .map(|i| w[i])
+        .collect()
+}
+
+/// `[steps][B][q]` back to `[B][steps][q]`.
+fn transpose_steps_back(w: &[f64], b: usize, k: usize, q: usize) -> Vec<f64> {
+    (0..b)
+        .flat_map(|row| (0..k).flat_map(move |step| (0..q).map(move |j| (step * b + row) * q + j)))
+        .map(|i| w[i])
+        .collect()
+}
+
+/// Step control and stopping of an ascent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AscentSettings {
+    /// Most evaluations (forward and backward) per search.
+    pub steps: usize,
+    /// A row has converged when an accepted step gains less than this,
+    /// relative to its value, twice in a row.
+    pub tolerance: f64,
+}
+
+/// Where a row's ascent ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RowEnd {
+    /// Its gains fell below the tolerance.
+    Converged,
+    /// The step budget ran out while it still gained.
+    Budget,
+    /// The objective grew without bound (or the states overflowed).
+    Unbounded,
+}
+
+/// A finished search.
+pub struct Ascent {
+    /// The best signal per row, `[B][steps][q]`.
+    pub w: Vec<f64>,
+    /// Its evaluation's objective per row.
+    pub value: Vec<f64>,
+    /// `J` of the best signal per row.
+    pub j: Vec<f64>,
+    /// `int |w|^2 dt` of the best signal per row.
+    pub energy: Vec<f64>,
+    /// How each row ended.
+    pub end: Vec<RowEnd>,
+    /// Evaluations made.
+    pub evaluations: usize,
+}
+
+/// Above this the objective counts as unbounded.
+const UNBOUNDED: f64 = 1e12;
+
+/// Maximise `objective` from the signals `w`, each row projected by
+/// `project(row, signal)` after every step; `observe(step, best)` sees the
+/// largest value so far. Rows whose evaluation is not finite are stopped and
+/// marked unbounded.
+pub fn ascend(
+    problem: &Problem,
+    objective: Objective,
+    mut w: Vec<f64>,
+    project: &dyn Fn(usize, &mut [f64]),
+    settings: AscentSettings,
+    observe: &mut dyn FnMut(usize, f64),
+) -> Ascent {
+    let b = problem.rows;
+    let per_row = problem.horizon.steps * problem.q();
+    for row in 0..b {
+        project(row, &mut w[row * per_row..(row + 1) * per_row]);
+    }
+    let pick = |e: &Evaluation, row: usize| match objective {
+        Objective::Cost => e.j[row],
+        Objective::Gain => e.cost[row],
+    };
+    let first = problem.evaluate(&w, objective);
+    let mut value: Vec<f64> = (0..b).map(|r| pick(&first, r)).collect();
+    let mut j = first.j.clone();
+    let mut energy = first.energy.clone();
+    let mut gradient = first.gradient;
+    let alpha0 = 1.0 / (2.0 * problem.gamma_sq) / problem.horizon.dt;
+    let mut alpha = vec![alpha0; b];
+    let mut quiet = vec![0usize; b];
+    // A start signal whose rollout overflowed is a dead restart: never the best.
+    let mut end: Vec<Option<RowEnd>> = vec![None; b];
+    for row in 0..b {
+        if !value[row].is_finite() {
+            (value[row], end[row]) = (f64::NEG_INFINITY, Some(RowEnd::Converged));
+        } else if value[row] > UNBOUNDED {
+            (value[row], end[row]) = (f64::INFINITY, Some(RowEnd::Unbounded));
+        }
+    }
+    let mut evaluations = 1;
+    let best = |value: &[f64]| {
+        value
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .fold(f64::NEG_INFINITY, f64::max)
+    };
+    observe(evaluations, best(&value));
+    while evaluations < settings.steps && end.iter().any(Option::is_none) {
+        let mut candidate = w.clone();
+        for row in (0..b).filter(|r| end[*r].is_none()) {
+            let span = row * per_row..(row + 1) * per_row;
+            for (c, g) in candidate[span.clone()]
+                .iter_mut()
+                .zip(&gradient[span.clone()])
+            {
+                *c += alpha[row] * g;
+            }
+            project(row, &mut candidate[span]);
+        }
+        let e = problem.evaluate(&candidate, objective);
+        evaluations += 1;
+        let open: Vec<usize> = (0..b).filter(|r| end[*r].is_none()).collect();
+        for row in open {
+            let v = pick(&e, row);
+            if v > UNBOUNDED && v.is_finite() {
+                end[row] = Some(RowEnd::Unbounded);
+                value[row] = f64::INFINITY;
+                continue;
+            }
+            // A candidate whose rollout overflowed (NaN, inf) is rejected like a worse one.
+            if v >= value[row] {
+                let gain = v - value[row];
+                let span = row * per_row..(row + 1) * per_row;
+                w[span.clone()].copy_from_slice(&candidate[span.clone()]);
+                gradient[span.clone()].copy_from_slice(&e.gradient[span]);
+                (value[row], j[row], energy[row]) = (v, e.j[row], e.energy[row]);
+                alpha[row] *= 2.0;
+                let small = gain <= settings.tolerance * v.abs().max(f64::MIN_POSITIVE);
+                quiet[row] = if small { quiet[row] + 1 } else { 0 };
+            } else {
+                alpha[row] /= 4.0;
+                if alpha[row] < alpha0 * 1e-9 {
+                    quiet[row] = 2;
+                }
+            }
+            if quiet[row] >= 2 {
+                end[row] = Some(RowEnd::Converged);
+            }
+        }
+        observe(evaluations, best(&value));
+    }
+    Ascent {
+        w,
+        value,
+        j,
+        energy,
+        end: end
+            .into_iter()
+            .map(|e| e.unwrap_or(RowEnd::Budget))
+            .collect(),
+        evaluations,
+    }
+}
