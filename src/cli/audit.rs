@@ -196,9 +196,6 @@ pub fn run(args: AuditArgs) -> Result<()> {
     let horizon = positive("horizon", args.horizon)?;
     let experiment = experiment(&args, &specs)?;
     let settings = settings(&args, &experiment, horizon)?;
-    if !args.json {
-        eprintln!("auditing {} controller(s) ...", specs.len());
-    }
     let bar = ProgressBar::new(settings.ascent.steps as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:50} {bar:25} {pos}/{len} evaluations")

@@ -560,8 +560,9 @@ fn first_failure(states: &[Vec<Vec<f64>>]) -> Option<(usize, usize)> {
     })
 }
 
-/// The worst-case cost from every start, and the worst start's trajectory.
-fn worst_cost(
+/// The worst-case cost from every start, and the worst start's trajectory; `notes`
+/// gets what the search could not settle.
+pub fn worst_cost(
     target: &AuditPlant,
     controller: &Controller,
     settings: &AuditSettings,
@@ -752,7 +753,7 @@ fn search_gain(
 }
 
 /// The attained gain at every amplitude, at `T` and `T / 2`, extrapolated.
-fn gains(
+pub fn gains(
     target: &AuditPlant,
     controller: &Controller,
     settings: &AuditSettings,

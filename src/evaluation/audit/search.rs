@@ -116,7 +116,7 @@ impl Problem<'_> {
         let mut costate: Option<Tensor<2>> = None;
         let mut parts = Vec::with_capacity(starts.len());
         for (first, len, start) in starts.into_iter().rev() {
-            let start = start.require_grad();
+            let start = start.detach().require_grad();
             let leaf = signal(first, len).require_grad();
             let steps = slices(&leaf, len);
             let (mut end, mut j) = (start.clone(), None::<Tensor<2>>);
