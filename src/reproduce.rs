@@ -207,9 +207,9 @@ fn audit_seed(tpi: &Path, dgpi: &Path, folder: &Path) -> Result<(String, Vec<Con
         ControllerSpec::Trained(dgpi.to_path_buf()),
         ControllerSpec::Riccati,
     ];
-    let (target, starts, audits) = audit_all(experiment, &specs, &settings, &mut |_, _, _| {})?;
+    let (target, starts, _, audits) = audit_all(experiment, &specs, &settings, &mut |_, _, _| {})?;
     let header = AuditHeader::new(&target, &settings, starts.len());
-    io::audit::write(&folder.join("audit"), &header, &audits)?;
+    io::audit::write(&folder.join("audit"), &header, &audits, &[])?;
     Ok((io::audit::table(&header, &audits), audits))
 }
 

@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::ControllerSpec;
 use crate::evaluation::audit::rollout::Integrator;
-use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all};
+use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all, state_maps};
 use crate::experiment::Experiment;
 use crate::io::audit::{AuditHeader, table, write};
 use crate::trainer::checkpoint;
@@ -205,14 +205,16 @@ pub fn run(args: AuditArgs) -> Result<()> {
         bar.set_position(k as u64);
         bar.set_message(format!("{what}: best {best:.4}"));
     };
-    let (target, starts, audits) = audit_all(experiment, &specs, &settings, &mut progress)?;
+    let (target, starts, controllers, audits) =
+        audit_all(experiment, &specs, &settings, &mut progress)?;
     bar.finish_and_clear();
     let folder = match &args.out {
         Some(out) => out.clone(),
         None => default_folder(&specs, &target.experiment.name)?,
     };
     let header = AuditHeader::new(&target, &settings, starts.len());
-    let written = write(&folder, &header, &audits)?;
+    let maps = state_maps(&target, &controllers);
+    let written = write(&folder, &header, &audits, &maps)?;
     if args.json {
         let text = std::fs::read_to_string(&written[0]).map_err(|e| Error::io(&written[0], e))?;
         println!("{text}");

@@ -13,7 +13,7 @@ use serde_json::{Value as Json, json};
 use super::figures::{self, Line, Panel};
 use super::write_atomic;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::{AuditPlant, AuditSettings, ControllerAudit, Starts};
+use crate::evaluation::audit::{AuditPlant, AuditSettings, ControllerAudit, Starts, StateMap};
 
 const COLORS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, RGBColor(200, 120, 0)];
 
@@ -354,11 +354,89 @@ fn worst_figure(path: &Path, header: &AuditHeader, audit: &ControllerAudit) -> R
     figures::panels(path, &panels)
 }
 
+/// A colour from blue (low) through white to red (high).
+fn heat(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let mix = |a: f64, b: f64, s: f64| (a + (b - a) * s).round() as u8;
+    if t < 0.5 {
+        let s = t / 0.5;
+        RGBColor(
+            mix(40.0, 255.0, s),
+            mix(70.0, 255.0, s),
+            mix(200.0, 255.0, s),
+        )
+    } else {
+        let s = (t - 0.5) / 0.5;
+        RGBColor(
+            mix(255.0, 200.0, s),
+            mix(255.0, 40.0, s),
+            mix(255.0, 40.0, s),
+        )
+    }
+}
+
+/// `audit-maps.png`: each map as a heat map, three to a row; the `u` maps
+/// share one colour scale and the `V` maps another, so they compare at a
+/// glance.
+fn maps_figure(path: &Path, header: &AuditHeader, maps: &[StateMap]) -> Result<()> {
+    use plotters::prelude::*;
+    let err = |e: String| Error::io(path, format!("cannot draw the figure: {e}"));
+    let cols = 3.min(maps.len());
+    let rows = maps.len().div_ceil(cols);
+    let root = BitMapBackend::new(path, (420 * cols as u32, 380 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let range = |value: bool| {
+        maps.iter()
+            .filter(|m| m.value == value)
+            .flat_map(|m| m.values.iter().flatten().copied())
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(v), b.max(v))
+            })
+    };
+    let ranges = [range(false), range(true)];
+    for (area, map) in root.split_evenly((rows, cols)).iter().zip(maps) {
+        let [x, y] = &map.axes;
+        let (lo, hi) = ranges[usize::from(map.value)];
+        let mut chart = ChartBuilder::on(area)
+            .caption(
+                format!("{} [{lo:.3}, {hi:.3}]", map.title),
+                ("sans-serif", 16),
+            )
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(40)
+            .build_cartesian_2d(x[0]..x[x.len() - 1], y[0]..y[y.len() - 1])
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc(header.states[0].as_str())
+            .y_desc(header.states[1].as_str())
+            .disable_mesh()
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        let (dx, dy) = ((x[1] - x[0]) / 2.0, (y[1] - y[0]) / 2.0);
+        chart
+            .draw_series(map.values.iter().enumerate().flat_map(|(j, row)| {
+                row.iter().enumerate().map(move |(i, v)| {
+                    let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+                    Rectangle::new(
+                        [(x[i] - dx, y[j] - dy), (x[i] + dx, y[j] + dy)],
+                        heat(t).filled(),
+                    )
+                })
+            }))
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))
+}
+
 /// Write every file into `folder` (made if missing); the paths written.
 pub fn write(
     folder: &Path,
     header: &AuditHeader,
     audits: &[ControllerAudit],
+    maps: &[StateMap],
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
     let mut written = Vec::new();
@@ -384,6 +462,11 @@ pub fn write(
     {
         let path = folder.join("audit-gain.png");
         gain_figure(&path, header, audits)?;
+        written.push(path);
+    }
+    if !maps.is_empty() {
+        let path = folder.join("audit-maps.png");
+        maps_figure(&path, header, maps)?;
         written.push(path);
     }
     for a in audits {
