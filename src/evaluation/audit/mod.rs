@@ -448,7 +448,7 @@ pub fn state_maps(target: &AuditPlant, controllers: &[Controller]) -> Vec<StateM
     if let Some(v) = exact {
         add(
             "exact: V*(x)".into(),
-            points.chunks(2).map(|x| v(x)).collect(),
+            points.chunks(2).map(&v).collect(),
         );
     }
     maps
