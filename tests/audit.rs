@@ -391,6 +391,43 @@ fn audit_writes_its_files_and_refuses_bad_input() {
         ],
         &["start 2", "t = ", "overflow"],
     );
+    // An unstable loop's cost grows without bound: reported, not a crash.
+    let unstable = dir.join("unstable.toml");
+    let plant = "[plant]\nkind = \"expression\"\nstates = [\"theta\", \"omega\"]\ncontrols = [\"u\"]\ndisturbances = [\"w\"]\ndynamics = [\"theta + omega\", \"u + w\"]\ncost = \"theta^2 + omega^2 + u^2\"\ngamma = 2.0\n\n";
+    std::fs::write(
+        &unstable,
+        format!("{}{plant}{}", &pendulum[..start], &pendulum[end..]),
+    )
+    .unwrap();
+    let one = dir.join("one.csv");
+    std::fs::write(&one, "1, 0\n").unwrap();
+    let out = dir.join("unstable");
+    ok(&[
+        "audit",
+        "-e",
+        unstable.to_str().unwrap(),
+        "-c",
+        "formula:0",
+        "--starts",
+        one.to_str().unwrap(),
+        "--horizon",
+        "15",
+        "--steps",
+        "3",
+        "--amplitudes",
+        "0.1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("audit.json")).unwrap()).unwrap();
+    let start = &json["controllers"][0]["starts"][0];
+    assert_eq!(start["search"], "unbounded", "{start}");
+    assert!(
+        start["j_worst"].is_null(),
+        "an infinite sup J is null in JSON: {start}"
+    );
+    assert_eq!(json["controllers"][0]["gains"][0]["attains_gamma"], false);
     // An export without a policy.
     let run = dir.join("run");
     ok(&[

@@ -446,10 +446,7 @@ pub fn state_maps(target: &AuditPlant, controllers: &[Controller]) -> Vec<StateM
         add("riccati: u(x)".into(), control(&law));
     }
     if let Some(v) = exact {
-        add(
-            "exact: V*(x)".into(),
-            points.chunks(2).map(&v).collect(),
-        );
+        add("exact: V*(x)".into(), points.chunks(2).map(&v).collect());
     }
     maps
 }
