@@ -7,9 +7,11 @@ use serde_json::json;
 
 use crate::compute::Compute;
 use crate::error::{Error, Result};
+use crate::evaluation::hinf::{hinf_norm, output_weight};
 use crate::evaluation::row_major;
 use crate::experiment::Experiment;
 use crate::gare::GareSolution;
+use crate::gare::dmatrix;
 use crate::plant::{self, Linearisation, PlantConfig, linearise};
 
 /// Arguments of `tpi gare`.
@@ -23,7 +25,8 @@ pub struct GareArgs {
     /// Disturbance attenuation level (default: the experiment's).
     #[arg(long)]
     gamma: Option<f64>,
-    /// Print one JSON object with the keys `P`, `theta_star`, `eta_star`, `residual`
+    /// Print one JSON object with the keys `P`, `theta_star`, `eta_star`, `residual`,
+    /// `closed_loop_hinf_norm`
     /// (and `linearised` with `state`, `control`, `A`, `B`, `D` for a nonlinear plant).
     #[arg(long)]
     json: bool,
@@ -62,10 +65,15 @@ pub fn run(args: GareArgs) -> Result<()> {
     let solution = linearisation
         .riccati(true)
         .map_err(|e| Error::input(format!("{}: game Riccati equation: {e}", args.experiment)))?;
+    let norm = loop_norm(&linearisation, &solution);
     if args.json {
-        print_json(&linearisation, &solution, linear);
+        print_json(&linearisation, &solution, linear, norm);
     } else {
         print_text(&experiment.name, &linearisation, &solution, linear);
+        println!(
+            "closed loop under theta*: |G|_inf from w to z (z'z = e'Qe + v'Rv) = {norm:.6} (gamma = {}; tpi audit measures the attained gain)",
+            linearisation.point.gamma
+        );
         if linear && matches!(experiment.plant, PlantConfig::Expression(_)) {
             println!(
                 "(the formulas are linear in x, u, w and the cost is quadratic: this is the plant's exact answer)"
@@ -75,14 +83,25 @@ pub fn run(args: GareArgs) -> Result<()> {
     Ok(())
 }
 
+/// The H-infinity norm from `w` to `z` of the loop closed by `theta*`.
+fn loop_norm(l: &Linearisation, solution: &GareSolution) -> f64 {
+    let k = &solution.theta_star;
+    hinf_norm(
+        &(&l.a + &l.b * k),
+        &l.d,
+        &output_weight(&dmatrix(&l.point.q), &dmatrix(&l.point.r), k),
+    )
+}
+
 /// The answer as one JSON object (and the linearisation, for a nonlinear plant).
-fn print_json(linearisation: &Linearisation, solution: &GareSolution, linear: bool) {
+fn print_json(linearisation: &Linearisation, solution: &GareSolution, linear: bool, norm: f64) {
     let point = &linearisation.point;
     let mut object = json!({
         "P": rows(&solution.p),
         "theta_star": row_major(&solution.theta_star),
         "eta_star": row_major(&solution.eta_star),
         "residual": solution.residual,
+        "closed_loop_hinf_norm": norm,
     });
     if !linear {
         object["linearised"] = json!({
