@@ -45,10 +45,15 @@ fn the_rollouts_gradient_in_w_is_the_central_difference() {
     )
     .unwrap()
     .law;
-    for integrator in [Integrator::Euler, Integrator::Rk4] {
+    // 60 steps: one graph; 420: segments of 25 seeded with the costate.
+    for (integrator, k) in [
+        (Integrator::Euler, 60),
+        (Integrator::Rk4, 60),
+        (Integrator::Euler, 420),
+    ] {
         let horizon = Horizon {
-            dt: 0.05,
-            steps: 60,
+            dt: 3.0 / k as f64,
+            steps: k,
             integrator,
         };
         let problem = Problem {
@@ -60,25 +65,25 @@ fn the_rollouts_gradient_in_w_is_the_central_difference() {
             horizon,
             gamma_sq: 4.0,
         };
-        let w: Vec<f64> = (0..120).map(|i| 0.3 * (0.37 * i as f64).sin()).collect();
+        let w: Vec<f64> = (0..2 * k).map(|i| 0.3 * (0.37 * i as f64).sin()).collect();
         for objective in [Objective::Cost, Objective::Gain] {
             let e = problem.evaluate(&w, objective);
-            // Steps spread over both rows and both segments of 25.
-            for i in [0, 13, 24, 25, 59, 60, 87, 119] {
+            // Steps spread over both rows and across segment boundaries.
+            for i in [0, 24, 25, k - 1, k + 27, 2 * k - 1] {
                 let h = 1e-6;
                 let at = |sign: f64| {
                     let mut v = w.clone();
                     v[i] += sign * h;
                     let e = problem.evaluate(&v, objective);
                     match objective {
-                        Objective::Cost => e.j[i / 60],
-                        Objective::Gain => e.cost[i / 60],
+                        Objective::Cost => e.j[i / k],
+                        Objective::Gain => e.cost[i / k],
                     }
                 };
                 let fd = (at(1.0) - at(-1.0)) / (2.0 * h);
                 assert!(
                     (e.gradient[i] - fd).abs() <= 1e-7 * (1.0 + fd.abs()),
-                    "{integrator:?} {objective:?} step {i}: {} against {fd}",
+                    "{integrator:?}, {k} steps, {objective:?}, step {i}: {} against {fd}",
                     e.gradient[i]
                 );
             }

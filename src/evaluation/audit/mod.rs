@@ -588,7 +588,7 @@ fn search_cost(
         settings.ascent,
         &mut |k, best| progress(what, k, best),
     );
-    let states = host_states(p.evaluate(&ascent.w, Objective::Cost).states, rows);
+    let states = host_states(p.states_under(&ascent.w), rows);
     (ascent, states)
 }
 

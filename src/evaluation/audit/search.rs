@@ -90,59 +90,76 @@ impl Problem<'_> {
         };
         let x0 = self.starts();
         let zero_w = zero_disturbance(self.plant, &x0);
-        // Forward without a graph, keeping each segment's start.
+        // One segment with its graph from `start`, its backward seeded with
+        // the costate at its end: its signal's gradient, the costate at its
+        // start, its `J` `[B, 1]` and its states after the start.
+        let differentiate =
+            |first: usize, len: usize, start: Tensor<2>, costate: Option<Tensor<2>>| {
+                let leaf = signal(first, len).require_grad();
+                let steps = slices(&leaf, len);
+                let w = Disturbance::Signal(&steps);
+                let (mut end, mut j) = (start.clone(), None::<Tensor<2>>);
+                let mut states = Vec::with_capacity(len);
+                for i in 0..len {
+                    let (next, dj) = step(self.plant, self.law, end, &w, i, self.horizon, &zero_w);
+                    j = Some(match j {
+                        Some(j) => j + dj,
+                        None => dj,
+                    });
+                    end = next;
+                    states.push(end.clone().detach());
+                }
+                let j = j.expect("a segment has a step");
+                let mut target = j.clone().sum();
+                if let Some(lambda) = costate {
+                    target = target + (end * lambda).sum();
+                }
+                let grads = target.backward();
+                let gradient = leaf
+                    .grad(&grads)
+                    .unwrap_or_else(|| self.compute.zeros(len * b, q));
+                (gradient, start.grad(&grads), j, states)
+            };
         let mut states = vec![x0.clone()];
-        let mut starts = Vec::new();
-        let mut j_total: Option<Tensor<2>> = None;
-        let mut x = x0;
-        for first in (0..k).step_by(SEGMENT) {
-            let len = SEGMENT.min(k - first);
-            starts.push((first, len, x.clone()));
-            let steps = slices(&signal(first, len), len);
-            for i in 0..len {
+        let (parts, j) = if k <= WHOLE {
+            let (gradient, _, j, after) = differentiate(0, k, x0, None);
+            states.extend(after);
+            (vec![gradient], j)
+        } else {
+            // Forward without a graph, keeping each segment's start; then
+            // segment by segment from the last, each run again with its
+            // graph, seeded with the costate the later segment's backward gave.
+            let mut starts = Vec::new();
+            let mut j_total: Option<Tensor<2>> = None;
+            let mut x = x0;
+            for first in (0..k).step_by(SEGMENT) {
+                let len = SEGMENT.min(k - first);
+                starts.push((first, len, x.clone()));
+                let steps = slices(&signal(first, len), len);
                 let w = Disturbance::Signal(&steps);
-                let (next, dj) = step(self.plant, self.law, x, &w, i, self.horizon, &zero_w);
-                j_total = Some(match j_total {
-                    Some(j) => j + dj,
-                    None => dj,
-                });
-                x = next;
-                states.push(x.clone());
+                for i in 0..len {
+                    let (next, dj) = step(self.plant, self.law, x, &w, i, self.horizon, &zero_w);
+                    j_total = Some(match j_total {
+                        Some(j) => j + dj,
+                        None => dj,
+                    });
+                    x = next;
+                    states.push(x.clone());
+                }
             }
-        }
-        // Then segment by segment from the last, each forward again with its
-        // graph and its backward seeded with dJ/dx at its end, which the
-        // later segment's backward gave (the costate).
-        let mut costate: Option<Tensor<2>> = None;
-        let mut parts = Vec::with_capacity(starts.len());
-        for (first, len, start) in starts.into_iter().rev() {
-            let start = start.detach().require_grad();
-            let leaf = signal(first, len).require_grad();
-            let steps = slices(&leaf, len);
-            let (mut end, mut j) = (start.clone(), None::<Tensor<2>>);
-            for i in 0..len {
-                let w = Disturbance::Signal(&steps);
-                let (next, dj) = step(self.plant, self.law, end, &w, i, self.horizon, &zero_w);
-                j = Some(match j {
-                    Some(j) => j + dj,
-                    None => dj,
-                });
-                end = next;
+            let mut costate: Option<Tensor<2>> = None;
+            let mut parts = Vec::with_capacity(starts.len());
+            for (first, len, start) in starts.into_iter().rev() {
+                let start = start.detach().require_grad();
+                let (gradient, at_start, _, _) = differentiate(first, len, start, costate.take());
+                parts.push(gradient);
+                costate = at_start;
             }
-            let mut target = j.expect("a segment has a step").sum();
-            if let Some(lambda) = costate.take() {
-                target = target + (end * lambda).sum();
-            }
-            let grads = target.backward();
-            parts.push(
-                leaf.grad(&grads)
-                    .unwrap_or_else(|| self.compute.zeros(len * b, q)),
-            );
-            costate = start.grad(&grads);
-        }
-        parts.reverse();
+            parts.reverse();
+            (parts, j_total.expect("a rollout has a step"))
+        };
         let mut gradient = transpose_steps_back(&to_vec(Tensor::cat(parts, 0)), b, k, q);
-        let j = to_vec(j_total.expect("a rollout has a step"));
+        let j = to_vec(j);
         let dt = self.horizon.dt;
         let per_row = k * q;
         let energy: Vec<f64> = (0..b)
@@ -173,6 +190,19 @@ impl Problem<'_> {
         }
     }
 
+    /// The states the signals `w` (row-major `[B][steps][q]`) drive, no gradient.
+    pub fn states_under(&self, w: &[f64]) -> Vec<Tensor<2>> {
+        let (b, k, q) = (self.rows, self.horizon.steps, self.q());
+        let all = self.compute.tensor_on(
+            transpose_steps(w, b, k, q),
+            k * b,
+            q,
+            &self.compute.autodiff_device(),
+        );
+        let steps: Vec<Tensor<2>> = (0..k).map(|i| all.clone().narrow(0, i * b, b)).collect();
+        self.rollout(&Disturbance::Signal(&steps)).1
+    }
+
     /// The rollout with `w = 0` or a trained disturbance, no gradient: `J`
     /// per row and the states passed.
     pub fn rollout(&self, w: &Disturbance) -> (Vec<f64>, Vec<Tensor<2>>) {
@@ -181,10 +211,16 @@ impl Problem<'_> {
     }
 }
 
-/// Steps per separately differentiated segment of a rollout: burn's
-/// backward builds its tape in more than linear time in the graph's size, so
-/// a long rollout is differentiated piece by piece, each piece seeded with
-/// the costate `dJ/dx` at its end (what the later piece's backward gave).
+/// Up to this many steps a rollout is differentiated as one graph. burn's
+/// backward grows faster than linearly in the graph's size (20 ascent steps
+/// of the aircraft took 1.3, 3.1, 8.0, 23.1 s at 100, 200, 400, 800 steps),
+/// so a longer rollout is differentiated in segments of [`SEGMENT`] steps,
+/// each run a second time with its graph and seeded with the costate `dJ/dx`
+/// at its end (14.8 s at 800 steps): one graph of 25 steps lives at a time,
+/// for the price of a second forward, which a network's cost makes the
+/// dearer part below this length.
+const WHOLE: usize = 400;
+/// Steps per separately differentiated segment of a long rollout.
 const SEGMENT: usize = 25;
 
 /// `[B][steps][q]` to `[steps][B][q]`.
