@@ -13,7 +13,9 @@ use clap::ValueEnum;
 
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::ControllerSpec;
-use crate::evaluation::audit::{AuditSettings, ControllerAudit, DEFAULT_HORIZON, audit_all};
+use crate::evaluation::audit::{
+    AuditSettings, ControllerAudit, DEFAULT_HORIZON, Starts, audit_all,
+};
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking;
 use crate::experiment::{Algorithm, Experiment};
@@ -55,6 +57,9 @@ pub struct Options {
     pub iterations: Option<usize>,
     /// Slopes of the robustness sweep, degrees.
     pub slopes_deg: Vec<f64>,
+    /// Starts and evaluations per ascent of the vehicle's audits, where not
+    /// `tpi audit`'s defaults.
+    pub audit: (Option<usize>, Option<usize>),
     /// The report folder.
     pub folder: PathBuf,
 }
@@ -69,7 +74,14 @@ impl Options {
                 .map_or(String::new(), |g| format!(" --gamma {g}")),
             self.iterations
                 .map_or(String::new(), |i| format!(" --iterations {i}")),
-        )
+        ) + &self
+            .audit
+            .0
+            .map_or(String::new(), |n| format!(" --audit-starts {n}"))
+            + &self
+                .audit
+                .1
+                .map_or(String::new(), |n| format!(" --audit-steps {n}"))
     }
 }
 
@@ -170,7 +182,7 @@ fn run_seed(
             let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?
                 .with_controllers(&tpi, &[ControllerSpec::Riccati])?;
             evaluation::write_sweep(folder, &sweep)?;
-            let audit = audit_seed(&tpi, &dgpi, folder)?;
+            let audit = audit_seed(&tpi, &dgpi, folder, options.audit)?;
             let body = format!(
                 "## Learning curves (paper Fig. 3)\n\n![TPI](tpi/learning.png)\n\n![DGPI](dgpi/learning.png)\n\n\
                  ## Tracking at 1 deg slope, TPI (paper Fig. 4)\n\n![tracking](eval-slope-1deg.png)\n\n\
@@ -195,9 +207,20 @@ fn run_seed(
 
 /// Audit TPI, DGPI and the Riccati controller with the defaults into
 /// `folder/audit`: the tables, and the audits.
-fn audit_seed(tpi: &Path, dgpi: &Path, folder: &Path) -> Result<(String, Vec<ControllerAudit>)> {
+fn audit_seed(
+    tpi: &Path,
+    dgpi: &Path,
+    folder: &Path,
+    (starts, steps): (Option<usize>, Option<usize>),
+) -> Result<(String, Vec<ControllerAudit>)> {
     let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
-    let settings = AuditSettings::defaults(&experiment, DEFAULT_HORIZON);
+    let mut settings = AuditSettings::defaults(&experiment, DEFAULT_HORIZON);
+    if let Some(count) = starts.filter(|c| *c > 0) {
+        settings.starts = Starts::Drawn { count, seed: 0 };
+    }
+    if let Some(steps) = steps.filter(|s| *s > 0) {
+        settings.ascent.steps = steps;
+    }
     eprintln!(
         "auditing TPI, DGPI and the Riccati controller of {} ...",
         folder.display()

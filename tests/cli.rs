@@ -499,16 +499,28 @@ fn reproduce_vehicle_over_seeds_reports_each_seed_and_their_spread() {
         "0,1",
         "--iterations",
         "3",
+        "--audit-starts",
+        "2",
+        "--audit-steps",
+        "2",
         "--out",
         o,
     ]);
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
-    for needle in ["seed0/report.md", "seed1/report.md", "mean +- std", "paper"] {
+    for needle in [
+        "seed0/report.md",
+        "seed1/report.md",
+        "mean +- std",
+        "paper",
+        "Audit per seed",
+        "riccati",
+    ] {
         assert!(report.contains(needle), "`{needle}` missing: {report}");
     }
     for seed in ["seed0", "seed1"] {
         assert!(out.join(seed).join("robustness.csv").is_file());
         assert!(out.join(seed).join("tpi/summary.json").is_file());
+        assert!(out.join(seed).join("audit/audit.json").is_file());
     }
 }
 

@@ -32,6 +32,12 @@ pub struct ReproduceArgs {
     /// Slopes of the robustness sweep, `first:last:step` in degrees.
     #[arg(long, default_value = "-10:10:1", allow_hyphen_values = true)]
     slopes_deg: String,
+    /// Starts of each vehicle audit (`tpi audit`'s default 64).
+    #[arg(long)]
+    audit_starts: Option<usize>,
+    /// Evaluations per ascent of each vehicle audit (`tpi audit`'s default 30).
+    #[arg(long)]
+    audit_steps: Option<usize>,
     /// Report folder (default `checkpoints/reproduce-<which>[-gamma<G>]-seed<seeds>`).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -54,6 +60,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         gamma: args.gamma,
         iterations: args.iterations,
         slopes_deg: parse_range(&args.slopes_deg)?,
+        audit: (args.audit_starts, args.audit_steps),
         folder,
     };
     let runs = match args.which {

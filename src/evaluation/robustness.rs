@@ -87,6 +87,11 @@ impl Sweep {
         [metrics(&self.tpi), metrics(&self.dgpi)]
     }
 
+    /// The other controllers' `[I_phi, I_y]` per slope, in order.
+    pub fn other_metrics(&self) -> Vec<[Vec<f64>; 2]> {
+        self.others.iter().map(|(_, runs)| metrics(runs)).collect()
+    }
+
     /// The ranges and worst values.
     pub fn ranges(&self) -> Ranges {
         let [[tpi_phi, tpi_y], [dgpi_phi, dgpi_y]] = self.metrics();
@@ -174,7 +179,7 @@ impl Sweep {
         let mut csv = String::from(
             "slope_deg,tpi_i_phi_deg,tpi_i_y_m,dgpi_i_phi_deg,dgpi_i_y_m,tpi_stopped_s,dgpi_stopped_s",
         );
-        let others: Vec<[Vec<f64>; 2]> = self.others.iter().map(|(_, r)| metrics(r)).collect();
+        let others = self.other_metrics();
         for (label, _) in &self.others {
             let name = label.replace(|c: char| !c.is_ascii_alphanumeric(), "_");
             let _ = write!(csv, ",{name}_i_phi_deg,{name}_i_y_m");

@@ -37,17 +37,8 @@ pub fn write_sweep(folder: &Path, sweep: &Sweep) -> Result<()> {
     std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
     write_atomic(&folder.join("robustness.csv"), sweep.csv().as_bytes())?;
     write_atomic(&folder.join("robustness.md"), sweep.table().as_bytes())?;
-    let [[tpi_phi, tpi_y], [dgpi_phi, dgpi_y]] = sweep.metrics();
-    let others: Vec<[Vec<f64>; 2]> = sweep
-        .others
-        .iter()
-        .map(|(_, runs)| {
-            [
-                runs.iter().map(|t| t.i_phi_degrees()).collect(),
-                runs.iter().map(|t| t.i_y()).collect(),
-            ]
-        })
-        .collect();
+    let [tpi, dgpi] = sweep.metrics();
+    let others = sweep.other_metrics();
     let colors = [GREEN, MAGENTA, CYAN];
     let line = |values: &[f64], label, color, dashed| Line {
         points: sweep
@@ -60,6 +51,21 @@ pub fn write_sweep(folder: &Path, sweep: &Sweep) -> Result<()> {
         label,
         dashed,
     };
+    // Metric `m` (0: I_phi, 1: I_y) of every controller.
+    let lines = |m: usize| -> Vec<Line> {
+        let mut lines = vec![
+            line(&tpi[m], "TPI", BLUE, false),
+            line(&dgpi[m], "DGPI", RED, true),
+        ];
+        lines.extend(
+            others
+                .iter()
+                .zip(&sweep.others)
+                .enumerate()
+                .map(|(i, (metric, (label, _)))| line(&metric[m], label, colors[i % 3], false)),
+        );
+        lines
+    };
     figures::panels(
         &folder.join("robustness.png"),
         &[
@@ -67,37 +73,13 @@ pub fn write_sweep(folder: &Path, sweep: &Sweep) -> Result<()> {
                 title: "yaw angle precision I_phi against the road slope".into(),
                 x_label: "slope beta [deg]",
                 y_label: "I_phi [deg]",
-                lines: [
-                    line(&tpi_phi, "TPI", BLUE, false),
-                    line(&dgpi_phi, "DGPI", RED, true),
-                ]
-                .into_iter()
-                .chain(
-                    others
-                        .iter()
-                        .zip(&sweep.others)
-                        .enumerate()
-                        .map(|(i, ([phi, _], (label, _)))| line(phi, label, colors[i % 3], false)),
-                )
-                .collect(),
+                lines: lines(0),
             },
             Panel {
                 title: "lateral precision I_y against the road slope".into(),
                 x_label: "slope beta [deg]",
                 y_label: "I_y [m]",
-                lines: [
-                    line(&tpi_y, "TPI", BLUE, false),
-                    line(&dgpi_y, "DGPI", RED, true),
-                ]
-                .into_iter()
-                .chain(
-                    others
-                        .iter()
-                        .zip(&sweep.others)
-                        .enumerate()
-                        .map(|(i, ([_, y], (label, _)))| line(y, label, colors[i % 3], false)),
-                )
-                .collect(),
+                lines: lines(1),
             },
         ],
     )

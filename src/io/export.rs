@@ -434,6 +434,16 @@ impl<'a> ExportFile<'a> {
     }
 }
 
+/// The name of the experiment an export file records.
+pub fn read_experiment_name(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| bad(path, e))?;
+    let export = ExportFile::read(path, &bytes)?;
+    Ok(export.meta["experiment"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string())
+}
+
 /// Read the control policy of an export file.
 pub fn read_policy(
     path: &Path,

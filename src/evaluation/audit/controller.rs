@@ -59,31 +59,12 @@ impl ControllerSpec {
             }
             ControllerSpec::Trained(path) => {
                 // An export names its experiment; a built-in one can be loaded.
-                let name = export_experiment(path)?;
+                let name = crate::io::export::read_experiment_name(path)?;
                 Ok(Experiment::load(&name).ok())
             }
             _ => Ok(None),
         }
     }
-}
-
-/// The experiment name an export file records.
-fn export_experiment(path: &Path) -> Result<String> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
-        .map_err(|e| Error::input(format!("{}: not a safetensors file: {e}", path.display())))?;
-    let meta: serde_json::Value = header
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get(crate::io::export::METADATA_KEY))
-        .and_then(|t| serde_json::from_str(t).ok())
-        .ok_or_else(|| {
-            Error::input(format!(
-                "{}: no tpi metadata in the header (not a `tpi export` file)",
-                path.display()
-            ))
-        })?;
-    Ok(meta["experiment"].as_str().unwrap_or_default().to_string())
 }
 
 /// `u = sat(u_e + K (x - x_e))`, `sat(v) = s tanh(v / s)` per control where
@@ -187,25 +168,21 @@ pub struct Controller {
 /// The saturation levels the experiment's policy has: its `scale` where its
 /// head is `tanh` (1 where unscaled), none for a linear policy.
 pub fn policy_saturation(experiment: &Experiment) -> Option<Vec<f64>> {
-    match &experiment.policy {
-        PolicyConfig::Mlp(mlp) if mlp.head == Head::Tanh => Some(
-            mlp.scale
-                .clone()
-                .unwrap_or_else(|| vec![1.0; experiment.plant.dims().m]),
-        ),
-        _ => None,
-    }
+    tanh_scale(&experiment.policy, experiment.plant.dims().m)
 }
 
 /// The scale of the experiment's disturbance network (its bound `|w| <= s`
 /// with a `tanh` head), where it has one.
 pub fn disturbance_bound(experiment: &Experiment) -> Option<Vec<f64>> {
-    match &experiment.disturbance {
-        PolicyConfig::Mlp(mlp) if mlp.head == Head::Tanh => Some(
-            mlp.scale
-                .clone()
-                .unwrap_or_else(|| vec![1.0; experiment.plant.dims().q]),
-        ),
+    tanh_scale(&experiment.disturbance, experiment.plant.dims().q)
+}
+
+/// The bound `s` of a network `s tanh(z)` with `outputs` outputs.
+fn tanh_scale(config: &PolicyConfig, outputs: usize) -> Option<Vec<f64>> {
+    match config {
+        PolicyConfig::Mlp(mlp) if mlp.head == Head::Tanh => {
+            Some(mlp.scale.clone().unwrap_or_else(|| vec![1.0; outputs]))
+        }
         _ => None,
     }
 }

@@ -102,10 +102,7 @@ impl Problem<'_> {
                 let mut states = Vec::with_capacity(len);
                 for i in 0..len {
                     let (next, dj) = step(self.plant, self.law, end, &w, i, self.horizon, &zero_w);
-                    j = Some(match j {
-                        Some(j) => j + dj,
-                        None => dj,
-                    });
+                    j = Some(accumulate(j, dj));
                     end = next;
                     states.push(end.clone().detach());
                 }
@@ -139,10 +136,7 @@ impl Problem<'_> {
                 let w = Disturbance::Signal(&steps);
                 for i in 0..len {
                     let (next, dj) = step(self.plant, self.law, x, &w, i, self.horizon, &zero_w);
-                    j_total = Some(match j_total {
-                        Some(j) => j + dj,
-                        None => dj,
-                    });
+                    j_total = Some(accumulate(j_total, dj));
                     x = next;
                     states.push(x.clone());
                 }
@@ -222,6 +216,14 @@ impl Problem<'_> {
 const WHOLE: usize = 400;
 /// Steps per separately differentiated segment of a long rollout.
 const SEGMENT: usize = 25;
+
+/// `total + term`, or the term alone for the first.
+fn accumulate(total: Option<Tensor<2>>, term: Tensor<2>) -> Tensor<2> {
+    match total {
+        Some(t) => t + term,
+        None => term,
+    }
+}
 
 /// `[B][steps][q]` to `[steps][B][q]`.
 fn transpose_steps(w: &[f64], b: usize, k: usize, q: usize) -> Vec<f64> {
