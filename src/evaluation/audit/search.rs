@@ -42,8 +42,7 @@ pub struct Problem<'a> {
 }
 
 /// One evaluation of a batch of signals: per row `J`, `int c dt`,
-/// `int |w|^2 dt`, the gradient of the objective (the signal's layout), and
-/// the states passed.
+/// `int |w|^2 dt`, and the gradient of the objective (the signal's layout).
 pub struct Evaluation {
     /// `J` per row.
     pub j: Vec<f64>,
@@ -53,8 +52,6 @@ pub struct Evaluation {
     pub energy: Vec<f64>,
     /// `d objective / d w`, row-major `[B][steps][q]`.
     pub gradient: Vec<f64>,
-    /// States `[steps + 1]` of `[B, n]`, detached.
-    pub states: Vec<Tensor<2>>,
 }
 
 impl Problem<'_> {
@@ -92,19 +89,17 @@ impl Problem<'_> {
         let zero_w = zero_disturbance(self.plant, &x0);
         // One segment with its graph from `start`, its backward seeded with
         // the costate at its end: its signal's gradient, the costate at its
-        // start, its `J` `[B, 1]` and its states after the start.
+        // start and its `J` `[B, 1]`.
         let differentiate =
             |first: usize, len: usize, start: Tensor<2>, costate: Option<Tensor<2>>| {
                 let leaf = signal(first, len).require_grad();
                 let steps = slices(&leaf, len);
                 let w = Disturbance::Signal(&steps);
                 let (mut end, mut j) = (start.clone(), None::<Tensor<2>>);
-                let mut states = Vec::with_capacity(len);
                 for i in 0..len {
                     let (next, dj) = step(self.plant, self.law, end, &w, i, self.horizon, &zero_w);
                     j = Some(accumulate(j, dj));
                     end = next;
-                    states.push(end.clone().detach());
                 }
                 let j = j.expect("a segment has a step");
                 let mut target = j.clone().sum();
@@ -115,12 +110,10 @@ impl Problem<'_> {
                 let gradient = leaf
                     .grad(&grads)
                     .unwrap_or_else(|| self.compute.zeros(len * b, q));
-                (gradient, start.grad(&grads), j, states)
+                (gradient, start.grad(&grads), j)
             };
-        let mut states = vec![x0.clone()];
         let (parts, j) = if k <= WHOLE {
-            let (gradient, _, j, after) = differentiate(0, k, x0, None);
-            states.extend(after);
+            let (gradient, _, j) = differentiate(0, k, x0, None);
             (vec![gradient], j)
         } else {
             // Forward without a graph, keeping each segment's start; then
@@ -138,14 +131,13 @@ impl Problem<'_> {
                     let (next, dj) = step(self.plant, self.law, x, &w, i, self.horizon, &zero_w);
                     j_total = Some(accumulate(j_total, dj));
                     x = next;
-                    states.push(x.clone());
                 }
             }
             let mut costate: Option<Tensor<2>> = None;
             let mut parts = Vec::with_capacity(starts.len());
             for (first, len, start) in starts.into_iter().rev() {
                 let start = start.detach().require_grad();
-                let (gradient, at_start, _, _) = differentiate(first, len, start, costate.take());
+                let (gradient, at_start, _) = differentiate(first, len, start, costate.take());
                 parts.push(gradient);
                 costate = at_start;
             }
@@ -180,7 +172,6 @@ impl Problem<'_> {
             cost,
             energy,
             gradient,
-            states,
         }
     }
 
