@@ -258,11 +258,7 @@ fn settings(args: &AuditArgs, experiment: &Experiment, horizon: f64) -> Result<A
         }
         settings.amplitudes = a.clone();
     } else if args.w_max.is_some() {
-        settings.amplitudes = AuditSettings {
-            w_max: settings.w_max.clone(),
-            ..settings.clone()
-        }
-        .default_amplitudes();
+        settings.amplitudes = settings.default_amplitudes();
     }
     if let Some(steps) = args.steps {
         if steps == 0 {

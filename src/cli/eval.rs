@@ -8,7 +8,7 @@ use clap::Args;
 use serde_json::json;
 
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::ControllerSpec;
+use crate::evaluation::audit::controller::{ControllerSpec, trained_label};
 use crate::evaluation::tracking::{self, TrackingSettings, Trajectory, check_slope};
 use crate::experiment::Experiment;
 use crate::io;
@@ -104,11 +104,7 @@ fn simulate(
     let Some(text) = &args.controller else {
         let path = args.checkpoint.as_ref().expect("clap requires one of them");
         let (experiment, iteration, mut runs) = tracking::evaluate(path, &[slope])?;
-        let algorithm = match experiment.algorithm {
-            crate::experiment::Algorithm::Tpi => "TPI",
-            crate::experiment::Algorithm::Dgpi => "DGPI",
-        };
-        let label = format!("{algorithm} seed {}", experiment.seed);
+        let label = trained_label(&experiment);
         return Ok((
             experiment,
             label,

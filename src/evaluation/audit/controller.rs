@@ -73,8 +73,6 @@ impl ControllerSpec {
 pub struct LinearFeedback {
     /// `K`, m x n.
     pub gain: DMatrix<f64>,
-    /// `x_e`.
-    pub state: Vec<f64>,
     /// `u_e`.
     pub control: Vec<f64>,
     /// The saturation levels `s`, where the policy saturates.
@@ -89,7 +87,7 @@ impl LinearFeedback {
     /// `u = sat(u_e + K (x - x_e))` on `compute`.
     pub fn new(
         gain: DMatrix<f64>,
-        state: Vec<f64>,
+        state: &[f64],
         control: Vec<f64>,
         saturation: Option<Vec<f64>>,
         compute: &Compute,
@@ -98,12 +96,11 @@ impl LinearFeedback {
         // nalgebra stores K column by column: that is K' [n, m] row by row.
         let k_t = compute.tensor(gain.as_slice().to_vec(), n, m);
         Self {
-            x_e: compute.tensor(state.clone(), 1, n),
+            x_e: compute.tensor(state.to_vec(), 1, n),
             u_e: compute.tensor(control.clone(), 1, m),
             scale: saturation.as_ref().map(|s| compute.tensor(s.clone(), 1, m)),
             k_t,
             gain,
-            state,
             control,
             saturation,
         }
@@ -232,7 +229,7 @@ pub fn load(
                 label: "riccati".into(),
                 law: Law::Riccati(LinearFeedback::new(
                     parts.gain,
-                    parts.state,
+                    &parts.state,
                     parts.control,
                     policy_saturation(experiment),
                     compute,
@@ -290,19 +287,24 @@ pub fn load(
                     experiment.name
                 )));
             }
-            let algorithm = match run.algorithm {
-                Algorithm::Tpi => "TPI",
-                Algorithm::Dgpi => "DGPI",
-            };
             let networks = loaded.networks;
             Ok(Controller {
-                label: format!("{algorithm} seed {}", run.seed),
+                label: trained_label(run),
                 law: Law::Policy(networks.policy.no_grad()),
                 disturbance: networks.disturbance.map(Module::no_grad),
                 value: Some(networks.value.no_grad()),
             })
         }
     }
+}
+
+/// A trained controller's name: `TPI seed 0`, `DGPI seed 3`.
+pub fn trained_label(run: &Experiment) -> String {
+    let algorithm = match run.algorithm {
+        Algorithm::Tpi => "TPI",
+        Algorithm::Dgpi => "DGPI",
+    };
+    format!("{algorithm} seed {}", run.seed)
 }
 
 fn file_label(path: &Path) -> String {

@@ -384,8 +384,8 @@ pub struct StateMap {
 }
 
 /// For a 2-state plant, maps over its state bounds of each controller's
-/// first control and trained value, beside the exact `u*`, `V*` where known
-/// (`nonlinear-exact`) or the Riccati controller's and `x'Px`.
+/// first control and trained value, beside the exact `u*` (`nonlinear-exact`)
+/// or the Riccati controller's, and the exact `V*` where it is known.
 pub fn state_maps(target: &AuditPlant, controllers: &[Controller]) -> Vec<StateMap> {
     const GRID: usize = 41;
     let set = &target.experiment.state_set;
@@ -435,15 +435,12 @@ pub fn state_maps(target: &AuditPlant, controllers: &[Controller]) -> Vec<StateM
             "exact: u*(x)".into(),
             (0..GRID * GRID).map(|k| plant.solution(at(k)).1).collect(),
         );
-    } else if let Ok(parts) = controller::riccati_gain(&target.experiment) {
-        let law = Law::Riccati(controller::LinearFeedback::new(
-            parts.gain,
-            parts.state,
-            parts.control,
-            controller::policy_saturation(&target.experiment),
-            compute,
-        ));
-        add("riccati: u(x)".into(), control(&law));
+    } else if let Ok(riccati) = controller::load(
+        &controller::ControllerSpec::Riccati,
+        &target.experiment,
+        compute,
+    ) {
+        add("riccati: u(x)".into(), control(&riccati.law));
     }
     if let Some(v) = exact {
         add("exact: V*(x)".into(), points.chunks(2).map(&v).collect());
@@ -604,25 +601,18 @@ fn linear_worst_case(target: &AuditPlant, p: &Problem, settings: &AuditSettings)
     let zero = vec![0.0; q];
     let feedback = controller::LinearFeedback::new(
         parts.disturbance_gain,
-        parts.state.clone(),
+        &parts.state,
         zero,
         None,
         &target.compute,
     );
-    let states = host_states(p.rollout(&Disturbance::Linear(&feedback)).1, b);
-    let l = &feedback.gain;
-    let mut w: Vec<f64> = states
+    let states = p.rollout(&Disturbance::Linear(&feedback)).1;
+    // The feedback at every step but the last, `[B, steps * q]`: the signal's layout.
+    let per_step: Vec<_> = states[..k]
         .iter()
-        .flat_map(|row| {
-            row[..k].iter().flat_map(|x| {
-                (0..q).map(|i| {
-                    (0..x.len())
-                        .map(|j| l[(i, j)] * (x[j] - parts.state[j]))
-                        .sum::<f64>()
-                })
-            })
-        })
+        .map(|x| feedback.forward(x.clone()))
         .collect();
+    let mut w = to_vec(burn::tensor::Tensor::cat(per_step, 1));
     if w.iter().any(|v| !v.is_finite()) {
         return vec![0.0; b * k * q];
     }
