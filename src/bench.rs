@@ -133,7 +133,7 @@ struct Reports(Vec<IterationReport>);
 
 impl Observer for Reports {
     fn iteration(&mut self, _: &Trainer, report: &IterationReport) -> Result<()> {
-        self.0.push(*report);
+        self.0.push(report.clone());
         Ok(())
     }
 }

@@ -9,12 +9,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::approximator::{PolicyConfig, PriorConfig, PriorForm, ValueConfig};
+use crate::approximator::{PolicyConfig, PriorConfig, PriorScale, PriorSettings, ValueConfig};
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};
 use crate::optimizer::OptimizerConfig;
 use crate::plant::{MirrorSigns, PlantConfig, SymmetryConfig};
 use crate::state_set::StateSetConfig;
+use crate::trainer::{IntegralConfig, ValueCheckConfig};
 use crate::validate::{Check, invalid};
 
 /// Built-in experiments: name and file text.
@@ -42,6 +43,7 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "nonlinear-exact",
         include_str!("../experiments/nonlinear-exact.toml"),
     ),
+    ("skewed", include_str!("../experiments/skewed.toml")),
 ];
 
 /// A whole run: plant, state set, approximators, optimiser and run settings.
@@ -85,6 +87,10 @@ pub struct Experiment {
     /// (default: `x -> -x, u -> -u, w -> -w` for a linear plant, none otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub symmetry: Option<SymmetryConfig>,
+    /// The value check: the policy's paid cost against `V` (docs/design.md
+    /// section 16).
+    #[serde(default)]
+    pub value_check: ValueCheckConfig,
 }
 
 fn default_checkpoint_every() -> usize {
@@ -195,13 +201,36 @@ impl Experiment {
 
     /// The value's prior as the run uses it (`None`: no prior): an MLP value
     /// has the Riccati prior unless its file says `kind = "none"`.
-    pub fn value_prior(&self) -> Option<(PriorForm, Option<&Vec<Vec<f64>>>)> {
+    pub fn value_prior(&self) -> Option<PriorSettings<'_>> {
         match &self.value {
             ValueConfig::Mlp(mlp) => match &mlp.prior {
                 Some(PriorConfig::None) => None,
-                Some(PriorConfig::Riccati { form, p }) => Some((*form, p.as_ref())),
-                None => Some((PriorForm::default(), None)),
+                Some(PriorConfig::Riccati {
+                    form,
+                    p,
+                    scale,
+                    floor,
+                }) => Some(PriorSettings {
+                    form: *form,
+                    p: p.as_ref(),
+                    scale: PriorScale::resolve(scale.as_ref()),
+                    floor: floor.unwrap_or(0.0),
+                }),
+                None => Some(PriorSettings {
+                    form: Default::default(),
+                    p: None,
+                    scale: PriorScale::resolve(None),
+                    floor: 0.0,
+                }),
             },
+            ValueConfig::Quadratic => None,
+        }
+    }
+
+    /// The value's integral Bellman residual, if the value has one.
+    pub fn value_integral(&self) -> Option<IntegralConfig> {
+        match &self.value {
+            ValueConfig::Mlp(mlp) => mlp.integral,
             ValueConfig::Quadratic => None,
         }
     }
@@ -288,6 +317,7 @@ impl Experiment {
         if let Some(symmetry) = &self.symmetry {
             symmetry.validate(dims)?;
         }
+        self.value_check.validate()?;
         self.optimizer.validate()
     }
 }

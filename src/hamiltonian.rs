@@ -21,8 +21,20 @@ pub fn with_tangent(
     u: Tensor<2>,
     w: Tensor<2>,
 ) -> Tensor<2> {
+    with_tangent_and_utility(plant, value, x, u, w).0
+}
+
+/// [`with_tangent`]'s `H` and its utility `l` `[N, 1]` (the run's diagnostics
+/// hold one against the other).
+pub fn with_tangent_and_utility(
+    plant: &dyn Plant,
+    value: &impl ValueFunction,
+    x: Tensor<2>,
+    u: Tensor<2>,
+    w: Tensor<2>,
+) -> (Tensor<2>, Tensor<2>) {
     let (xdot, utility) = plant.terms(x.clone(), u, w);
-    utility + value.time_derivative(x, xdot)
+    (utility.clone() + value.time_derivative(x, xdot), utility)
 }
 
 /// `H` `[N, 1]` with a given value gradient `dV/dx` `[N, n]`.

@@ -13,7 +13,6 @@ use rand_distr::{Distribution, Normal, Uniform};
 use serde::{Deserialize, Serialize};
 
 use crate::compute::{Compute, to_vec};
-use crate::plant::Plant;
 use crate::validate::{Check, positive, vector};
 
 /// How the agents of the state set are started, stepped and reset.
@@ -125,6 +124,25 @@ fn validate(s: &StateSetConfig, n: usize) -> Check {
     Ok(())
 }
 
+/// The agents reset by one step, and why.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Resets {
+    /// Agents that left the state bounds.
+    pub exits: usize,
+    /// Agents at the end of their episode, inside the bounds.
+    pub episode_ends: usize,
+    /// Exits per bound crossed: state `j`'s lower bound at `2j`, its upper
+    /// at `2j + 1` (an agent past two bounds counts at both).
+    pub exits_by_bound: Vec<usize>,
+}
+
+impl Resets {
+    /// Agents re-sampled.
+    pub fn total(&self) -> usize {
+        self.exits + self.episode_ends
+    }
+}
+
 /// The agents as plain values, for checkpoints.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AgentsSnapshot {
@@ -191,41 +209,47 @@ impl StateSet {
         self.steps.is_empty()
     }
 
-    /// One Euler step with the given controls and disturbances `[N, m]`, `[N, q]`
-    /// (evaluated by the caller on the current states); returns the number of resets.
-    pub fn step(
-        &mut self,
-        plant: &dyn Plant,
-        u: Tensor<2>,
-        w: Tensor<2>,
-        compute: &Compute,
-        rng: &mut ChaCha8Rng,
-    ) -> usize {
-        let xdot = plant.dynamics(self.x.clone(), u, w);
+    /// One Euler step along `xdot` `[N, n]` (the plant's, evaluated by the
+    /// caller at the current states); says which agents were reset and why.
+    pub fn step(&mut self, xdot: Tensor<2>, compute: &Compute, rng: &mut ChaCha8Rng) -> Resets {
         let next = self.x.clone() + xdot * self.dt;
-        // NaN compares false, so a diverged agent counts as outside and is reset.
-        let inside = next
-            .clone()
-            .greater_equal(self.lower.clone())
-            .bool_and(next.clone().lower_equal(self.upper.clone()))
-            .all_dim(1);
-        let inside: Vec<bool> = inside.into_data().iter::<bool>().collect();
-        let n = plant.dims().n;
+        // NaN compares false, so a diverged agent counts as outside (past
+        // both of its bounds) and is reset.
+        let flags = |t: Tensor<2, Bool>| -> Vec<bool> { t.into_data().iter::<bool>().collect() };
+        let above_lower = flags(next.clone().greater_equal(self.lower.clone()));
+        let below_upper = flags(next.clone().lower_equal(self.upper.clone()));
+        let n = self.x.dims()[1];
+        let mut resets = Resets {
+            exits_by_bound: vec![0; 2 * n],
+            ..Resets::default()
+        };
         let mut fresh = Vec::new();
         let mut mask = vec![false; self.len() * n];
-        for (i, inside) in inside.into_iter().enumerate() {
+        for i in 0..self.len() {
+            let row = i * n..(i + 1) * n;
+            let crossed = |flags: &[bool]| flags[row.clone()].iter().any(|inside| !inside);
+            let exit = crossed(&above_lower) || crossed(&below_upper);
             self.steps[i] += 1;
-            if inside && self.steps[i] < self.lengths[i] {
+            if !exit && self.steps[i] < self.lengths[i] {
                 fresh.extend(std::iter::repeat_n(0.0, n));
                 continue;
             }
+            if exit {
+                resets.exits += 1;
+                for j in 0..n {
+                    let k = i * n + j;
+                    resets.exits_by_bound[2 * j] += usize::from(!above_lower[k]);
+                    resets.exits_by_bound[2 * j + 1] += usize::from(!below_upper[k]);
+                }
+            } else {
+                resets.episode_ends += 1;
+            }
             fresh.extend(self.space.sample(rng));
-            mask[i * n..(i + 1) * n].fill(true);
+            mask[row].fill(true);
             self.steps[i] = 0;
             self.lengths[i] = StateSpace::episode_length(rng, self.episode_length);
         }
-        let resets = mask.iter().filter(|&&m| m).count() / n;
-        self.x = if resets == 0 {
+        self.x = if resets.total() == 0 {
             next
         } else {
             let mask = Tensor::<2, Bool>::from_data(
@@ -235,6 +259,11 @@ impl StateSet {
             next.mask_where(mask, compute.tensor(fresh, self.len(), n))
         };
         resets
+    }
+
+    /// Steps taken in each agent's current episode (0 just after a reset).
+    pub fn episode_steps(&self) -> &[u64] {
+        &self.steps
     }
 
     /// The states as host values, row-major (for tests and checks, not the hot path).
@@ -294,6 +323,30 @@ impl StateSpace {
     /// Upper state bounds.
     pub fn upper(&self) -> &[f64] {
         &self.upper
+    }
+
+    /// The box the initial states mostly lie in: a uniform distribution's,
+    /// or mean +- 2 std of a normal one, inside the bounds.
+    pub fn initial_box(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        let clamp = |v: Vec<f64>| -> Vec<f64> {
+            v.iter()
+                .zip(&self.lower)
+                .zip(&self.upper)
+                .map(|((v, lo), hi)| v.clamp(*lo, *hi))
+                .collect()
+        };
+        match &self.initial {
+            InitialStates::Uniform { low, high } => Some((low.clone(), high.clone())),
+            InitialStates::Normal { mean, std } => {
+                let at = |sign: f64| {
+                    mean.iter()
+                        .zip(std)
+                        .map(|(m, s)| m + sign * 2.0 * s)
+                        .collect()
+                };
+                Some((clamp(at(-1.0)), clamp(at(1.0))))
+            }
+        }
     }
 
     /// Whether a state lies within the bounds (false for NaN).

@@ -10,16 +10,19 @@ use std::time::Instant;
 use burn::module::Module;
 use serde_json::json;
 
-use crate::approximator::{Approximator, Networks, monomials};
+use crate::approximator::{Approximator, Networks, PriorValues, Value, monomials};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::evaluation::exact::{self, ExactComparison};
 use crate::evaluation::{RiccatiComparison, compare_with_gare, solve_gare};
 use crate::experiment::Experiment;
-use crate::io::{MetricsWriter, RunDir, learning_curves};
+use crate::io::{MetricsWriter, RunDir, Verdict, learning_curves};
 use crate::plant::{NonlinearExactPlant, PlantConfig};
+use crate::state_set::StateSpace;
 use crate::trainer::checkpoint::{self, CheckpointState};
-use crate::trainer::{Checkpoints, IterationReport, Observer, Outcome, Trainer};
+use crate::trainer::{
+    Checkpoints, IterationReport, Observer, Outcome, Trainer, ValueCheck, in_pool,
+};
 
 /// A run ready to train: its experiment, folder, trainer and metrics file.
 pub struct Run {
@@ -55,6 +58,10 @@ pub struct Summary {
     pub answers: Vec<Answer>,
     /// The learning curves' figure.
     pub learning_curves: PathBuf,
+    /// Whether the run settled and its value is calibrated.
+    pub verdict: Verdict,
+    /// The value check at the end.
+    pub final_check: ValueCheck,
 }
 
 impl Run {
@@ -80,8 +87,11 @@ impl Run {
         let trainer = Trainer::new(&experiment).map_err(|e| e.from_source(source))?;
         let folder = RunDir::create(out, &experiment.name)?;
         folder.write("experiment.toml", experiment.to_toml().as_bytes())?;
-        let metrics =
-            MetricsWriter::create(&folder.file("metrics.csv"), &weight_columns(&trainer))?;
+        let metrics = MetricsWriter::create(
+            &folder.file("metrics.csv"),
+            &weight_columns(&trainer),
+            &state_names(&trainer),
+        )?;
         Ok(Self {
             experiment,
             folder,
@@ -120,7 +130,12 @@ impl Run {
         let trainer = Trainer::resume(folder, saved.clone(), &experiment)?;
         let run = RunDir::create(Some(&run_path), &experiment.name)?;
         let columns = weight_columns(&trainer);
-        let metrics = MetricsWriter::resume(&run.file("metrics.csv"), &columns, saved.iteration)?;
+        let metrics = MetricsWriter::resume(
+            &run.file("metrics.csv"),
+            &columns,
+            &state_names(&trainer),
+            saved.iteration,
+        )?;
         run.write("experiment.toml", experiment.to_toml().as_bytes())?;
         Ok(Self {
             experiment,
@@ -144,6 +159,14 @@ impl Run {
     /// The run folder.
     pub fn folder(&self) -> &Path {
         self.folder.path()
+    }
+
+    /// The value prior's constants, where the value has one.
+    pub fn prior(&self) -> Option<PriorValues> {
+        match self.trainer.value() {
+            Value::Prior(p) => Some(p.values()),
+            _ => None,
+        }
     }
 
     /// Train to the experiment's last iteration, then write the networks,
@@ -188,12 +211,21 @@ impl Run {
         // The trained networks as burn records beside the checkpoints.
         self.trainer.networks().save(self.folder.path(), "")?;
         let reports = recording.reports;
+        let final_check = match &reports.last().and_then(|r| r.value_check) {
+            Some(check) => *check,
+            None => in_pool(self.experiment.backend, || self.trainer.value_check()),
+        };
         let summary = Summary {
-            last: *reports.last().expect("at least one iteration is run"),
+            last: reports
+                .last()
+                .expect("at least one iteration is run")
+                .clone(),
             wall_seconds,
             median_ms: crate::bench::median(reports.iter().map(|r| r.milliseconds).collect()),
             answers: answers(&self.experiment, &self.trainer, self.check)?,
             learning_curves: PathBuf::new(),
+            verdict: Verdict::of(self.folder.path(), Some(&final_check))?,
+            final_check,
         };
         let text =
             serde_json::to_string_pretty(&summary_json(&self.experiment, &self.trainer, &summary))
@@ -217,7 +249,7 @@ struct Recording<'a> {
 impl Observer for Recording<'_> {
     fn iteration(&mut self, trainer: &Trainer, report: &IterationReport) -> Result<()> {
         self.metrics.row(report, &linear_weights(trainer))?;
-        self.reports.push(*report);
+        self.reports.push(report.clone());
         self.observer.iteration(trainer, report)
     }
 
@@ -264,15 +296,30 @@ fn answer(
     {
         answer.riccati = Some(compare_with_gare(&plant, &theta, &eta)?);
     }
-    if let PlantConfig::NonlinearExact(config) = &experiment.plant {
-        let compute = Compute::new(experiment.backend, experiment.precision);
-        answer.exact = Some(exact::compare(
-            &NonlinearExactPlant::new(config),
-            &networks.value.valid(),
-            &networks.policy.valid(),
-            networks.disturbance.as_ref().map(|d| d.valid()).as_ref(),
-            &compute,
-        ));
+    let compute = Compute::new(experiment.backend, experiment.precision);
+    let (value, policy) = (networks.value.valid(), networks.policy.valid());
+    let disturbance = networks.disturbance.as_ref().map(|d| d.valid());
+    match &experiment.plant {
+        PlantConfig::NonlinearExact(config) => {
+            answer.exact = Some(exact::compare(
+                &NonlinearExactPlant::new(config),
+                &value,
+                &policy,
+                disturbance.as_ref(),
+                &compute,
+            ));
+        }
+        PlantConfig::Expression(config) => {
+            answer.exact = config.solution().map(|solution| {
+                exact::compare_solution(
+                    &solution,
+                    &StateSpace::new(&experiment.state_set),
+                    (&value, &policy, disturbance.as_ref()),
+                    &compute,
+                )
+            });
+        }
+        _ => {}
     }
     Ok(answer)
 }
@@ -289,6 +336,8 @@ fn summary_json(experiment: &Experiment, trainer: &Trainer, s: &Summary) -> serd
         "median_iteration_ms": s.median_ms,
         "final_mean_abs_h": s.last.mean_abs_h,
         "final_mean_h": s.last.mean_h,
+        "value_check": s.final_check,
+        "verdict": s.verdict,
     });
     let entries = |a: &Answer, into: &mut serde_json::Value| {
         if let Some(c) = &a.riccati
@@ -342,6 +391,12 @@ fn weight_columns(trainer: &Trainer) -> Vec<String> {
         }
     }
     columns
+}
+
+/// The plant's state names, for the metrics' exits per bound.
+fn state_names(trainer: &Trainer) -> Vec<String> {
+    let labels = trainer.plant().labels();
+    labels.state_names().iter().map(|s| s.to_string()).collect()
 }
 
 /// The linear weights of every approximator that has them, in column order.

@@ -162,6 +162,40 @@ fn a_resumed_vehicle_run_is_bit_identical() {
     assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
 }
 
+/// The value check (every 10 iterations, so one falls before the split and
+/// one after), the best iterate it keeps and the integral residual's window
+/// all come back from a checkpoint: the resumed run is the straight one.
+#[test]
+fn a_resumed_run_with_value_checks_and_an_integral_residual_is_bit_identical() {
+    let dir = scratch("vehicle-checked");
+    let text = format!(
+        "{}\n[value.integral]\nwindow = 5\n\n[value_check]\nevery = 10\nstarts = 4\nhorizon = 0.3\n",
+        include_str!("../experiments/vehicle.toml")
+    );
+    let experiment = small(&dir, &text, "small-vehicle-checked");
+    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
+    let (straight, split) = (dir.join("straight"), dir.join("split"));
+    let (a, b) = (
+        weights_of(&straight, &dir, "straight", "best"),
+        weights_of(&split, &dir, "split", "best"),
+    );
+    assert_eq!(a, b, "the resumed run's best iterate differs");
+    let metrics = std::fs::read_to_string(straight.join("metrics.csv")).unwrap();
+    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
+    let i = header
+        .iter()
+        .position(|h| *h == "integral_residual")
+        .unwrap();
+    let filled = metrics
+        .lines()
+        .skip(1)
+        .filter(|l| !l.split(',').nth(i).unwrap().is_empty());
+    assert!(
+        filled.count() >= 30,
+        "the residual is recorded once the window is full"
+    );
+}
+
 /// In f64 the agents' states survive `state.json` only with serde_json's
 /// exact float parsing (`float_roundtrip`); without it a state can come back
 /// one unit in the last place off and the resumed run drifts from there.

@@ -263,6 +263,7 @@ fn plant_with(formula: &str) -> PlantConfig {
         parameters: BTreeMap::new(),
         definitions: BTreeMap::new(),
         operating_point: None,
+        solution: None,
     })
 }
 

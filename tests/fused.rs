@@ -33,6 +33,7 @@ fn config(activation: Activation, head: Head) -> MlpConfig {
         head,
         scale: Some(vec![2.0, 0.5]),
         prior: None,
+        integral: None,
     }
 }
 

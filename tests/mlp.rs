@@ -20,6 +20,7 @@ fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpCon
         head,
         scale,
         prior: None,
+        integral: None,
     }
 }
 

@@ -23,6 +23,7 @@ fn config(head: Head) -> MlpConfig {
         head,
         scale: None,
         prior: None,
+        integral: None,
     }
 }
 
@@ -116,7 +117,9 @@ fn prior_value(compute: &Compute, mirror: bool) -> (Value, PriorValues) {
     let values = PriorValues {
         p: sym,
         state: vec![10.0, 0.0, 0.0, 0.0, 0.0],
-        offset: 1.0,
+        scale: 1.0,
+        form: tpi::approximator::PriorForm::OnePlus,
+        floor: 0.0,
     };
     let net = network(&config(Head::Softplus), 1, 7, compute)
         .with_mirror(mirror.then(|| Mirror::new(&R, &[1.0], compute)));
@@ -318,7 +321,8 @@ fn value_from_metadata(meta: &serde_json::Value, tensors: &serde_json::Value, x:
         .flat_map(|i| (0..5).map(move |j| (i, j)))
         .map(|(i, j)| e[i] * p[i][j] * e[j])
         .sum();
-    q * (prior["offset"].as_f64().unwrap() + s)
+    assert_eq!(prior["form"], "one-plus");
+    q * prior["scale"].as_f64().unwrap() * (1.0 + s)
 }
 
 #[test]

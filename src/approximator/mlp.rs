@@ -26,6 +26,7 @@ use rand_distr::{Distribution, Normal};
 use super::PriorConfig;
 use super::{Approximator, SELU_ALPHA, SELU_LAMBDA, ValueFunction, fused};
 use crate::compute::{Compute, to_vec};
+use crate::trainer::IntegralConfig;
 use crate::validate::Check;
 use serde::{Deserialize, Serialize};
 
@@ -47,6 +48,9 @@ pub struct MlpConfig {
     /// The value's Riccati prior (value networks only; default `riccati`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prior: Option<PriorConfig>,
+    /// The value's integral Bellman residual (value networks only; default off).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral: Option<IntegralConfig>,
 }
 
 /// Hidden-layer activations.
@@ -70,6 +74,17 @@ pub enum Head {
     Tanh,
     /// `z` itself.
     Linear,
+}
+
+impl Head {
+    /// The name as written in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Head::Softplus => "softplus",
+            Head::Tanh => "tanh",
+            Head::Linear => "linear",
+        }
+    }
 }
 
 pub(crate) fn validate(role: &str, mlp: &MlpConfig, outputs: usize, what: &str) -> Check {

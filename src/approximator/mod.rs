@@ -16,7 +16,10 @@ mod quadratic;
 pub use linear::LinearMap;
 pub use mlp::{Activation, Dense, Head, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;
-pub use prior::{PriorConfig, PriorForm, PriorValue, PriorValues, symmetrised};
+pub use prior::{
+    CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, PriorValue, PriorValues, Scale,
+    symmetrised,
+};
 pub use quadratic::{QuadraticValue, monomials};
 
 use burn::module::Module;
@@ -54,8 +57,61 @@ impl ValueConfig {
     pub fn validate(&self, n: usize) -> Check {
         if let ValueConfig::Mlp(mlp) = self {
             mlp::validate("value", mlp, 1, "the value")?;
-            if let Some(PriorConfig::Riccati { p: Some(p), .. }) = &mlp.prior {
-                matrix("value.prior.P", p, n, Some(n), "n x n")?;
+            if let Some(integral) = &mlp.integral {
+                integral.validate()?;
+            }
+            if let Some(PriorConfig::Riccati {
+                p,
+                form,
+                scale,
+                floor,
+            }) = &mlp.prior
+            {
+                match floor {
+                    Some(f) if *form != PriorForm::Unit => {
+                        return invalid(
+                            "value.prior.floor",
+                            format!("a floor ({f}) belongs to `form = \"unit\"` only"),
+                        );
+                    }
+                    Some(f) if !(f.is_finite() && *f >= 0.0) => {
+                        return invalid(
+                            "value.prior.floor",
+                            format!("expected a floor >= 0 (below the scale), got {f}"),
+                        );
+                    }
+                    _ => {}
+                }
+                if let Some(p) = p {
+                    matrix("value.prior.P", p, n, Some(n), "n x n")?;
+                }
+                match scale {
+                    Some(PriorScale::Given(c)) if !(c.is_finite() && *c > 0.0) => {
+                        return invalid(
+                            "value.prior.scale",
+                            format!("expected a positive number or \"{CALIBRATED}\", got {c}"),
+                        );
+                    }
+                    Some(PriorScale::Named(word)) if word != CALIBRATED => {
+                        return invalid(
+                            "value.prior.scale",
+                            format!(
+                                "expected a positive number or \"{CALIBRATED}\", got \"{word}\""
+                            ),
+                        );
+                    }
+                    _ => {}
+                }
+                if mlp.head != form.head() {
+                    return invalid(
+                        "value.head",
+                        format!(
+                            "expected \"{}\" with `value.prior.form = \"{}\"`",
+                            form.head().name(),
+                            form.name()
+                        ),
+                    );
+                }
             }
         }
         Ok(())
@@ -72,6 +128,12 @@ impl PolicyConfig {
                 return invalid(
                     &format!("{role}.prior"),
                     "expected no prior: a prior belongs to the value",
+                );
+            }
+            if mlp.integral.is_some() {
+                return invalid(
+                    &format!("{role}.integral"),
+                    "expected no integral residual: it belongs to the value",
                 );
             }
         }
@@ -221,6 +283,20 @@ impl ValueFunction for Value {
             Value::Quadratic(v) => v.time_derivative(x, xdot),
             Value::Mlp(v) => v.time_derivative(x, xdot),
             Value::Prior(v) => v.time_derivative(x, xdot),
+        }
+    }
+}
+
+impl Value {
+    /// `dV/dx` `[N, n]` and, on the prior, the diagnostics of its level
+    /// ([`PriorValue::gradient_and_levels`]).
+    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, Option<[Tensor<1>; 2]>) {
+        match self {
+            Value::Prior(v) => {
+                let (gradient, levels) = v.gradient_and_levels(x);
+                (gradient, Some(levels))
+            }
+            other => (other.input_gradient(x), None),
         }
     }
 }

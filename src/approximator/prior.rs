@@ -1,13 +1,15 @@
 //! The Riccati value prior (docs/design.md section 6):
-//! `V(x) = q(x) (offset + s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
-//! Riccati solution of the plant linearised at its operating point `x_e` and
-//! `s` a softplus network. `V(x_e) = 0` whatever the network, and `V` grows
-//! at least like `offset q` away from it, so leaving the bounds costs at least
-//! that (it can still look cheaper than staying where the network makes `V`
-//! fall towards an exit: README, "Where the paper's recipe fails").
+//! `V(x) = c q(x) h(s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
+//! Riccati solution of the plant linearised at its operating point `x_e`,
+//! `c` its scale (given, or calibrated to the cost the linearisation's
+//! controller pays: `structure.rs`) and `s` the network. `V(x_e) = 0`
+//! whatever the network. The form `h` says how the network moves the level:
+//! `1 + s` with a softplus `s` (`V >= c q`, a floor at `s = 0` that the
+//! vehicle's value sits on: docs/results.md), `s` itself, or `exp(s)` with a
+//! linear `s`, free to move the level both ways.
 //!
-//! Tangent: `Vdot = q sdot + (offset + s) 2 e' P xdot`; gradient:
-//! `dV/dx = q ds/dx + (offset + s) 2 P e`.
+//! With `g = c h(s)`: tangent `Vdot = q g'(s) sdot + g 2 e' P xdot`;
+//! gradient `dV/dx = q g'(s) ds/dx + g 2 P e`.
 
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -16,7 +18,7 @@ use super::{Approximator, Mlp, ValueFunction};
 use crate::compute::{Compute, to_vec};
 use serde::{Deserialize, Serialize};
 
-/// A value network's prior: `V = q(x) (offset + s(x))` with
+/// A value network's prior: `V = c q(x) h(s(x))` with
 /// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
 /// `s` the network (docs/design.md section 6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -30,29 +32,112 @@ pub enum PriorConfig {
         /// How the network scales `q`.
         #[serde(default)]
         form: PriorForm,
+        /// `c`: a number, or `"calibrated"` (default): the cost the
+        /// linearisation's saturated controller pays from the initial states
+        /// over `sum q` there.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        scale: Option<PriorScale>,
+        /// The `unit` form's floor `f`, in `[0, c)`: `V = q (f + c
+        /// softplus(z + shift))`, `V = c q` at the start and never below
+        /// `f q` (default 0; 1 keeps the linearisation's `q` as the floor).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        floor: Option<f64>,
         /// `P` itself, n x n symmetric (default: solved from the linearisation).
         #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
         p: Option<Vec<Vec<f64>>>,
     },
 }
 
+/// The prior's scale `c` as written: a number or `"calibrated"`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum PriorScale {
+    /// `c` itself.
+    Given(f64),
+    /// A word; `"calibrated"` is the only one (checked by validation).
+    Named(String),
+}
+
+/// The word that asks for a calibrated scale.
+pub const CALIBRATED: &str = "calibrated";
+
+/// `c` as a run resolves it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Scale {
+    /// Given.
+    Given(f64),
+    /// From a rollout of the linearisation's controller.
+    Calibrated,
+}
+
+impl PriorScale {
+    /// The scale a file asks for, `None` (absent) meaning the default.
+    pub fn resolve(scale: Option<&PriorScale>) -> Scale {
+        match scale {
+            None => DEFAULT_SCALE,
+            Some(PriorScale::Given(c)) => Scale::Given(*c),
+            Some(PriorScale::Named(_)) => Scale::Calibrated,
+        }
+    }
+}
+
+/// The scale of a prior that leaves `scale` out.
+pub const DEFAULT_SCALE: Scale = Scale::Given(1.0);
+
+/// What a run's prior is made of: the form, `P` if given, the scale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PriorSettings<'a> {
+    /// `h`.
+    pub form: PriorForm,
+    /// `P` as given.
+    pub p: Option<&'a Vec<Vec<f64>>>,
+    /// `c`.
+    pub scale: Scale,
+    /// The unit form's floor.
+    pub floor: f64,
+}
+
 /// How the value network scales the prior's quadratic `q`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
 pub enum PriorForm {
-    /// `V = q (1 + softplus(z))`: `V >= q`, `V = 1.69 q` at zero initialisation.
+    /// `V = c q (1 + softplus(z))`: `V >= c q`, `V = 1.69 c q` at zero
+    /// initialisation; `softplus` is flat towards its floor `V = c q`.
     #[default]
     OnePlus,
-    /// `V = q softplus(z + ln(e - 1))`: `V = q` at zero initialisation.
+    /// `V = q (f + c softplus(z + shift))`, `c softplus(shift) = c - f`:
+    /// `V = c q` at zero initialisation, never below `f q`.
     Unit,
+    /// `V = c q exp(z)` with a linear head: `V = c q` at zero
+    /// initialisation, and the level moves both ways at the same rate.
+    Exp,
 }
 
 impl PriorForm {
-    /// `(offset, shift)` of `V = q (offset + softplus(z + shift))`.
-    pub fn constants(self) -> (f64, f64) {
+    /// The shift of the network's output bias at initialisation, so that
+    /// `V = c q` (one-plus: `1.69 c q`, `1 + softplus(0)`), for the unit
+    /// form's floor `f < c`.
+    pub fn shift(self, scale: f64, floor: f64) -> f64 {
         match self {
-            PriorForm::OnePlus => (1.0, 0.0),
-            PriorForm::Unit => (0.0, (std::f64::consts::E - 1.0).ln()),
+            PriorForm::OnePlus | PriorForm::Exp => 0.0,
+            PriorForm::Unit => (1.0 - floor / scale).exp_m1().ln(),
+        }
+    }
+
+    /// The head the network must have under this form.
+    pub fn head(self) -> super::Head {
+        match self {
+            PriorForm::OnePlus | PriorForm::Unit => super::Head::Softplus,
+            PriorForm::Exp => super::Head::Linear,
+        }
+    }
+
+    /// The name as written in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            PriorForm::OnePlus => "one-plus",
+            PriorForm::Unit => "unit",
+            PriorForm::Exp => "exp",
         }
     }
 }
@@ -68,9 +153,15 @@ pub struct PriorValue {
     /// `x_e` `[1, n]`.
     #[module(skip)]
     state: Tensor<2>,
-    /// `offset` of `V = q (offset + s)`.
+    /// `c`.
     #[module(skip)]
-    offset: f64,
+    scale: f64,
+    /// `h`.
+    #[module(skip)]
+    form: PriorForm,
+    /// The unit form's floor.
+    #[module(skip)]
+    floor: f64,
 }
 
 /// The prior's constants on the host.
@@ -80,19 +171,25 @@ pub struct PriorValues {
     pub p: Vec<f64>,
     /// The operating point `x_e`.
     pub state: Vec<f64>,
-    /// `offset` of `V = q (offset + s)`.
-    pub offset: f64,
+    /// `c`.
+    pub scale: f64,
+    /// `h`.
+    pub form: PriorForm,
+    /// The unit form's floor.
+    pub floor: f64,
 }
 
 impl PriorValue {
-    /// `V = q (offset + s)` around `state` with `P` (row-major).
+    /// `V = c q h(s)` around `state` with `P` (row-major).
     pub fn new(network: Mlp, values: PriorValues, compute: &Compute) -> Self {
         let n = values.state.len();
         Self {
             network,
             p: compute.tensor(values.p, n, n),
             state: compute.tensor(values.state, 1, n),
-            offset: values.offset,
+            scale: values.scale,
+            form: values.form,
+            floor: values.floor,
         }
     }
 
@@ -101,8 +198,36 @@ impl PriorValue {
         PriorValues {
             p: to_vec(self.p.clone()),
             state: to_vec(self.state.clone()),
-            offset: self.offset,
+            scale: self.scale,
+            form: self.form,
+            floor: self.floor,
         }
+    }
+
+    /// `g(s) = c h(s)` and its slope `g'(s)`.
+    fn level(&self, s: Tensor<2>) -> (Tensor<2>, Slope) {
+        let c = self.scale;
+        match self.form {
+            PriorForm::OnePlus => (s * c + c, Slope::Constant(c)),
+            PriorForm::Unit => (s * c + self.floor, Slope::Constant(c)),
+            PriorForm::Exp => {
+                let g = s.exp() * c;
+                (g.clone(), Slope::Rows(g))
+            }
+        }
+    }
+
+    /// `dV/dx` `[N, n]` with the run's diagnostics of the level: the mean
+    /// of the network's output `s` and `sum c q / sum V`, the scaled
+    /// quadratic's share of `V` over the rows.
+    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, [Tensor<1>; 2]) {
+        let (e, pe) = self.deviation(x.clone());
+        let q = (e * pe.clone()).sum_dim(1);
+        let (s, ds) = self.network.value_and_input_gradient(x);
+        let (g, slope) = self.level(s.clone());
+        let share = (q.clone().sum() * self.scale) / (q.clone() * g.clone()).sum();
+        let gradient = ds * slope.times(q) + pe * (g * 2.0);
+        (gradient, [s.mean(), share])
     }
 
     /// `e = x - x_e` and `P e` (rows).
@@ -113,10 +238,27 @@ impl PriorValue {
     }
 }
 
+/// `g'(s)`: a constant, or one per row.
+// Made and used once per call: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
+enum Slope {
+    Constant(f64),
+    Rows(Tensor<2>),
+}
+
+impl Slope {
+    fn times(self, t: Tensor<2>) -> Tensor<2> {
+        match self {
+            Slope::Constant(c) => t * c,
+            Slope::Rows(r) => t * r,
+        }
+    }
+}
+
 impl Approximator for PriorValue {
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let (e, pe) = self.deviation(x.clone());
-        (e * pe).sum_dim(1) * (self.network.forward(x) + self.offset)
+        (e * pe).sum_dim(1) * self.level(self.network.forward(x)).0
     }
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
@@ -124,8 +266,8 @@ impl Approximator for PriorValue {
         let q = (e * pe.clone()).sum_dim(1);
         let qdot = (pe * xdot.clone()).sum_dim(1) * 2.0;
         let (s, sdot) = self.network.forward_tangent(x, xdot);
-        let level = s + self.offset;
-        (q.clone() * level.clone(), q * sdot + level * qdot)
+        let (g, slope) = self.level(s);
+        (q.clone() * g.clone(), slope.times(q * sdot) + g * qdot)
     }
 
     fn linear_weights(&self) -> Option<Vec<f64>> {
@@ -138,7 +280,8 @@ impl ValueFunction for PriorValue {
         let (e, pe) = self.deviation(x.clone());
         let q = (e * pe.clone()).sum_dim(1);
         let (s, ds) = self.network.value_and_input_gradient(x);
-        ds * q + pe * ((s + self.offset) * 2.0)
+        let (g, slope) = self.level(s);
+        ds * slope.times(q) + pe * (g * 2.0)
     }
 }
 

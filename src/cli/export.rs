@@ -47,8 +47,9 @@ pub struct ExportArgs {
     /// File format.
     #[arg(long, value_enum, default_value = "safetensors")]
     format: Format,
-    /// Which weights: the last iterate, or the iterate average of a run
-    /// with `[optimizer.average]`.
+    /// Which weights: the last iterate, the iterate average of a run
+    /// that keeps one (`[optimizer.average]`), or the best iterate by the
+    /// value check (lowest mean cost from its starts, `w = 0`)
     #[arg(long, value_enum, default_value = "last")]
     weights: Weights,
 }

@@ -185,12 +185,20 @@ pub fn run(args: TrainArgs) -> Result<()> {
         experiment.precision,
         run.folder().display()
     );
+    if let Some(prior) = run.prior() {
+        eprintln!(
+            "value prior: V = c q h(s), q = (x - x_e)' P (x - x_e), form `{}`, c = {:.4}",
+            prior.form.name(),
+            prior.scale
+        );
+    }
     // The handler can only be set once per process; a second `run` keeps the first.
     let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
     let folder = run.folder().to_path_buf();
     let mut progress = Progress {
         bar: progress_bar((experiment.iterations - first) as u64, args.quiet),
         last: experiment.iterations,
+        check: None,
     };
     let summary = run.train(Some(&INTERRUPTED), &mut progress);
     progress.bar.finish_and_clear();
@@ -201,6 +209,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         last.iteration, summary.wall_seconds, summary.median_ms, last.mean_abs_h, last.mean_h
     );
     summary.answers.iter().for_each(print_answer);
+    println!("{}", summary.verdict.line());
     println!("learning curves: {}", summary.learning_curves.display());
     println!("run folder: {}", folder.display());
     Ok(())
@@ -210,15 +219,30 @@ pub fn run(args: TrainArgs) -> Result<()> {
 struct Progress {
     bar: ProgressBar,
     last: usize,
+    /// The latest value check's median `J / V`.
+    check: Option<f64>,
 }
 
 impl Observer for Progress {
     fn iteration(&mut self, _: &Trainer, report: &IterationReport) -> Result<()> {
         self.bar.inc(1);
+        if let Some(c) = &report.value_check {
+            self.check = Some(c.median_ratio);
+        }
         if report.iteration.is_multiple_of(10) || report.iteration == self.last {
+            let d = &report.diagnostics;
+            let level = d
+                .network_level
+                .map_or(String::new(), |s| format!("  s {s:.3}"));
+            let check = self
+                .check
+                .map_or(String::new(), |r| format!("  J/V {r:.2}"));
             self.bar.set_message(format!(
-                "mean|H| {:.3e}  mean H {:+.3e}  {:.1} ms/it",
-                report.mean_abs_h, report.mean_h, report.milliseconds
+                "mean|H| {:.3e}  mean H {:+.3e}  H>0 {:.0}%{level}{check}  {:.1} ms/it",
+                report.mean_abs_h,
+                report.mean_h,
+                100.0 * d.positive_share,
+                report.milliseconds
             ));
         }
         Ok(())
@@ -247,8 +271,8 @@ fn print_answer(answer: &Answer) {
     }
     if let Some(c) = &answer.exact {
         println!(
-            "against the exact solution on a {0} x {0} grid over [-1, 1]^2 (relative RMS){4}: u {1:.3}%, V {2:.3}%{3}",
-            c.grid,
+            "against the exact solution {0} (relative RMS){4}: u {1:.3}%, V {2:.3}%{3}",
+            c.over,
             100.0 * c.u_relative_rms,
             100.0 * c.v_relative_rms,
             c.w_relative_rms

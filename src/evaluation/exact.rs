@@ -1,26 +1,33 @@
-//! The trained networks against a known nonlinear answer (`nonlinear-exact`):
-//! relative RMS errors of `u`, `w` and `V` on a grid, the way the aircraft's
-//! gains are held against the Riccati solution.
+//! The trained networks against a known nonlinear answer (`nonlinear-exact`,
+//! or a formula plant's `[plant.solution]`): relative RMS errors of `u`, `w`
+//! and `V` on a grid, the way the aircraft's gains are held against the
+//! Riccati solution.
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::approximator::{Approximator, Policy, Value};
 use crate::compute::{Compute, to_vec};
-use crate::plant::NonlinearExactPlant;
+use crate::plant::{NonlinearExactPlant, Solution};
+use crate::state_set::StateSpace;
 
-/// Points per axis of the grid over `[-1, 1]^2`.
+/// Points per axis of a grid (two states); more states are sampled.
 pub const GRID: usize = 41;
 
-/// Relative RMS errors `sqrt(sum (a - a*)^2 / sum a*^2)` on the grid.
+/// States drawn where a plant has more than two.
+pub const SAMPLES: usize = 2000;
+
+/// Relative RMS errors `sqrt(sum (a - a*)^2 / sum a*^2)` over the points.
 #[derive(Debug, Clone, Serialize)]
 pub struct ExactComparison {
-    /// Points per axis of the grid over `[-1, 1]^2`.
-    pub grid: usize,
-    /// Of the control against `u* = -(cos(2 x1) + 2) x2`.
+    /// Where: a grid over a box, or states drawn from the initial distribution.
+    pub over: String,
+    /// Of the control against `u*`.
     pub u_relative_rms: f64,
-    /// Of the value against `V* = x1^2/2 + x2^2`.
+    /// Of the value against `V*`.
     pub v_relative_rms: f64,
-    /// Of the disturbance against `w* = x2 / gamma^2` (TPI only).
+    /// Of the disturbance against `w*` (TPI only).
     pub w_relative_rms: Option<f64>,
 }
 
@@ -30,7 +37,20 @@ fn relative_rms(a: &[f64], exact: &[f64]) -> f64 {
     (error / norm).sqrt()
 }
 
-/// Compare on the grid.
+/// A `GRID x GRID` grid over the box `[low, high]` of two states.
+fn grid(low: &[f64], high: &[f64]) -> Vec<Vec<f64>> {
+    let axis = |i: usize| -> Vec<f64> {
+        (0..GRID)
+            .map(|k| low[i] + (high[i] - low[i]) * k as f64 / (GRID - 1) as f64)
+            .collect()
+    };
+    let (a, b) = (axis(0), axis(1));
+    a.iter()
+        .flat_map(|&x1| b.iter().map(move |&x2| vec![x1, x2]))
+        .collect()
+}
+
+/// `nonlinear-exact` on the grid over `[-1, 1]^2`.
 pub fn compare(
     plant: &NonlinearExactPlant,
     value: &Value,
@@ -38,21 +58,66 @@ pub fn compare(
     disturbance: Option<&Policy>,
     compute: &Compute,
 ) -> ExactComparison {
-    let axis: Vec<f64> = (0..GRID)
-        .map(|i| -1.0 + 2.0 * i as f64 / (GRID - 1) as f64)
-        .collect();
-    let points: Vec<[f64; 2]> = axis
+    let points = grid(&[-1.0, -1.0], &[1.0, 1.0]);
+    let exact: Vec<_> = points
         .iter()
-        .flat_map(|&x1| axis.iter().map(move |&x2| [x1, x2]))
+        .map(|p| {
+            let (v, u, w) = plant.solution([p[0], p[1]]);
+            (v, vec![u], vec![w])
+        })
         .collect();
-    let x = compute.tensor(points.concat(), points.len(), 2);
-    let exact: Vec<(f64, f64, f64)> = points.iter().map(|&p| plant.solution(p)).collect();
-    let column = |k: usize| -> Vec<f64> { exact.iter().map(|&(v, u, w)| [v, u, w][k]).collect() };
+    let over = format!("on a {GRID} x {GRID} grid over [-1, 1]^2");
+    compare_at(&points, &exact, over, value, policy, disturbance, compute)
+}
+
+/// A formula plant's `[plant.solution]`, on a grid over the initial box
+/// (two states, a uniform initial distribution; mean +- 2 std for a normal
+/// one, inside the bounds) or at states drawn from the initial distribution.
+pub fn compare_solution(
+    solution: &Solution,
+    space: &StateSpace,
+    nets: (&Value, &Policy, Option<&Policy>),
+    compute: &Compute,
+) -> ExactComparison {
+    let (points, over) = match (space.lower().len(), space.initial_box()) {
+        (2, Some((low, high))) => (
+            grid(&low, &high),
+            format!(
+                "on a {GRID} x {GRID} grid over [{:.3}, {:.3}] x [{:.3}, {:.3}]",
+                low[0], high[0], low[1], high[1]
+            ),
+        ),
+        _ => {
+            let mut rng = ChaCha8Rng::seed_from_u64(0);
+            let points = (0..SAMPLES).map(|_| space.sample(&mut rng)).collect();
+            (points, format!("at {SAMPLES} initial states"))
+        }
+    };
+    let exact: Vec<_> = points.iter().map(|x| solution.at_state(x)).collect();
+    let (value, policy, disturbance) = nets;
+    compare_at(&points, &exact, over, value, policy, disturbance, compute)
+}
+
+/// The networks against `(V*, u*, w*)` at `points`.
+fn compare_at(
+    points: &[Vec<f64>],
+    exact: &[(f64, Vec<f64>, Vec<f64>)],
+    over: String,
+    value: &Value,
+    policy: &Policy,
+    disturbance: Option<&Policy>,
+    compute: &Compute,
+) -> ExactComparison {
+    let n = points[0].len();
+    let x = compute.tensor(points.concat(), points.len(), n);
     let of = |f: &dyn Approximator| to_vec(f.forward(x.clone()));
+    let v: Vec<f64> = exact.iter().map(|e| e.0).collect();
+    let u: Vec<f64> = exact.iter().flat_map(|e| e.1.clone()).collect();
+    let w: Vec<f64> = exact.iter().flat_map(|e| e.2.clone()).collect();
     ExactComparison {
-        grid: GRID,
-        u_relative_rms: relative_rms(&of(policy), &column(1)),
-        v_relative_rms: relative_rms(&of(value), &column(0)),
-        w_relative_rms: disturbance.map(|d| relative_rms(&of(d), &column(2))),
+        over,
+        u_relative_rms: relative_rms(&of(policy), &u),
+        v_relative_rms: relative_rms(&of(value), &v),
+        w_relative_rms: disturbance.map(|d| relative_rms(&of(d), &w)),
     }
 }

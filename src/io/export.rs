@@ -11,7 +11,7 @@ use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value as Json, json};
 
-use crate::approximator::{Activation, Head};
+use crate::approximator::{Activation, Head, PriorForm};
 use crate::approximator::{LayerValues, LinearMap, Mirror, Mlp, Policy, Value, monomials};
 use crate::compute::{Compute, Precision, to_vec};
 use crate::error::{Error, Result};
@@ -162,8 +162,14 @@ pub fn value_export(value: &Value) -> NetworkExport {
                 "kind": "riccati",
                 "P": values.p.chunks(n).collect::<Vec<_>>(),
                 "state": values.state,
-                "offset": values.offset,
-                "evaluation": "V = q * (offset + s), q = (x - state) @ P @ (x - state), s the network's output y",
+                "form": values.form.name(),
+                "scale": values.scale,
+                "floor": values.floor,
+                "evaluation": match values.form {
+                    PriorForm::OnePlus => "V = scale * q * (1 + s), q = (x - state) @ P @ (x - state), s the network's output y",
+                    PriorForm::Unit => "V = q * (floor + scale * s), q = (x - state) @ P @ (x - state), s the network's output y",
+                    PriorForm::Exp => "V = scale * q * exp(s), q = (x - state) @ P @ (x - state), s the network's output y",
+                },
             });
             (description, tensors)
         }

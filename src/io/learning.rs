@@ -13,14 +13,14 @@ use crate::experiment::Experiment;
 
 const COLORS: [RGBColor; 5] = [BLUE, RED, GREEN, MAGENTA, BLACK];
 
-/// A run's `metrics.csv`: its column names and rows.
-struct Metrics {
-    header: Vec<String>,
-    rows: Vec<Vec<f64>>,
+/// A run's `metrics.csv`: its column names and rows (an empty cell: NaN).
+pub(crate) struct Metrics {
+    pub header: Vec<String>,
+    pub rows: Vec<Vec<f64>>,
 }
 
 impl Metrics {
-    fn read(run: &Path) -> Result<Self> {
+    pub fn read(run: &Path) -> Result<Self> {
         let path = run.join("metrics.csv");
         let text = std::fs::read_to_string(&path)
             .map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
@@ -47,7 +47,7 @@ impl Metrics {
         Ok(Self { header, rows })
     }
 
-    fn column(&self, name: &str) -> Option<usize> {
+    pub fn column(&self, name: &str) -> Option<usize> {
         self.header.iter().position(|h| h == name)
     }
 

@@ -1,5 +1,9 @@
 //! `metrics.csv`: one row per iteration with `mean|H|`, `mean H`, the resets,
-//! the iteration time and, for approximators linear in their parameters, every weight.
+//! the iteration time, for approximators linear in their parameters every
+//! weight, then the diagnostics (docs/design.md section 16): the share of
+//! agents with `H > 0`, mean `l`, `mean|H| / mean l`, the value network's
+//! level and the prior's share of `V`, exits and episode ends, exits per
+//! bound, and on the iterations it runs the value check (empty elsewhere).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -8,6 +12,28 @@ use std::path::{Path, PathBuf};
 use crate::error::{Error, Result};
 use crate::trainer::IterationReport;
 
+/// The diagnostics' columns, after the weights.
+pub const DIAGNOSTICS: [&str; 8] = [
+    "positive_h_share",
+    "mean_l",
+    "abs_h_over_l",
+    "value_level",
+    "prior_share",
+    "integral_residual",
+    "exits",
+    "episode_ends",
+];
+
+/// The value check's columns, last (empty on iterations without one).
+pub const CHECK: [&str; 6] = [
+    "check_median_ratio",
+    "check_ratio_q25",
+    "check_ratio_q75",
+    "check_cost",
+    "check_cost_disturbed",
+    "check_value",
+];
+
 /// A buffered CSV writer for the metrics of a run.
 pub struct MetricsWriter {
     out: BufWriter<File>,
@@ -15,17 +41,27 @@ pub struct MetricsWriter {
 }
 
 impl MetricsWriter {
-    /// Create the file with its header; `weight_columns` name the extra weights.
-    pub fn create(path: &Path, weight_columns: &[String]) -> Result<Self> {
+    /// Create the file with its header; `weight_columns` name the extra
+    /// weights, `states` the state names (for the exits per bound).
+    pub fn create(path: &Path, weight_columns: &[String], states: &[String]) -> Result<Self> {
         let file = File::create(path).map_err(|e| Error::io(path, e))?;
         let mut writer = Self {
             out: BufWriter::new(file),
             path: path.to_path_buf(),
         };
         let mut header = String::from("iteration,mean_abs_h,mean_h,resets,iteration_ms");
-        for column in weight_columns {
+        let bounds = states
+            .iter()
+            .flat_map(|s| [format!("exits_{s}_lower"), format!("exits_{s}_upper")]);
+        for column in weight_columns
+            .iter()
+            .cloned()
+            .chain(DIAGNOSTICS.iter().map(|c| c.to_string()))
+            .chain(bounds)
+            .chain(CHECK.iter().map(|c| c.to_string()))
+        {
             header.push(',');
-            header.push_str(column);
+            header.push_str(&column);
         }
         writer.line(&header)?;
         Ok(writer)
@@ -33,7 +69,12 @@ impl MetricsWriter {
 
     /// Continue the metrics of a resumed run: keep the header and the rows up
     /// to `iteration` (a crash may have written rows past the checkpoint), then append.
-    pub fn resume(path: &Path, weight_columns: &[String], iteration: usize) -> Result<Self> {
+    pub fn resume(
+        path: &Path,
+        weight_columns: &[String],
+        states: &[String],
+        iteration: usize,
+    ) -> Result<Self> {
         let text = std::fs::read_to_string(path).unwrap_or_default();
         let mut kept: Vec<&str> = Vec::new();
         for (i, line) in text.lines().enumerate() {
@@ -42,7 +83,7 @@ impl MetricsWriter {
                 kept.push(line);
             }
         }
-        let mut writer = Self::create(path, weight_columns)?;
+        let mut writer = Self::create(path, weight_columns, states)?;
         for line in kept.iter().skip(1) {
             writer.line(line)?;
         }
@@ -57,6 +98,34 @@ impl MetricsWriter {
         );
         for w in weights {
             line.push_str(&format!(",{w:e}"));
+        }
+        let d = &report.diagnostics;
+        let optional = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
+        line.push_str(&format!(
+            ",{:e},{:e},{:e},{},{},{},{},{}",
+            d.positive_share,
+            d.mean_utility,
+            report.mean_abs_h / d.mean_utility,
+            optional(d.network_level),
+            optional(d.prior_share),
+            optional(d.integral_residual),
+            d.resets.exits,
+            d.resets.episode_ends
+        ));
+        for count in &d.resets.exits_by_bound {
+            line.push_str(&format!(",{count}"));
+        }
+        match &report.value_check {
+            Some(c) => line.push_str(&format!(
+                ",{:e},{:e},{:e},{:e},{},{:e}",
+                c.median_ratio,
+                c.quartiles[0],
+                c.quartiles[1],
+                c.mean_cost,
+                optional(c.mean_cost_disturbed),
+                c.mean_value
+            )),
+            None => line.push_str(&",".repeat(CHECK.len())),
         }
         self.line(&line)
     }

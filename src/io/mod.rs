@@ -8,7 +8,9 @@ pub mod figures;
 mod learning;
 mod metrics;
 mod run_dir;
+mod verdict;
 
 pub use learning::learning_curves;
 pub use metrics::MetricsWriter;
 pub use run_dir::{RunDir, write_atomic};
+pub use verdict::Verdict;

@@ -34,6 +34,11 @@ pub struct OptimizerConfig {
     pub epsilon: f64,
     /// Learning rate of the value network.
     pub lr_value: f64,
+    /// Iterations at the start in which the value is held (not stepped):
+    /// the policy first learns against the value prior, so the value is
+    /// fitted to a policy that holds the operating point (docs/results.md).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub value_warmup: usize,
     /// Learning rate of the policy network.
     pub lr_policy: f64,
     /// Learning rate of the disturbance network.
@@ -45,6 +50,10 @@ pub struct OptimizerConfig {
     /// beside the trained one and never fed back into training.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub average: Option<Average>,
+}
+
+fn is_zero(k: &usize) -> bool {
+    *k == 0
 }
 
 fn default_betas() -> [f64; 2] {

@@ -12,7 +12,10 @@ mod nonlinear_exact;
 mod symmetry;
 mod vehicle;
 
-pub use expression::{ExpressionPlant, ExpressionPlantConfig, FormulaLaw, OperatingPointConfig};
+pub use expression::{
+    ExpressionPlant, ExpressionPlantConfig, FormulaLaw, OperatingPointConfig, Solution,
+    SolutionConfig,
+};
 pub use library::{BuildPlant, LibraryPlantConfig};
 pub use linear::{LinearPlant, LinearPlantConfig};
 pub use linearise::{Linearisation, OperatingPoint, linearise};

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::state_set::AgentsSnapshot;
+use crate::trainer::integral::WindowSnapshot;
 
 /// File of the non-network state inside a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
@@ -39,6 +40,22 @@ pub struct CheckpointState {
     /// `*.average.bpk`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub average: Option<AverageState>,
+    /// The integral residual's window, if the value has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integral: Option<WindowSnapshot>,
+    /// The best iterate by the value check, if one has run (its networks
+    /// are `*.best.bpk`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best: Option<BestState>,
+}
+
+/// Which iterate is the best so far, and its cost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BestState {
+    /// Its iteration.
+    pub iteration: usize,
+    /// The value check's mean cost with `w = 0` there.
+    pub cost: f64,
 }
 
 /// How far an iterate average has got.

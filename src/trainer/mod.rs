@@ -18,13 +18,17 @@
 //! the experiment (`structure.rs`); the phases do not see them.
 
 pub mod checkpoint;
+pub mod integral;
 pub mod memory;
 pub mod networks;
 mod runner;
 mod structure;
+pub mod value_check;
 
+pub use integral::IntegralConfig;
 pub use runner::{Checkpoints, Observer, Outcome};
-pub use structure::{Structure, resolve as resolve_structure};
+pub use structure::{Structure, calibrate, resolve as resolve_structure};
+pub use value_check::{ValueCheck, ValueCheckConfig};
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -36,7 +40,7 @@ use burn::tensor::{Gradients, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{Approximator, Networks, Policy, Value, ValueFunction};
+use crate::approximator::{Approximator, Networks, Policy, Value};
 use crate::compute::{BackendKind, Compute, scalar};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
@@ -44,11 +48,11 @@ use crate::hamiltonian::{self, PlayerGradients, Players};
 use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
 use crate::parallel;
 use crate::plant::{self, Plant};
-use crate::state_set::StateSet;
-use checkpoint::{AverageState, CheckpointState};
+use crate::state_set::{Resets, StateSet};
+use checkpoint::{AverageState, BestState, CheckpointState};
 
 /// What one iteration measured.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct IterationReport {
     /// 1-based iteration number.
     pub iteration: usize,
@@ -58,12 +62,35 @@ pub struct IterationReport {
     pub mean_h: f64,
     /// Agents re-sampled in this iteration's step.
     pub resets: usize,
+    /// Why they were, and how `H` and the value's level stand
+    /// (docs/design.md section 16).
+    pub diagnostics: Diagnostics,
+    /// The value check, on the iterations it runs.
+    pub value_check: Option<ValueCheck>,
     /// Wall time of the iteration in milliseconds.
     pub milliseconds: f64,
     /// Of which: the agents' step, the value phase (with the shared `u(x)`,
     /// `w(x)` forward, and the policy phase's `F` and `l`, computed during
     /// the value's step), the policy phase; milliseconds.
     pub phase_milliseconds: [f64; 3],
+}
+
+/// What an iteration shows beside its losses (docs/design.md section 16).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Diagnostics {
+    /// The share of agents with `H > 0` in the value phase.
+    pub positive_share: f64,
+    /// Mean utility `l` over the agents.
+    pub mean_utility: f64,
+    /// Mean of the value network's own output `s` (a prior's network).
+    pub network_level: Option<f64>,
+    /// `sum c q / sum V`: the prior's scaled quadratic's share of `V`.
+    pub prior_share: Option<f64>,
+    /// `mean|R| / (T dt)`, the integral Bellman residual (where the value
+    /// has one and its window is full).
+    pub integral_residual: Option<f64>,
+    /// The agents reset, and why.
+    pub resets: Resets,
 }
 
 /// The disturbance player of TPI: its network and optimiser.
@@ -91,6 +118,12 @@ pub struct Trainer {
     iteration: usize,
     /// The averaged networks, if the experiment asks for them.
     average: Option<Averages>,
+    /// The value check's starts `[B, n]`.
+    check_starts: Tensor<2>,
+    /// The integral residual's window, where the value has one.
+    integral: Option<integral::Window>,
+    /// The best iterate by the value check so far.
+    best: Option<(Networks, BestState)>,
 }
 
 fn save_optimizer(optimizer: &NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
@@ -237,6 +270,8 @@ impl Trainer {
         let s = &experiment.state_set;
         let state_set = StateSet::new(s, dims.n, &compute, &mut rng);
         let structure = resolve_structure(experiment, Some(state_set.space()))?;
+        let check = &experiment.value_check;
+        let check_starts = value_check::starts(state_set.space(), check.starts, seed, &compute);
         let o = &experiment.optimizer;
         let fresh = networks::fresh(experiment, &structure, &compute);
         let average = o.average.map(|kind| Averages::new(kind, fresh.clone()));
@@ -263,6 +298,11 @@ impl Trainer {
             rng,
             iteration: 0,
             average,
+            check_starts,
+            integral: experiment
+                .value_integral()
+                .map(|c| integral::Window::new(c, s.dt)),
+            best: None,
         })
     }
 
@@ -282,8 +322,12 @@ impl Trainer {
         // u(x; theta^k), w(x; eta^k) on the new state set, once, with their graph.
         let x = self.state_set.states();
         let (u, w) = self.policies(|p| p.forward(x.clone()));
+        let mut diagnostics = Diagnostics {
+            resets,
+            ..Diagnostics::default()
+        };
         let (mean_abs_h, players, policy_terms) =
-            self.value_phase(x.clone(), u, w, value_factor, k)?;
+            self.value_phase(x.clone(), u, w, value_factor, k, &mut diagnostics)?;
         let valued = Instant::now();
 
         let mean_h = self.policy_phase(
@@ -292,8 +336,17 @@ impl Trainer {
             policy_terms,
             [policy_factor, disturbance_factor],
             k,
+            &mut diagnostics,
         )?;
         self.iteration = k;
+        let check = &self.experiment.value_check;
+        // At its cadence only (never "at the end"), so a run resumed from a
+        // checkpoint checks at the same iterations as one run straight.
+        let value_check =
+            (check.every > 0 && k.is_multiple_of(check.every)).then(|| self.value_check());
+        if let Some(c) = &value_check {
+            self.keep_if_best(k, c.mean_cost);
+        }
         if let Some(average) = &mut self.average {
             average.update(
                 k,
@@ -309,19 +362,82 @@ impl Trainer {
             iteration: k,
             mean_abs_h,
             mean_h,
-            resets,
+            resets: diagnostics.resets.total(),
+            diagnostics,
+            value_check,
             milliseconds: ms(start, done),
             phase_milliseconds: [ms(start, stepped), ms(stepped, valued), ms(valued, done)],
         })
     }
 
+    /// Keep the networks as the best iterate if `cost` is the lowest so far
+    /// (NaN never is).
+    fn keep_if_best(&mut self, k: usize, cost: f64) {
+        if self.best.as_ref().is_none_or(|(_, b)| cost < b.cost) {
+            let state = BestState { iteration: k, cost };
+            self.best = Some((self.networks(), state));
+        }
+    }
+
+    /// The best iterate by the value check so far, and which it is.
+    pub fn best(&self) -> Option<&(Networks, BestState)> {
+        self.best.as_ref()
+    }
+
+    /// The value check of the current networks (docs/design.md section 16).
+    pub fn value_check(&self) -> ValueCheck {
+        value_check::run(
+            self.plant.as_ref(),
+            &self.value.valid(),
+            &self.policy.valid(),
+            self.disturbance
+                .as_ref()
+                .map(|d| d.network.valid())
+                .as_ref(),
+            self.check_starts.clone(),
+            self.experiment
+                .value_check
+                .rollout_horizon(self.experiment.state_set.dt),
+        )
+    }
+
     /// Step 0, the agents' step: every agent moves with the current policies
-    /// (no autodiff graph); the number of agents reset.
-    fn agents_step(&mut self) -> usize {
+    /// (no autodiff graph); the agents reset.
+    fn agents_step(&mut self) -> Resets {
         let x = self.state_set.states();
         let (u, w) = self.policies(|p| p.valid().forward(x.clone()));
-        self.state_set
-            .step(self.plant.as_ref(), u, w, &self.compute, &mut self.rng)
+        let plant = self.plant.as_ref();
+        let Some(window) = &mut self.integral else {
+            let xdot = plant.dynamics(x, u, w);
+            return self.state_set.step(xdot, &self.compute, &mut self.rng);
+        };
+        let (xdot, utility) = plant.terms(x.clone(), u, w);
+        let resets = self.state_set.step(xdot, &self.compute, &mut self.rng);
+        let steps = self.state_set.episode_steps();
+        let kept = steps.iter().map(|&k| f64::from(u8::from(k > 0))).collect();
+        let kept = self.compute.tensor(kept, steps.len(), 1);
+        window.record(x, self.state_set.states(), utility, kept);
+        resets
+    }
+
+    /// `weight * mean|R| / (T dt)` over the agents whose episode spans the
+    /// window (with omega's graph), once the window is full.
+    fn integral_loss(&self) -> Option<Tensor<1>> {
+        let window = self.integral.as_ref()?;
+        let (first, last, cost) = window.ends()?;
+        let config = window.config();
+        let steps = self.state_set.episode_steps();
+        let valid: Vec<f64> = steps
+            .iter()
+            .map(|&k| f64::from(u8::from(k >= config.window as u64)))
+            .collect();
+        let count = valid.iter().sum::<f64>().max(1.0);
+        let valid = self.compute.tensor(valid, steps.len(), 1);
+        let n = steps.len();
+        let v = self.value.forward(Tensor::cat(vec![first, last], 0));
+        let (v_first, v_last) = (v.clone().narrow(0, 0, n), v.narrow(0, n, n));
+        let residual = v_first - v_last - cost;
+        Some((residual.abs() * valid).sum() * (config.weight / (count * window.span())))
     }
 
     /// Step 1, the value phase: omega descends `mean|H|` with `u` and `w`
@@ -335,18 +451,27 @@ impl Trainer {
         w: Tensor<2>,
         factor: f64,
         k: usize,
+        diagnostics: &mut Diagnostics,
     ) -> Result<(f64, Players, hamiltonian::PolicyTerms)> {
         let side_by_side = self.networks_side_by_side();
         let plant = self.plant.as_ref();
-        let h = hamiltonian::with_tangent(
+        let (h, utility) = hamiltonian::with_tangent_and_utility(
             plant,
             &self.value,
             x.clone(),
             u.clone().detach(),
             w.clone().detach(),
         );
-        let value_loss = h.abs().mean();
+        diagnostics.positive_share = scalar(h.clone().detach().greater_elem(0.0).float().mean());
+        diagnostics.mean_utility = scalar(utility.detach().mean());
+        let mut value_loss = h.abs().mean();
         let mean_abs_h = finite::loss(scalar(value_loss.clone()), k, "value phase", "mean|H|")?;
+        if let Some(integral) = self.integral_loss() {
+            let residual = scalar(integral.clone());
+            let weight = self.integral.as_ref().map_or(1.0, |w| w.config().weight);
+            diagnostics.integral_residual = Some(residual / weight);
+            value_loss = value_loss + integral;
+        }
         let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
         let players = match (&self.disturbance, side_by_side) {
             (None, _) => Players::control_only(u, w),
@@ -357,9 +482,13 @@ impl Trainer {
         };
         let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
         let (u, w) = players.inputs();
+        let held = k <= self.experiment.optimizer.value_warmup;
         let (value, policy_terms) = both(
             side_by_side,
-            || optimizer.checked_step(factor, value, grads, Network::Value, k),
+            || match held {
+                true => Ok(value),
+                false => optimizer.checked_step(factor, value, grads, Network::Value, k),
+            },
             || hamiltonian::PolicyTerms::new(plant, x, u, w),
         );
         self.value = value?;
@@ -375,8 +504,13 @@ impl Trainer {
         policy_terms: hamiltonian::PolicyTerms,
         factors: [f64; 2],
         k: usize,
+        diagnostics: &mut Diagnostics,
     ) -> Result<f64> {
-        let value_gradient = self.value.valid().input_gradient(x);
+        let (value_gradient, levels) = self.value.valid().gradient_and_levels(x);
+        if let Some([level, share]) = levels {
+            diagnostics.network_level = Some(scalar(level));
+            diagnostics.prior_share = Some(scalar(share));
+        }
         let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
         let gradients = players.gradients(policy_loss.backward());
@@ -460,6 +594,9 @@ impl Trainer {
         if let Some(a) = &self.average {
             a.networks.save(folder, networks::AVERAGE_SUFFIX)?;
         }
+        if let Some((best, _)) = &self.best {
+            best.save(folder, networks::BEST_SUFFIX)?;
+        }
         checkpoint::write_state(
             folder,
             &CheckpointState {
@@ -472,6 +609,8 @@ impl Trainer {
                     count: a.count,
                     first: a.first,
                 }),
+                integral: self.integral.as_ref().map(integral::Window::snapshot),
+                best: self.best.as_ref().map(|(_, b)| *b),
             },
         )
     }
@@ -509,6 +648,14 @@ impl Trainer {
                 folder.join(checkpoint::STATE_FILE).display()
             ))
         })?;
+        if let Some(best) = state.best {
+            let networks = trainer.networks().load(folder, networks::BEST_SUFFIX)?;
+            trainer.best = Some((networks, best));
+        }
+        if let (Some(window), Some(snapshot)) = (&mut trainer.integral, &state.integral) {
+            let n = trainer.plant.dims().n;
+            window.restore(snapshot, n, &trainer.compute);
+        }
         trainer.rng = state.rng;
         trainer.iteration = state.iteration;
         Ok(trainer)

@@ -21,10 +21,16 @@ pub enum Weights {
     Last,
     /// The iterate average (`[optimizer.average]`; runs that keep one).
     Average,
+    /// The iterate the value check found cheapest (lowest mean cost from its
+    /// starts with `w = 0`).
+    Best,
 }
 
 /// File-name suffix of the averaged networks' records.
 pub const AVERAGE_SUFFIX: &str = ".average";
+
+/// File-name suffix of the best iterate's records.
+pub const BEST_SUFFIX: &str = ".best";
 
 /// Zero-initialised networks of a validated experiment with its structure,
 /// each drawn from its own random stream of the experiment's seed.
@@ -78,6 +84,19 @@ pub fn load(
     let networks = fresh(experiment, &structure, &compute);
     match weights {
         Weights::Last => Ok((networks.load(folder, "")?, "last".to_string())),
+        Weights::Best => {
+            let best = state.best.ok_or_else(|| {
+                Error::input(format!(
+                    "{}: no value check has run by this checkpoint, so there is no best iterate; use `--weights last`",
+                    folder.display()
+                ))
+            })?;
+            let description = format!(
+                "best iterate, iteration {} (mean cost {:.4} from the value check's starts)",
+                best.iteration, best.cost
+            );
+            Ok((networks.load(folder, BEST_SUFFIX)?, description))
+        }
         Weights::Average => {
             let window = match (experiment.optimizer.average, state.average) {
                 (Some(kind), Some(counts)) => counts.first.map(|first| (kind, first)),

@@ -6,11 +6,17 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{PriorForm, PriorValues, symmetrised};
+use super::value_check;
+use crate::approximator::{PriorSettings, PriorValues, Scale, symmetrised};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::{
+    Law, LinearFeedback, disturbance_bound, policy_saturation,
+};
+use crate::evaluation::audit::rollout::Disturbance;
 use crate::experiment::{Algorithm, Experiment};
-use crate::plant::{self, MirrorSigns, Plant, check_mirror, linearise};
+use crate::gare::GareSolution;
+use crate::plant::{self, Linearisation, MirrorSigns, Plant, check_mirror, linearise};
 use crate::state_set::StateSpace;
 
 /// Random states at which a declared mirror is checked.
@@ -53,11 +59,10 @@ pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<St
     }
     let prior = match experiment.value_prior() {
         None => None,
-        Some((form, given)) => Some(prior(
+        Some(settings) => Some(prior(
             experiment,
             plant.as_ref(),
-            form,
-            given,
+            settings,
             mirror.as_ref(),
         )?),
     };
@@ -66,31 +71,32 @@ pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<St
 
 /// The prior's constants and its network's starting shift: `P` given, or
 /// the Riccati solution of the plant linearised at its operating point (the
-/// game's for TPI), made exactly symmetric and invariant under the mirror.
+/// game's for TPI), made exactly symmetric and invariant under the mirror;
+/// the scale given or calibrated ([`calibrate`]).
 fn prior(
     experiment: &Experiment,
     plant: &dyn Plant,
-    form: PriorForm,
-    given: Option<&Vec<Vec<f64>>>,
+    settings: PriorSettings,
     mirror: Option<&MirrorSigns>,
 ) -> Result<(PriorValues, f64)> {
     let point = plant.operating_point();
     let n = point.state.len();
-    let p = match given {
+    let linearisation = linearise(plant, &Compute::exact());
+    let solve = || {
+        let game = experiment.algorithm == Algorithm::Tpi;
+        linearisation.riccati(game).map_err(|e| {
+            fail(
+                "value.prior",
+                format!(
+                    "the Riccati equation of the plant linearised at x_e = {:?}, u_e = {:?} has no usable solution ({e}); give `P`, or set `kind = \"none\"`",
+                    point.state, point.control
+                ),
+            )
+        })
+    };
+    let p = match settings.p {
         Some(rows) => rows.concat(),
-        None => {
-            let game = experiment.algorithm == Algorithm::Tpi;
-            let solution = linearise(plant, &Compute::exact()).riccati(game).map_err(|e| {
-                fail(
-                    "value.prior",
-                    format!(
-                        "the Riccati equation of the plant linearised at x_e = {:?}, u_e = {:?} has no usable solution ({e}); give `P`, or set `kind = \"none\"`",
-                        point.state, point.control
-                    ),
-                )
-            })?;
-            solution.p.transpose().iter().copied().collect()
-        }
+        None => solve()?.p.transpose().iter().copied().collect(),
     };
     let p: Vec<f64> = (0..n * n)
         .map(|k| 0.5 * (p[k] + p[(k % n) * n + k / n]))
@@ -99,13 +105,96 @@ fn prior(
         Some(m) => symmetrised(&p, &m.states),
         None => p,
     };
-    let (offset, shift) = form.constants();
+    let scale = match settings.scale {
+        Scale::Given(c) => c,
+        Scale::Calibrated => calibrate(experiment, plant, &linearisation, &solve()?, &p)?,
+    };
+    if settings.floor >= scale {
+        return Err(fail(
+            "value.prior.floor",
+            format!(
+                "{} is not below the scale c = {scale}: V = c q at the start must lie above the floor",
+                settings.floor
+            ),
+        ));
+    }
     Ok((
         PriorValues {
             p,
             state: point.state,
-            offset,
+            scale,
+            form: settings.form,
+            floor: settings.floor,
         },
-        shift,
+        settings.form.shift(scale, settings.floor),
     ))
+}
+
+/// The calibrated scale `c = sum J / sum q(x0)`: the cost `J` the
+/// linearisation's controller pays (saturated as the policy head would be;
+/// against its worst disturbance, bounded as the disturbance network is,
+/// for TPI) from the value check's starts, drawn with seed 0 so every seed
+/// shares the prior, over the value check's horizon. `P` alone is the
+/// linearisation's cost-to-go, which a saturated plant can pay several
+/// times over (docs/results.md).
+pub fn calibrate(
+    experiment: &Experiment,
+    plant: &dyn Plant,
+    linearisation: &Linearisation,
+    solution: &GareSolution,
+    p: &[f64],
+) -> Result<f64> {
+    let exact = Compute::exact();
+    let point = &linearisation.point;
+    let check = &experiment.value_check;
+    let x0 = value_check::starts(
+        &StateSpace::new(&experiment.state_set),
+        check.starts,
+        0,
+        &exact,
+    );
+    let controller = Law::Riccati(LinearFeedback::new(
+        solution.theta_star.clone(),
+        &point.state,
+        point.control.clone(),
+        policy_saturation(experiment),
+        &exact,
+    ));
+    // The plain Riccati solution (DGPI's) has no disturbance gain.
+    let worst = (experiment.algorithm == Algorithm::Tpi).then(|| {
+        LinearFeedback::new(
+            solution.eta_star.clone(),
+            &point.state,
+            vec![0.0; experiment.plant.dims().q],
+            disturbance_bound(experiment),
+            &exact,
+        )
+    });
+    let w = match &worst {
+        Some(worst) => Disturbance::Linear(worst),
+        None => Disturbance::Zero,
+    };
+    let horizon = check.rollout_horizon(experiment.state_set.dt);
+    let j = value_check::paid(plant, &controller, &w, x0.clone(), horizon);
+    let starts = crate::compute::to_vec(x0);
+    let n = point.state.len();
+    let q: f64 = starts
+        .chunks(n)
+        .map(|x| {
+            let e: Vec<f64> = x.iter().zip(&point.state).map(|(a, b)| a - b).collect();
+            (0..n * n).map(|k| e[k / n] * p[k] * e[k % n]).sum::<f64>()
+        })
+        .sum();
+    let c = j.iter().sum::<f64>() / q;
+    if c.is_finite() && c > 0.0 {
+        Ok(c)
+    } else {
+        Err(fail(
+            "value.prior.scale",
+            format!(
+                "calibration failed: the linearisation's controller pays {} from the initial states where q sums to {q}; give a number",
+                j.iter().sum::<f64>()
+            ),
+        ))
+    }
 }

@@ -98,7 +98,18 @@ pub fn assert_input_error(output: &Output, needles: &[&str]) {
 
 /// A network with LeCun hidden layers and a random (non-zero) last layer.
 pub fn network(config: &MlpConfig, outputs: usize, seed: u64, compute: &Compute) -> Mlp {
-    let mut mlp = Mlp::new(config, 5, outputs, compute, &mut rng(seed));
+    network_of(config, 5, outputs, seed, compute)
+}
+
+/// [`network`] with `inputs` inputs.
+pub fn network_of(
+    config: &MlpConfig,
+    inputs: usize,
+    outputs: usize,
+    seed: u64,
+    compute: &Compute,
+) -> Mlp {
+    let mut mlp = Mlp::new(config, inputs, outputs, compute, &mut rng(seed));
     let last = mlp.layers.len() - 1;
     let [rows, cols] = mlp.layers[last].weight.val().dims();
     let (w, _) = random(compute, &mut rng(seed + 100), rows, cols, 0.6);

@@ -71,6 +71,54 @@ pub struct ExpressionPlantConfig {
     /// an equilibrium at which the cost is zero and smallest.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub operating_point: Option<OperatingPointConfig>,
+    /// A known answer of the game, if there is one: training ends by holding
+    /// the networks against it (summary.json, `exact`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub solution: Option<SolutionConfig>,
+}
+
+/// `V*`, `u*` and `w*` as formulas in the states and the parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolutionConfig {
+    /// `V*`.
+    pub value: String,
+    /// `u*`, one formula per control.
+    pub control: Vec<String>,
+    /// `w*`, one formula per disturbance.
+    pub disturbance: Vec<String>,
+}
+
+/// A plant's known answer, compiled for evaluation on the host.
+#[derive(Debug, Clone)]
+pub struct Solution {
+    value: Expr,
+    control: Vec<Expr>,
+    disturbance: Vec<Expr>,
+}
+
+impl Solution {
+    fn at(x: &[f64]) -> Point<'_> {
+        Point { x, u: &[], w: &[] }
+    }
+
+    /// `(V*, u*, w*)` at `x`.
+    pub fn at_state(&self, x: &[f64]) -> (f64, Vec<f64>, Vec<f64>) {
+        let at = Self::at(x);
+        let all = |fs: &[Expr]| fs.iter().map(|f| f.at(&at)).collect();
+        (
+            self.value.at(&at),
+            all(&self.control),
+            all(&self.disturbance),
+        )
+    }
+
+    /// `dV*/dx` at `x`.
+    pub fn value_gradient(&self, x: &[f64]) -> Vec<f64> {
+        (0..x.len())
+            .map(|i| self.value.derivative(Symbol::State(i)).at(&Self::at(x)))
+            .collect()
+    }
 }
 
 /// `x_e` and `u_e`.
@@ -100,6 +148,7 @@ struct Compiled {
     dynamics: Vec<Expr>,
     cost: Cost,
     point: OperatingPoint,
+    solution: Option<Solution>,
 }
 
 pub(crate) fn validate(p: &ExpressionPlantConfig) -> Check<Dims> {
@@ -114,6 +163,11 @@ impl ExpressionPlantConfig {
             m: self.controls.len(),
             q: self.disturbances.len(),
         }
+    }
+
+    /// The known answer of `[plant.solution]`, if given (the file is checked).
+    pub fn solution(&self) -> Option<Solution> {
+        compile(self).ok()?.solution
     }
 
     /// The same plant as matrices, when it is one: every formula of `xdot`
@@ -238,10 +292,12 @@ fn compile(p: &ExpressionPlantConfig) -> Check<Compiled> {
         (Cost::Quadratic, Some(q), Some(r)) => (q.clone(), r.clone()),
         _ => unreachable!("the cost's form was checked above"),
     };
+    let solution = p.solution.as_ref().map(|s| solution(p, s)).transpose()?;
     Ok(Compiled {
         dims,
         dynamics,
         cost,
+        solution,
         point: OperatingPoint {
             state: x_e,
             control: u_e,
@@ -249,6 +305,48 @@ fn compile(p: &ExpressionPlantConfig) -> Check<Compiled> {
             r,
             gamma: p.gamma,
         },
+    })
+}
+
+/// `[plant.solution]` parsed in the states and the parameters.
+fn solution(p: &ExpressionPlantConfig, s: &SolutionConfig) -> Check<Solution> {
+    let none = BTreeMap::new();
+    let scope = Scope {
+        states: &p.states,
+        controls: &[],
+        disturbances: &[],
+        parameters: &p.parameters,
+        definitions: &none,
+        disturbances_allowed: false,
+    };
+    let one =
+        |field: String, text: &str| parse(text, &scope).map_err(|e| (field, e.describe(text)));
+    let all = |field: &str, texts: &[String], names: &[String]| -> Check<Vec<Expr>> {
+        if texts.len() != names.len() {
+            return invalid(
+                field,
+                format!(
+                    "expected {} formulas, one per name in ({}), got {}",
+                    names.len(),
+                    names.join(", "),
+                    texts.len()
+                ),
+            );
+        }
+        texts
+            .iter()
+            .enumerate()
+            .map(|(i, t)| one(format!("{field}[{i}]"), t))
+            .collect()
+    };
+    Ok(Solution {
+        value: one("plant.solution.value".into(), &s.value)?,
+        control: all("plant.solution.control", &s.control, &p.controls)?,
+        disturbance: all(
+            "plant.solution.disturbance",
+            &s.disturbance,
+            &p.disturbances,
+        )?,
     })
 }
 

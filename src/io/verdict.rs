@@ -1,0 +1,121 @@
+//! Whether a run settled and whether its value is calibrated, read from its
+//! `metrics.csv` (so a resumed run is judged whole): the line `tpi train`
+//! ends with and `summary.json`'s `verdict` (docs/design.md section 16).
+
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::learning::Metrics;
+use crate::error::Result;
+use crate::trainer::ValueCheck;
+
+/// The median `J / V` of a calibrated value lies in this range.
+pub const CALIBRATED: [f64; 2] = [0.8, 1.25];
+
+/// `mean|H| / mean l` below which a run's `H` has vanished.
+pub const CONVERGED: f64 = 0.01;
+
+/// How the end of a run stands.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verdict {
+    /// Iterations per block (a twentieth of the run).
+    pub block: usize,
+    /// The window judged: the last fifth of the run.
+    pub window: usize,
+    /// `mean|H|` over the window.
+    pub mean_abs_h: f64,
+    /// `mean H / mean|H|` over the window (`H` one-signed: 1).
+    pub mean_h_share: f64,
+    /// `mean|H| / mean l` over the window.
+    pub abs_h_over_l: f64,
+    /// The lowest block mean of `mean|H|`.
+    pub best_block: f64,
+    /// The largest rise: a block after the first fifth over the lowest
+    /// block before it (a run that only falls: at most 1).
+    pub worst_rise: f64,
+    /// No block after the first fifth above twice the lowest before it,
+    /// and over the window `|mean H|` at most half of `mean|H|`, or
+    /// `mean|H|` at most [`CONVERGED`] of `mean l` (the sign of a vanishing
+    /// `H` says nothing).
+    pub settled: bool,
+    /// The end's value check: median `J / V` and quartiles.
+    pub check: Option<[f64; 3]>,
+    /// That median within [`CALIBRATED`].
+    pub calibrated: Option<bool>,
+}
+
+impl Verdict {
+    /// The verdict on the run folder `run`, with the value check at its end.
+    pub fn of(run: &Path, last: Option<&ValueCheck>) -> Result<Self> {
+        let metrics = Metrics::read(run)?;
+        let column = |name: &str| -> Vec<f64> {
+            let i = metrics.column(name);
+            metrics
+                .rows
+                .iter()
+                .map(|r| i.and_then(|i| r.get(i).copied()).unwrap_or(f64::NAN))
+                .collect()
+        };
+        let (abs, mean, utility) = (column("mean_abs_h"), column("mean_h"), column("mean_l"));
+        let total = abs.len();
+        let block = (total / 20).max(1);
+        let window = (total / 5).max(1);
+        let average = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let blocks: Vec<f64> = abs.chunks(block).map(average).collect();
+        let best_block = blocks.iter().copied().fold(f64::INFINITY, f64::min);
+        let mut lowest = f64::INFINITY;
+        let mut worst_rise: f64 = 0.0;
+        for (k, b) in blocks.iter().enumerate() {
+            if k >= (blocks.len() / 5).max(1) {
+                worst_rise = worst_rise.max(b / lowest);
+            }
+            lowest = lowest.min(*b);
+        }
+        let mean_abs_h = average(&abs[total - window..]);
+        let mean_h_share = average(&mean[total - window..]) / mean_abs_h;
+        let abs_h_over_l = mean_abs_h / average(&utility[total - window..]);
+        let check = last.map(|c| [c.median_ratio, c.quartiles[0], c.quartiles[1]]);
+        Ok(Self {
+            block,
+            window,
+            mean_abs_h,
+            mean_h_share,
+            best_block,
+            worst_rise,
+            abs_h_over_l,
+            settled: worst_rise <= 2.0 && (mean_h_share.abs() <= 0.5 || abs_h_over_l <= CONVERGED),
+            calibrated: check.map(|c| c[0] >= CALIBRATED[0] && c[0] <= CALIBRATED[1]),
+            check,
+        })
+    }
+
+    /// One line for the end of `tpi train`.
+    pub fn line(&self) -> String {
+        let settled = format!(
+            "{}: mean|H| {:.3} over the last {} iterations, mean H {:+.2} of it; worst rise of a block of {} after the first fifth {:.2}x (best block {:.3})",
+            if self.settled {
+                "settled"
+            } else {
+                "not settled"
+            },
+            self.mean_abs_h,
+            self.window,
+            self.mean_h_share,
+            self.block,
+            self.worst_rise,
+            self.best_block
+        );
+        match (self.check, self.calibrated) {
+            (Some([median, low, high]), Some(calibrated)) => format!(
+                "{settled}; value {}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end",
+                if calibrated {
+                    "calibrated"
+                } else {
+                    "not calibrated"
+                }
+            ),
+            _ => settled,
+        }
+    }
+}

@@ -1,0 +1,139 @@
+//! The value check (docs/design.md section 16): every few hundred
+//! iterations, the current policy is rolled out from fixed starts drawn from
+//! the initial distribution (`w = 0`, and under the trained disturbance for
+//! TPI), and the cost it pays is held against `V` at the start. `J / V`
+//! near 1 says the value is the cost-to-go; a value that sits below what the
+//! policy pays (the vehicle's, before the calibrated prior) shows as a ratio
+//! of several. The rollouts are Euler steps at the state set's `dt`, the
+//! discretisation the agents move by, without autodiff.
+
+use burn::tensor::Tensor;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::approximator::{Approximator, Policy, Value};
+use crate::compute::{Compute, to_vec};
+use crate::evaluation::audit::controller::Law;
+use crate::evaluation::audit::rollout::{Disturbance, Horizon, Integrator, rollout};
+use crate::plant::Plant;
+use crate::state_set::StateSpace;
+use crate::validate::{Check, invalid, positive};
+
+/// How often and how the value check runs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ValueCheckConfig {
+    /// Iterations between checks (0: never); the end of a run checks too,
+    /// for its summary.
+    pub every: usize,
+    /// Starts, drawn from the initial distribution with the run's seed.
+    pub starts: usize,
+    /// Seconds rolled out.
+    pub horizon: f64,
+}
+
+impl Default for ValueCheckConfig {
+    fn default() -> Self {
+        Self {
+            every: 250,
+            starts: 64,
+            horizon: 10.0,
+        }
+    }
+}
+
+impl ValueCheckConfig {
+    /// Check the settings.
+    pub fn validate(&self) -> Check {
+        if self.starts == 0 {
+            return invalid("value_check.starts", "expected at least 1 start");
+        }
+        positive("value_check.horizon", self.horizon)
+    }
+
+    /// The rollout's horizon at the state set's step `dt`.
+    pub fn rollout_horizon(&self, dt: f64) -> Horizon {
+        Horizon {
+            dt,
+            steps: (self.horizon / dt).round().max(1.0) as usize,
+            integrator: Integrator::Euler,
+        }
+    }
+}
+
+/// What one value check measured.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ValueCheck {
+    /// Median of `J / V(x0)` over the starts (`J` under the trained
+    /// disturbance for TPI, with `w = 0` for DGPI).
+    pub median_ratio: f64,
+    /// Its lower and upper quartiles.
+    pub quartiles: [f64; 2],
+    /// Mean cost paid with `w = 0`.
+    pub mean_cost: f64,
+    /// Mean cost paid under the trained disturbance (TPI).
+    pub mean_cost_disturbed: Option<f64>,
+    /// Mean `V(x0)`.
+    pub mean_value: f64,
+}
+
+/// `count` states drawn from the initial distribution of `space` with their
+/// own generator (the run's random streams never move).
+pub fn starts(space: &StateSpace, count: usize, seed: u64, compute: &Compute) -> Tensor<2> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(VALUE_CHECK_STREAM);
+    let n = space.lower().len();
+    let rows: Vec<f64> = (0..count).flat_map(|_| space.sample(&mut rng)).collect();
+    compute.tensor(rows, count, n)
+}
+
+/// The stream of the check's starts.
+const VALUE_CHECK_STREAM: u64 = 4;
+
+/// `J = int l dt` per start `[B]` of `law` against `w`.
+pub fn paid(
+    plant: &dyn Plant,
+    law: &Law,
+    w: &Disturbance,
+    x0: Tensor<2>,
+    horizon: Horizon,
+) -> Vec<f64> {
+    to_vec(rollout(plant, law, x0, w, horizon).j)
+}
+
+/// The check of `value` for the policies (inner-backend modules).
+pub fn run(
+    plant: &dyn Plant,
+    value: &Value,
+    policy: &Policy,
+    disturbance: Option<&Policy>,
+    x0: Tensor<2>,
+    horizon: Horizon,
+) -> ValueCheck {
+    let law = Law::Policy(policy.clone());
+    let v = to_vec(value.forward(x0.clone()));
+    let cost = paid(plant, &law, &Disturbance::Zero, x0.clone(), horizon);
+    let disturbed = disturbance.map(|d| paid(plant, &law, &Disturbance::Feedback(d), x0, horizon));
+    let reference = disturbed.as_ref().unwrap_or(&cost);
+    let mut ratios: Vec<f64> = reference.iter().zip(&v).map(|(j, v)| j / v).collect();
+    ratios.sort_by(f64::total_cmp);
+    let mean = |a: &[f64]| a.iter().sum::<f64>() / a.len() as f64;
+    ValueCheck {
+        median_ratio: quantile(&ratios, 0.5),
+        quartiles: [quantile(&ratios, 0.25), quantile(&ratios, 0.75)],
+        mean_cost: mean(&cost),
+        mean_cost_disturbed: disturbed.as_deref().map(mean),
+        mean_value: mean(&v),
+    }
+}
+
+/// The `p`-quantile of sorted values, interpolated linearly.
+pub fn quantile(sorted: &[f64], p: f64) -> f64 {
+    let at = p * (sorted.len() - 1) as f64;
+    let (i, f) = (at.floor() as usize, at.fract());
+    match sorted.get(i + 1) {
+        Some(next) => sorted[i] + f * (next - sorted[i]),
+        None => sorted[i],
+    }
+}
