@@ -254,3 +254,67 @@ fn a_run_records_its_diagnostics_and_value_check() {
         "{out} (best {best:?})"
     );
 }
+
+/// The value study's files (docs/results.md) still load.
+#[test]
+fn the_value_study_files_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/study");
+    let mut count = 0;
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        Experiment::load(s(&path)).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        count += 1;
+    }
+    assert!(count >= 8);
+}
+
+/// The new settings' mistakes are one-line errors naming the field, and
+/// leave no run folder.
+#[test]
+fn bad_value_settings_are_one_line_errors() {
+    let dir = scratch("bad-value-settings");
+    let cases: [(&str, &[&str]); 8] = [
+        (
+            "[value.prior]\nkind = \"riccati\"\nscale = \"calibrate\"\n",
+            &["value.prior.scale", "\"calibrate\""],
+        ),
+        (
+            "[value.prior]\nkind = \"riccati\"\nscale = -2.0\n",
+            &["value.prior.scale", "positive"],
+        ),
+        (
+            "[value.prior]\nkind = \"riccati\"\nscale = true\n",
+            &["a positive number or \"calibrated\""],
+        ),
+        (
+            "[value.prior]\nkind = \"riccati\"\nfloor = 0.5\n",
+            &["value.prior.floor", "unit"],
+        ),
+        (
+            "[value.prior]\nkind = \"riccati\"\nform = \"unit\"\nfloor = 5.0\nscale = \"calibrated\"\n",
+            &["value.prior.floor", "not below the scale"],
+        ),
+        (
+            "[value.prior]\nkind = \"riccati\"\nform = \"exp\"\n",
+            &["value.head", "linear"],
+        ),
+        ("[value_check]\nstarts = 0\n", &["value_check.starts"]),
+        ("[value.integral]\nwindow = 0\n", &["value.integral.window"]),
+    ];
+    for (i, (text, needles)) in cases.iter().enumerate() {
+        let file = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&file, format!("extends = \"vehicle\"\n{text}")).unwrap();
+        let out = dir.join(format!("run{i}"));
+        let output = common::tpi(&[
+            "train",
+            "-e",
+            s(&file),
+            "--iterations",
+            "1",
+            "--out",
+            s(&out),
+        ]);
+        common::assert_input_error(&output, needles);
+        assert!(!out.exists(), "{text}: a run folder was left");
+    }
+}

@@ -49,13 +49,38 @@ pub enum PriorConfig {
 }
 
 /// The prior's scale `c` as written: a number or `"calibrated"`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum PriorScale {
     /// `c` itself.
     Given(f64),
     /// A word; `"calibrated"` is the only one (checked by validation).
     Named(String),
+}
+
+impl<'de> Deserialize<'de> for PriorScale {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = PriorScale;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "a positive number or \"{CALIBRATED}\"")
+            }
+            fn visit_f64<E>(self, v: f64) -> Result<PriorScale, E> {
+                Ok(PriorScale::Given(v))
+            }
+            fn visit_i64<E>(self, v: i64) -> Result<PriorScale, E> {
+                Ok(PriorScale::Given(v as f64))
+            }
+            fn visit_u64<E>(self, v: u64) -> Result<PriorScale, E> {
+                Ok(PriorScale::Given(v as f64))
+            }
+            fn visit_str<E>(self, v: &str) -> Result<PriorScale, E> {
+                Ok(PriorScale::Named(v.to_string()))
+            }
+        }
+        deserializer.deserialize_any(Visitor)
+    }
 }
 
 /// The word that asks for a calibrated scale.

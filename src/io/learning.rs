@@ -126,34 +126,85 @@ fn gains(
     )
 }
 
-/// `mean|H|` and `mean H` against the iteration.
+/// `mean|H|` and `mean H` against the iteration, then the diagnostics:
+/// the share of agents with `H > 0`, the value network's level and the
+/// value check's median `J / V` with its quartiles (docs/design.md
+/// section 16), where the metrics have them.
 fn losses(out: &Path, name: &str, metrics: &Metrics) -> Result<()> {
     let (abs, mean) = (
         metrics.column("mean_abs_h").unwrap_or(1),
         metrics.column("mean_h").unwrap_or(2),
     );
-    let panel = |title: String, y_label, i, color, label| Panel {
+    let line = |i: usize, color, label| Line {
+        points: metrics.series(i),
+        color,
+        label,
+        dashed: false,
+    };
+    let panel = |title: String, y_label, lines| Panel {
         title,
         x_label: "iteration",
         y_label,
-        lines: vec![Line {
-            points: metrics.series(i),
-            color,
-            label,
-            dashed: false,
-        }],
+        lines,
     };
-    figures::panels(
-        out,
-        &[
-            panel(
-                format!("{name}: value loss mean|H|"),
-                "mean |H|",
-                abs,
-                BLUE,
-                "mean|H|",
-            ),
-            panel("policy loss mean H".into(), "mean H", mean, RED, "mean H"),
-        ],
-    )
+    let mut panels = vec![
+        panel(
+            format!("{name}: value loss mean|H|"),
+            "mean |H|",
+            vec![line(abs, BLUE, "mean|H|")],
+        ),
+        panel(
+            "policy loss mean H".into(),
+            "mean H",
+            vec![line(mean, RED, "mean H")],
+        ),
+    ];
+    let mut diagnostics = Vec::new();
+    if let Some(i) = metrics.column("positive_h_share") {
+        diagnostics.push(line(i, BLUE, "share of agents with H > 0"));
+    }
+    if let Some(i) = metrics.column("prior_share")
+        && metrics.rows.iter().any(|r| r[i].is_finite())
+    {
+        diagnostics.push(line(i, GREEN, "prior's share of V (sum c q / sum V)"));
+    }
+    if !diagnostics.is_empty() {
+        panels.push(panel(
+            "H's sign and the value's level".into(),
+            "share",
+            diagnostics,
+        ));
+    }
+    if let Some(i) = metrics.column("check_median_ratio") {
+        let checked = |i: usize| -> Vec<(f64, f64)> {
+            metrics
+                .series(i)
+                .into_iter()
+                .filter(|(_, v)| v.is_finite())
+                .collect()
+        };
+        if !checked(i).is_empty() {
+            let quartile = |k: usize, label| Line {
+                points: checked(i + k),
+                color: BLACK,
+                label,
+                dashed: true,
+            };
+            panels.push(panel(
+                "value check: cost paid over V at the start".into(),
+                "J / V",
+                vec![
+                    Line {
+                        points: checked(i),
+                        color: MAGENTA,
+                        label: "median J / V",
+                        dashed: false,
+                    },
+                    quartile(1, "lower quartile"),
+                    quartile(2, "upper quartile"),
+                ],
+            ));
+        }
+    }
+    figures::panels(out, &panels)
 }

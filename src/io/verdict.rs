@@ -93,7 +93,7 @@ impl Verdict {
     /// One line for the end of `tpi train`.
     pub fn line(&self) -> String {
         let settled = format!(
-            "{}: mean|H| {:.3} over the last {} iterations, mean H {:+.2} of it; worst rise of a block of {} after the first fifth {:.2}x (best block {:.3})",
+            "{}: mean|H| {:.3e} over the last {} iterations ({:.3} of mean l), mean H {:+.2} of it; worst rise of a block of {} after the first fifth {:.2}x (best block {:.3e})",
             if self.settled {
                 "settled"
             } else {
@@ -101,6 +101,7 @@ impl Verdict {
             },
             self.mean_abs_h,
             self.window,
+            self.abs_h_over_l,
             self.mean_h_share,
             self.block,
             self.worst_rise,

@@ -36,7 +36,7 @@ pub struct ValueCheckConfig {
 impl Default for ValueCheckConfig {
     fn default() -> Self {
         Self {
-            every: 250,
+            every: 500,
             starts: 64,
             horizon: 10.0,
         }
@@ -102,7 +102,9 @@ pub fn paid(
     to_vec(rollout(plant, law, x0, w, horizon).j)
 }
 
-/// The check of `value` for the policies (inner-backend modules).
+/// The check of `value` for the policies (inner-backend modules). With a
+/// disturbance, both rollouts run as one batch `[x0; x0]`, `w = 0` on the
+/// first half (a rollout's step costs about the same for 64 rows or 128).
 pub fn run(
     plant: &dyn Plant,
     value: &Value,
@@ -113,8 +115,21 @@ pub fn run(
 ) -> ValueCheck {
     let law = Law::Policy(policy.clone());
     let v = to_vec(value.forward(x0.clone()));
-    let cost = paid(plant, &law, &Disturbance::Zero, x0.clone(), horizon);
-    let disturbed = disturbance.map(|d| paid(plant, &law, &Disturbance::Feedback(d), x0, horizon));
+    let b = v.len();
+    let (cost, disturbed) = match disturbance {
+        None => (paid(plant, &law, &Disturbance::Zero, x0, horizon), None),
+        Some(d) => {
+            let rows: Vec<f64> = (0..2 * b).map(|i| f64::from(u8::from(i >= b))).collect();
+            let mask = Tensor::from_data(
+                burn::tensor::TensorData::new(rows, [2 * b, 1]),
+                (&x0.device(), x0.dtype()),
+            );
+            let both = Tensor::cat(vec![x0.clone(), x0], 0);
+            let mut j = paid(plant, &law, &Disturbance::Masked(d, &mask), both, horizon);
+            let disturbed = j.split_off(b);
+            (j, Some(disturbed))
+        }
+    };
     let reference = disturbed.as_ref().unwrap_or(&cost);
     let mut ratios: Vec<f64> = reference.iter().zip(&v).map(|(j, v)| j / v).collect();
     ratios.sort_by(f64::total_cmp);

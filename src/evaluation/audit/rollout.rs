@@ -46,6 +46,9 @@ pub enum Disturbance<'a> {
     Signal(&'a [Tensor<2>]),
     /// A trained disturbance policy `w(x)`.
     Feedback(&'a Policy),
+    /// `w(x)` on the rows where the `[B, 1]` mask is 1, zero where it is 0
+    /// (two rollouts in one batch: the value check's).
+    Masked(&'a Policy, &'a Tensor<2>),
     /// A linear feedback `w = L (x - x_e)` (the linearisation's worst case).
     Linear(&'a LinearFeedback),
     /// `w = 0`.
@@ -74,6 +77,7 @@ fn stage(
     let w = match w {
         Disturbance::Signal(signal) => signal[k].clone(),
         Disturbance::Feedback(policy) => policy.forward(x.clone()),
+        Disturbance::Masked(policy, mask) => policy.forward(x.clone()) * (*mask).clone(),
         Disturbance::Linear(feedback) => feedback.forward(x.clone()),
         Disturbance::Zero => zero.clone(),
     };
