@@ -67,7 +67,8 @@ pub struct IterationReport {
     pub diagnostics: Diagnostics,
     /// The value check, on the iterations it runs.
     pub value_check: Option<ValueCheck>,
-    /// Wall time of the iteration in milliseconds.
+    /// Wall time of the iteration in milliseconds (with the value check,
+    /// where it runs).
     pub milliseconds: f64,
     /// Of which: the agents' step, the value phase (with the shared `u(x)`,
     /// `w(x)` forward, and the policy phase's `F` and `l`, computed during
@@ -339,14 +340,6 @@ impl Trainer {
             &mut diagnostics,
         )?;
         self.iteration = k;
-        let check = &self.experiment.value_check;
-        // At its cadence only (never "at the end"), so a run resumed from a
-        // checkpoint checks at the same iterations as one run straight.
-        let value_check =
-            (check.every > 0 && k.is_multiple_of(check.every)).then(|| self.value_check());
-        if let Some(c) = &value_check {
-            self.keep_if_best(k, c.mean_cost);
-        }
         if let Some(average) = &mut self.average {
             average.update(
                 k,
@@ -357,6 +350,14 @@ impl Trainer {
             );
         }
         let done = Instant::now();
+        let check = &self.experiment.value_check;
+        // At its cadence only (never "at the end"), so a run resumed from a
+        // checkpoint checks at the same iterations as one run straight.
+        let value_check =
+            (check.every > 0 && k.is_multiple_of(check.every)).then(|| self.value_check());
+        if let Some(c) = &value_check {
+            self.keep_if_best(k, c.mean_cost);
+        }
         let ms = |a: Instant, b: Instant| 1e3 * b.duration_since(a).as_secs_f64();
         Ok(IterationReport {
             iteration: k,
@@ -365,7 +366,8 @@ impl Trainer {
             resets: diagnostics.resets.total(),
             diagnostics,
             value_check,
-            milliseconds: ms(start, done),
+            // With the value check, where it runs; the phases without.
+            milliseconds: ms(start, Instant::now()),
             phase_milliseconds: [ms(start, stepped), ms(stepped, valued), ms(valued, done)],
         })
     }
