@@ -1,14 +1,15 @@
 //! The Riccati value prior (docs/design.md section 6):
-//! `V(x) = c q(x) h(s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
-//! Riccati solution of the plant linearised at its operating point `x_e`,
-//! `c` its scale (given, or calibrated to the cost the linearisation's
-//! controller pays: `structure.rs`) and `s` the network. `V(x_e) = 0`
-//! whatever the network. The form `h` says how the network moves the level:
-//! `1 + s` with a softplus `s` (`V >= c q`, a floor at `s = 0` that the
-//! vehicle's value sits on: docs/results.md), `s` itself, or `exp(s)` with a
+//! `V(x) = q(x) g(s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
+//! Riccati solution of the plant linearised at its operating point `x_e`
+//! and `s` the network. `V(x_e) = 0` whatever the network. The form says
+//! how the network moves the level, with the scale `c` (given, or
+//! calibrated to the cost the linearisation's controller pays:
+//! `structure.rs`): `g = c (1 + s)` with a softplus `s` (`V >= c q`, a
+//! floor at `s = 0` that the vehicle's value sits on: docs/results.md),
+//! `g = f + c s` (a floor `f q` below `c q`), or `g = c exp(s)` with a
 //! linear `s`, free to move the level both ways.
 //!
-//! With `g = c h(s)`: tangent `Vdot = q g'(s) sdot + g 2 e' P xdot`;
+//! Tangent: `Vdot = q g'(s) sdot + g 2 e' P xdot`;
 //! gradient `dV/dx = q g'(s) ds/dx + g 2 P e`.
 
 use burn::module::Module;
@@ -18,7 +19,7 @@ use super::{Approximator, Mlp, ValueFunction};
 use crate::compute::{Compute, to_vec};
 use serde::{Deserialize, Serialize};
 
-/// A value network's prior: `V = c q(x) h(s(x))` with
+/// A value network's prior: `V = q(x) g(s(x))` with
 /// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
 /// `s` the network (docs/design.md section 6).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -32,7 +33,7 @@ pub enum PriorConfig {
         /// How the network scales `q`.
         #[serde(default)]
         form: PriorForm,
-        /// `c`: a number, or `"calibrated"` (default): the cost the
+        /// `c`: a number (default 1), or `"calibrated"`: the cost the
         /// linearisation's saturated controller pays from the initial states
         /// over `sum q` there.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -205,7 +206,7 @@ pub struct PriorValues {
 }
 
 impl PriorValue {
-    /// `V = c q h(s)` around `state` with `P` (row-major).
+    /// `V = q g(s)` around `state` with `P` (row-major).
     pub fn new(network: Mlp, values: PriorValues, compute: &Compute) -> Self {
         let n = values.state.len();
         Self {
@@ -229,7 +230,7 @@ impl PriorValue {
         }
     }
 
-    /// `g(s) = c h(s)` and its slope `g'(s)`.
+    /// `g(s)` of the form and its slope `g'(s)`.
     fn level(&self, s: Tensor<2>) -> (Tensor<2>, Slope) {
         let c = self.scale;
         match self.form {

@@ -9,7 +9,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::gare::fmt_vec;
-use crate::approximator::{PriorConfig, ValueConfig};
+use crate::approximator::{PriorConfig, PriorForm, ValueConfig};
 use crate::compute::{BackendKind, Precision};
 use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment};
@@ -186,8 +186,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
         run.folder().display()
     );
     if let Some(prior) = run.prior() {
+        let floor = match prior.form {
+            PriorForm::Unit => format!(", floor {}", prior.floor),
+            _ => String::new(),
+        };
         eprintln!(
-            "value prior: V = c q h(s), q = (x - x_e)' P (x - x_e), form `{}`, c = {:.4}",
+            "value prior: V = q g(s), q = (x - x_e)' P (x - x_e), form `{}`, c = {:.4}{floor}",
             prior.form.name(),
             prior.scale
         );
