@@ -215,34 +215,37 @@ impl StateSet {
         let next = self.x.clone() + xdot * self.dt;
         // NaN compares false, so a diverged agent counts as outside (past
         // both of its bounds) and is reset.
+        let above_lower = next.clone().greater_equal(self.lower.clone());
+        let below_upper = next.clone().lower_equal(self.upper.clone());
         let flags = |t: Tensor<2, Bool>| -> Vec<bool> { t.into_data().iter::<bool>().collect() };
-        let above_lower = flags(next.clone().greater_equal(self.lower.clone()));
-        let below_upper = flags(next.clone().lower_equal(self.upper.clone()));
+        let inside = flags(above_lower.clone().bool_and(below_upper.clone()).all_dim(1));
         let n = self.x.dims()[1];
         let mut resets = Resets {
             exits_by_bound: vec![0; 2 * n],
             ..Resets::default()
         };
+        // Which bounds were crossed, per state: copied only when an agent left.
+        let crossed = inside
+            .contains(&false)
+            .then(|| (flags(above_lower), flags(below_upper)));
         let mut fresh = Vec::new();
         let mut mask = vec![false; self.len() * n];
-        for i in 0..self.len() {
+        for (i, inside) in inside.into_iter().enumerate() {
             let row = i * n..(i + 1) * n;
-            let crossed = |flags: &[bool]| flags[row.clone()].iter().any(|inside| !inside);
-            let exit = crossed(&above_lower) || crossed(&below_upper);
             self.steps[i] += 1;
-            if !exit && self.steps[i] < self.lengths[i] {
+            if inside && self.steps[i] < self.lengths[i] {
                 fresh.extend(std::iter::repeat_n(0.0, n));
                 continue;
             }
-            if exit {
-                resets.exits += 1;
-                for j in 0..n {
-                    let k = i * n + j;
-                    resets.exits_by_bound[2 * j] += usize::from(!above_lower[k]);
-                    resets.exits_by_bound[2 * j + 1] += usize::from(!below_upper[k]);
+            match (&crossed, inside) {
+                (Some((above_lower, below_upper)), false) => {
+                    resets.exits += 1;
+                    for (j, k) in row.clone().enumerate() {
+                        resets.exits_by_bound[2 * j] += usize::from(!above_lower[k]);
+                        resets.exits_by_bound[2 * j + 1] += usize::from(!below_upper[k]);
+                    }
                 }
-            } else {
-                resets.episode_ends += 1;
+                _ => resets.episode_ends += 1,
             }
             fresh.extend(self.space.sample(rng));
             mask[row].fill(true);
@@ -327,7 +330,7 @@ impl StateSpace {
 
     /// The box the initial states mostly lie in: a uniform distribution's,
     /// or mean +- 2 std of a normal one, inside the bounds.
-    pub fn initial_box(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+    pub fn initial_box(&self) -> (Vec<f64>, Vec<f64>) {
         let clamp = |v: Vec<f64>| -> Vec<f64> {
             v.iter()
                 .zip(&self.lower)
@@ -336,7 +339,7 @@ impl StateSpace {
                 .collect()
         };
         match &self.initial {
-            InitialStates::Uniform { low, high } => Some((low.clone(), high.clone())),
+            InitialStates::Uniform { low, high } => (low.clone(), high.clone()),
             InitialStates::Normal { mean, std } => {
                 let at = |sign: f64| {
                     mean.iter()
@@ -344,7 +347,7 @@ impl StateSpace {
                         .map(|(m, s)| m + sign * 2.0 * s)
                         .collect()
                 };
-                Some((clamp(at(-1.0)), clamp(at(1.0))))
+                (clamp(at(-1.0)), clamp(at(1.0)))
             }
         }
     }

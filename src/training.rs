@@ -224,7 +224,7 @@ impl Run {
             median_ms: crate::bench::median(reports.iter().map(|r| r.milliseconds).collect()),
             answers: answers(&self.experiment, &self.trainer, self.check)?,
             learning_curves: PathBuf::new(),
-            verdict: Verdict::of(self.folder.path(), Some(&final_check))?,
+            verdict: Verdict::of(self.folder.path(), &final_check)?,
             final_check,
         };
         let text =

@@ -79,14 +79,17 @@ pub fn compare_solution(
     nets: (&Value, &Policy, Option<&Policy>),
     compute: &Compute,
 ) -> ExactComparison {
-    let (points, over) = match (space.lower().len(), space.initial_box()) {
-        (2, Some((low, high))) => (
-            grid(&low, &high),
-            format!(
-                "on a {GRID} x {GRID} grid over [{:.3}, {:.3}] x [{:.3}, {:.3}]",
-                low[0], high[0], low[1], high[1]
-            ),
-        ),
+    let (points, over) = match space.lower().len() {
+        2 => {
+            let (low, high) = space.initial_box();
+            (
+                grid(&low, &high),
+                format!(
+                    "on a {GRID} x {GRID} grid over [{:.3}, {:.3}] x [{:.3}, {:.3}]",
+                    low[0], high[0], low[1], high[1]
+                ),
+            )
+        }
         _ => {
             let mut rng = ChaCha8Rng::seed_from_u64(0);
             let points = (0..SAMPLES).map(|_| space.sample(&mut rng)).collect();

@@ -40,14 +40,14 @@ pub struct Verdict {
     /// `H` says nothing).
     pub settled: bool,
     /// The end's value check: median `J / V` and quartiles.
-    pub check: Option<[f64; 3]>,
+    pub check: [f64; 3],
     /// That median within [`CALIBRATED`].
-    pub calibrated: Option<bool>,
+    pub calibrated: bool,
 }
 
 impl Verdict {
     /// The verdict on the run folder `run`, with the value check at its end.
-    pub fn of(run: &Path, last: Option<&ValueCheck>) -> Result<Self> {
+    pub fn of(run: &Path, last: &ValueCheck) -> Result<Self> {
         let metrics = Metrics::read(run)?;
         let column = |name: &str| -> Vec<f64> {
             let i = metrics.column(name);
@@ -75,7 +75,8 @@ impl Verdict {
         let mean_abs_h = average(&abs[total - window..]);
         let mean_h_share = average(&mean[total - window..]) / mean_abs_h;
         let abs_h_over_l = mean_abs_h / average(&utility[total - window..]);
-        let check = last.map(|c| [c.median_ratio, c.quartiles[0], c.quartiles[1]]);
+        let median = last.median_ratio;
+        let check = [median, last.quartiles[0], last.quartiles[1]];
         Ok(Self {
             block,
             window,
@@ -85,7 +86,7 @@ impl Verdict {
             worst_rise,
             abs_h_over_l,
             settled: worst_rise <= 2.0 && (mean_h_share.abs() <= 0.5 || abs_h_over_l <= CONVERGED),
-            calibrated: check.map(|c| c[0] >= CALIBRATED[0] && c[0] <= CALIBRATED[1]),
+            calibrated: (CALIBRATED[0]..=CALIBRATED[1]).contains(&median),
             check,
         })
     }
@@ -107,16 +108,14 @@ impl Verdict {
             self.worst_rise,
             self.best_block
         );
-        match (self.check, self.calibrated) {
-            (Some([median, low, high]), Some(calibrated)) => format!(
-                "{settled}; value {}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end",
-                if calibrated {
-                    "calibrated"
-                } else {
-                    "not calibrated"
-                }
-            ),
-            _ => settled,
-        }
+        let [median, low, high] = self.check;
+        format!(
+            "{settled}; value {}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end",
+            if self.calibrated {
+                "calibrated"
+            } else {
+                "not calibrated"
+            }
+        )
     }
 }

@@ -10,6 +10,8 @@
 //! The window keeps the last `T + 1` states and the running cost since each
 //! agent's reset, as tensors; a checkpoint keeps them as values.
 
+use std::collections::VecDeque;
+
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
@@ -46,9 +48,9 @@ pub struct Window {
     config: IntegralConfig,
     dt: f64,
     /// `x` at the last `T + 1` steps, oldest first.
-    states: Vec<Tensor<2>>,
+    states: VecDeque<Tensor<2>>,
     /// `int l dt` since each agent's reset, at the same steps `[N, 1]`.
-    costs: Vec<Tensor<2>>,
+    costs: VecDeque<Tensor<2>>,
 }
 
 /// A window as plain values, for checkpoints.
@@ -66,8 +68,8 @@ impl Window {
         Self {
             config,
             dt,
-            states: Vec::new(),
-            costs: Vec::new(),
+            states: VecDeque::new(),
+            costs: VecDeque::new(),
         }
     }
 
@@ -76,25 +78,21 @@ impl Window {
         self.config
     }
 
-    /// Record a step: the agents at `next` after paying `l dt` from the
-    /// window's last states, `reset` `[N, 1]` (1 where an agent was re-sampled,
-    /// whose running cost starts again at 0). The first call only records
-    /// where the agents start.
+    /// Record a step: the agents at `next` after paying `l dt` from `x`,
+    /// the window's last states; `kept` `[N, 1]` is 0 where an agent was
+    /// re-sampled (its running cost starts again at 0) and 1 elsewhere. The
+    /// first call also records where the agents start.
     pub fn record(&mut self, x: Tensor<2>, next: Tensor<2>, cost: Tensor<2>, kept: Tensor<2>) {
         if self.states.is_empty() {
-            self.states.push(x);
-            self.costs.push(cost.zeros_like());
+            self.states.push_back(x);
+            self.costs.push_back(cost.zeros_like());
         }
-        let last = self
-            .costs
-            .last()
-            .expect("the window has a first entry")
-            .clone();
-        self.costs.push((last + cost * self.dt) * kept);
-        self.states.push(next);
+        let last = self.costs.back().expect("the window has a first entry");
+        self.costs.push_back((last.clone() + cost * self.dt) * kept);
+        self.states.push_back(next);
         if self.states.len() > self.config.window + 1 {
-            self.states.remove(0);
-            self.costs.remove(0);
+            self.states.pop_front();
+            self.costs.pop_front();
         }
     }
 

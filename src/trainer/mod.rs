@@ -381,11 +381,6 @@ impl Trainer {
         }
     }
 
-    /// The best iterate by the value check so far, and which it is.
-    pub fn best(&self) -> Option<&(Networks, BestState)> {
-        self.best.as_ref()
-    }
-
     /// The value check of the current networks (docs/design.md section 16).
     pub fn value_check(&self) -> ValueCheck {
         value_check::run(
