@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::optimizer::OptimizerConfig;
 use crate::plant::{MirrorSigns, PlantConfig, SymmetryConfig};
 use crate::state_set::StateSetConfig;
-use crate::trainer::{IntegralConfig, ValueCheckConfig};
+use crate::trainer::{IntegralConfig, RollbackConfig, ValueCheckConfig};
 use crate::validate::{Check, invalid};
 
 /// Built-in experiments: name and file text.
@@ -91,6 +91,10 @@ pub struct Experiment {
     /// section 16).
     #[serde(default)]
     pub value_check: ValueCheckConfig,
+    /// The safety net: a rollback to the last healthy checkpoint on a
+    /// blow-up (docs/design.md section 18).
+    #[serde(default)]
+    pub rollback: RollbackConfig,
 }
 
 fn default_checkpoint_every() -> usize {
@@ -318,6 +322,7 @@ impl Experiment {
             symmetry.validate(dims)?;
         }
         self.value_check.validate()?;
+        self.rollback.validate()?;
         self.optimizer.validate()
     }
 }
@@ -394,7 +399,7 @@ fn read_source(name_or_path: &str) -> Result<(String, String)> {
 }
 
 /// A toml error as one line: the message and, where known, the line it points at.
-fn toml_message(e: &toml::de::Error, text: &str) -> String {
+pub(crate) fn toml_message(e: &toml::de::Error, text: &str) -> String {
     let message = e.message().trim().replace('\n', "; ");
     match e.span() {
         Some(span) => {

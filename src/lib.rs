@@ -6,7 +6,8 @@
 //! Layout: `plant` (dynamics and utility), `approximator` (value and policies
 //! with their tangents), `hamiltonian`, `state_set`, `trainer` (the TPI loop
 //! and optimisers), `gare` and `evaluation` (checks against the exact answer),
-//! `experiment` (the TOML file), `io` (run folders), `cli`, `allocator`
+//! `experiment` (the TOML file), `sweep` (many runs as one), `io` (run
+//! folders), `cli`, `allocator`
 //! (the binary's), `host` (what the host kernels share).
 
 pub mod allocator;
@@ -26,6 +27,7 @@ pub mod parallel;
 pub mod plant;
 pub mod reproduce;
 pub mod state_set;
+pub mod sweep;
 pub mod trainer;
 pub mod training;
 pub mod validate;

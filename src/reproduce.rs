@@ -1,29 +1,35 @@
 //! The paper's comparisons in one call (`tpi reproduce`). `vehicle` trains
-//! TPI and DGPI with the same seed and settings (one after the other; a run
-//! that has checkpoints is resumed, a finished one is kept), runs the
-//! tracking evaluation and the robustness sweep, and writes `report.md`;
-//! `aircraft` trains the F-16 example and reports the error against `theta*`.
-//! Over several seeds each seed gets a folder and the report gives the
-//! per-seed robustness ranges with their mean and spread.
+//! TPI and DGPI with the same seed and settings, runs the tracking
+//! evaluation and the robustness sweep, and writes `report.md`; `aircraft`
+//! trains the F-16 example and reports the error against `theta*`. Over
+//! several seeds each seed gets a folder and the report gives the per-seed
+//! robustness ranges with their mean and spread.
+//!
+//! The trainings are a sweep (`crate::sweep`): the comparison is written as
+//! a sweep file, `sweep.toml` in the report folder, and run through the
+//! sweep's runner, `jobs` at a time; a finished run is kept, one with
+//! checkpoints resumed.
 
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use clap::ValueEnum;
 
 use crate::error::{Error, Result};
+use crate::evaluation::RiccatiComparison;
 use crate::evaluation::audit::controller::ControllerSpec;
 use crate::evaluation::audit::{
     AuditSettings, ControllerAudit, DEFAULT_HORIZON, Starts, audit_all,
 };
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking;
-use crate::experiment::{Algorithm, Experiment};
 use crate::io::audit::AuditHeader;
 use crate::io::{self, evaluation, write_atomic};
-use crate::trainer::Observer;
+use crate::sweep::Sweep;
+use crate::sweep::runner::{self, LocalSettings, SweepObserver};
 use crate::trainer::checkpoint;
-use crate::training::{Run, Summary};
 
 /// Which comparison.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -62,6 +68,8 @@ pub struct Options {
     pub audit: (Option<usize>, Option<usize>),
     /// The report folder.
     pub folder: PathBuf,
+    /// How the trainings run: at once, threads each, the `tpi` binary.
+    pub local: LocalSettings,
 }
 
 impl Options {
@@ -85,17 +93,81 @@ impl Options {
     }
 }
 
-/// Run every seed and write the report; its path. `observer` sees every
-/// training iteration.
-pub fn reproduce(options: &Options, observer: &mut dyn Observer) -> Result<PathBuf> {
+/// The comparison's trainings as a sweep file: every seed, TPI and DGPI
+/// for the vehicle (DGPI's runs named `vehicle-dgpi`), into `seed<S>/tpi`,
+/// `seed<S>/dgpi` (`tpi`, `dgpi` for one seed; `aircraft` for the F-16).
+fn sweep_file(options: &Options) -> String {
+    let seeds: Vec<String> = options.seeds.iter().map(u64::to_string).collect();
+    let seed = match options.seeds.len() {
+        1 => "",
+        _ => "seed{seed}/",
+    };
+    let mut text = format!(
+        "# The trainings of `{}` (written by tpi reproduce; `tpi sweep run` runs them too).\n\
+         experiment = \"{}\"\n",
+        options.command(&seeds.join(",")),
+        options.which.experiment()
+    );
+    let folders = match options.which {
+        Which::Vehicle => format!("{seed}{{algorithm}}"),
+        Which::Aircraft => format!("{seed}aircraft"),
+    };
+    let _ = writeln!(text, "folders = \"{folders}\"\n\n[set]");
+    if let Some(i) = options.iterations {
+        let _ = writeln!(text, "iterations = {i}");
+    }
+    if let Some(g) = options.gamma {
+        let _ = writeln!(text, "gamma = {g:?}");
+    }
+    let _ = writeln!(text, "\n[axes]\nseed = [{}]", seeds.join(", "));
+    if options.which == Which::Vehicle {
+        text.push_str(
+            "\n[zip]\nalgorithm = [\"tpi\", \"dgpi\"]\nname = [\"vehicle\", \"vehicle-dgpi\"]\n",
+        );
+    }
+    text
+}
+
+/// The report folder with the comparison's sweep file in it, and the sweep.
+pub fn prepare(options: &Options) -> Result<Sweep> {
+    std::fs::create_dir_all(&options.folder).map_err(|e| Error::io(&options.folder, e))?;
+    let file = options.folder.join("sweep.toml");
+    write_atomic(&file, sweep_file(options).as_bytes())?;
+    Sweep::load(&file)
+}
+
+/// Train every seed (the `sweep` [`prepare`] made), evaluate each, and
+/// write the report; its path. `stop` is Ctrl-C's flag; `observer` sees
+/// the trainings.
+pub fn reproduce(
+    options: &Options,
+    sweep: &Sweep,
+    stop: &AtomicBool,
+    observer: &mut dyn SweepObserver,
+) -> Result<PathBuf> {
+    let start = Instant::now();
+    let report = runner::run(sweep, &options.folder, &options.local, stop, observer)?;
+    if report.interrupted {
+        return Err(Error::Interrupted(format!(
+            "interrupted; the running trainings saved checkpoints; run the same command again to continue ({})",
+            options.folder.display()
+        )));
+    }
+    if let Some((i, line)) = report.failed.first() {
+        return Err(Error::Diverged(format!(
+            "the training of point {i} failed: {line}; its log is in {}",
+            options.folder.join("logs").display()
+        )));
+    }
+    let training = start.elapsed().as_secs_f64();
     if let [seed] = options.seeds[..] {
-        run_seed(options, seed, &options.folder, observer)?;
+        run_seed(options, seed, &options.folder, training)?;
         return Ok(options.folder.join("report.md"));
     }
     let (mut ranges, mut audits) = (Vec::new(), Vec::new());
     for &seed in &options.seeds {
         let folder = options.folder.join(format!("seed{seed}"));
-        if let Some((r, a)) = run_seed(options, seed, &folder, observer)? {
+        if let Some((r, a)) = run_seed(options, seed, &folder, training)? {
             ranges.push(r);
             audits.push(a);
         }
@@ -116,66 +188,19 @@ pub fn reproduce(options: &Options, observer: &mut dyn Observer) -> Result<PathB
     Ok(path)
 }
 
-/// Train (or resume, or keep) the run of `algorithm` in `folder`; its summary
-/// if it trained.
-fn train(
-    options: &Options,
-    seed: u64,
-    algorithm: Algorithm,
-    folder: &Path,
-    observer: &mut dyn Observer,
-) -> Result<Option<Summary>> {
-    let name = options.which.experiment();
-    let mut experiment = Experiment::load(name)?;
-    experiment.seed = seed;
-    experiment.algorithm = algorithm;
-    if let Some(i) = options.iterations {
-        experiment.iterations = i;
-    }
-    if let Some(g) = options.gamma {
-        experiment.plant.set_gamma(g);
-    }
-    if algorithm == Algorithm::Dgpi {
-        experiment.name.push_str("-dgpi");
-    }
-    experiment.check(&format!("{name} for tpi reproduce"))?;
-    let done = match folder.exists() {
-        true => checkpoint::list(folder)?.last().map(|(i, _)| *i),
-        false => None,
-    };
-    let run = match done {
-        Some(i) if i >= experiment.iterations => return Ok(None),
-        Some(_) => {
-            let newest = checkpoint::resolve(folder)?;
-            let saved = checkpoint::read_state(&newest)?;
-            Run::resume(&newest, &saved, experiment, None, true)?
-        }
-        None => Run::start(experiment, name, Some(folder), true)?,
-    };
-    run.train(None, observer).map(Some)
-}
-
-/// Train, evaluate and report one seed in `folder`; the vehicle's ranges and audits.
+/// Evaluate and report one trained seed in `folder`; the vehicle's ranges
+/// and audits. `training` is the wall time of the trainings of this call.
 fn run_seed(
     options: &Options,
     seed: u64,
     folder: &Path,
-    observer: &mut dyn Observer,
+    training: f64,
 ) -> Result<Option<(Ranges, Vec<ControllerAudit>)>> {
-    std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
     let start = Instant::now();
-    let (body, ranges, train_seconds) = match options.which {
-        Which::Aircraft => {
-            let run = folder.join("aircraft");
-            let summary = train(options, seed, Algorithm::Tpi, &run, observer)?;
-            let seconds = start.elapsed().as_secs_f64();
-            (aircraft_report(summary, &run)?, None, seconds)
-        }
+    let (body, ranges) = match options.which {
+        Which::Aircraft => (aircraft_report(&folder.join("aircraft"))?, None),
         Which::Vehicle => {
             let (tpi, dgpi) = (folder.join("tpi"), folder.join("dgpi"));
-            train(options, seed, Algorithm::Tpi, &tpi, observer)?;
-            train(options, seed, Algorithm::Dgpi, &dgpi, observer)?;
-            let seconds = start.elapsed().as_secs_f64();
             let (experiment, _, mut one) = tracking::evaluate(&tpi, &[1f64.to_radians()])?;
             let trajectory = one.pop().expect("one slope, one trajectory");
             evaluation::write_tracking(folder, &experiment.name, 1.0, &trajectory)?;
@@ -191,14 +216,16 @@ fn run_seed(
                 sweep.table(),
                 audit.0
             );
-            (body, Some((sweep.ranges(), audit.1)), seconds)
+            (body, Some((sweep.ranges(), audit.1)))
         }
     };
     let report = format!(
-        "# tpi reproduce {} (seed {seed})\n\nCommand: `{}`. Wall time of this invocation: \
-         {:.0} s, of which training {train_seconds:.0} s (runs already finished are kept, runs with checkpoints are resumed).\n\n{body}",
+        "# tpi reproduce {} (seed {seed})\n\nCommand: `{}`. Wall time of the trainings of this invocation \
+         (every seed, {} at a time; runs already finished are kept, runs with checkpoints are resumed): \
+         {training:.0} s; of this seed's evaluations: {:.0} s.\n\n{body}",
         options.which.experiment(),
         options.command(&seed.to_string()),
+        options.local.jobs,
         start.elapsed().as_secs_f64(),
     );
     write_atomic(&folder.join("report.md"), report.as_bytes())?;
@@ -236,18 +263,12 @@ fn audit_seed(
     Ok((io::audit::table(&header, &audits), audits))
 }
 
-/// The aircraft run's gains against `theta*`: from its summary, or from
-/// its `summary.json` when the run was finished already.
-fn aircraft_report(summary: Option<Summary>, run: &Path) -> Result<String> {
-    let comparison = match summary.and_then(|s| s.answers.into_iter().next()?.riccati) {
-        Some(c) => c,
-        None => {
-            let path = run.join("summary.json");
-            let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-            serde_json::from_str(&text)
-                .map_err(|e| Error::input(format!("{}: {e}", path.display())))?
-        }
-    };
+/// The aircraft run's gains against `theta*`, from its `summary.json`.
+fn aircraft_report(run: &Path) -> Result<String> {
+    let path = run.join("summary.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+    let comparison: RiccatiComparison = serde_json::from_str(&text)
+        .map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
     Ok(format!(
         "theta = {:?}\n\ntheta* = {:?}\n\nrelative error |theta - theta*| / |theta*| = {:.4}%\n\n![learning curves](aircraft/learning.png)\n",
         comparison.theta,

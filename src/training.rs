@@ -20,6 +20,7 @@ use crate::io::{MetricsWriter, RunDir, Verdict, learning_curves};
 use crate::plant::{NonlinearExactPlant, PlantConfig};
 use crate::state_set::StateSpace;
 use crate::trainer::checkpoint::{self, CheckpointState};
+use crate::trainer::rollback::Event;
 use crate::trainer::{
     Checkpoints, IterationReport, Observer, Outcome, Trainer, ValueCheck, in_pool,
 };
@@ -62,6 +63,8 @@ pub struct Summary {
     pub verdict: Verdict,
     /// The value check at the end.
     pub final_check: ValueCheck,
+    /// The rollbacks of the whole run (docs/design.md section 18).
+    pub rollbacks: Vec<Event>,
 }
 
 impl Run {
@@ -226,6 +229,7 @@ impl Run {
             learning_curves: PathBuf::new(),
             verdict: Verdict::of(self.folder.path(), &final_check)?,
             final_check,
+            rollbacks: self.trainer.rollbacks().to_vec(),
         };
         let text =
             serde_json::to_string_pretty(&summary_json(&self.experiment, &self.trainer, &summary))
@@ -256,6 +260,12 @@ impl Observer for Recording<'_> {
     fn before_checkpoint(&mut self) -> Result<()> {
         self.metrics.flush()?;
         self.observer.before_checkpoint()
+    }
+
+    fn rolled_back(&mut self, event: &Event) -> Result<()> {
+        self.metrics.truncate(event.to)?;
+        self.reports.retain(|r| r.iteration <= event.to);
+        self.observer.rolled_back(event)
     }
 }
 
@@ -338,6 +348,7 @@ fn summary_json(experiment: &Experiment, trainer: &Trainer, s: &Summary) -> serd
         "final_mean_h": s.last.mean_h,
         "value_check": s.final_check,
         "verdict": s.verdict,
+        "rollbacks": s.rollbacks,
     });
     let entries = |a: &Answer, into: &mut serde_json::Value| {
         if let Some(c) = &a.riccati

@@ -9,7 +9,10 @@ mod gare;
 mod plot;
 mod reproduce;
 mod robustness;
+mod sweep;
 mod train;
+
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
 
@@ -48,6 +51,19 @@ enum Command {
     Plot(plot::PlotArgs),
     /// Reproduce the paper's comparison (`vehicle`: TPI vs DGPI over road slopes; `aircraft`).
     Reproduce(reproduce::ReproduceArgs),
+    /// Many runs as one: a sweep file's points, here (`run`), on a cluster (`plan`), gathered (`collect`).
+    Sweep(sweep::SweepArgs),
+}
+
+/// Set on Ctrl-C: a training finishes its iteration and saves a checkpoint,
+/// a sweep starts no new point.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// The Ctrl-C flag, its handler installed (once per process; a second call
+/// keeps the first).
+fn stop_on_ctrl_c() -> &'static AtomicBool {
+    let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
+    &INTERRUPTED
 }
 
 /// Parse the command line and run it.
@@ -68,5 +84,6 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Audit(args) => audit::run(args),
         Command::Plot(args) => plot::run(args),
         Command::Reproduce(args) => reproduce::run(args),
+        Command::Sweep(args) => sweep::run(args),
     }
 }

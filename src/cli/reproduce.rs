@@ -4,12 +4,11 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 
-use super::robustness::parse_range;
+use super::sweep::{Progress, local_settings};
 use crate::error::Result;
-use crate::reproduce::{Options, Which, reproduce};
-use crate::trainer::{IterationReport, Observer, Trainer};
+use crate::evaluation::robustness::parse_range;
+use crate::reproduce::{Options, Which, prepare, reproduce};
 
 /// Arguments of `tpi reproduce`.
 #[derive(Debug, Args)]
@@ -41,6 +40,12 @@ pub struct ReproduceArgs {
     /// Report folder (default `checkpoints/reproduce-<which>[-gamma<G>]-seed<seeds>`).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Trainings run at once (each a `tpi sweep point` process).
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+    /// Threads per training (default: this machine's cores / JOBS, at least 1).
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 /// Run and say where the report is.
@@ -59,42 +64,27 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         seeds: args.seeds.clone(),
         gamma: args.gamma,
         iterations: args.iterations,
-        slopes_deg: parse_range(&args.slopes_deg)?,
+        slopes_deg: parse_range(&args.slopes_deg, "--slopes-deg")?,
         audit: (args.audit_starts, args.audit_steps),
         folder,
+        local: local_settings(args.jobs, args.threads)?,
     };
     let runs = match args.which {
-        Which::Vehicle => "TPI then DGPI, ",
+        Which::Vehicle => "TPI and DGPI, ",
         Which::Aircraft => "",
     };
     eprintln!(
-        "training `{name}` for seeds {} ({runs}one run after the other; finished runs are kept) in {}",
+        "training `{name}` for seeds {} ({runs}{} at a time, {} threads each; finished runs are kept) in {}",
         seeds.join(","),
+        options.local.jobs,
+        options.local.threads,
         options.folder.display()
     );
-    let bar = ProgressBar::new(0);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} {bar:30} {pos}/{len} iterations  ETA {eta}")
-            .expect("valid template"),
-    );
-    let report = reproduce(&options, &mut RunProgress(bar.clone()));
-    bar.finish_and_clear();
+    let stop = super::stop_on_ctrl_c();
+    let sweep = prepare(&options)?;
+    let mut progress = Progress::new(&sweep, &options.folder);
+    let report = reproduce(&options, &sweep, stop, &mut progress);
+    progress.bar.finish_and_clear();
     println!("report: {}", report?.display());
     Ok(())
-}
-
-/// The progress bar of the run being trained.
-struct RunProgress(ProgressBar);
-
-impl Observer for RunProgress {
-    fn iteration(&mut self, trainer: &Trainer, report: &IterationReport) -> Result<()> {
-        let experiment = trainer.experiment();
-        if self.0.length() != Some(experiment.iterations as u64) || report.iteration == 1 {
-            self.0.set_length(experiment.iterations as u64);
-            self.0
-                .set_message(format!("{} seed {}", experiment.name, experiment.seed));
-        }
-        self.0.set_position(report.iteration as u64);
-        Ok(())
-    }
 }

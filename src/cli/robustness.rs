@@ -5,10 +5,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::evaluation::audit::controller::ControllerSpec;
 use crate::evaluation::robustness;
-use crate::evaluation::tracking::check_slope;
 use crate::io;
 use crate::trainer::checkpoint;
 
@@ -33,44 +32,9 @@ pub struct RobustnessArgs {
     out: Option<PathBuf>,
 }
 
-/// Parse `first:last:step` into the slopes it lists (last included).
-pub fn parse_range(text: &str) -> Result<Vec<f64>> {
-    let bad = |why: &str| {
-        Error::input(format!(
-            "--slopes-deg `{text}`: {why} (expected first:last:step, e.g. -10:10:1)"
-        ))
-    };
-    let parts: Vec<f64> = text
-        .split(':')
-        .map(|p| {
-            p.trim()
-                .parse::<f64>()
-                .map_err(|_| bad(&format!("`{p}` is not a number")))
-        })
-        .collect::<Result<_>>()?;
-    let [first, last, step] = parts[..] else {
-        return Err(bad("three numbers are needed"));
-    };
-    if !(first.is_finite() && last.is_finite() && step.is_finite())
-        || step == 0.0
-        || (last - first) * step < 0.0
-    {
-        return Err(bad("the step must be non-zero and lead from first to last"));
-    }
-    let count = ((last - first) / step + 1e-9).floor() as usize + 1;
-    if count > 10_000 {
-        return Err(bad("more than 10000 slopes"));
-    }
-    let slopes: Vec<f64> = (0..count).map(|i| first + i as f64 * step).collect();
-    for s in &slopes {
-        check_slope(*s)?;
-    }
-    Ok(slopes)
-}
-
 /// Run the sweep and write its outputs.
 pub fn run(args: RobustnessArgs) -> Result<()> {
-    let slopes = parse_range(&args.slopes_deg)?;
+    let slopes = robustness::parse_range(&args.slopes_deg, "--slopes-deg")?;
     eprintln!("simulating {} slopes for each policy ...", slopes.len());
     let specs = args
         .controllers

@@ -2,7 +2,6 @@
 //! write the run folder (resolved experiment, metrics, weights, summary).
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use clap::Args;
@@ -15,6 +14,7 @@ use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment};
 use crate::plant::SymmetryConfig;
 use crate::trainer::checkpoint;
+use crate::trainer::rollback::Event;
 use crate::trainer::{IterationReport, Observer, Trainer};
 use crate::training::{Answer, Run};
 
@@ -156,9 +156,6 @@ impl TrainArgs {
     }
 }
 
-/// Set by the Ctrl-C handler; the loop finishes its iteration and saves.
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
 fn set<T>(field: &mut T, value: Option<T>) {
     if let Some(value) = value {
         *field = value;
@@ -196,15 +193,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
             prior.scale
         );
     }
-    // The handler can only be set once per process; a second `run` keeps the first.
-    let _ = ctrlc::set_handler(|| INTERRUPTED.store(true, Ordering::SeqCst));
+    let stop = super::stop_on_ctrl_c();
     let folder = run.folder().to_path_buf();
     let mut progress = Progress {
         bar: progress_bar((experiment.iterations - first) as u64, args.quiet),
+        first,
         last: experiment.iterations,
         check: None,
     };
-    let summary = run.train(Some(&INTERRUPTED), &mut progress);
+    let summary = run.train(Some(stop), &mut progress);
     progress.bar.finish_and_clear();
     let summary = summary?;
     let last = summary.last;
@@ -214,6 +211,14 @@ pub fn run(args: TrainArgs) -> Result<()> {
     );
     summary.answers.iter().for_each(print_answer);
     println!("{}", summary.verdict.line());
+    if let Some(last) = summary.rollbacks.last() {
+        println!(
+            "{} rollback(s); policy and disturbance rates x{} from iteration {} (summary.json `rollbacks`)",
+            summary.rollbacks.len(),
+            last.rate_scale,
+            last.to
+        );
+    }
     println!("learning curves: {}", summary.learning_curves.display());
     println!("run folder: {}", folder.display());
     Ok(())
@@ -222,6 +227,8 @@ pub fn run(args: TrainArgs) -> Result<()> {
 /// The progress bar, fed by the training loop.
 struct Progress {
     bar: ProgressBar,
+    /// The iterations done before this invocation (a resumed checkpoint's).
+    first: usize,
     last: usize,
     /// The latest value check's median `J / V`.
     check: Option<f64>,
@@ -249,6 +256,14 @@ impl Observer for Progress {
                 report.milliseconds
             ));
         }
+        Ok(())
+    }
+
+    fn rolled_back(&mut self, event: &Event) -> Result<()> {
+        self.bar
+            .set_position(event.to.saturating_sub(self.first) as u64);
+        // Printed even when the bar is hidden (--quiet, no terminal).
+        self.bar.suspend(|| eprintln!("{event}"));
         Ok(())
     }
 }

@@ -5,8 +5,8 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::tracking::{self, Trajectory};
-use crate::error::Result;
+use super::tracking::{self, Trajectory, check_slope};
+use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::ControllerSpec;
 use crate::trainer::checkpoint;
 
@@ -257,4 +257,40 @@ pub fn seeds_table(seeds: &[u64], ranges: &[Ranges]) -> String {
         paper_y[1],
     );
     report
+}
+
+/// Parse `first:last:step` into the slopes it lists (last included);
+/// `label` names the argument in errors.
+pub fn parse_range(text: &str, label: &str) -> Result<Vec<f64>> {
+    let bad = |why: &str| {
+        Error::input(format!(
+            "{label} `{text}`: {why} (expected first:last:step, e.g. -10:10:1)"
+        ))
+    };
+    let parts: Vec<f64> = text
+        .split(':')
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .map_err(|_| bad(&format!("`{p}` is not a number")))
+        })
+        .collect::<Result<_>>()?;
+    let [first, last, step] = parts[..] else {
+        return Err(bad("three numbers are needed"));
+    };
+    if !(first.is_finite() && last.is_finite() && step.is_finite())
+        || step == 0.0
+        || (last - first) * step < 0.0
+    {
+        return Err(bad("the step must be non-zero and lead from first to last"));
+    }
+    let count = ((last - first) / step + 1e-9).floor() as usize + 1;
+    if count > 10_000 {
+        return Err(bad("more than 10000 slopes"));
+    }
+    let slopes: Vec<f64> = (0..count).map(|i| first + i as f64 * step).collect();
+    for s in &slopes {
+        check_slope(*s)?;
+    }
+    Ok(slopes)
 }

@@ -3,7 +3,9 @@
 //! weight, then the diagnostics (docs/design.md section 16): the share of
 //! agents with `H > 0`, mean `l`, `mean|H| / mean l`, the value network's
 //! level and the prior's share of `V`, exits and episode ends, exits per
-//! bound, and on the iterations it runs the value check (empty elsewhere).
+//! bound, the rollbacks so far and the policy and disturbance rates' scale
+//! (docs/design.md section 18), and on the iterations it runs the value
+//! check (empty elsewhere).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -13,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::trainer::IterationReport;
 
 /// The diagnostics' columns, after the weights.
-pub const DIAGNOSTICS: [&str; 8] = [
+pub const DIAGNOSTICS: [&str; 10] = [
     "positive_h_share",
     "mean_l",
     "abs_h_over_l",
@@ -22,6 +24,8 @@ pub const DIAGNOSTICS: [&str; 8] = [
     "integral_residual",
     "exits",
     "episode_ends",
+    "rollbacks",
+    "rate_scale",
 ];
 
 /// The value check's columns, last (empty on iterations without one).
@@ -38,6 +42,8 @@ pub const CHECK: [&str; 6] = [
 pub struct MetricsWriter {
     out: BufWriter<File>,
     path: PathBuf,
+    /// The weights' and the states' names, for a rewrite after a rollback.
+    names: (Vec<String>, Vec<String>),
 }
 
 impl MetricsWriter {
@@ -48,6 +54,7 @@ impl MetricsWriter {
         let mut writer = Self {
             out: BufWriter::new(file),
             path: path.to_path_buf(),
+            names: (weight_columns.to_vec(), states.to_vec()),
         };
         let mut header = String::from("iteration,mean_abs_h,mean_h,resets,iteration_ms");
         let bounds = states
@@ -90,6 +97,15 @@ impl MetricsWriter {
         Ok(writer)
     }
 
+    /// Drop the rows after `iteration` (a stretch a rollback undid) and go
+    /// on appending.
+    pub fn truncate(&mut self, iteration: usize) -> Result<()> {
+        self.flush()?;
+        let (columns, states) = &self.names;
+        *self = Self::resume(&self.path, columns, states, iteration)?;
+        Ok(())
+    }
+
     /// Append one iteration's row.
     pub fn row(&mut self, report: &IterationReport, weights: &[f64]) -> Result<()> {
         let mut line = format!(
@@ -102,7 +118,7 @@ impl MetricsWriter {
         let d = &report.diagnostics;
         let optional = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
         line.push_str(&format!(
-            ",{:e},{:e},{:e},{},{},{},{},{}",
+            ",{:e},{:e},{:e},{},{},{},{},{},{},{:e}",
             d.positive_share,
             d.mean_utility,
             report.mean_abs_h / d.mean_utility,
@@ -110,7 +126,9 @@ impl MetricsWriter {
             optional(d.prior_share),
             optional(d.integral_residual),
             d.resets.exits,
-            d.resets.episode_ends
+            d.resets.episode_ends,
+            report.rollbacks,
+            report.rate_scale
         ));
         for count in &d.resets.exits_by_bound {
             line.push_str(&format!(",{count}"));

@@ -6,7 +6,8 @@
 //! A checkpoint is written into a hidden temporary folder, every file is
 //! synced, and the folder is renamed into place: a crash or kill at any point
 //! leaves the previous checkpoints intact and never a partial one under a
-//! checkpoint's name. Only the newest `keep` are kept.
+//! checkpoint's name. Only the newest `keep` are kept, and the newest healthy
+//! one that a rollback would go back to (rollback.rs).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -18,6 +19,7 @@ use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::state_set::AgentsSnapshot;
 use crate::trainer::integral::WindowSnapshot;
+use crate::trainer::rollback::RollbackState;
 
 /// File of the non-network state inside a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
@@ -47,6 +49,9 @@ pub struct CheckpointState {
     /// are `*.best.bpk`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub best: Option<BestState>,
+    /// The blow-up detector and the rollbacks so far.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rollback: Option<RollbackState>,
 }
 
 /// Which iterate is the best so far, and its cost.
@@ -73,11 +78,12 @@ pub fn folder_name(iteration: usize) -> String {
 }
 
 /// Write a checkpoint atomically into `run`: `fill` writes the files into the
-/// (temporary) folder it is given; then keep only the newest `keep`.
+/// (temporary) folder it is given; then keep only the newest `keep`, and the
+/// one of iteration `protect`.
 pub fn write(
     run: &Path,
     iteration: usize,
-    keep: usize,
+    (keep, protect): (usize, Option<usize>),
     fill: impl FnOnce(&Path) -> Result<()>,
 ) -> Result<PathBuf> {
     let name = folder_name(iteration);
@@ -98,7 +104,7 @@ pub fn write(
     }
     fs::rename(&tmp, &target).map_err(|e| Error::io(&target, e))?;
     sync(run)?;
-    prune(run, keep)?;
+    prune(run, keep, protect)?;
     Ok(target)
 }
 
@@ -127,10 +133,23 @@ pub fn list(run: &Path) -> Result<Vec<(usize, PathBuf)>> {
     Ok(found)
 }
 
-fn prune(run: &Path, keep: usize) -> Result<()> {
+fn prune(run: &Path, keep: usize, protect: Option<usize>) -> Result<()> {
     let all = list(run)?;
-    for (_, path) in all.iter().take(all.len().saturating_sub(keep)) {
-        fs::remove_dir_all(path).map_err(|e| Error::io(path, e))?;
+    for (iteration, path) in all.iter().take(all.len().saturating_sub(keep)) {
+        if Some(*iteration) != protect {
+            fs::remove_dir_all(path).map_err(|e| Error::io(path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// Remove the checkpoints after iteration `iteration` (a stretch a rollback
+/// abandoned), newest first, so a crash midway leaves older ones only.
+pub fn remove_after(run: &Path, iteration: usize) -> Result<()> {
+    for (k, path) in list(run)?.iter().rev() {
+        if *k > iteration {
+            fs::remove_dir_all(path).map_err(|e| Error::io(path, e))?;
+        }
     }
     Ok(())
 }

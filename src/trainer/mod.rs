@@ -21,11 +21,13 @@ pub mod checkpoint;
 pub mod integral;
 pub mod memory;
 pub mod networks;
+pub mod rollback;
 mod runner;
 mod structure;
 pub mod value_check;
 
 pub use integral::IntegralConfig;
+pub use rollback::{RollbackConfig, RollbackState};
 pub use runner::{Checkpoints, Observer, Outcome};
 pub use structure::{Structure, calibrate, resolve as resolve_structure};
 pub use value_check::{ValueCheck, ValueCheckConfig};
@@ -67,6 +69,10 @@ pub struct IterationReport {
     pub diagnostics: Diagnostics,
     /// The value check, on the iterations it runs.
     pub value_check: Option<ValueCheck>,
+    /// Rollbacks so far (docs/design.md section 18).
+    pub rollbacks: usize,
+    /// The scale of the policy and disturbance rates after the rollbacks.
+    pub rate_scale: f64,
     /// Wall time of the iteration in milliseconds (with the value check,
     /// where it runs).
     pub milliseconds: f64,
@@ -125,6 +131,8 @@ pub struct Trainer {
     integral: Option<integral::Window>,
     /// The best iterate by the value check so far.
     best: Option<(Networks, BestState)>,
+    /// The blow-up detector and the rollbacks so far.
+    rollback: RollbackState,
 }
 
 fn save_optimizer(optimizer: &NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
@@ -304,6 +312,7 @@ impl Trainer {
                 .value_integral()
                 .map(|c| integral::Window::new(c, s.dt)),
             best: None,
+            rollback: RollbackState::default(),
         })
     }
 
@@ -316,6 +325,10 @@ impl Trainer {
         let [value_factor, policy_factor, disturbance_factor] =
             [Network::Value, Network::Policy, Network::Disturbance]
                 .map(|network| lr_factor(schedule, network, self.iteration));
+        // Lowered by each rollback (rollback.rs).
+        let scale = self.rollback.rate_scale;
+        let (policy_factor, disturbance_factor) =
+            (scale * policy_factor, scale * disturbance_factor);
 
         let resets = self.agents_step();
         let stepped = Instant::now();
@@ -366,6 +379,8 @@ impl Trainer {
             resets: diagnostics.resets.total(),
             diagnostics,
             value_check,
+            rollbacks: self.rollback.events.len(),
+            rate_scale: self.rollback.rate_scale,
             // With the value check, where it runs; the phases without.
             milliseconds: ms(start, Instant::now()),
             phase_milliseconds: [ms(start, stepped), ms(stepped, valued), ms(valued, done)],
@@ -608,6 +623,7 @@ impl Trainer {
                 }),
                 integral: self.integral.as_ref().map(integral::Window::snapshot),
                 best: self.best.as_ref().map(|(_, b)| *b),
+                rollback: Some(self.rollback.clone()),
             },
         )
     }
@@ -618,18 +634,28 @@ impl Trainer {
     /// checkpointing); the caller checks that.
     pub fn resume(folder: &Path, state: CheckpointState, experiment: &Experiment) -> Result<Self> {
         let mut trainer = Trainer::new(experiment)?;
-        let loaded = trainer.networks().load(folder, "")?;
-        trainer.value = loaded.value;
-        trainer.policy = loaded.policy;
-        if let (Some(d), Some(network)) = (&mut trainer.disturbance, loaded.disturbance) {
+        trainer.restore(folder, state)?;
+        Ok(trainer)
+    }
+
+    /// Take everything a checkpoint holds into this trainer (a resume's
+    /// fresh one, or a running one that rolls back): networks, optimiser
+    /// states, average, agents, best iterate, integral window, the
+    /// detector, the generator and the iteration. What the experiment alone
+    /// makes (the plant, the prior's constants, the check's starts) stays.
+    fn restore(&mut self, folder: &Path, state: CheckpointState) -> Result<()> {
+        let loaded = self.networks().load(folder, "")?;
+        self.value = loaded.value;
+        self.policy = loaded.policy;
+        if let (Some(d), Some(network)) = (&mut self.disturbance, loaded.disturbance) {
             d.network = network;
         }
-        load_optimizer(&mut trainer.value_optimizer, folder, "value")?;
-        load_optimizer(&mut trainer.policy_optimizer, folder, "policy")?;
-        if let Some(d) = &mut trainer.disturbance {
+        load_optimizer(&mut self.value_optimizer, folder, "value")?;
+        load_optimizer(&mut self.policy_optimizer, folder, "policy")?;
+        if let Some(d) = &mut self.disturbance {
             load_optimizer(&mut d.optimizer, folder, "disturbance")?;
         }
-        if let Some(a) = &mut trainer.average {
+        if let Some(a) = &mut self.average {
             let counts = state.average.ok_or_else(|| {
                 Error::input(format!(
                     "{}: no iterate average in this checkpoint, but the experiment asks for one (optimizer.average)",
@@ -639,23 +665,26 @@ impl Trainer {
             a.networks = a.networks.clone().load(folder, networks::AVERAGE_SUFFIX)?;
             (a.count, a.first) = (counts.count, counts.first);
         }
-        trainer.state_set.restore(&state.agents, &trainer.compute).ok_or_else(|| {
+        self.state_set.restore(&state.agents, &self.compute).ok_or_else(|| {
             Error::input(format!(
                 "{}: the agents do not match the experiment's state set (number of agents or states)",
                 folder.join(checkpoint::STATE_FILE).display()
             ))
         })?;
-        if let Some(best) = state.best {
-            let networks = trainer.networks().load(folder, networks::BEST_SUFFIX)?;
-            trainer.best = Some((networks, best));
+        self.best = match state.best {
+            Some(best) => Some((self.networks().load(folder, networks::BEST_SUFFIX)?, best)),
+            None => None,
+        };
+        if let Some(window) = &mut self.integral {
+            *window = integral::Window::new(window.config(), self.experiment.state_set.dt);
+            if let Some(snapshot) = &state.integral {
+                window.restore(snapshot, self.plant.dims().n, &self.compute);
+            }
         }
-        if let (Some(window), Some(snapshot)) = (&mut trainer.integral, &state.integral) {
-            let n = trainer.plant.dims().n;
-            window.restore(snapshot, n, &trainer.compute);
-        }
-        trainer.rng = state.rng;
-        trainer.iteration = state.iteration;
-        Ok(trainer)
+        self.rollback = state.rollback.unwrap_or_default();
+        self.rng = state.rng;
+        self.iteration = state.iteration;
+        Ok(())
     }
 
     /// Iterations done so far.
@@ -700,6 +729,11 @@ impl Trainer {
     /// The averaged networks, if the experiment asks for them.
     pub fn averages(&self) -> Option<&Averages> {
         self.average.as_ref()
+    }
+
+    /// The rollbacks so far (docs/design.md section 18).
+    pub fn rollbacks(&self) -> &[rollback::Event] {
+        &self.rollback.events
     }
 
     /// The state set.

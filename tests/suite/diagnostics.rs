@@ -3,7 +3,7 @@
 //! integral Bellman residual against the differential one, and a small
 //! run's metrics, value check, verdict and best iterate.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 
@@ -179,7 +179,7 @@ fn a_run_records_its_diagnostics_and_value_check() {
     let file = dir.join("skewed-small.toml");
     let text = format!(
         "{}\n[value_check]\nevery = 200\nstarts = 16\nhorizon = 5.0\n",
-        include_str!("../experiments/skewed.toml")
+        include_str!("../../experiments/skewed.toml")
             .replace("iterations = 3000", "iterations = 1000")
     );
     std::fs::write(&file, text).unwrap();

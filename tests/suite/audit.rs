@@ -4,7 +4,7 @@
 //! trained one) against `x0' P x0` and the loop's norm, `nonlinear-exact`'s
 //! `u*` against `V*`, and the command line's errors.
 
-mod common;
+use crate::common;
 
 use burn::module::Module;
 use common::{assert_input_error, ok, scratch, tpi};
@@ -371,7 +371,7 @@ fn audit_writes_its_files_and_refuses_bad_input() {
     );
     // A plant whose formulas overflow: x' = x^2 from x = 1 escapes at t = 1.
     let escape = dir.join("escape.toml");
-    let pendulum = include_str!("../experiments/pendulum.toml");
+    let pendulum = include_str!("../../experiments/pendulum.toml");
     let start = pendulum.find("[plant]").unwrap();
     let end = pendulum.find("[state_set]").unwrap();
     let plant = "[plant]\nkind = \"expression\"\nstates = [\"theta\", \"omega\"]\ncontrols = [\"u\"]\ndisturbances = [\"w\"]\ndynamics = [\"theta^2 + omega\", \"u + w\"]\ncost = \"theta^2 + omega^2 + u^2\"\ngamma = 2.0\n\n";

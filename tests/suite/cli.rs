@@ -1,11 +1,11 @@
 //! The `tpi` binary as a user runs it: a small training run's outputs, the
 //! GARE command, and one-line errors (exit code 2, no panic) for bad input.
 
-mod common;
+use crate::common;
 
 use common::{assert_input_error, ok, scratch, tpi};
 
-const AIRCRAFT: &str = include_str!("../experiments/aircraft.toml");
+const AIRCRAFT: &str = include_str!("../../experiments/aircraft.toml");
 
 /// Write `base` with one textual replacement and return its path.
 fn variant_of(base: &str, dir: &std::path::Path, name: &str, from: &str, to: &str) -> String {
@@ -223,7 +223,7 @@ fn gamma_below_the_h_infinity_bound_has_no_solution() {
     );
 }
 
-const VEHICLE: &str = include_str!("../experiments/vehicle.toml");
+const VEHICLE: &str = include_str!("../../experiments/vehicle.toml");
 
 #[test]
 fn bad_networks_and_optimisers() {

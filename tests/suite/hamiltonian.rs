@@ -1,7 +1,7 @@
 //! The Hamiltonian and its gradients: autodiff against finite differences in
 //! one weight of each network, and the directions of the two policy steps.
 
-mod common;
+use crate::common;
 
 use burn::module::Module;
 use burn::optim::GradientsParams;

@@ -2,7 +2,7 @@
 //! it trains exactly as the same plant built from a file, and a file that
 //! only names one is a clear error.
 
-mod common;
+use crate::common;
 
 use common::{assert_input_error, scratch, tpi};
 use tpi::approximator::Approximator;
@@ -44,7 +44,7 @@ fn a_library_plant_trains_as_the_same_plant_from_a_file() {
 
 #[test]
 fn a_library_plant_named_in_a_file_is_a_clear_error() {
-    let text = include_str!("../experiments/aircraft.toml");
+    let text = include_str!("../../experiments/aircraft.toml");
     let start = text.find("[plant]").unwrap();
     let end = text.find("[state_set]").unwrap();
     let library = format!(

@@ -1,7 +1,7 @@
 //! The approximators against independent truth: the paper's monomials (eq. 30)
 //! and central finite differences of the forward pass (docs/design.md section 2).
 
-mod common;
+use crate::common;
 
 use common::{assert_close, central_difference, f64_compute, host, random, rng};
 use tpi::approximator::{Approximator, LinearMap, QuadraticValue, ValueFunction, monomials};

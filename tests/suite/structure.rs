@@ -1,7 +1,7 @@
 //! The networks' structure: the linearisation of a plant, the Riccati value
 //! prior, the mirror symmetry, and `nonlinear-exact`'s plant.
 
-mod common;
+use crate::common;
 
 use burn::module::Module;
 use common::{assert_close, central_difference, f64_compute, host, network, random, rng, scratch};

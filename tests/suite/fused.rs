@@ -10,7 +10,7 @@
 //! products sum in gemm's blocks on one core per row block, the backend's
 //! matmul in its own order.
 
-mod common;
+use crate::common;
 
 use burn::module::Module;
 use burn::tensor::Tensor;

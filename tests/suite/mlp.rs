@@ -2,7 +2,7 @@
 //! finite differences through every head, its input gradient, and the
 //! gradients of the TPI losses in one weight of each network (f64).
 
-mod common;
+use crate::common;
 
 use burn::module::{Module, Param};
 use common::{assert_close, central_difference, f64_compute, host, network, random, rng};

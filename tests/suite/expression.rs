@@ -2,7 +2,7 @@
 //! the built-in linear plant and vehicle it rewrites, Rust's f64 functions
 //! and central differences, and one clear error for each kind of bad input.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 
@@ -18,7 +18,7 @@ use tpi::experiment::Experiment;
 use tpi::plant::{self, ExpressionPlantConfig, Plant, PlantConfig, linearise};
 use tpi::trainer::Trainer;
 
-const PENDULUM: &str = include_str!("../experiments/pendulum.toml");
+const PENDULUM: &str = include_str!("../../experiments/pendulum.toml");
 
 /// `[rows, cols]` of uniform values in `[low_j, high_j]` per column, and the host copy.
 fn uniform_in(
@@ -171,7 +171,7 @@ const VEHICLE_QR: &str = "Q = [[0.5, 0, 0, 0, 0], [0, 0, 0, 0, 0], [0, 0, 0.1, 0
 #[test]
 fn vehicle_expression_gives_the_built_in_vehicle_s_terms_in_both_precisions() {
     let built_in = Experiment::load("vehicle").unwrap();
-    let text = include_str!("../experiments/vehicle-expression.toml");
+    let text = include_str!("../../experiments/vehicle-expression.toml");
     let cost = text.lines().find(|l| l.starts_with("cost = ")).unwrap();
     let written = [
         Experiment::load("vehicle-expression").unwrap(),
@@ -568,7 +568,7 @@ fn a_short_pendulum_run_learns_to_hold_it_up() {
 
 #[test]
 fn the_readme_shows_the_pendulum_s_plant_as_it_is_shipped() {
-    let readme = include_str!("../README.md");
+    let readme = include_str!("../../README.md");
     let (start, end) = (
         PENDULUM.find("[plant]").unwrap(),
         PENDULUM.find("[state_set]").unwrap(),
@@ -642,7 +642,7 @@ fn a_formula_plant_goes_through_every_command() {
 
 #[test]
 fn definitions_are_substituted_and_bad_ones_named() {
-    let text = include_str!("../experiments/vehicle-expression.toml");
+    let text = include_str!("../../experiments/vehicle-expression.toml");
     let forces = "F_yr = \"k_r*(v_y - b*omega_r)/v_x\"";
     let cost = "20*y^2";
     let with = |extra: &str, cost_term: &str| {

@@ -1,7 +1,7 @@
 //! The tracking evaluation: the reference path, the metrics, and the closed
 //! loop of the full vehicle model in the global frame against physics.
 
-mod common;
+use crate::common;
 
 use common::f64_compute;
 use tpi::approximator::{LinearMap, Policy};

@@ -1,7 +1,7 @@
 //! The vehicle plant against hand-computed values, and a small TPI run that
 //! learns to regulate it (the paper's nonlinear case at test scale).
 
-mod common;
+use crate::common;
 
 use burn::module::Module;
 use burn::tensor::Tensor;

@@ -3,13 +3,13 @@
 //! interrupted checkpoint write leaves the previous one usable, an export
 //! round-trips, and bad input is a one-line error that touches nothing.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{assert_input_error, ok, scratch, tpi};
+use common::{assert_input_error, interrupt, ok, scratch, tpi};
 use safetensors::SafeTensors;
 use safetensors::tensor::Dtype;
 
@@ -21,7 +21,7 @@ fn s(p: &Path) -> &str {
 fn small_vehicle(dir: &Path) -> PathBuf {
     small(
         dir,
-        include_str!("../experiments/vehicle.toml"),
+        include_str!("../../experiments/vehicle.toml"),
         "small-vehicle",
     )
 }
@@ -157,7 +157,7 @@ fn a_resumed_vehicle_run_is_bit_identical() {
     assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
     // The same with the plant written as formulas.
     let dir = scratch("vehicle-expression");
-    let text = include_str!("../experiments/vehicle-expression.toml");
+    let text = include_str!("../../experiments/vehicle-expression.toml");
     let experiment = small(&dir, text, "small-vehicle-expression");
     assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
 }
@@ -170,7 +170,7 @@ fn a_resumed_run_with_value_checks_and_an_integral_residual_is_bit_identical() {
     let dir = scratch("vehicle-checked");
     let text = format!(
         "{}\n[value.integral]\nwindow = 5\n\n[value_check]\nevery = 10\nstarts = 4\nhorizon = 0.3\n",
-        include_str!("../experiments/vehicle.toml")
+        include_str!("../../experiments/vehicle.toml")
     );
     let experiment = small(&dir, &text, "small-vehicle-checked");
     assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
@@ -194,6 +194,73 @@ fn a_resumed_run_with_value_checks_and_an_integral_residual_is_bit_identical() {
         filled.count() >= 30,
         "the residual is recorded once the window is full"
     );
+}
+
+/// The safety net at a hair trigger (a 2% rise over 3 iterations is a
+/// blow-up, every checkpoint healthy): the rollbacks happen, each goes back
+/// to a checkpoint and halves the policy and disturbance rates, metrics.csv
+/// keeps one row per iteration of the path that was kept, and a run split
+/// across them ends bit-identical to the straight one.
+#[test]
+fn a_run_that_rolls_back_resumes_bit_identical() {
+    let dir = scratch("rollback");
+    let text = format!(
+        "{}\n[rollback]\nwindow = 3\nfactor = 1.02\nrelative = 0.0\nhealthy = 100.0\nmax = 3\n",
+        include_str!("../../experiments/vehicle.toml")
+    );
+    let experiment = small(&dir, &text, "small-vehicle-rollback");
+    let (straight, split) = (dir.join("straight"), dir.join("split"));
+    let train = |iterations: &str, out: &Path| {
+        ok(&[
+            "train",
+            "-e",
+            s(&experiment),
+            "--iterations",
+            iterations,
+            "--checkpoint-every",
+            "5",
+            "--quiet",
+            "--out",
+            s(out),
+        ])
+    };
+    train("40", &straight);
+    train("20", &split);
+    ok(&[
+        "train",
+        "--resume",
+        s(&split),
+        "--iterations",
+        "40",
+        "--quiet",
+    ]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(straight.join("summary.json")).unwrap())
+            .unwrap();
+    let events = summary["rollbacks"].as_array().unwrap();
+    assert_eq!(events.len(), 3, "{events:?}");
+    for (i, e) in events.iter().enumerate() {
+        assert!(e["to"].as_u64() < e["detected"].as_u64(), "{e}");
+        assert_eq!(e["rate_scale"].as_f64(), Some(0.5f64.powi(i as i32 + 1)));
+    }
+    let rows = metrics(&straight);
+    let header: Vec<&str> = rows[0].split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let iterations: Vec<String> = rows[1..]
+        .iter()
+        .map(|r| r.split(',').next().unwrap().to_string())
+        .collect();
+    let expected: Vec<String> = (1..=40).map(|k| k.to_string()).collect();
+    assert_eq!(iterations, expected, "one row per iteration kept");
+    let last: Vec<&str> = rows.last().unwrap().split(',').collect();
+    assert_eq!(last[column("rollbacks")], "3");
+    assert_eq!(last[column("rate_scale")], "1.25e-1");
+    assert_eq!(
+        weights(&straight, &dir, "straight"),
+        weights(&split, &dir, "split"),
+        "the resumed run's weights differ from the uninterrupted run's"
+    );
+    assert_eq!(metrics(&straight), metrics(&split), "metrics rows differ");
 }
 
 /// In f64 the agents' states survive `state.json` only with serde_json's
@@ -286,11 +353,7 @@ fn ctrl_c_saves_a_checkpoint_and_exits_130() {
         }
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let status = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    interrupt(&child);
     let output = child.wait_with_output().unwrap();
     assert_eq!(
         output.status.code(),

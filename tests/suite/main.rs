@@ -1,0 +1,23 @@
+//! The integration tests, one binary: each module is what was a test file
+//! of its own, and they share `common`. One binary links the library once
+//! (fifteen took about two minutes of CI's build) and runs every test on one
+//! pool of test threads.
+
+mod common;
+
+mod approximators;
+mod audit;
+mod checkpoint;
+mod cli;
+mod diagnostics;
+mod expression;
+mod fused;
+mod gare;
+mod hamiltonian;
+mod library;
+mod mlp;
+mod structure;
+mod sweep;
+mod tracking;
+mod training;
+mod vehicle;
