@@ -74,10 +74,9 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         Which::Aircraft => "",
     };
     eprintln!(
-        "training `{name}` for seeds {} ({runs}{} at a time, {} threads each; finished runs are kept) in {}",
+        "training `{name}` for seeds {} ({runs}{}; finished runs are kept) in {}",
         seeds.join(","),
-        options.local.jobs,
-        options.local.threads,
+        options.local,
         options.folder.display()
     );
     let stop = super::stop_on_ctrl_c();

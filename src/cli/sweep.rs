@@ -138,12 +138,10 @@ fn run_local(args: RunArgs) -> Result<()> {
     prepare(&sweep, &out)?;
     let stop = super::stop_on_ctrl_c();
     eprintln!(
-        "sweep `{}`: {} points into {}, {} at a time, {} threads each",
+        "sweep `{}`: {} points into {}, {settings}",
         sweep.name,
         sweep.points.len(),
         out.display(),
-        settings.jobs,
-        settings.threads
     );
     let mut progress = Progress::new(&sweep, &out);
     let bar = progress.bar.clone();

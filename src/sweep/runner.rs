@@ -26,6 +26,17 @@ pub struct LocalSettings {
     pub tpi: PathBuf,
 }
 
+impl std::fmt::Display for LocalSettings {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        let s = if self.threads == 1 { "" } else { "s" };
+        write!(
+            f,
+            "{} at a time, {} thread{s} each",
+            self.jobs, self.threads
+        )
+    }
+}
+
 /// What the caller shows as points finish.
 pub trait SweepObserver {
     /// A point started (`index`, its name).
