@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{assert_input_error, interrupt, ok, scratch, tpi};
+use common::{assert_input_error, interrupt, ok, scratch, tpi, wait_for};
 use safetensors::SafeTensors;
 use safetensors::tensor::Dtype;
 
@@ -347,12 +347,9 @@ fn ctrl_c_saves_a_checkpoint_and_exits_130() {
         .unwrap();
     // Wait until training runs (the metrics file has rows), then interrupt.
     let metrics = run.join("metrics.csv");
-    for _ in 0..200 {
-        if std::fs::metadata(&metrics).is_ok_and(|m| m.len() > 10_000) {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(50));
-    }
+    wait_for("rows in metrics.csv", || {
+        std::fs::metadata(&metrics).is_ok_and(|m| m.len() > 10_000)
+    });
     interrupt(&child);
     let output = child.wait_with_output().unwrap();
     assert_eq!(

@@ -80,6 +80,17 @@ pub fn interrupt(child: &std::process::Child) {
     assert!(status.success());
 }
 
+/// Wait until `ready` holds; a failure naming `what` after 300 s. A deadline,
+/// not a count of polls: on a loaded machine a run's first steps can take
+/// far longer than on a quiet one.
+pub fn wait_for(what: &str, ready: impl Fn() -> bool) {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    while !ready() {
+        assert!(std::time::Instant::now() < deadline, "{what}: not in 300 s");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// A fresh scratch folder for one test.
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("tpi-test-{}-{name}", std::process::id()));

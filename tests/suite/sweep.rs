@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use crate::common::{assert_input_error, interrupt, ok, scratch, tpi};
+use crate::common::{assert_input_error, interrupt, ok, scratch, tpi, wait_for};
 use tpi::sweep::Sweep;
 
 fn s(p: &Path) -> &str {
@@ -140,12 +140,9 @@ fn an_interrupted_sweep_resumes_to_the_same_numbers_as_an_uninterrupted_one() {
         .unwrap();
     let first = split.join("seed-0").join("point.json");
     let second = split.join("seed-1").join("metrics.csv");
-    for _ in 0..600 {
-        if first.is_file() && std::fs::metadata(&second).is_ok_and(|m| m.len() > 20_000) {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    wait_for("the first point finished, the second under way", || {
+        first.is_file() && std::fs::metadata(&second).is_ok_and(|m| m.len() > 20_000)
+    });
     interrupt(&child);
     let output = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&output.stderr);
