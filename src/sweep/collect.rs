@@ -234,7 +234,7 @@ pub fn table(rows: &[Row]) -> String {
 }
 
 /// `metric` against the numeric axis `axis`, a line per group of the other
-/// settings (the mean over seeds), into `path`.
+/// settings (the mean over seeds where a point has several), into `path`.
 pub fn figure(rows: &[Row], metric: &str, axis: &str, path: &Path) -> Result<()> {
     if !rows.iter().any(|r| r.figures.contains_key(metric)) {
         return Err(Error::input(format!(
@@ -311,10 +311,15 @@ pub fn figure(rows: &[Row], metric: &str, axis: &str, path: &Path) -> Result<()>
             }
         })
         .collect();
+    // Against the seed itself, or with one seed, nothing is averaged.
+    let averaged = lines
+        .iter()
+        .any(|(_, by_x)| by_x.values().any(|ys| ys.len() > 1));
+    let over = if averaged { " (mean over seeds)" } else { "" };
     panels(
         path,
         &[Panel {
-            title: format!("{metric} against {axis} (mean over seeds)"),
+            title: format!("{metric} against {axis}{over}"),
             x_label: axis,
             y_label: metric,
             lines: drawn,
