@@ -198,6 +198,20 @@ impl Experiment {
         .find_map(|(field, differs)| differs.then_some(field))
     }
 
+    /// `--no-prior` (a sweep's `prior = false`): an MLP value without its
+    /// Riccati prior.
+    pub fn drop_prior(&mut self) {
+        if let ValueConfig::Mlp(mlp) = &mut self.value {
+            mlp.prior = Some(PriorConfig::None);
+        }
+    }
+
+    /// `--no-symmetry` (a sweep's `symmetry = false`): networks without the
+    /// plant's mirror.
+    pub fn drop_symmetry(&mut self) {
+        self.symmetry = Some(SymmetryConfig::None);
+    }
+
     /// The experiment as TOML (the resolved copy written into each run folder).
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("an experiment always serialises")

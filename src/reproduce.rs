@@ -146,19 +146,11 @@ pub fn reproduce(
     observer: &mut dyn SweepObserver,
 ) -> Result<PathBuf> {
     let start = Instant::now();
-    let report = runner::run(sweep, &options.folder, &options.local, stop, observer)?;
-    if report.interrupted {
-        return Err(Error::Interrupted(format!(
-            "interrupted; the running trainings saved checkpoints; run the same command again to continue ({})",
-            options.folder.display()
-        )));
-    }
-    if let Some((i, line)) = report.failed.first() {
-        return Err(Error::Diverged(format!(
-            "the training of point {i} failed: {line}; its log is in {}",
-            options.folder.join("logs").display()
-        )));
-    }
+    runner::run(sweep, &options.folder, &options.local, stop, observer)?.outcome(
+        sweep.points.len(),
+        &options.folder,
+        "the same command",
+    )?;
     let training = start.elapsed().as_secs_f64();
     if let [seed] = options.seeds[..] {
         run_seed(options, seed, &options.folder, training)?;
@@ -265,10 +257,7 @@ fn audit_seed(
 
 /// The aircraft run's gains against `theta*`, from its `summary.json`.
 fn aircraft_report(run: &Path) -> Result<String> {
-    let path = run.join("summary.json");
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-    let comparison: RiccatiComparison = serde_json::from_str(&text)
-        .map_err(|e| Error::input(format!("{}: {e}", path.display())))?;
+    let comparison: RiccatiComparison = io::read_json(&run.join("summary.json"))?;
     Ok(format!(
         "theta = {:?}\n\ntheta* = {:?}\n\nrelative error |theta - theta*| / |theta*| = {:.4}%\n\n![learning curves](aircraft/learning.png)\n",
         comparison.theta,

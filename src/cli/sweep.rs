@@ -154,25 +154,15 @@ fn run_local(args: RunArgs) -> Result<()> {
         report.skipped,
         report.failed.len()
     );
-    if report.interrupted {
-        return Err(Error::Interrupted(format!(
-            "sweep interrupted; the running points saved checkpoints; continue with `tpi sweep run {}{}`",
-            sweep.file.display(),
-            args.target
-                .out
-                .as_ref()
-                .map_or(String::new(), |o| format!(" --out {}", o.display()))
-        )));
-    }
-    if !report.failed.is_empty() {
-        let (i, line) = &report.failed[0];
-        return Err(Error::Diverged(format!(
-            "{} of {} points failed (point {i}: {line}); logs in {}",
-            report.failed.len(),
-            sweep.points.len(),
-            out.join("logs").display()
-        )));
-    }
+    let again = format!(
+        "`tpi sweep run {}{}`",
+        sweep.file.display(),
+        args.target
+            .out
+            .as_ref()
+            .map_or(String::new(), |o| format!(" --out {}", o.display()))
+    );
+    report.outcome(sweep.points.len(), &out, &again)?;
     println!("collect with: tpi sweep collect {}", out.display());
     Ok(())
 }

@@ -8,11 +8,10 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::gare::fmt_vec;
-use crate::approximator::{PriorConfig, PriorForm, ValueConfig};
+use crate::approximator::PriorForm;
 use crate::compute::{BackendKind, Precision};
 use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment};
-use crate::plant::SymmetryConfig;
 use crate::trainer::checkpoint;
 use crate::trainer::rollback::Event;
 use crate::trainer::{IterationReport, Observer, Trainer};
@@ -113,13 +112,11 @@ impl TrainArgs {
         if let Some(gamma) = self.gamma {
             e.plant.set_gamma(gamma);
         }
-        if self.no_prior
-            && let ValueConfig::Mlp(mlp) = &mut e.value
-        {
-            mlp.prior = Some(PriorConfig::None);
+        if self.no_prior {
+            e.drop_prior();
         }
         if self.no_symmetry {
-            e.symmetry = Some(SymmetryConfig::None);
+            e.drop_symmetry();
         }
         if e.algorithm == Algorithm::Dgpi && self.algorithm.is_some() && !e.name.ends_with("-dgpi")
         {

@@ -12,5 +12,5 @@ mod verdict;
 
 pub use learning::learning_curves;
 pub use metrics::MetricsWriter;
-pub use run_dir::{CHECKPOINTS, RunDir, write_atomic};
+pub use run_dir::{CHECKPOINTS, RunDir, read_json, write_atomic};
 pub use verdict::Verdict;

@@ -50,6 +50,12 @@ impl RunDir {
     }
 }
 
+/// Read a JSON file a run or a sweep wrote (a summary, a point record).
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: {e}", path.display())))
+}
+
 /// Write `path` via a temporary sibling and a rename, so readers see the old
 /// file or the new one, never a torn one.
 pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {

@@ -12,7 +12,7 @@ use plotters::style::RGBColor;
 use super::point::{POINT_FILE, PointRecord};
 use crate::error::{Error, Result};
 use crate::io::figures::{Line, Panel, panels};
-use crate::io::write_atomic;
+use crate::io::{read_json, write_atomic};
 
 /// One finished point: its settings and its figures by column name.
 #[derive(Debug, Clone)]
@@ -94,11 +94,6 @@ fn point_folders(folder: &Path, depth: usize) -> Vec<PathBuf> {
     found
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::input(format!("{}: {e}", path.display())))
-}
-
 /// The summary's numbers: losses, time, the verdict and value check, the
 /// errors against an exact answer where there is one.
 fn summary_figures(s: &serde_json::Value) -> BTreeMap<String, f64> {
@@ -174,20 +169,26 @@ pub fn csv(rows: &[Row]) -> String {
     out
 }
 
+/// A row's group: `setting=value` of every setting but `seed` and those in
+/// `also`, or `none` where that leaves nothing.
+fn group_label(row: &Row, also: &[&str], none: &str) -> String {
+    let label: Vec<String> = row
+        .settings
+        .iter()
+        .filter(|(k, _)| k != "seed" && !also.contains(&k.as_str()))
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect();
+    match label.is_empty() {
+        true => none.to_string(),
+        false => label.join(", "),
+    }
+}
+
 /// The rows grouped by every setting but `seed`: the group's label and rows.
 pub fn groups(rows: &[Row]) -> Vec<(String, Vec<&Row>)> {
     let mut groups: Vec<(String, Vec<&Row>)> = Vec::new();
     for r in rows {
-        let label: Vec<String> = r
-            .settings
-            .iter()
-            .filter(|(k, _)| k != "seed")
-            .map(|(k, v)| format!("{k}={v}"))
-            .collect();
-        let label = match label.is_empty() {
-            true => "all".to_string(),
-            false => label.join(", "),
-        };
+        let label = group_label(r, &[], "all");
         match groups.iter_mut().find(|(l, _)| *l == label) {
             Some((_, members)) => members.push(r),
             None => groups.push((label, vec![r])),
@@ -265,17 +266,7 @@ pub fn figure(rows: &[Row], metric: &str, axis: &str, path: &Path) -> Result<()>
         let Some(y) = r.figures.get(metric) else {
             continue;
         };
-        let label: Vec<String> = r
-            .settings
-            .iter()
-            .filter(|(k, _)| k != axis && k != "seed")
-            .map(|(k, v)| format!("{k}={v}"))
-            .collect();
-        let label = if label.is_empty() {
-            metric.to_string()
-        } else {
-            label.join(", ")
-        };
+        let label = group_label(r, &[axis], metric);
         let x = value_of(r).expect("checked above");
         let entry = match lines.iter_mut().position(|(l, _)| *l == label) {
             Some(i) => &mut lines[i].1,

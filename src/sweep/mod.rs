@@ -32,10 +32,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::approximator::{PriorConfig, ValueConfig};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-use crate::plant::SymmetryConfig;
 
 /// The command line's short names and the settings they stand for.
 const ALIASES: [(&str, &str); 6] = [
@@ -471,12 +469,12 @@ fn apply(
             }
             ("symmetry", toml::Value::Boolean(keep)) => {
                 if !keep {
-                    e.symmetry = Some(SymmetryConfig::None);
+                    e.drop_symmetry();
                 }
             }
             ("prior", toml::Value::Boolean(keep)) => {
-                if !keep && let ValueConfig::Mlp(mlp) = &mut e.value {
-                    mlp.prior = Some(PriorConfig::None);
+                if !keep {
+                    e.drop_prior();
                 }
             }
             (key, v) => {

@@ -65,6 +65,28 @@ pub struct Report {
     pub interrupted: bool,
 }
 
+impl Report {
+    /// `Ok` when every point ran; else the error for a stop (`again` says
+    /// how to continue) or for the failed points (the first one's last log
+    /// line), both naming the sweep folder `out`.
+    pub fn outcome(&self, points: usize, out: &Path, again: &str) -> Result<()> {
+        if self.interrupted {
+            return Err(Error::Interrupted(format!(
+                "interrupted; the running points saved checkpoints; continue with {again} ({})",
+                out.display()
+            )));
+        }
+        match self.failed.first() {
+            Some((i, line)) => Err(Error::Diverged(format!(
+                "{} of {points} points failed (point {i}: {line}); logs in {}",
+                self.failed.len(),
+                out.join("logs").display()
+            ))),
+            None => Ok(()),
+        }
+    }
+}
+
 /// A point running in a child process.
 struct Running {
     index: usize,

@@ -41,8 +41,8 @@ pub struct RollbackConfig {
     pub healthy: f64,
     /// The policy and disturbance rates are multiplied by this at each rollback.
     pub rate_factor: f64,
-    /// Rollbacks at most; after them a rise is only recorded and a
-    /// non-finite loss ends the run.
+    /// Rollbacks at most; after them a rise goes on (the verdict sees it)
+    /// and a non-finite loss ends the run.
     pub max: usize,
 }
 
