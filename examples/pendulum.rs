@@ -148,7 +148,7 @@ fn main() -> Result<()> {
 
     // 3. The closed loop without disturbance, released at rest from 1 rad.
     let compute = Compute::new(experiment.backend, experiment.precision);
-    let policy = trainer.policy().clone();
+    let policy = trainer.policy().expect("a policy network").clone();
     let path = simulate(
         trainer.plant(),
         &policy,

@@ -12,7 +12,8 @@ use crate::approximator::{MlpConfig, PolicyConfig, ValueConfig};
 use crate::compute::{Compute, to_vec};
 use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment};
-use crate::trainer::{IterationReport, Observer, Trainer, in_pool};
+use crate::parallel::in_pool;
+use crate::trainer::{IterationReport, Observer, Trainer};
 
 /// Timing of paper-scale iterations.
 #[derive(Debug, Clone, Serialize)]

@@ -9,13 +9,16 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::approximator::{PolicyConfig, PriorConfig, PriorScale, PriorSettings, ValueConfig};
+use crate::approximator::{
+    GreedyConfig, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings, Saturation,
+    ValueConfig,
+};
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};
 use crate::optimizer::OptimizerConfig;
 use crate::plant::{MirrorSigns, PlantConfig, SymmetryConfig};
 use crate::state_set::StateSetConfig;
-use crate::trainer::{IntegralConfig, RollbackConfig, ValueCheckConfig};
+use crate::trainer::{IntegralConfig, RollbackConfig, TargetsConfig, ValueCheckConfig};
 use crate::validate::{Check, invalid};
 
 /// Built-in experiments: name and file text.
@@ -95,6 +98,10 @@ pub struct Experiment {
     /// blow-up (docs/design.md section 18).
     #[serde(default)]
     pub rollback: RollbackConfig,
+    /// Value targets from the cost paid (docs/design.md section 20); none
+    /// by default.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_targets: Option<TargetsConfig>,
 }
 
 fn default_checkpoint_every() -> usize {
@@ -234,6 +241,12 @@ impl Experiment {
                     scale: PriorScale::resolve(scale.as_ref()),
                     floor: floor.unwrap_or(0.0),
                 }),
+                Some(PriorConfig::Anchored { p }) => Some(PriorSettings {
+                    form: PriorForm::Anchored,
+                    p: p.as_ref(),
+                    scale: PriorScale::resolve(None),
+                    floor: 0.0,
+                }),
                 None => Some(PriorSettings {
                     form: Default::default(),
                     p: None,
@@ -291,6 +304,31 @@ impl Experiment {
         self.mirror().filter(|_| has_networks)
     }
 
+    /// The control's bound: the policy network's `tanh` scale, or the greedy
+    /// law's bound; none for a linear policy.
+    pub fn policy_bound(&self) -> Option<Vec<f64>> {
+        self.policy.bound(self.plant.dims().m)
+    }
+
+    /// The greedy law's settings: the policy's own (`kind = "greedy"`), else
+    /// bounded as the policy network is, by a hard clip (`-c greedy:RUN`
+    /// of a run with a network policy).
+    pub fn greedy_config(&self) -> GreedyConfig {
+        match &self.policy {
+            PolicyConfig::Greedy(g) => g.clone(),
+            _ => GreedyConfig {
+                bound: self.policy_bound(),
+                saturation: Saturation::Clip,
+            },
+        }
+    }
+
+    /// The disturbance's bound `|w| <= s`, where its network's head is a
+    /// scaled `tanh`.
+    pub fn disturbance_bound(&self) -> Option<Vec<f64>> {
+        self.disturbance.bound(self.plant.dims().q)
+    }
+
     /// Rows of every network pass: the agents, twice with a mirror.
     pub fn rows(&self) -> usize {
         let agents = self.state_set.agents;
@@ -332,10 +370,19 @@ impl Experiment {
         self.policy.validate("policy", dims.m, "one per control")?;
         self.disturbance
             .validate("disturbance", dims.q, "one per disturbance")?;
+        if matches!(self.disturbance, PolicyConfig::Greedy(_)) {
+            return invalid(
+                "disturbance.kind",
+                "expected \"mlp\" or \"linear\": the greedy law is the control's (`policy.kind = \"greedy\"`)",
+            );
+        }
         if let Some(symmetry) = &self.symmetry {
             symmetry.validate(dims)?;
         }
         self.value_check.validate()?;
+        if let Some(targets) = &self.value_targets {
+            targets.validate(self.state_set.agents)?;
+        }
         self.rollback.validate()?;
         self.optimizer.validate()
     }
@@ -379,7 +426,13 @@ fn resolve_extends(mut table: toml::Table, source: &str, depth: usize) -> Result
 fn merge(base: &mut toml::Table, over: toml::Table) {
     for (key, value) in over {
         match (base.get_mut(&key), value) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            // A table of another kind (`[policy] kind = "greedy"` over an
+            // MLP's) replaces the base's: their fields have nothing in common.
+            (Some(toml::Value::Table(b)), toml::Value::Table(o))
+                if o.get("kind").is_none_or(|k| b.get("kind") == Some(k)) =>
+            {
+                merge(b, o)
+            }
             (_, value) => {
                 base.insert(key, value);
             }

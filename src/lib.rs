@@ -14,6 +14,7 @@ pub mod allocator;
 pub mod approximator;
 pub mod bench;
 pub mod cli;
+pub mod closed_loop;
 pub mod compute;
 pub mod error;
 pub mod evaluation;

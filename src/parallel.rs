@@ -8,11 +8,13 @@
 //! (measured with `perf sched`: five sleeps per vehicle iteration on the
 //! loop's own thread, and 42 µs median from the wake-up to running again on
 //! this virtual machine). The waits here poll for rayon work and yield the
-//! core between polls, as the spinners of [`crate::trainer::in_pool`] do, so
+//! core between polls, as the spinners of [`in_pool`] do, so
 //! a waiting thread is running when its partner's half is done.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
+
+use crate::compute::BackendKind;
 
 /// `f(i, task)` for every task, on as many of the pool's threads as there
 /// are tasks; the results in task order. Which thread runs a task does not
@@ -126,5 +128,66 @@ mod tests {
             })
         });
         assert!(outcome.is_err());
+    }
+}
+
+/// Run `f` (a loop of iterations, an audit, on `backend`) on a thread pool of its own,
+/// as many threads as rayon's global pool, whose other threads, on burn-flex,
+/// spin looking for work until `f` returns.
+///
+/// The fused layers split each product over the pool's threads, thirty-odd
+/// times an iteration, between stretches of small serial work. Issued from a
+/// worker, a split hands off to a sibling instead of parking the caller. A
+/// sibling left idle in rayon's own loop goes to sleep within microseconds,
+/// and waking it costs more than a small layer's work (measured: about 50
+/// context switches per vehicle iteration and a third of a core idle);
+/// spinning, it takes the split at once. Between polls a spinner yields its
+/// core to any other runnable thread, so runs in parallel processes share
+/// the cores (measured, two vehicle benchmarks at once: 40-42 ms per
+/// iteration each, against 74-76 ms with a bare spin loop). The pool is the
+/// run's own, so runs in parallel threads (tests) never run each other's
+/// spinners. burn-ndarray gets no spinners: its products run on
+/// `matrixmultiply`'s own threads, which a spinner would starve (measured:
+/// 85 -> 150 ms per vehicle iteration).
+pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R {
+    let threads = rayon::current_num_threads();
+    let spinners = match backend {
+        BackendKind::Flex => threads - 1,
+        BackendKind::Ndarray => 0,
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool like rayon's global one");
+    let (started, done) = (AtomicUsize::new(0), AtomicBool::new(false));
+    pool.scope(|scope| {
+        for _ in 0..spinners {
+            scope.spawn(|_| {
+                started.fetch_add(1, Ordering::AcqRel);
+                while !done.load(Ordering::Acquire) {
+                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                        std::thread::yield_now();
+                    }
+                }
+            });
+        }
+        // Every spinner on its own thread before `f` starts: a spinner left
+        // in this thread's queue could be run by `f`'s own waits, forever.
+        while started.load(Ordering::Acquire) < spinners {
+            std::hint::spin_loop();
+        }
+        // Set on the way out, a panic included (else the scope would wait
+        // for the spinners forever).
+        let _done = SetOnDrop(&done);
+        f()
+    })
+}
+
+/// Sets its flag when dropped.
+struct SetOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
     }
 }

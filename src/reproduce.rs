@@ -24,7 +24,7 @@ use crate::evaluation::audit::{
     AuditSettings, ControllerAudit, DEFAULT_HORIZON, Starts, audit_all,
 };
 use crate::evaluation::robustness::{self, Ranges};
-use crate::evaluation::tracking;
+use crate::evaluation::tracking::{self, TrackingSettings};
 use crate::io::audit::AuditHeader;
 use crate::io::{self, evaluation, write_atomic};
 use crate::sweep::Sweep;
@@ -193,7 +193,8 @@ fn run_seed(
         Which::Aircraft => (aircraft_report(&folder.join("aircraft"))?, None),
         Which::Vehicle => {
             let (tpi, dgpi) = (folder.join("tpi"), folder.join("dgpi"));
-            let (experiment, _, mut one) = tracking::evaluate(&tpi, &[1f64.to_radians()])?;
+            let (experiment, _, mut one) =
+                tracking::evaluate(&tpi, &[1f64.to_radians()], TrackingSettings::default())?;
             let trajectory = one.pop().expect("one slope, one trajectory");
             evaluation::write_tracking(folder, &experiment.name, 1.0, &trajectory)?;
             let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?
@@ -251,7 +252,10 @@ fn audit_seed(
     ];
     let (target, starts, _, audits) = audit_all(experiment, &specs, &settings, &mut |_, _, _| {})?;
     let header = AuditHeader::new(&target, &settings, starts.len());
-    io::audit::write(&folder.join("audit"), &header, &audits, &[])?;
+    let written = io::audit::write(&folder.join("audit"), &header, &audits, &[])?;
+    for failure in &written.failed {
+        eprintln!("warning: {failure}");
+    }
     Ok((io::audit::table(&header, &audits), audits))
 }
 

@@ -11,19 +11,20 @@ use burn::module::Module;
 use serde_json::json;
 
 use crate::approximator::{Approximator, Networks, PriorValues, Value, monomials};
+use crate::closed_loop::{Law, StepCheck};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::greedy_law;
 use crate::evaluation::exact::{self, ExactComparison};
 use crate::evaluation::{RiccatiComparison, compare_with_gare, solve_gare};
 use crate::experiment::Experiment;
 use crate::io::{MetricsWriter, RunDir, Verdict, learning_curves};
+use crate::parallel::in_pool;
 use crate::plant::{NonlinearExactPlant, PlantConfig};
 use crate::state_set::StateSpace;
 use crate::trainer::checkpoint::{self, CheckpointState};
 use crate::trainer::rollback::Event;
-use crate::trainer::{
-    Checkpoints, IterationReport, Observer, Outcome, Trainer, ValueCheck, in_pool,
-};
+use crate::trainer::{Checkpoints, IterationReport, Observer, Outcome, Trainer, ValueCheck};
 
 /// A run ready to train: its experiment, folder, trainer and metrics file.
 pub struct Run {
@@ -63,6 +64,8 @@ pub struct Summary {
     pub verdict: Verdict,
     /// The value check at the end.
     pub final_check: ValueCheck,
+    /// Its costs again at half the step.
+    pub check_step: StepCheck,
     /// The rollbacks of the whole run (docs/design.md section 18).
     pub rollbacks: Vec<Event>,
 }
@@ -218,6 +221,20 @@ impl Run {
             Some(check) => *check,
             None => in_pool(self.experiment.backend, || self.trainer.value_check()),
         };
+        // The check's Euler step against half of it (docs/design.md section 20).
+        let dt = self.experiment.state_set.dt;
+        let halved = in_pool(self.experiment.backend, || {
+            self.trainer.value_check_at(dt / 2.0)
+        });
+        let mut figures = vec![(
+            "the check's mean cost (w = 0)".to_string(),
+            final_check.mean_cost,
+            halved.mean_cost,
+        )];
+        if let (Some(a), Some(b)) = (final_check.mean_cost_disturbed, halved.mean_cost_disturbed) {
+            figures.push(("the check's mean cost (trained w)".into(), a, b));
+        }
+        let check_step = StepCheck { dt, figures };
         let summary = Summary {
             last: reports
                 .last()
@@ -227,8 +244,9 @@ impl Run {
             median_ms: crate::bench::median(reports.iter().map(|r| r.milliseconds).collect()),
             answers: answers(&self.experiment, &self.trainer, self.check)?,
             learning_curves: PathBuf::new(),
-            verdict: Verdict::of(self.folder.path(), &final_check)?,
+            verdict: Verdict::of(self.folder.path(), &final_check, self.trainer.start_check())?,
             final_check,
+            check_step,
             rollbacks: self.trainer.rollbacks().to_vec(),
         };
         let text =
@@ -296,7 +314,7 @@ fn answer(
     };
     if let Some(plant) = experiment.plant.as_linear()
         && let (Some(theta), Some(eta)) = (
-            networks.policy.linear_weights(),
+            networks.policy.as_ref().and_then(|p| p.linear_weights()),
             networks
                 .disturbance
                 .as_ref()
@@ -307,7 +325,11 @@ fn answer(
         answer.riccati = Some(compare_with_gare(&plant, &theta, &eta)?);
     }
     let compute = Compute::new(experiment.backend, experiment.precision);
-    let (value, policy) = (networks.value.valid(), networks.policy.valid());
+    let value = networks.value.valid();
+    let policy = match &networks.policy {
+        Some(p) => Law::Policy(p.valid()),
+        None => greedy_law(experiment, networks.value.clone(), &compute)?.valid(),
+    };
     let disturbance = networks.disturbance.as_ref().map(|d| d.valid());
     match &experiment.plant {
         PlantConfig::NonlinearExact(config) => {
@@ -347,6 +369,11 @@ fn summary_json(experiment: &Experiment, trainer: &Trainer, s: &Summary) -> serd
         "final_mean_abs_h": s.last.mean_abs_h,
         "final_mean_h": s.last.mean_h,
         "value_check": s.final_check,
+        "value_check_step": {
+            "dt": s.check_step.dt,
+            "change": s.check_step.change(),
+            "note": s.check_step.note(),
+        },
         "verdict": s.verdict,
         "rollbacks": s.rollbacks,
     });
@@ -387,7 +414,7 @@ fn weight_columns(trainer: &Trainer) -> Vec<String> {
             columns.push(format!("omega_{}_{}", states[i], states[j]));
         }
     }
-    if trainer.policy().linear_weights().is_some() {
+    if trainer.policy().and_then(|p| p.linear_weights()).is_some() {
         for (c, _) in &labels.controls {
             columns.extend(states.iter().map(|s| format!("theta_{c}_{s}")));
         }
@@ -414,7 +441,7 @@ fn state_names(trainer: &Trainer) -> Vec<String> {
 fn linear_weights(trainer: &Trainer) -> Vec<f64> {
     [
         trainer.value().linear_weights(),
-        trainer.policy().linear_weights(),
+        trainer.policy().and_then(|p| p.linear_weights()),
         trainer.disturbance().and_then(|d| d.linear_weights()),
     ]
     .into_iter()

@@ -7,12 +7,14 @@
 //! `dV/dx` itself, used as a constant in the policy phase where omega is fixed.
 
 pub mod fused;
+mod greedy;
 mod linear;
 mod mlp;
 mod networks;
 mod prior;
 mod quadratic;
 
+pub use greedy::{Greedy, GreedyConfig, Player, Saturation};
 pub use linear::LinearMap;
 pub use mlp::{Activation, Dense, Head, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;
@@ -50,6 +52,9 @@ pub enum PolicyConfig {
     Linear,
     /// A fully connected network.
     Mlp(MlpConfig),
+    /// No network: the greedy law of the value (the control only; docs/design.md
+    /// section 20).
+    Greedy(GreedyConfig),
 }
 
 impl ValueConfig {
@@ -85,6 +90,7 @@ impl ValueConfig {
                 if let Some(p) = p {
                     matrix("value.prior.P", p, n, Some(n), "n x n")?;
                 }
+
                 match scale {
                     Some(PriorScale::Given(c)) if !(c.is_finite() && *c > 0.0) => {
                         return invalid(
@@ -102,6 +108,12 @@ impl ValueConfig {
                     }
                     _ => {}
                 }
+                if *form == PriorForm::Anchored {
+                    return invalid(
+                        "value.prior.form",
+                        "expected \"one-plus\", \"unit\" or \"exp\" (the anchored value is `kind = \"anchored\"`)",
+                    );
+                }
                 if mlp.head != form.head() {
                     return invalid(
                         "value.head",
@@ -110,6 +122,17 @@ impl ValueConfig {
                             form.head().name(),
                             form.name()
                         ),
+                    );
+                }
+            }
+            if let Some(PriorConfig::Anchored { p }) = &mlp.prior {
+                if let Some(p) = p {
+                    matrix("value.prior.P", p, n, Some(n), "n x n")?;
+                }
+                if mlp.head != PriorForm::Anchored.head() {
+                    return invalid(
+                        "value.head",
+                        "expected \"linear\" with `value.prior.kind = \"anchored\"`",
                     );
                 }
             }
@@ -122,6 +145,9 @@ impl PolicyConfig {
     /// Check the settings of the `role` network with `outputs` outputs
     /// (`what` says what they are).
     pub fn validate(&self, role: &str, outputs: usize, what: &str) -> Check {
+        if let PolicyConfig::Greedy(greedy) = self {
+            return greedy.validate(role, outputs);
+        }
         if let PolicyConfig::Mlp(mlp) = self {
             mlp::validate(role, mlp, outputs, what)?;
             if mlp.prior.is_some() {
@@ -224,7 +250,8 @@ impl Value {
 
 impl Policy {
     /// Zero-initialised policy with `outputs` outputs on the autodiff device; a
-    /// network keeps the mirror `(R, S)` where it is given.
+    /// network keeps the mirror `(R, S)` where it is given. `None` for the
+    /// greedy law, which has no approximator of its own.
     pub fn new(
         config: &PolicyConfig,
         n: usize,
@@ -232,13 +259,28 @@ impl Policy {
         compute: &Compute,
         rng: &mut ChaCha8Rng,
         mirror: Option<(&[f64], &[f64])>,
-    ) -> Self {
+    ) -> Option<Self> {
         match config {
-            PolicyConfig::Linear => Policy::Linear(LinearMap::zeros(n, outputs, compute)),
-            PolicyConfig::Mlp(mlp) => Policy::Mlp(
+            PolicyConfig::Linear => Some(Policy::Linear(LinearMap::zeros(n, outputs, compute))),
+            PolicyConfig::Mlp(mlp) => Some(Policy::Mlp(
                 Mlp::new(mlp, n, outputs, compute, rng)
                     .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute))),
-            ),
+            )),
+            PolicyConfig::Greedy(_) => None,
+        }
+    }
+}
+
+impl PolicyConfig {
+    /// The bound `s` of the outputs: a network's `s tanh(z)` head (1 where
+    /// unscaled) or a greedy law's bound; none for a linear policy.
+    pub fn bound(&self, outputs: usize) -> Option<Vec<f64>> {
+        match self {
+            PolicyConfig::Mlp(mlp) if mlp.head == Head::Tanh => {
+                Some(mlp.scale.clone().unwrap_or_else(|| vec![1.0; outputs]))
+            }
+            PolicyConfig::Greedy(g) => g.bound.clone(),
+            _ => None,
         }
     }
 }

@@ -14,8 +14,9 @@ use crate::error::{Error, Result};
 pub struct Networks {
     /// `V(x; omega)`.
     pub value: Value,
-    /// `u(x; theta)`.
-    pub policy: Policy,
+    /// `u(x; theta)`; `None` where the control is the greedy law of the
+    /// value (`policy.kind = "greedy"`).
+    pub policy: Option<Policy>,
     /// `w(x; eta)`, TPI's.
     pub disturbance: Option<Policy>,
 }
@@ -24,7 +25,9 @@ impl Networks {
     /// Write the records into `folder`, each named `<role><suffix>.bpk`.
     pub fn save(&self, folder: &Path, suffix: &str) -> Result<()> {
         save_record(&self.value, &folder.join(format!("value{suffix}.bpk")))?;
-        save_record(&self.policy, &folder.join(format!("policy{suffix}.bpk")))?;
+        if let Some(p) = &self.policy {
+            save_record(p, &folder.join(format!("policy{suffix}.bpk")))?;
+        }
         if let Some(d) = &self.disturbance {
             save_record(d, &folder.join(format!("disturbance{suffix}.bpk")))?;
         }
@@ -38,7 +41,10 @@ impl Networks {
         let path = |role: &str| folder.join(format!("{role}{suffix}.bpk"));
         Ok(Self {
             value: load_record(self.value, &path("value"), "value")?,
-            policy: load_record(self.policy, &path("policy"), "policy")?,
+            policy: match self.policy {
+                Some(p) => Some(load_record(p, &path("policy"), "policy")?),
+                None => None,
+            },
             disturbance: match self.disturbance {
                 Some(d) => Some(load_record(d, &path("disturbance"), "disturbance")?),
                 None => None,

@@ -47,6 +47,14 @@ pub enum PriorConfig {
         #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
         p: Option<Vec<Vec<f64>>>,
     },
+    /// `V = q exp(z(x) - z(x_e))`, with the game Riccati `P` of the
+    /// linearisation (or given): the Hessian at `x_e` is `2 P` whatever the
+    /// network's weights (docs/design.md section 20). No scale.
+    Anchored {
+        /// `P` itself, n x n symmetric (default: solved from the linearisation).
+        #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
+        p: Option<Vec<Vec<f64>>>,
+    },
 }
 
 /// The prior's scale `c` as written: a number or `"calibrated"`.
@@ -137,6 +145,13 @@ pub enum PriorForm {
     /// `V = c q exp(z)` with a linear head: `V = c q` at zero
     /// initialisation, and the level moves both ways at the same rate.
     Exp,
+    /// `V = q exp(z(x) - z(x_e))` with a linear head (`kind = "anchored"`,
+    /// not a `form` of its own): the Hessian at `x_e` is `2 P` whatever the
+    /// weights (docs/design.md section 20), so the greedy law of `V` is the
+    /// Riccati controller there; `V = q` at zero initialisation. No scale:
+    /// one would multiply the local gain.
+    #[serde(skip)]
+    Anchored,
 }
 
 impl PriorForm {
@@ -145,7 +160,7 @@ impl PriorForm {
     /// form's floor `f < c`.
     pub fn shift(self, scale: f64, floor: f64) -> f64 {
         match self {
-            PriorForm::OnePlus | PriorForm::Exp => 0.0,
+            PriorForm::OnePlus | PriorForm::Exp | PriorForm::Anchored => 0.0,
             PriorForm::Unit => (1.0 - floor / scale).exp_m1().ln(),
         }
     }
@@ -154,7 +169,7 @@ impl PriorForm {
     pub fn head(self) -> super::Head {
         match self {
             PriorForm::OnePlus | PriorForm::Unit => super::Head::Softplus,
-            PriorForm::Exp => super::Head::Linear,
+            PriorForm::Exp | PriorForm::Anchored => super::Head::Linear,
         }
     }
 
@@ -164,6 +179,7 @@ impl PriorForm {
             PriorForm::OnePlus => "one-plus",
             PriorForm::Unit => "unit",
             PriorForm::Exp => "exp",
+            PriorForm::Anchored => "anchored",
         }
     }
 }
@@ -236,11 +252,62 @@ impl PriorValue {
         match self.form {
             PriorForm::OnePlus => (s * c + c, Slope::Constant(c)),
             PriorForm::Unit => (s * c + self.floor, Slope::Constant(c)),
-            PriorForm::Exp => {
+            PriorForm::Exp | PriorForm::Anchored => {
                 let g = s.exp() * c;
                 (g.clone(), Slope::Rows(g))
             }
         }
+    }
+
+    /// The anchored form's rows: `[x; x_e]`, and how many of them are `x`.
+    fn with_anchor(&self, x: Tensor<2>) -> (Tensor<2>, Option<usize>) {
+        match self.form {
+            PriorForm::Anchored => {
+                let rows = x.dims()[0];
+                (Tensor::cat(vec![x, self.state.clone()], 0), Some(rows))
+            }
+            _ => (x, None),
+        }
+    }
+
+    /// The first `rows` rows less the last (`z(x) - z(x_e)`), where anchored.
+    fn anchored(t: Tensor<2>, rows: Option<usize>) -> Tensor<2> {
+        match rows {
+            Some(n) => t.clone().narrow(0, 0, n) - t.narrow(0, n, 1),
+            None => t,
+        }
+    }
+
+    /// The first `rows` rows, where anchored.
+    fn head_rows(t: Tensor<2>, rows: Option<usize>) -> Tensor<2> {
+        match rows {
+            Some(n) => t.narrow(0, 0, n),
+            None => t,
+        }
+    }
+
+    /// The network's `s` at `x` (`z(x) - z(x_e)` where anchored).
+    fn network_forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let (x, rows) = self.with_anchor(x);
+        Self::anchored(self.network.forward(x), rows)
+    }
+
+    /// `s` and its tangent `sdot` along `xdot`.
+    fn network_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let (x, rows) = self.with_anchor(x);
+        let xdot = match rows {
+            Some(_) => Tensor::cat(vec![xdot, self.state.zeros_like()], 0),
+            None => xdot,
+        };
+        let (s, sdot) = self.network.forward_tangent(x, xdot);
+        (Self::anchored(s, rows), Self::head_rows(sdot, rows))
+    }
+
+    /// `s` and `ds/dx`.
+    fn network_gradient(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let (x, rows) = self.with_anchor(x);
+        let (s, ds) = self.network.value_and_input_gradient(x);
+        (Self::anchored(s, rows), Self::head_rows(ds, rows))
     }
 
     /// `dV/dx` `[N, n]` with the run's diagnostics of the level: the mean
@@ -249,7 +316,7 @@ impl PriorValue {
     pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, [Tensor<1>; 2]) {
         let (e, pe) = self.deviation(x.clone());
         let q = (e * pe.clone()).sum_dim(1);
-        let (s, ds) = self.network.value_and_input_gradient(x);
+        let (s, ds) = self.network_gradient(x);
         let (g, slope) = self.level(s.clone());
         let share = (q.clone().sum() * self.scale) / (q.clone() * g.clone()).sum();
         let gradient = ds * slope.times(q) + pe * (g * 2.0);
@@ -284,14 +351,14 @@ impl Slope {
 impl Approximator for PriorValue {
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         let (e, pe) = self.deviation(x.clone());
-        (e * pe).sum_dim(1) * self.level(self.network.forward(x)).0
+        (e * pe).sum_dim(1) * self.level(self.network_forward(x)).0
     }
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         let (e, pe) = self.deviation(x.clone());
         let q = (e * pe.clone()).sum_dim(1);
         let qdot = (pe * xdot.clone()).sum_dim(1) * 2.0;
-        let (s, sdot) = self.network.forward_tangent(x, xdot);
+        let (s, sdot) = self.network_tangent(x, xdot);
         let (g, slope) = self.level(s);
         (q.clone() * g.clone(), slope.times(q * sdot) + g * qdot)
     }
@@ -305,7 +372,7 @@ impl ValueFunction for PriorValue {
     fn input_gradient(&self, x: Tensor<2>) -> Tensor<2> {
         let (e, pe) = self.deviation(x.clone());
         let q = (e * pe.clone()).sum_dim(1);
-        let (s, ds) = self.network.value_and_input_gradient(x);
+        let (s, ds) = self.network_gradient(x);
         let (g, slope) = self.level(s);
         ds * slope.times(q) + pe * (g * 2.0)
     }

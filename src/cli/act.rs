@@ -3,13 +3,13 @@
 
 use std::path::PathBuf;
 
-use burn::module::Module;
 use clap::Args;
 use serde_json::json;
 
-use crate::approximator::Approximator;
+use crate::closed_loop::Law;
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::greedy_law;
 use crate::io::export::read_policy;
 use crate::plant;
 use crate::trainer::networks::{self, Weights};
@@ -30,10 +30,11 @@ pub struct ActArgs {
 
 /// Evaluate and print `u(x)`.
 pub fn run(args: ActArgs) -> Result<()> {
-    let (policy, compute, inputs, outputs) = if args.policy.is_file() {
+    let (law, compute, inputs, outputs) = if args.policy.is_file() {
         let imported = read_policy(&args.policy, |p| Compute::new(BackendKind::default(), p))?;
         let compute = Compute::new(BackendKind::default(), imported.precision);
-        (imported.policy, compute, imported.inputs, imported.outputs)
+        let law = imported.law;
+        (law, compute, imported.inputs, imported.outputs)
     } else {
         let loaded = networks::load_checkpoint(&args.policy, Weights::Last)?;
         let experiment = &loaded.state.experiment;
@@ -42,14 +43,14 @@ pub fn run(args: ActArgs) -> Result<()> {
             .clone();
         let (inputs, outputs) = (labels.states, labels.controls);
         let compute = Compute::new(BackendKind::default(), experiment.precision);
-        (loaded.networks.policy, compute, inputs, outputs)
+        let law = match loaded.networks.policy {
+            Some(policy) => Law::Policy(policy),
+            None => greedy_law(experiment, loaded.networks.value, &compute)?,
+        };
+        (law, compute, inputs, outputs)
     };
     let x = parse_state(&args.state, &inputs)?;
-    let u = to_vec(
-        policy
-            .valid()
-            .forward(compute.tensor(x.clone(), 1, x.len())),
-    );
+    let u = to_vec(law.valid().control(compute.tensor(x.clone(), 1, x.len())));
     if args.json {
         let names: Vec<&str> = outputs.iter().map(|(n, _)| n.as_str()).collect();
         let units: Vec<&str> = outputs.iter().map(|(_, u)| u.as_str()).collect();

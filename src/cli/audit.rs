@@ -7,10 +7,12 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::closed_loop::Integrator;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::ControllerSpec;
-use crate::evaluation::audit::rollout::Integrator;
-use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all, state_maps};
+use crate::evaluation::audit::{
+    AuditSettings, DEFAULT_HORIZON, Starts, StepRule, audit_all, state_maps,
+};
 use crate::experiment::Experiment;
 use crate::io::audit::{AuditHeader, table, write};
 use crate::trainer::checkpoint;
@@ -44,8 +46,10 @@ pub struct AuditArgs {
     /// Horizon T of every rollout (s).
     #[arg(long, default_value_t = DEFAULT_HORIZON)]
     horizon: f64,
-    /// Step (s); the disturbance is constant over each. Default: T/200 (0.05 s for
-    /// 10 s), or the experiment's `state_set.dt` where that is longer.
+    /// Step (s); the disturbance is constant over each. Default: per controller, the
+    /// step faithful to its continuous loop (from its linearisations and the
+    /// integrator's stability region, at most T/200 and, for a trained controller, its
+    /// training step), checked at half of it.
     #[arg(long)]
     dt: Option<f64>,
     /// Integrator of the closed loop (`euler` is the training's).
@@ -215,12 +219,20 @@ pub fn run(args: AuditArgs) -> Result<()> {
     let header = AuditHeader::new(&target, &settings, starts.len());
     let maps = state_maps(&target, &controllers);
     let written = write(&folder, &header, &audits, &maps)?;
+    let json = &written.files[0];
     if args.json {
-        let text = std::fs::read_to_string(&written[0]).map_err(|e| Error::io(&written[0], e))?;
+        let text = std::fs::read_to_string(json).map_err(|e| Error::io(json, e))?;
         println!("{text}");
     } else {
         println!("{}", table(&header, &audits));
-        println!("wrote {} files in {}", written.len(), folder.display());
+        println!(
+            "wrote {} files in {}",
+            written.files.len(),
+            folder.display()
+        );
+    }
+    for failure in &written.failed {
+        eprintln!("warning: {failure}");
     }
     Ok(())
 }
@@ -230,6 +242,7 @@ fn settings(args: &AuditArgs, experiment: &Experiment, horizon: f64) -> Result<A
     let mut settings = AuditSettings::defaults(experiment, horizon);
     if let Some(dt) = args.dt {
         settings.dt = positive("dt", dt)?;
+        settings.step = StepRule::Given;
     }
     if settings.dt > horizon {
         return Err(Error::input(format!(

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
+use crate::closed_loop::StepCheck;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::{ControllerSpec, trained_label};
 use crate::evaluation::tracking::{self, TrackingSettings, Trajectory, check_slope};
@@ -31,6 +32,11 @@ pub struct EvalArgs {
     /// Road side slope beta in degrees (w = sin(beta)).
     #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     slope_deg: f64,
+    /// Step (s) of the RK4 integration and of the control's sample and hold; the run
+    /// is repeated at half of it, and a note says where that moves I_phi or I_y by
+    /// more than 1%.
+    #[arg(long, default_value_t = TrackingSettings::default().dt)]
+    dt: f64,
     /// Folder for the trajectory CSV (default: the run folder, or
     /// `checkpoints/eval-<experiment>-<controller>`).
     #[arg(long)]
@@ -43,8 +49,33 @@ pub struct EvalArgs {
 /// Simulate, print the metrics, write the CSV.
 pub fn run(args: EvalArgs) -> Result<()> {
     let slope = check_slope(args.slope_deg)?;
-    let (experiment, label, iteration, trajectory) = simulate(&args, slope)?;
-    let settings = TrackingSettings::default();
+    if !(args.dt.is_finite() && args.dt > 0.0 && args.dt <= 1.0) {
+        return Err(Error::input(format!(
+            "--dt {}: expected a step in (0, 1] s",
+            args.dt
+        )));
+    }
+    let settings = TrackingSettings {
+        dt: args.dt,
+        ..TrackingSettings::default()
+    };
+    let (experiment, label, iteration, trajectory) = simulate(&args, slope, settings)?;
+    let half = TrackingSettings {
+        dt: settings.dt / 2.0,
+        ..settings
+    };
+    let halved = simulate(&args, slope, half)?.3;
+    let step_check = StepCheck {
+        dt: settings.dt,
+        figures: vec![
+            (
+                "I_phi".into(),
+                trajectory.i_phi_degrees(),
+                halved.i_phi_degrees(),
+            ),
+            ("I_y".into(), trajectory.i_y(), halved.i_y()),
+        ],
+    };
     let folder = match (&args.out, &args.checkpoint, &args.controller) {
         (Some(out), _, _) => out.clone(),
         (None, Some(path), None) => checkpoint::run_folder(path)?,
@@ -70,6 +101,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 "stopped_at_s": trajectory.stopped_at,
                 "duration_s": settings.duration,
                 "dt_s": settings.dt,
+                "step_check": {
+                    "change": step_check.change(),
+                    "note": step_check.note(),
+                },
                 "csv": path,
                 "figure": figure,
             })
@@ -92,6 +127,13 @@ pub fn run(args: EvalArgs) -> Result<()> {
             tracking::MIN_SPEED
         );
     }
+    println!(
+        "  step check: at dt / 2 the figures move by {:.2}%",
+        100.0 * step_check.change()
+    );
+    if let Some(note) = step_check.note() {
+        println!("  note: {note}");
+    }
     println!("  trajectory: {} and {}", path.display(), figure.display());
     Ok(())
 }
@@ -100,10 +142,11 @@ pub fn run(args: EvalArgs) -> Result<()> {
 fn simulate(
     args: &EvalArgs,
     slope: f64,
+    settings: TrackingSettings,
 ) -> Result<(Experiment, String, Option<usize>, Trajectory)> {
     let Some(text) = &args.controller else {
         let path = args.checkpoint.as_ref().expect("clap requires one of them");
-        let (experiment, iteration, mut runs) = tracking::evaluate(path, &[slope])?;
+        let (experiment, iteration, mut runs) = tracking::evaluate(path, &[slope], settings)?;
         let label = trained_label(&experiment);
         return Ok((
             experiment,
@@ -125,6 +168,6 @@ fn simulate(
             }
         },
     };
-    let (label, mut runs) = tracking::evaluate_controller(&spec, &experiment, &[slope])?;
+    let (label, mut runs) = tracking::evaluate_controller(&spec, &experiment, &[slope], settings)?;
     Ok((experiment, label, None, runs.pop().expect("one slope")))
 }

@@ -6,7 +6,9 @@ use clap::{Args, ValueEnum};
 
 use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::io::export::{self, ExportContext, NetworkExport, policy_export, value_export};
+use crate::io::export::{
+    self, ExportContext, NetworkExport, greedy_export, policy_export, value_export,
+};
 use crate::plant;
 use crate::trainer::networks::{self, Loaded, Weights};
 
@@ -68,9 +70,19 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let disturbances = plant.labels().disturbances(plant.dims().q);
     let mut networks: Vec<NetworkExport> = Vec::new();
     if matches!(args.what, What::Policy | What::All) {
-        networks.push(policy_export("policy", policy, &controls));
+        match policy {
+            Some(policy) => networks.push(policy_export("policy", policy, &controls)),
+            // The greedy law: its constants and plant, and the value it reads.
+            None => networks.push(greedy_export(
+                &state.experiment.greedy_config(),
+                &state.experiment.plant,
+                &plant.operating_point(),
+                &controls,
+            )),
+        }
     }
-    if matches!(args.what, What::Value | What::All) {
+    let greedy = policy.is_none() && args.what == What::Policy;
+    if matches!(args.what, What::Value | What::All) || greedy {
         networks.push(value_export(value));
     }
     if matches!(args.what, What::Disturbance | What::All) {

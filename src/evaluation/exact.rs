@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::approximator::{Approximator, Policy, Value};
+use crate::closed_loop::Law;
 use crate::compute::{Compute, to_vec};
 use crate::plant::{NonlinearExactPlant, Solution};
 use crate::state_set::StateSpace;
@@ -54,7 +55,7 @@ fn grid(low: &[f64], high: &[f64]) -> Vec<Vec<f64>> {
 pub fn compare(
     plant: &NonlinearExactPlant,
     value: &Value,
-    policy: &Policy,
+    policy: &Law,
     disturbance: Option<&Policy>,
     compute: &Compute,
 ) -> ExactComparison {
@@ -76,7 +77,7 @@ pub fn compare(
 pub fn compare_solution(
     solution: &Solution,
     space: &StateSpace,
-    nets: (&Value, &Policy, Option<&Policy>),
+    nets: (&Value, &Law, Option<&Policy>),
     compute: &Compute,
 ) -> ExactComparison {
     let (points, over) = match space.lower().len() {
@@ -107,7 +108,7 @@ fn compare_at(
     exact: &[(f64, Vec<f64>, Vec<f64>)],
     over: String,
     value: &Value,
-    policy: &Policy,
+    policy: &Law,
     disturbance: Option<&Policy>,
     compute: &Compute,
 ) -> ExactComparison {
@@ -119,7 +120,7 @@ fn compare_at(
     let w: Vec<f64> = exact.iter().flat_map(|e| e.2.clone()).collect();
     ExactComparison {
         over,
-        u_relative_rms: relative_rms(&of(policy), &u),
+        u_relative_rms: relative_rms(&to_vec(policy.control(x.clone())), &u),
         v_relative_rms: relative_rms(&of(value), &v),
         w_relative_rms: disturbance.map(|d| relative_rms(&of(d), &w)),
     }

@@ -14,9 +14,10 @@ use std::path::Path;
 
 use burn::module::Module;
 
+use crate::closed_loop::Law;
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::{self, ControllerSpec, Law};
+use crate::evaluation::audit::controller::{self, ControllerSpec};
 use crate::experiment::Experiment;
 use crate::plant::{self, Plant, PlantConfig, VehicleModel};
 use crate::trainer::checkpoint;
@@ -290,20 +291,23 @@ pub fn csv(t: &Trajectory) -> Vec<u8> {
     out
 }
 
-/// The trained policy of a vehicle checkpoint on the full model at each
-/// slope (radians): the checkpoint's experiment, its iteration, and the
-/// trajectories.
-pub fn evaluate(path: &Path, slopes: &[f64]) -> Result<(Experiment, usize, Vec<Trajectory>)> {
+/// The trained controller of a vehicle checkpoint (its policy, or the
+/// greedy law of its value, which reads the training's model) on the full
+/// model at each slope (radians): the checkpoint's experiment, its
+/// iteration, and the trajectories.
+pub fn evaluate(
+    path: &Path,
+    slopes: &[f64],
+    settings: TrackingSettings,
+) -> Result<(Experiment, usize, Vec<Trajectory>)> {
     let (experiment, plant, loaded) = load_vehicle(path)?;
     let compute = Compute::new(BackendKind::default(), experiment.precision);
-    let law = Law::Policy(loaded.networks.policy.valid());
-    let trajectories = simulate(
-        plant.as_ref(),
-        &law,
-        slopes,
-        TrackingSettings::default(),
-        &compute,
-    );
+    let run = &loaded.state.experiment;
+    let law = match loaded.networks.policy {
+        Some(policy) => Law::Policy(policy.valid()),
+        None => controller::greedy_law(run, loaded.networks.value, &compute)?.valid(),
+    };
+    let trajectories = simulate(plant.as_ref(), &law, slopes, settings, &compute);
     Ok((experiment, loaded.state.iteration, trajectories))
 }
 
@@ -314,6 +318,7 @@ pub fn evaluate_controller(
     spec: &ControllerSpec,
     experiment: &Experiment,
     slopes: &[f64],
+    settings: TrackingSettings,
 ) -> Result<(String, Vec<Trajectory>)> {
     let (full, plant) = full_model(experiment, &experiment.name)?;
     let compute = Compute::new(BackendKind::default(), full.precision);
@@ -322,7 +327,7 @@ pub fn evaluate_controller(
         plant.as_ref(),
         &controller.law.valid(),
         slopes,
-        TrackingSettings::default(),
+        settings,
         &compute,
     );
     Ok((controller.label, trajectories))

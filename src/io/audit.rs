@@ -13,7 +13,9 @@ use serde_json::{Value as Json, json};
 use super::figures::{self, Line, Panel};
 use super::write_atomic;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::{AuditPlant, AuditSettings, ControllerAudit, Starts, StateMap};
+use crate::evaluation::audit::{
+    AuditPlant, AuditSettings, ControllerAudit, Starts, StateMap, StepRule,
+};
 
 const COLORS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, RGBColor(200, 120, 0)];
 
@@ -43,12 +45,18 @@ impl AuditHeader {
             Starts::Drawn { seed, .. } => format!("drawn with seed {seed}"),
             Starts::Given(_) => "from a file".into(),
         };
+        let step = match settings.step {
+            StepRule::Given => format!("dt = {} s", horizon.dt),
+            StepRule::Faithful => format!(
+                "dt faithful per controller (at most {} s, checked at half)",
+                horizon.dt
+            ),
+        };
         let summary = format!(
-            "Audit of `{}` (gamma {}): {starts} starts {drawn}, T = {} s, dt = {} s, {:?}, {bound}, {} evaluations per ascent, {} restart(s).",
+            "Audit of `{}` (gamma {}): {starts} starts {drawn}, T = {} s, {step}, {:?}, {bound}, {} evaluations per ascent, {} restart(s).",
             target.experiment.name,
             target.gamma(),
             horizon.time(),
-            horizon.dt,
             settings.integrator,
             settings.ascent.steps,
             settings.restarts
@@ -59,7 +67,10 @@ impl AuditHeader {
             settings: json!({
                 "horizon": horizon.time(),
                 "dt": horizon.dt,
-                "steps": horizon.steps,
+                "step": match settings.step {
+                    StepRule::Given => "given",
+                    StepRule::Faithful => "faithful",
+                },
                 "integrator": settings.integrator,
                 "starts": starts,
                 "restarts": settings.restarts,
@@ -168,10 +179,17 @@ pub fn table(header: &AuditHeader, audits: &[ControllerAudit]) -> String {
     }
     out.push('\n');
     for a in audits {
+        let stiffest = a.step_choice.map_or(String::new(), |c| {
+            format!(", chosen for |lambda| up to {:.1}/s", c.stiffest)
+        });
         let _ = writeln!(
             out,
-            "{}: {} ascent steps in {:.1} s",
-            a.label, a.evaluations, a.seconds
+            "{}: {} ascent steps in {:.1} s; dt = {} s{stiffest}, halving it moves the figures by {:.2}%",
+            a.label,
+            a.evaluations,
+            a.seconds,
+            a.dt,
+            100.0 * a.step_check.change()
         );
     }
     for a in audits {
@@ -431,13 +449,22 @@ fn maps_figure(path: &Path, header: &AuditHeader, maps: &[StateMap]) -> Result<(
     root.present().map_err(|e| err(e.to_string()))
 }
 
-/// Write every file into `folder` (made if missing); the paths written.
+/// What [`write`] wrote, and the figures it could not draw (the results
+/// are written first, so a figure's failure loses nothing).
+pub struct Written {
+    /// The paths written.
+    pub files: Vec<PathBuf>,
+    /// One line per figure not drawn, saying why.
+    pub failed: Vec<String>,
+}
+
+/// Write every file into `folder` (made if missing).
 pub fn write(
     folder: &Path,
     header: &AuditHeader,
     audits: &[ControllerAudit],
     maps: &[StateMap],
-) -> Result<Vec<PathBuf>> {
+) -> Result<Written> {
     std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
     let mut written = Vec::new();
     let document = json!({
@@ -456,27 +483,32 @@ pub fn write(
         write_atomic(&path, contents.as_bytes())?;
         written.push(path);
     }
+    let mut failed = Vec::new();
+    let mut figure = |path: PathBuf, drawn: Result<()>| match drawn {
+        Ok(()) => written.push(path),
+        Err(e) => failed.push(format!("{}: not drawn: {e}", path.display())),
+    };
     if audits
         .iter()
         .any(|a| a.gains.iter().any(|g| g.gain.is_finite()))
     {
         let path = folder.join("audit-gain.png");
-        gain_figure(&path, header, audits)?;
-        written.push(path);
+        figure(path.clone(), gain_figure(&path, header, audits));
     }
     if !maps.is_empty() {
         let path = folder.join("audit-maps.png");
-        maps_figure(&path, header, maps)?;
-        written.push(path);
+        figure(path.clone(), maps_figure(&path, header, maps));
     }
     for a in audits {
         if a.worst.is_some() {
             let path = folder.join(format!("audit-worst-{}.png", slug(&a.label)));
-            worst_figure(&path, header, a)?;
-            written.push(path);
+            figure(path.clone(), worst_figure(&path, header, a));
         }
     }
-    Ok(written)
+    Ok(Written {
+        files: written,
+        failed,
+    })
 }
 
 /// Per seed and controller: the mean and largest `sup J` and the gain at

@@ -11,11 +11,15 @@ use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value as Json, json};
 
-use crate::approximator::{Activation, Head, PriorForm};
+use std::sync::Arc;
+
+use crate::approximator::{Activation, GreedyConfig, Head, PriorForm, PriorValue, PriorValues};
 use crate::approximator::{LayerValues, LinearMap, Mirror, Mlp, Policy, Value, monomials};
+use crate::closed_loop::{GreedyLaw, Law};
 use crate::compute::{Compute, Precision, to_vec};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
+use crate::plant::{OperatingPoint, Plant, PlantConfig};
 
 /// Key of the metadata entry in the safetensors header.
 pub const METADATA_KEY: &str = "tpi";
@@ -137,6 +141,33 @@ pub fn policy_export(role: &str, policy: &Policy, outputs: &[(String, String)]) 
     }
 }
 
+/// Describe the greedy law of the value (the `value` entry beside it) on
+/// `plant`'s model: the law's constants and the plant, from which `B(x)`
+/// comes (docs/design.md section 20; docs/export.md has a reader).
+pub fn greedy_export(
+    config: &GreedyConfig,
+    plant: &PlantConfig,
+    point: &OperatingPoint,
+    outputs: &[(String, String)],
+) -> NetworkExport {
+    let mut description = json!({
+        "kind": "greedy",
+        "value": "value",
+        "R": point.r,
+        "control": point.control,
+        "bound": config.bound,
+        "saturation": config.saturation.name(),
+        "plant": plant,
+        "evaluation": "u = sat(control - R^-1 B(x)' dV/dx / 2), B(x) = dF/du of `plant` (constant in u), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound)",
+    });
+    description["outputs"] = named(outputs);
+    NetworkExport {
+        role: "policy".into(),
+        description,
+        tensors: Vec::new(),
+    }
+}
+
 /// Describe the value approximator.
 pub fn value_export(value: &Value) -> NetworkExport {
     let (mut description, tensors) = match value {
@@ -169,6 +200,7 @@ pub fn value_export(value: &Value) -> NetworkExport {
                     PriorForm::OnePlus => "V = scale * q * (1 + s), q = (x - state) @ P @ (x - state), s the network's output y",
                     PriorForm::Unit => "V = q * (floor + scale * s), q = (x - state) @ P @ (x - state), s the network's output y",
                     PriorForm::Exp => "V = scale * q * exp(s), q = (x - state) @ P @ (x - state), s the network's output y",
+                    PriorForm::Anchored => "V = q * exp(s - s0), q = (x - state) @ P @ (x - state), s the network's output y, s0 its output at x = state",
                 },
             });
             (description, tensors)
@@ -264,8 +296,8 @@ pub fn write(
 
 /// A policy read back from an export: the network, input and output names.
 pub struct ImportedPolicy {
-    /// The control policy.
-    pub policy: Policy,
+    /// The control law: a policy, or the greedy law of the file's value.
+    pub law: Law,
     /// Input names and units.
     pub inputs: Vec<(String, String)>,
     /// Output names and units.
@@ -410,6 +442,77 @@ impl<'a> ExportFile<'a> {
         ))
     }
 
+    /// The value network `networks.value` for `n` states, its prior included.
+    fn value(&self, n: usize, compute: &Compute) -> Result<Value> {
+        let net = &self.meta["networks"]["value"];
+        if net["kind"].as_str() != Some("mlp") {
+            return Err(bad(
+                self.path,
+                "the greedy law needs the value network (`networks.value`, an MLP)",
+            ));
+        }
+        let Policy::Mlp(network) = self.mlp(net, n, 1, compute)? else {
+            unreachable!("an MLP entry reads as an MLP")
+        };
+        let prior = &net["prior"];
+        if prior.is_null() {
+            return Ok(Value::Mlp(network));
+        }
+        let form = match prior["form"].as_str() {
+            Some("anchored") => PriorForm::Anchored,
+            _ => serde_json::from_value(prior["form"].clone())
+                .map_err(|e| bad(self.path, format!("metadata `prior.form`: {e}")))?,
+        };
+        let number = |key: &str| {
+            prior[key]
+                .as_f64()
+                .ok_or_else(|| bad(self.path, format!("metadata `prior.{key}` malformed")))
+        };
+        let p: Vec<Vec<f64>> = serde_json::from_value(prior["P"].clone())
+            .map_err(|e| bad(self.path, format!("metadata `prior.P`: {e}")))?;
+        let state: Vec<f64> = serde_json::from_value(prior["state"].clone())
+            .map_err(|e| bad(self.path, format!("metadata `prior.state`: {e}")))?;
+        if state.len() != n || p.len() != n || p.iter().any(|r| r.len() != n) {
+            return Err(bad(
+                self.path,
+                "metadata `prior`: P and state do not fit the inputs",
+            ));
+        }
+        let values = PriorValues {
+            p: p.concat(),
+            state,
+            scale: number("scale")?,
+            form,
+            floor: number("floor")?,
+        };
+        Ok(Value::Prior(PriorValue::new(network, values, compute)))
+    }
+
+    /// The greedy law `net` of the file's value on its plant, `n` states.
+    fn greedy(&self, net: &Json, n: usize, compute: &Compute) -> Result<Law> {
+        let config = GreedyConfig {
+            bound: serde_json::from_value(net["bound"].clone())
+                .map_err(|e| bad(self.path, format!("metadata `bound`: {e}")))?,
+            saturation: serde_json::from_value(net["saturation"].clone())
+                .map_err(|e| bad(self.path, format!("metadata `saturation`: {e}")))?,
+        };
+        let plant: PlantConfig = serde_json::from_value(net["plant"].clone())
+            .map_err(|e| bad(self.path, format!("metadata `plant`: {e}")))?;
+        plant
+            .validate()
+            .map_err(|(field, what)| bad(self.path, format!("metadata `{field}`: {what}")))?;
+        let model: Arc<dyn Plant> = Arc::from(crate::plant::build(&plant, compute));
+        let value = self.value(n, compute)?;
+        GreedyLaw::new(model, &config, value, compute)
+            .map(Law::Greedy)
+            .ok_or_else(|| {
+                bad(
+                    self.path,
+                    "the plant is not affine in its inputs: no greedy law",
+                )
+            })
+    }
+
     /// The policy's mirror, if the metadata gives one.
     fn mirror(
         &self,
@@ -471,13 +574,14 @@ pub fn read_policy(
     let outputs = pairs(&net["outputs"])
         .ok_or_else(|| bad(path, "metadata `networks.policy.outputs` malformed"))?;
     let (n, k) = (inputs.len(), outputs.len());
-    let policy = match net["kind"].as_str() {
-        Some("linear") => export.linear(net, n, k, &compute)?,
-        Some("mlp") => export.mlp(net, n, k, &compute)?,
+    let law = match net["kind"].as_str() {
+        Some("linear") => Law::Policy(export.linear(net, n, k, &compute)?),
+        Some("mlp") => Law::Policy(export.mlp(net, n, k, &compute)?),
+        Some("greedy") => export.greedy(net, n, &compute)?,
         other => return Err(bad(path, format!("unknown policy kind {other:?}"))),
     };
     Ok(ImportedPolicy {
-        policy,
+        law,
         inputs,
         outputs,
         precision,

@@ -2,7 +2,8 @@
 //! the iteration time, for approximators linear in their parameters every
 //! weight, then the diagnostics (docs/design.md section 16): the share of
 //! agents with `H > 0`, mean `l`, `mean|H| / mean l`, the value network's
-//! level and the prior's share of `V`, exits and episode ends, exits per
+//! level and the prior's share of `V`, the integral and the target
+//! residuals, exits and episode ends, exits per
 //! bound, the rollbacks so far and the policy and disturbance rates' scale
 //! (docs/design.md section 18), and on the iterations it runs the value
 //! check (empty elsewhere).
@@ -15,13 +16,14 @@ use crate::error::{Error, Result};
 use crate::trainer::IterationReport;
 
 /// The diagnostics' columns, after the weights.
-pub const DIAGNOSTICS: [&str; 10] = [
+pub const DIAGNOSTICS: [&str; 11] = [
     "positive_h_share",
     "mean_l",
     "abs_h_over_l",
     "value_level",
     "prior_share",
     "integral_residual",
+    "target_residual",
     "exits",
     "episode_ends",
     "rollbacks",
@@ -29,13 +31,14 @@ pub const DIAGNOSTICS: [&str; 10] = [
 ];
 
 /// The value check's columns, last (empty on iterations without one).
-pub const CHECK: [&str; 6] = [
+pub const CHECK: [&str; 7] = [
     "check_median_ratio",
     "check_ratio_q25",
     "check_ratio_q75",
     "check_cost",
     "check_cost_disturbed",
     "check_value",
+    "check_worst_estimate",
 ];
 
 /// A buffered CSV writer for the metrics of a run.
@@ -118,13 +121,14 @@ impl MetricsWriter {
         let d = &report.diagnostics;
         let optional = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
         line.push_str(&format!(
-            ",{:e},{:e},{:e},{},{},{},{},{},{},{:e}",
+            ",{:e},{:e},{:e},{},{},{},{},{},{},{},{:e}",
             d.positive_share,
             d.mean_utility,
             report.mean_abs_h / d.mean_utility,
             optional(d.network_level),
             optional(d.prior_share),
             optional(d.integral_residual),
+            optional(d.target_residual),
             d.resets.exits,
             d.resets.episode_ends,
             report.rollbacks,
@@ -135,13 +139,14 @@ impl MetricsWriter {
         }
         match &report.value_check {
             Some(c) => line.push_str(&format!(
-                ",{:e},{:e},{:e},{:e},{},{:e}",
+                ",{:e},{:e},{:e},{:e},{},{:e},{}",
                 c.median_ratio,
                 c.quartiles[0],
                 c.quartiles[1],
                 c.mean_cost,
                 optional(c.mean_cost_disturbed),
-                c.mean_value
+                c.mean_value,
+                optional(c.worst_estimate)
             )),
             None => line.push_str(&",".repeat(CHECK.len())),
         }

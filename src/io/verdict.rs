@@ -1,6 +1,8 @@
 //! Whether a run settled and whether its value is calibrated, read from its
 //! `metrics.csv` (so a resumed run is judged whole): the line `tpi train`
-//! ends with and `summary.json`'s `verdict` (docs/design.md section 16).
+//! ends with and `summary.json`'s `verdict` (docs/design.md section 16),
+//! and whether the trained controller beats its start by the value check's
+//! worst-case estimate (section 20).
 
 use std::path::Path;
 
@@ -43,11 +45,15 @@ pub struct Verdict {
     pub check: [f64; 3],
     /// That median within [`CALIBRATED`].
     pub calibrated: bool,
+    /// The worst-case estimate at the end and of the fresh networks
+    /// (docs/design.md section 20), where both were made.
+    pub worst_estimate: Option<[f64; 2]>,
 }
 
 impl Verdict {
-    /// The verdict on the run folder `run`, with the value check at its end.
-    pub fn of(run: &Path, last: &ValueCheck) -> Result<Self> {
+    /// The verdict on the run folder `run`, with the value check at its end
+    /// and the one of the fresh networks.
+    pub fn of(run: &Path, last: &ValueCheck, start: Option<&ValueCheck>) -> Result<Self> {
         let metrics = Metrics::read(run)?;
         let column = |name: &str| -> Vec<f64> {
             let i = metrics.column(name);
@@ -88,6 +94,10 @@ impl Verdict {
             settled: worst_rise <= 2.0 && (mean_h_share.abs() <= 0.5 || abs_h_over_l <= CONVERGED),
             calibrated: (CALIBRATED[0]..=CALIBRATED[1]).contains(&median),
             check,
+            worst_estimate: last
+                .worst_estimate
+                .zip(start.and_then(|s| s.worst_estimate))
+                .map(|(end, start)| [end, start]),
         })
     }
 
@@ -109,8 +119,18 @@ impl Verdict {
             self.best_block
         );
         let [median, low, high] = self.check;
+        let worst = self.worst_estimate.map_or(String::new(), |[end, start]| {
+            format!(
+                "; worst-case estimate {end:.4} against {start:.4} at the start{}",
+                if end > start {
+                    ": the trained controller LOSES TO ITS START"
+                } else {
+                    ""
+                }
+            )
+        });
         format!(
-            "{settled}; value {}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end",
+            "{settled}; value {}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end{worst}",
             if self.calibrated {
                 "calibrated"
             } else {

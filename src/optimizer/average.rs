@@ -89,7 +89,7 @@ impl Averages {
         k: usize,
         iterations: usize,
         value: &Value,
-        policy: &Policy,
+        policy: Option<&Policy>,
         disturbance: Option<&Policy>,
     ) {
         if k < self.kind.first(iterations) {
@@ -100,7 +100,9 @@ impl Averages {
         let weight = self.kind.weight(self.count);
         let a = &mut self.networks;
         a.value = blend(a.value.clone(), value, weight);
-        a.policy = blend(a.policy.clone(), policy, weight);
+        if let (Some(average), Some(current)) = (a.policy.take(), policy) {
+            a.policy = Some(blend(average, current, weight));
+        }
         if let (Some(average), Some(current)) = (a.disturbance.take(), disturbance) {
             a.disturbance = Some(blend(average, current, weight));
         }

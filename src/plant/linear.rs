@@ -217,4 +217,8 @@ impl Plant for LinearPlant {
     fn labels(&self) -> &Labels {
         &self.labels
     }
+
+    fn input_affine(&self) -> bool {
+        true
+    }
 }

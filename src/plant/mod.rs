@@ -182,6 +182,14 @@ pub trait Plant: Send + Sync {
     fn operating_point(&self) -> OperatingPoint;
     /// Names and units of the states and controls.
     fn labels(&self) -> &Labels;
+    /// Whether the plant is affine in its inputs with a quadratic control
+    /// cost: `F = f(x) + B(x) u + D(x) w` and `l = c(x) + (u - u_e)' R (u -
+    /// u_e) - gamma^2 |w|^2`, with the operating point's `u_e` and `R`. Then
+    /// the greedy law of a value is explicit ([`crate::approximator::Greedy`]).
+    /// A plant that does not say is taken not to be.
+    fn input_affine(&self) -> bool {
+        false
+    }
 }
 
 /// Build the plant a validated configuration describes.

@@ -95,4 +95,8 @@ impl Plant for NonlinearExactPlant {
     fn labels(&self) -> &Labels {
         &self.labels
     }
+
+    fn input_affine(&self) -> bool {
+        true
+    }
 }

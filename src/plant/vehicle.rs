@@ -270,4 +270,9 @@ impl Plant for VehiclePlant {
     fn labels(&self) -> &Labels {
         &self.labels
     }
+
+    /// The small-angle model is affine in `delta`; `full` is not.
+    fn input_affine(&self) -> bool {
+        self.p.model == VehicleModel::SmallAngle
+    }
 }

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::ControllerSpec;
 use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all};
 use crate::evaluation::robustness::parse_range;
-use crate::evaluation::tracking;
+use crate::evaluation::tracking::{self, TrackingSettings};
 use crate::io::write_atomic;
 use crate::trainer::{Observer, checkpoint};
 use crate::training::Run;
@@ -172,7 +172,8 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     let mut out = Evaluations::default();
     if !after.eval.is_empty() {
         let radians: Vec<f64> = after.eval.iter().map(|d| d.to_radians()).collect();
-        let (_, _, trajectories) = tracking::evaluate(folder, &radians)?;
+        let (_, _, trajectories) =
+            tracking::evaluate(folder, &radians, TrackingSettings::default())?;
         out.eval = after
             .eval
             .iter()
@@ -183,7 +184,8 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     if let Some(range) = &after.robustness {
         let slopes = parse_range(range, "[after] `robustness`")?;
         let radians: Vec<f64> = slopes.iter().map(|d| d.to_radians()).collect();
-        let (_, _, trajectories) = tracking::evaluate(folder, &radians)?;
+        let (_, _, trajectories) =
+            tracking::evaluate(folder, &radians, TrackingSettings::default())?;
         let worst = |f: &dyn Fn(&tracking::Trajectory) -> f64| {
             trajectories.iter().map(f).fold(0.0, f64::max)
         };

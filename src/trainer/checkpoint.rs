@@ -20,6 +20,7 @@ use crate::experiment::Experiment;
 use crate::state_set::AgentsSnapshot;
 use crate::trainer::integral::WindowSnapshot;
 use crate::trainer::rollback::RollbackState;
+use crate::trainer::targets::TargetsSnapshot;
 
 /// File of the non-network state inside a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";
@@ -52,6 +53,9 @@ pub struct CheckpointState {
     /// The blow-up detector and the rollbacks so far.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rollback: Option<RollbackState>,
+    /// The value targets of the last refresh, if the run keeps them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub targets: Option<TargetsSnapshot>,
 }
 
 /// Which iterate is the best so far, and its cost.
@@ -59,7 +63,8 @@ pub struct CheckpointState {
 pub struct BestState {
     /// Its iteration.
     pub iteration: usize,
-    /// The value check's mean cost with `w = 0` there.
+    /// The value check's worst-case estimate there (its mean cost with `w
+    /// = 0` where the plant's linearisation has no worst disturbance).
     pub cost: f64,
 }
 

@@ -24,16 +24,18 @@ pub mod networks;
 pub mod rollback;
 mod runner;
 mod structure;
+pub mod targets;
 pub mod value_check;
 
 pub use integral::IntegralConfig;
 pub use rollback::{RollbackConfig, RollbackState};
 pub use runner::{Checkpoints, Observer, Outcome};
 pub use structure::{Structure, calibrate, resolve as resolve_structure};
+pub use targets::TargetsConfig;
 pub use value_check::{ValueCheck, ValueCheckConfig};
 
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 use burn::module::Module;
@@ -42,13 +44,14 @@ use burn::tensor::{Gradients, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{Approximator, Networks, Policy, Value};
-use crate::compute::{BackendKind, Compute, scalar};
+use crate::approximator::{Approximator, Greedy, Networks, Player, Policy, PolicyConfig, Value};
+use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
+use crate::compute::{Compute, scalar};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::hamiltonian::{self, PlayerGradients, Players};
 use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
-use crate::parallel;
+use crate::parallel::{self, in_pool};
 use crate::plant::{self, Plant};
 use crate::state_set::{Resets, StateSet};
 use checkpoint::{AverageState, BestState, CheckpointState};
@@ -96,6 +99,9 @@ pub struct Diagnostics {
     /// `mean|R| / (T dt)`, the integral Bellman residual (where the value
     /// has one and its window is full).
     pub integral_residual: Option<f64>,
+    /// `mean|V(x0) - y|` over the value targets (where the run keeps them,
+    /// docs/design.md section 20).
+    pub target_residual: Option<f64>,
     /// The agents reset, and why.
     pub resets: Resets,
 }
@@ -106,16 +112,28 @@ struct Disturbance {
     optimizer: NetworkOptimizer,
 }
 
+/// The control player: a network (or linear policy) and its optimiser, or
+/// the greedy law of the value, which has neither (docs/design.md section
+/// 20): its policy phase is the law's evaluation against the new value.
+enum Control {
+    /// A trained approximator.
+    Network {
+        network: Policy,
+        optimizer: NetworkOptimizer,
+    },
+    /// `u = sat(u_e - R^-1 B(x)' dV/dx / 2)`.
+    Greedy(Greedy),
+}
+
 /// Everything a run holds: plant, approximators and their optimisers, the
 /// state set and the random generator.
 pub struct Trainer {
     experiment: Experiment,
     compute: Compute,
-    plant: Box<dyn Plant>,
+    plant: Arc<dyn Plant>,
     value: Value,
-    policy: Policy,
+    control: Control,
     value_optimizer: NetworkOptimizer,
-    policy_optimizer: NetworkOptimizer,
     /// `None` for DGPI.
     disturbance: Option<Disturbance>,
     /// `w = 0` `[N, q]`, DGPI's disturbance (made once).
@@ -127,8 +145,15 @@ pub struct Trainer {
     average: Option<Averages>,
     /// The value check's starts `[B, n]`.
     check_starts: Tensor<2>,
+    /// The linearisation's worst disturbance, for the check's worst-case estimate.
+    check_worst: Option<LinearFeedback>,
+    /// The value check of the fresh networks, where checks run: what the
+    /// run must beat.
+    start_check: Option<ValueCheck>,
     /// The integral residual's window, where the value has one.
     integral: Option<integral::Window>,
+    /// The value targets from the cost paid, where the run keeps them.
+    targets: Option<targets::Targets>,
     /// The best iterate by the value check so far.
     best: Option<(Networks, BestState)>,
     /// The blow-up detector and the rollbacks so far.
@@ -151,67 +176,6 @@ fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -
     optimizer
         .load(&path)
         .map_err(|e| Error::input(format!("{}: corrupt optimiser state: {e}", path.display())))
-}
-
-/// Run `f` (a loop of iterations on `backend`) on a thread pool of its own,
-/// as many threads as rayon's global pool, whose other threads, on burn-flex,
-/// spin looking for work until `f` returns.
-///
-/// The fused layers split each product over the pool's threads, thirty-odd
-/// times an iteration, between stretches of small serial work. Issued from a
-/// worker, a split hands off to a sibling instead of parking the caller. A
-/// sibling left idle in rayon's own loop goes to sleep within microseconds,
-/// and waking it costs more than a small layer's work (measured: about 50
-/// context switches per vehicle iteration and a third of a core idle);
-/// spinning, it takes the split at once. Between polls a spinner yields its
-/// core to any other runnable thread, so runs in parallel processes share
-/// the cores (measured, two vehicle benchmarks at once: 40-42 ms per
-/// iteration each, against 74-76 ms with a bare spin loop). The pool is the
-/// run's own, so runs in parallel threads (tests) never run each other's
-/// spinners. burn-ndarray gets no spinners: its products run on
-/// `matrixmultiply`'s own threads, which a spinner would starve (measured:
-/// 85 -> 150 ms per vehicle iteration).
-pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R {
-    let threads = rayon::current_num_threads();
-    let spinners = match backend {
-        BackendKind::Flex => threads - 1,
-        BackendKind::Ndarray => 0,
-    };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .expect("a thread pool like rayon's global one");
-    let (started, done) = (AtomicUsize::new(0), AtomicBool::new(false));
-    pool.scope(|scope| {
-        for _ in 0..spinners {
-            scope.spawn(|_| {
-                started.fetch_add(1, Ordering::AcqRel);
-                while !done.load(Ordering::Acquire) {
-                    if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                        std::thread::yield_now();
-                    }
-                }
-            });
-        }
-        // Every spinner on its own thread before `f` starts: a spinner left
-        // in this thread's queue could be run by `f`'s own waits, forever.
-        while started.load(Ordering::Acquire) < spinners {
-            std::hint::spin_loop();
-        }
-        // Set on the way out, a panic included (else the scope would wait
-        // for the spinners forever).
-        let _done = SetOnDrop(&done);
-        f()
-    })
-}
-
-/// Sets its flag when dropped.
-struct SetOnDrop<'a>(&'a AtomicBool);
-
-impl Drop for SetOnDrop<'_> {
-    fn drop(&mut self) {
-        self.0.store(true, Ordering::Release);
-    }
 }
 
 /// `(a(), b())`, side by side on rayon's threads when `side_by_side`.
@@ -272,7 +236,7 @@ impl Trainer {
     /// operations off, [`Compute::plain_ops`], to time one against the other).
     pub fn with_compute(experiment: &Experiment, compute: Compute) -> Result<Self> {
         memory::check(experiment, memory::available())?;
-        let plant = plant::build(&experiment.plant, &compute);
+        let plant: Arc<dyn Plant> = Arc::from(plant::build(&experiment.plant, &compute));
         let dims = plant.dims();
         let seed = experiment.seed;
         let mut rng = stream(seed, STATE_STREAM);
@@ -283,6 +247,16 @@ impl Trainer {
         let check_starts = value_check::starts(state_set.space(), check.starts, seed, &compute);
         let o = &experiment.optimizer;
         let fresh = networks::fresh(experiment, &structure, &compute);
+        let check_worst = structure.worst_case.clone().map(|(gain, state)| {
+            let q = dims.q;
+            LinearFeedback::new(
+                gain,
+                &state,
+                vec![0.0; q],
+                experiment.disturbance_bound(),
+                &compute,
+            )
+        });
         let average = o.average.map(|kind| Averages::new(kind, fresh.clone()));
         let Networks {
             value,
@@ -293,11 +267,24 @@ impl Trainer {
             network,
             optimizer: NetworkOptimizer::new(o, o.lr_disturbance),
         });
-        Ok(Self {
+        let control = match (policy, &experiment.policy) {
+            (Some(network), _) => Control::Network {
+                network,
+                optimizer: NetworkOptimizer::new(o, o.lr_policy),
+            },
+            (None, PolicyConfig::Greedy(greedy)) => Control::Greedy(Greedy::new(
+                Player::Control,
+                greedy,
+                &plant.operating_point(),
+                dims.q,
+                &compute,
+            )),
+            (None, _) => unreachable!("only the greedy law has no approximator"),
+        };
+        let mut trainer = Self {
             value,
-            policy,
+            control,
             value_optimizer: NetworkOptimizer::new(o, o.lr_value),
-            policy_optimizer: NetworkOptimizer::new(o, o.lr_policy),
             disturbance,
             no_disturbance: compute.zeros(s.agents, dims.q),
             experiment: experiment.clone(),
@@ -311,9 +298,20 @@ impl Trainer {
             integral: experiment
                 .value_integral()
                 .map(|c| integral::Window::new(c, s.dt)),
+            targets: experiment.value_targets.map(targets::Targets::new),
             best: None,
             rollback: RollbackState::default(),
-        })
+            check_worst,
+            start_check: None,
+        };
+        if experiment.value_check.every > 0 {
+            let check = in_pool(experiment.backend, || trainer.value_check());
+            // The start is a candidate too: the best iterate is never worse
+            // than it by the estimate.
+            trainer.keep_if_best(0, check.worst_estimate.unwrap_or(check.mean_cost));
+            trainer.start_check = Some(check);
+        }
+        Ok(trainer)
     }
 
     /// One iteration; an error if a loss or a parameter becomes non-finite.
@@ -331,11 +329,12 @@ impl Trainer {
             (scale * policy_factor, scale * disturbance_factor);
 
         let resets = self.agents_step();
+        self.refresh_targets(k);
         let stepped = Instant::now();
 
         // u(x; theta^k), w(x; eta^k) on the new state set, once, with their graph.
         let x = self.state_set.states();
-        let (u, w) = self.policies(|p| p.forward(x.clone()));
+        let (u, w) = self.players(&x, true);
         let mut diagnostics = Diagnostics {
             resets,
             ..Diagnostics::default()
@@ -354,11 +353,15 @@ impl Trainer {
         )?;
         self.iteration = k;
         if let Some(average) = &mut self.average {
+            let policy = match &self.control {
+                Control::Network { network, .. } => Some(network),
+                Control::Greedy(_) => None,
+            };
             average.update(
                 k,
                 self.experiment.iterations,
                 &self.value,
-                &self.policy,
+                policy,
                 self.disturbance.as_ref().map(|d| &d.network),
             );
         }
@@ -369,7 +372,7 @@ impl Trainer {
         let value_check =
             (check.every > 0 && k.is_multiple_of(check.every)).then(|| self.value_check());
         if let Some(c) = &value_check {
-            self.keep_if_best(k, c.mean_cost);
+            self.keep_if_best(k, c.worst_estimate.unwrap_or(c.mean_cost));
         }
         let ms = |a: Instant, b: Instant| 1e3 * b.duration_since(a).as_secs_f64();
         Ok(IterationReport {
@@ -387,6 +390,35 @@ impl Trainer {
         })
     }
 
+    /// Roll the current pair out for new value targets, where iteration
+    /// `k` is due (counted in the agents' step's time).
+    fn refresh_targets(&mut self, k: usize) {
+        let Some(targets) = &self.targets else {
+            return;
+        };
+        if !targets.due(k) {
+            return;
+        }
+        let (value, law) = (self.value.valid(), self.law().valid());
+        let disturbance = self.disturbance.as_ref().map(|d| d.network.valid());
+        let (agents, starts) = (self.state_set.states(), self.check_starts.clone());
+        let dt = self.experiment.state_set.dt;
+        let (plant, space, compute) = (self.plant.as_ref(), self.state_set.space(), &self.compute);
+        if let Some(targets) = &mut self.targets {
+            let starts = (&agents, &starts);
+            targets.refresh(
+                plant,
+                &value,
+                &law,
+                disturbance.as_ref(),
+                space,
+                starts,
+                dt,
+                compute,
+            );
+        }
+    }
+
     /// Keep the networks as the best iterate if `cost` is the lowest so far
     /// (NaN never is).
     fn keep_if_best(&mut self, k: usize, cost: f64) {
@@ -398,18 +430,23 @@ impl Trainer {
 
     /// The value check of the current networks (docs/design.md section 16).
     pub fn value_check(&self) -> ValueCheck {
+        self.value_check_at(self.experiment.state_set.dt)
+    }
+
+    /// The value check by Euler steps of `dt` (the state set's, or half of
+    /// it for the end's step check).
+    pub fn value_check_at(&self, dt: f64) -> ValueCheck {
         value_check::run(
             self.plant.as_ref(),
             &self.value.valid(),
-            &self.policy.valid(),
+            &self.law().valid(),
             self.disturbance
                 .as_ref()
                 .map(|d| d.network.valid())
                 .as_ref(),
+            self.check_worst.as_ref(),
             self.check_starts.clone(),
-            self.experiment
-                .value_check
-                .rollout_horizon(self.experiment.state_set.dt),
+            self.experiment.value_check.rollout_horizon(dt),
         )
     }
 
@@ -417,7 +454,7 @@ impl Trainer {
     /// (no autodiff graph); the agents reset.
     fn agents_step(&mut self) -> Resets {
         let x = self.state_set.states();
-        let (u, w) = self.policies(|p| p.valid().forward(x.clone()));
+        let (u, w) = self.players(&x, false);
         let plant = self.plant.as_ref();
         let Some(window) = &mut self.integral else {
             let xdot = plant.dynamics(x, u, w);
@@ -484,12 +521,22 @@ impl Trainer {
             diagnostics.integral_residual = Some(residual / weight);
             value_loss = value_loss + integral;
         }
+        if let Some(targets) = &self.targets
+            && let Some(loss) = targets.loss(&self.value)
+        {
+            let c = targets.config();
+            diagnostics.target_residual = Some(scalar(loss.clone()) * c.horizon / c.weight);
+            value_loss = value_loss + loss;
+        }
         let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
-        let players = match (&self.disturbance, side_by_side) {
+        let greedy = matches!(self.control, Control::Greedy(_));
+        let players = match (&self.disturbance, side_by_side && !greedy) {
             (None, _) => Players::control_only(u, w),
             // A backward per network, each on a core with the network's Adam step.
             (Some(_), true) => Players::seeded(u, w),
-            // Linear policies: microseconds of work, less than a second backward.
+            // Linear policies: microseconds of work, less than a second
+            // backward; a greedy control: a constant, so the one backward
+            // reaches the disturbance alone.
             (Some(_), false) => Players::joined(u, w),
         };
         let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
@@ -525,6 +572,10 @@ impl Trainer {
         }
         let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
+        if matches!(self.control, Control::Greedy(_)) && self.disturbance.is_none() {
+            // DGPI with the greedy law: nothing in the policy phase learns.
+            return Ok(mean_h);
+        }
         let gradients = players.gradients(policy_loss.backward());
         self.step_players(gradients, factors, k)?;
         Ok(mean_h)
@@ -537,16 +588,11 @@ impl Trainer {
         [policy_factor, disturbance_factor]: [f64; 2],
         k: usize,
     ) -> Result<()> {
-        let (policy, policy_optimizer) = (&mut self.policy, &mut self.policy_optimizer);
-        let mut step_policy = |grads: &mut Gradients| {
-            step_network(
-                policy_optimizer,
-                policy,
-                policy_factor,
-                grads,
-                Network::Policy,
-                k,
-            )
+        let mut step_policy = |grads: &mut Gradients| match &mut self.control {
+            Control::Network { network, optimizer } => {
+                step_network(optimizer, network, policy_factor, grads, Network::Policy, k)
+            }
+            Control::Greedy(_) => Ok(()),
         };
         let step_disturbance = |d: &mut Disturbance, grads: &mut Gradients| {
             let (optimizer, network) = (&mut d.optimizer, &mut d.network);
@@ -574,23 +620,47 @@ impl Trainer {
         Ok(())
     }
 
-    /// `f` of the control and of the disturbance network (`w = 0` for DGPI).
-    fn policies(&self, f: impl Fn(&Policy) -> Tensor<2> + Sync) -> (Tensor<2>, Tensor<2>) {
+    /// `u(x)` and `w(x)` (`w = 0` for DGPI), with the networks' graphs where
+    /// `graph`. A greedy control is the law of the current value, a constant.
+    fn players(&self, x: &Tensor<2>, graph: bool) -> (Tensor<2>, Tensor<2>) {
+        let run = |p: &Policy| match graph {
+            true => p.forward(x.clone()),
+            false => p.valid().forward(x.clone()),
+        };
+        let control = || match &self.control {
+            Control::Network { network, .. } => run(network),
+            Control::Greedy(greedy) => {
+                greedy.law(self.plant.as_ref(), &self.value.valid(), x.clone(), false)
+            }
+        };
         match &self.disturbance {
-            Some(d) => both(
-                self.networks_side_by_side(),
-                || f(&self.policy),
-                || f(&d.network),
-            ),
-            None => (f(&self.policy), self.no_disturbance.clone()),
+            Some(d) => both(self.networks_side_by_side(), control, || run(&d.network)),
+            None => (control(), self.no_disturbance.clone()),
+        }
+    }
+
+    /// The control law as a closed loop runs it: the network, or the
+    /// greedy law of the current value.
+    pub fn law(&self) -> Law {
+        match &self.control {
+            Control::Network { network, .. } => Law::Policy(network.clone()),
+            Control::Greedy(greedy) => Law::Greedy(GreedyLaw {
+                value: self.value.clone(),
+                greedy: greedy.clone(),
+                model: self.plant.clone(),
+                differentiable: false,
+            }),
         }
     }
 
     /// Whether the control and disturbance work runs side by side, each on a
-    /// core while the other is busy: for networks (a linear policy is
-    /// microseconds of work, less than the hand-off).
+    /// core while the other is busy: for networks and the greedy law (a
+    /// linear policy is microseconds of work, less than the hand-off).
     fn networks_side_by_side(&self) -> bool {
-        matches!(self.policy, Policy::Mlp(_))
+        match &self.control {
+            Control::Network { network, .. } => matches!(network, Policy::Mlp(_)),
+            Control::Greedy(_) => true,
+        }
     }
 
     /// Write this run's checkpoint into `folder` (the caller makes it atomic,
@@ -599,7 +669,9 @@ impl Trainer {
     pub fn write_checkpoint(&self, folder: &Path) -> Result<()> {
         self.networks().save(folder, "")?;
         save_optimizer(&self.value_optimizer, folder, "value")?;
-        save_optimizer(&self.policy_optimizer, folder, "policy")?;
+        if let Control::Network { optimizer, .. } = &self.control {
+            save_optimizer(optimizer, folder, "policy")?;
+        }
         if let Some(d) = &self.disturbance {
             save_optimizer(&d.optimizer, folder, "disturbance")?;
         }
@@ -622,6 +694,7 @@ impl Trainer {
                     first: a.first,
                 }),
                 integral: self.integral.as_ref().map(integral::Window::snapshot),
+                targets: self.targets.as_ref().and_then(targets::Targets::snapshot),
                 best: self.best.as_ref().map(|(_, b)| *b),
                 rollback: Some(self.rollback.clone()),
             },
@@ -646,12 +719,17 @@ impl Trainer {
     fn restore(&mut self, folder: &Path, state: CheckpointState) -> Result<()> {
         let loaded = self.networks().load(folder, "")?;
         self.value = loaded.value;
-        self.policy = loaded.policy;
+        if let (Control::Network { network, .. }, Some(policy)) = (&mut self.control, loaded.policy)
+        {
+            *network = policy;
+        }
         if let (Some(d), Some(network)) = (&mut self.disturbance, loaded.disturbance) {
             d.network = network;
         }
         load_optimizer(&mut self.value_optimizer, folder, "value")?;
-        load_optimizer(&mut self.policy_optimizer, folder, "policy")?;
+        if let Control::Network { optimizer, .. } = &mut self.control {
+            load_optimizer(optimizer, folder, "policy")?;
+        }
         if let Some(d) = &mut self.disturbance {
             load_optimizer(&mut d.optimizer, folder, "disturbance")?;
         }
@@ -681,6 +759,12 @@ impl Trainer {
                 window.restore(snapshot, self.plant.dims().n, &self.compute);
             }
         }
+        if let Some(targets) = &mut self.targets {
+            *targets = targets::Targets::new(targets.config());
+            if let Some(snapshot) = &state.targets {
+                targets.restore(snapshot, self.plant.dims().n, &self.compute);
+            }
+        }
         self.rollback = state.rollback.unwrap_or_default();
         self.rng = state.rng;
         self.iteration = state.iteration;
@@ -707,9 +791,12 @@ impl Trainer {
         &self.value
     }
 
-    /// The control policy.
-    pub fn policy(&self) -> &Policy {
-        &self.policy
+    /// The control policy (`None` for the greedy law of the value).
+    pub fn policy(&self) -> Option<&Policy> {
+        match &self.control {
+            Control::Network { network, .. } => Some(network),
+            Control::Greedy(_) => None,
+        }
     }
 
     /// The disturbance policy (`None` for DGPI).
@@ -721,7 +808,7 @@ impl Trainer {
     pub fn networks(&self) -> Networks {
         Networks {
             value: self.value.clone(),
-            policy: self.policy.clone(),
+            policy: self.policy().cloned(),
             disturbance: self.disturbance.as_ref().map(|d| d.network.clone()),
         }
     }
@@ -729,6 +816,12 @@ impl Trainer {
     /// The averaged networks, if the experiment asks for them.
     pub fn averages(&self) -> Option<&Averages> {
         self.average.as_ref()
+    }
+
+    /// The value check of the fresh networks, before the first iteration
+    /// (where checks run).
+    pub fn start_check(&self) -> Option<&ValueCheck> {
+        self.start_check.as_ref()
     }
 
     /// The rollbacks so far (docs/design.md section 18).

@@ -21,8 +21,8 @@ pub enum Weights {
     Last,
     /// The iterate average (`[optimizer.average]`; runs that keep one).
     Average,
-    /// The iterate the value check found cheapest (lowest mean cost from its
-    /// starts with `w = 0`).
+    /// The iterate the value check found cheapest by its worst-case
+    /// estimate (the fresh networks included).
     Best,
 }
 
@@ -47,6 +47,7 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
             &mut stream(seed, DISTURBANCE_STREAM),
             mirror.map(|m| (&m.states[..], &m.disturbances[..])),
         )
+        .expect("the disturbance is an approximator (validated)")
     });
     Networks {
         value: Value::new(
@@ -92,7 +93,7 @@ pub fn load(
                 ))
             })?;
             let description = format!(
-                "best iterate, iteration {} (mean cost {:.4} from the value check's starts)",
+                "best iterate, iteration {} (worst-case estimate {:.4} from the value check's starts)",
                 best.iteration, best.cost
             );
             Ok((networks.load(folder, BEST_SUFFIX)?, description))

@@ -6,8 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use super::{IterationReport, Trainer, in_pool};
+use super::{IterationReport, Trainer};
 use crate::error::{Error, Result};
+use crate::parallel::in_pool;
 use crate::trainer::checkpoint;
 use crate::trainer::rollback::{Alarm, Event};
 

@@ -3,17 +3,15 @@
 //! the plant before the first iteration (docs/design.md sections 6
 //! and 7).
 
+use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::value_check;
 use crate::approximator::{PriorSettings, PriorValues, Scale, symmetrised};
+use crate::closed_loop::{Disturbance, Law, LinearFeedback};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::{
-    Law, LinearFeedback, disturbance_bound, policy_saturation,
-};
-use crate::evaluation::audit::rollout::Disturbance;
 use crate::experiment::{Algorithm, Experiment};
 use crate::gare::GareSolution;
 use crate::plant::{self, Linearisation, MirrorSigns, Plant, check_mirror, linearise};
@@ -30,6 +28,10 @@ pub struct Structure {
     pub prior: Option<(PriorValues, f64)>,
     /// The mirror the networks keep.
     pub mirror: Option<MirrorSigns>,
+    /// The linearisation's worst disturbance `w = L (x - x_e)`: `L` (q x n)
+    /// and `x_e`, where its game Riccati equation has a solution (the value
+    /// check's worst-case estimate).
+    pub worst_case: Option<(DMatrix<f64>, Vec<f64>)>,
 }
 
 /// An input error naming the field (the caller names the file).
@@ -66,7 +68,16 @@ pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<St
             mirror.as_ref(),
         )?),
     };
-    Ok(Structure { prior, mirror })
+    let linearisation = linearise(plant.as_ref(), &exact);
+    let worst_case = linearisation
+        .riccati(true)
+        .ok()
+        .map(|solution| (solution.eta_star, linearisation.point.state.clone()));
+    Ok(Structure {
+        prior,
+        mirror,
+        worst_case,
+    })
 }
 
 /// The prior's constants and its network's starting shift: `P` given, or
@@ -157,7 +168,7 @@ pub fn calibrate(
         solution.theta_star.clone(),
         &point.state,
         point.control.clone(),
-        policy_saturation(experiment),
+        experiment.policy_bound(),
         &exact,
     ));
     // The plain Riccati solution (DGPI's) has no disturbance gain.
@@ -166,7 +177,7 @@ pub fn calibrate(
             solution.eta_star.clone(),
             &point.state,
             vec![0.0; experiment.plant.dims().q],
-            disturbance_bound(experiment),
+            experiment.disturbance_bound(),
             &exact,
         )
     });

@@ -13,9 +13,8 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::approximator::{Approximator, Policy, Value};
+use crate::closed_loop::{Disturbance, Horizon, Integrator, Law, LinearFeedback, rollout};
 use crate::compute::{Compute, to_vec};
-use crate::evaluation::audit::controller::Law;
-use crate::evaluation::audit::rollout::{Disturbance, Horizon, Integrator, rollout};
 use crate::plant::Plant;
 use crate::state_set::StateSpace;
 use crate::validate::{Check, invalid, positive};
@@ -76,6 +75,14 @@ pub struct ValueCheck {
     pub mean_cost_disturbed: Option<f64>,
     /// Mean `V(x0)`.
     pub mean_value: f64,
+    /// A cheap worst-case estimate: the mean over the starts of the
+    /// larger `J` under `w = 0` and under the linearisation's worst
+    /// disturbance `L (x - x_e)`, bounded as the disturbance network is;
+    /// neither depends on the run, so iterates compare fairly (the trained
+    /// disturbance starts at zero). The best iterate is the one it finds
+    /// cheapest (docs/design.md section 20).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub worst_estimate: Option<f64>,
 }
 
 /// `count` states drawn from the initial distribution of `space` with their
@@ -102,34 +109,44 @@ pub fn paid(
     to_vec(rollout(plant, law, x0, w, horizon).j)
 }
 
-/// The check of `value` for the policies (inner-backend modules). With a
-/// disturbance, both rollouts run as one batch `[x0; x0]`, `w = 0` on the
-/// first half (a rollout's step costs about the same for 64 rows or 128).
+/// The check of `value` for the control law and the disturbance
+/// (inner-backend modules). With a disturbance, both rollouts run as one
+/// batch `[x0; x0]`, `w = 0` on the first half (a rollout's step costs about
+/// the same for 64 rows or 128).
 pub fn run(
     plant: &dyn Plant,
     value: &Value,
-    policy: &Policy,
+    law: &Law,
     disturbance: Option<&Policy>,
+    worst: Option<&LinearFeedback>,
     x0: Tensor<2>,
     horizon: Horizon,
 ) -> ValueCheck {
-    let law = Law::Policy(policy.clone());
+    let law = law.clone();
     let v = to_vec(value.forward(x0.clone()));
     let b = v.len();
     let (cost, disturbed) = match disturbance {
-        None => (paid(plant, &law, &Disturbance::Zero, x0, horizon), None),
+        None => (
+            paid(plant, &law, &Disturbance::Zero, x0.clone(), horizon),
+            None,
+        ),
         Some(d) => {
             let rows: Vec<f64> = (0..2 * b).map(|i| f64::from(u8::from(i >= b))).collect();
             let mask = Tensor::from_data(
                 burn::tensor::TensorData::new(rows, [2 * b, 1]),
                 (&x0.device(), x0.dtype()),
             );
-            let both = Tensor::cat(vec![x0.clone(), x0], 0);
+            let both = Tensor::cat(vec![x0.clone(), x0.clone()], 0);
             let mut j = paid(plant, &law, &Disturbance::Masked(d, &mask), both, horizon);
             let disturbed = j.split_off(b);
             (j, Some(disturbed))
         }
     };
+    let linear = worst.map(|l| paid(plant, &law, &Disturbance::Linear(l), x0.clone(), horizon));
+    let worst_estimate = linear.as_ref().map(|linear| {
+        let per_start = (0..b).map(|i| cost[i].max(linear[i]));
+        per_start.sum::<f64>() / b as f64
+    });
     let reference = disturbed.as_ref().unwrap_or(&cost);
     let mut ratios: Vec<f64> = reference.iter().zip(&v).map(|(j, v)| j / v).collect();
     ratios.sort_by(f64::total_cmp);
@@ -140,6 +157,7 @@ pub fn run(
         mean_cost: mean(&cost),
         mean_cost_disturbed: disturbed.as_deref().map(mean),
         mean_value: mean(&v),
+        worst_estimate,
     }
 }
 

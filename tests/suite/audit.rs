@@ -9,9 +9,10 @@ use crate::common;
 use burn::module::Module;
 use common::{assert_input_error, ok, scratch, tpi};
 use nalgebra::DMatrix;
+use tpi::closed_loop::{Horizon, Integrator};
+use tpi::closed_loop::{Law, StepCheck};
 use tpi::compute::{BackendKind, Compute, Precision};
-use tpi::evaluation::audit::controller::{self, Controller, ControllerSpec, Law};
-use tpi::evaluation::audit::rollout::{Horizon, Integrator};
+use tpi::evaluation::audit::controller::{self, Controller, ControllerSpec};
 use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::evaluation::audit::{
     AuditPlant, AuditSettings, ControllerAudit, Starts, gains, worst_cost,
@@ -147,7 +148,7 @@ fn audit_aircraft(target: &AuditPlant, controller: &Controller) -> ControllerAud
     settings.dt = 0.1;
     let starts = target.starts(&settings.starts).unwrap();
     let mut notes = Vec::new();
-    let (starts, worst) = worst_cost(
+    let (starts, worst, _) = worst_cost(
         target,
         controller,
         &settings,
@@ -165,7 +166,7 @@ fn audit_aircraft(target: &AuditPlant, controller: &Controller) -> ControllerAud
         amplitudes: vec![1.0],
         ..settings
     };
-    let gains = gains(
+    let (gains, _) = gains(
         target,
         controller,
         &gain_settings,
@@ -180,6 +181,12 @@ fn audit_aircraft(target: &AuditPlant, controller: &Controller) -> ControllerAud
         cost_at_rest: 0.0,
         norm: target.loop_norm(&controller.law),
         worst,
+        dt: 0.1,
+        step_choice: None,
+        step_check: StepCheck {
+            dt: 0.1,
+            figures: Vec::new(),
+        },
         notes,
         evaluations: 0,
         seconds: 0.0,
@@ -240,9 +247,16 @@ fn the_aircrafts_game_controller_attains_x0_p_x0_and_the_loops_norm() {
         .unwrap();
     let trained = Controller {
         label: "trained".into(),
-        law: Law::Policy(trainer.policy().clone().no_grad()),
+        law: Law::Policy(
+            trainer
+                .policy()
+                .expect("a policy network")
+                .clone()
+                .no_grad(),
+        ),
         disturbance: None,
         value: None,
+        trained_step: None,
     };
     assert_attains(&audit_aircraft(&target, &trained), 0.02);
 }
@@ -259,7 +273,7 @@ fn nonlinear_exacts_u_star_attains_v_star() {
     let mut settings = AuditSettings::defaults(&target.experiment, 10.0);
     settings.starts = Starts::Drawn { count: 8, seed: 1 };
     let starts = target.starts(&settings.starts).unwrap();
-    let (audits, _) = worst_cost(
+    let (audits, _, _) = worst_cost(
         &target,
         &exact,
         &settings,
@@ -279,7 +293,7 @@ fn nonlinear_exacts_u_star_attains_v_star() {
     }
     // A worse controller pays more than V* against its worst disturbance.
     let weak = controller::load(&spec("formula:-x2"), &target.experiment, &target.compute).unwrap();
-    let (weak, _) = worst_cost(
+    let (weak, _, _) = worst_cost(
         &target,
         &weak,
         &settings,

@@ -109,7 +109,10 @@ fn theta_errors(experiment: &Experiment) -> (f64, f64) {
         .unwrap()
         .theta_rel_error
     };
-    let last = error(trainer.policy(), trainer.disturbance().unwrap());
+    let last = error(
+        trainer.policy().expect("a policy network"),
+        trainer.disturbance().unwrap(),
+    );
     let average = trainer
         .averages()
         .expect("aircraft averages")
@@ -117,7 +120,10 @@ fn theta_errors(experiment: &Experiment) -> (f64, f64) {
         .clone();
     (
         last,
-        error(&average.policy, average.disturbance.as_ref().unwrap()),
+        error(
+            average.policy.as_ref().unwrap(),
+            average.disturbance.as_ref().unwrap(),
+        ),
     )
 }
 
@@ -551,7 +557,7 @@ fn a_short_pendulum_run_learns_to_hold_it_up() {
     let initial = vec![vec![1.0, 0.0], vec![-1.0, 0.0]];
     let path = simulate(
         trainer.plant(),
-        &trainer.policy().valid(),
+        &trainer.policy().expect("a policy network").valid(),
         &initial,
         500,
         0.01,

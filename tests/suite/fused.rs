@@ -166,7 +166,7 @@ fn training_on_flex_fused_follows_ndarray_plain() {
                 [r.mean_abs_h, r.mean_h]
             })
             .collect();
-        let (layers, ..) = match trainer.policy() {
+        let (layers, ..) = match trainer.policy().expect("a policy network") {
             tpi::approximator::Policy::Mlp(mlp) => mlp.values(),
             tpi::approximator::Policy::Linear(_) => {
                 unreachable!("the vehicle's policy is a network")

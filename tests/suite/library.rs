@@ -18,7 +18,11 @@ fn trained(experiment: &Experiment) -> (Vec<f64>, Vec<f64>) {
         .run(experiment.iterations, None, None, &mut ())
         .unwrap();
     (
-        trainer.policy().linear_weights().unwrap(),
+        trainer
+            .policy()
+            .expect("a policy network")
+            .linear_weights()
+            .unwrap(),
         trainer.disturbance().unwrap().linear_weights().unwrap(),
     )
 }

@@ -13,6 +13,7 @@ mod diagnostics;
 mod expression;
 mod fused;
 mod gare;
+mod greedy;
 mod hamiltonian;
 mod library;
 mod mlp;

@@ -233,7 +233,13 @@ fn the_trained_vehicle_keeps_zero_steering_at_the_operating_point() {
     }
     let compute = Compute::new(experiment.backend, experiment.precision);
     let x_e = compute.tensor(vec![10.0, 0.0, 0.0, 0.0, 0.0], 1, 5);
-    let u = host(trainer.policy().valid().forward(x_e.clone()));
+    let u = host(
+        trainer
+            .policy()
+            .expect("a policy network")
+            .valid()
+            .forward(x_e.clone()),
+    );
     assert_eq!(u[0], 0.0, "delta(x_e) after 30 iterations");
     assert_eq!(
         host(trainer.value().valid().forward(x_e)),
@@ -371,7 +377,7 @@ fn an_exported_prior_value_is_read_back_equal() {
     let read = export::read_policy(&path, |_| compute.clone()).unwrap();
     let (x, _) = states(&compute, 32);
     assert_eq!(
-        host(read.policy.forward(x.clone())),
+        host(read.law.control(x.clone())),
         host(policy.valid().forward(x))
     );
 }

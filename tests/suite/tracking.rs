@@ -5,7 +5,7 @@ use crate::common;
 
 use common::f64_compute;
 use tpi::approximator::{LinearMap, Policy};
-use tpi::evaluation::audit::controller::Law;
+use tpi::closed_loop::Law;
 use tpi::evaluation::tracking::{TrackingSettings, Trajectory, reference, rms, simulate};
 use tpi::experiment::Experiment;
 use tpi::plant::{self, Plant};

@@ -21,7 +21,11 @@ fn theta_error(experiment: &Experiment, trainer: &Trainer) -> f64 {
     let PlantConfig::Linear(plant) = &experiment.plant else {
         panic!("a linear plant")
     };
-    let theta = trainer.policy().linear_weights().unwrap();
+    let theta = trainer
+        .policy()
+        .expect("a policy network")
+        .linear_weights()
+        .unwrap();
     let eta = trainer.disturbance().unwrap().linear_weights().unwrap();
     compare_with_gare(plant, &theta, &eta)
         .unwrap()
@@ -61,7 +65,7 @@ fn the_same_seed_gives_the_same_weights_and_another_seed_does_not() {
         let t = train(e);
         [
             t.value().linear_weights(),
-            t.policy().linear_weights(),
+            t.policy().expect("a policy network").linear_weights(),
             t.disturbance().unwrap().linear_weights(),
         ]
     };
@@ -180,7 +184,11 @@ fn iterate_averages_are_the_means_of_the_iterates_and_leave_training_alone() {
         let (mut sum, mut total) = (vec![0.0; 3], 0.0);
         for k in 1..=experiment.iterations {
             trainer.iterate().unwrap();
-            let theta = trainer.policy().linear_weights().unwrap();
+            let theta = trainer
+                .policy()
+                .expect("a policy network")
+                .linear_weights()
+                .unwrap();
             let weight = match kind {
                 Average::Tail { .. } => f64::from(u8::from(k > experiment.iterations - last)),
                 Average::Ema { decay } => decay.powi((experiment.iterations - k) as i32),
@@ -194,17 +202,30 @@ fn iterate_averages_are_the_means_of_the_iterates_and_leave_training_alone() {
         let average = trainer.averages().expect("an average is kept");
         assert_eq!(average.count as usize, last);
         assert_eq!(average.first, Some(experiment.iterations - last + 1));
-        let averaged = average.networks.policy.linear_weights().unwrap();
+        let averaged = average
+            .networks
+            .policy
+            .as_ref()
+            .unwrap()
+            .linear_weights()
+            .unwrap();
         for (a, m) in averaged.iter().zip(&mean) {
             assert!(
                 (a - m).abs() < 1e-6,
                 "{kind:?}: {averaged:?} against {mean:?}"
             );
         }
-        assert_ne!(averaged, trainer.policy().linear_weights().unwrap());
+        assert_ne!(
+            averaged,
+            trainer
+                .policy()
+                .expect("a policy network")
+                .linear_weights()
+                .unwrap()
+        );
         assert_eq!(
-            trainer.policy().linear_weights(),
-            plain.policy().linear_weights(),
+            trainer.policy().expect("a policy network").linear_weights(),
+            plain.policy().expect("a policy network").linear_weights(),
             "averaging changed the trained iterate"
         );
     }

@@ -12,10 +12,11 @@ use tpi::approximator::{PolicyConfig, ValueConfig};
 use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::simulate;
 use tpi::experiment::{Algorithm, Experiment};
+use tpi::parallel::in_pool;
 use tpi::plant::fused::TERMS;
 use tpi::plant::{self, Plant};
 use tpi::plant::{PlantConfig, VehicleModel};
-use tpi::trainer::{Trainer, in_pool};
+use tpi::trainer::Trainer;
 
 fn vehicle(model: VehicleModel, compute: &Compute) -> Box<dyn Plant> {
     let mut experiment = Experiment::load("vehicle").unwrap();
@@ -319,7 +320,7 @@ fn the_closed_loop_of_the_zero_policy_drifts_as_the_dynamics_say() {
     let compute = f64_compute();
     let experiment = small_vehicle();
     let trainer = Trainer::new(&experiment).expect("a valid experiment");
-    let zero = trainer.policy().valid();
+    let zero = trainer.policy().expect("a policy network").valid();
     let initial = vec![vec![10.0, 0.0, 0.0, 0.1, 0.0]];
     let plant = vehicle(VehicleModel::SmallAngle, &compute);
     let policy = tpi::approximator::LinearMap::zeros(5, 2, &compute);

@@ -1,17 +1,20 @@
-//! The controllers an audit (and the tracking evaluation) can drive: a
-//! trained policy from a run, a checkpoint or an export; the linearisation's
-//! game controller `u = u_e + K (x - x_e)` (`riccati`), saturated as the
-//! experiment's policy head would be; a control law written as formulas
-//! (`formula:...`). Each is a batch function `x -> u` that autodiff passes
-//! through to the disturbance, its own weights fixed.
+//! The controllers an audit (and the tracking evaluation) can drive, from
+//! what `--controller` names: a trained policy from a run, a checkpoint or
+//! an export; the greedy law of a run's value (`greedy:RUN`, and every run
+//! trained with `policy.kind = "greedy"`); the linearisation's game
+//! controller `u = u_e + K (x - x_e)` (`riccati`), saturated as the
+//! experiment's policy would be; a control law written as formulas
+//! (`formula:...`). Each becomes a [`Law`] of the closed loop.
 
 use std::path::{Path, PathBuf};
 
+use std::sync::Arc;
+
 use burn::module::Module;
-use burn::tensor::Tensor;
 use nalgebra::DMatrix;
 
-use crate::approximator::{Approximator, Head, Policy, PolicyConfig, Value};
+use crate::approximator::{Approximator, Policy, Value};
+use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
@@ -29,6 +32,8 @@ pub enum ControllerSpec {
     Riccati,
     /// `formula:EXPR[;EXPR...]`, one formula per control.
     Formula(String),
+    /// `greedy:RUN`: the greedy law of a run's (or checkpoint's) value.
+    Greedy(PathBuf),
 }
 
 impl ControllerSpec {
@@ -39,6 +44,15 @@ impl ControllerSpec {
         }
         if let Some(formula) = text.strip_prefix("formula:") {
             return Ok(ControllerSpec::Formula(formula.to_string()));
+        }
+        if let Some(run) = text.strip_prefix("greedy:") {
+            let path = PathBuf::from(run);
+            if path.is_dir() {
+                return Ok(ControllerSpec::Greedy(path));
+            }
+            return Err(Error::input(format!(
+                "--controller `{text}`: expected `greedy:RUN`, RUN a run or checkpoint folder (no such folder)"
+            )));
         }
         let path = PathBuf::from(text);
         if path.exists() {
@@ -53,7 +67,7 @@ impl ControllerSpec {
     /// The experiment a trained controller carries (a checkpoint's), if any.
     pub fn experiment(&self) -> Result<Option<Experiment>> {
         match self {
-            ControllerSpec::Trained(path) if !path.is_file() => {
+            ControllerSpec::Trained(path) | ControllerSpec::Greedy(path) if !path.is_file() => {
                 let folder = checkpoint::resolve(path)?;
                 Ok(Some(checkpoint::read_state(&folder)?.experiment))
             }
@@ -63,88 +77,6 @@ impl ControllerSpec {
                 Ok(Experiment::load(&name).ok())
             }
             _ => Ok(None),
-        }
-    }
-}
-
-/// `u = sat(u_e + K (x - x_e))`, `sat(v) = s tanh(v / s)` per control where
-/// the policy's head is a scaled `tanh`.
-#[derive(Debug, Clone)]
-pub struct LinearFeedback {
-    /// `K`, m x n.
-    pub gain: DMatrix<f64>,
-    /// `u_e`.
-    pub control: Vec<f64>,
-    /// The saturation levels `s`, where the policy saturates.
-    pub saturation: Option<Vec<f64>>,
-    k_t: Tensor<2>,
-    x_e: Tensor<2>,
-    u_e: Tensor<2>,
-    scale: Option<Tensor<2>>,
-}
-
-impl LinearFeedback {
-    /// `u = sat(u_e + K (x - x_e))` on `compute`.
-    pub fn new(
-        gain: DMatrix<f64>,
-        state: &[f64],
-        control: Vec<f64>,
-        saturation: Option<Vec<f64>>,
-        compute: &Compute,
-    ) -> Self {
-        let (m, n) = gain.shape();
-        // nalgebra stores K column by column: that is K' [n, m] row by row.
-        let k_t = compute.tensor(gain.as_slice().to_vec(), n, m);
-        Self {
-            x_e: compute.tensor(state.to_vec(), 1, n),
-            u_e: compute.tensor(control.clone(), 1, m),
-            scale: saturation.as_ref().map(|s| compute.tensor(s.clone(), 1, m)),
-            k_t,
-            gain,
-            control,
-            saturation,
-        }
-    }
-
-    /// The feedback on a batch `[N, n]`.
-    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let v = (x - self.x_e.clone()).matmul(self.k_t.clone()) + self.u_e.clone();
-        match &self.scale {
-            Some(s) => (v / s.clone()).tanh() * s.clone(),
-            None => v,
-        }
-    }
-}
-
-/// The control law itself.
-// One per audited controller, so the variants' sizes do not matter.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
-pub enum Law {
-    /// A trained policy, its weights fixed.
-    Policy(Policy),
-    /// The linearisation's game controller.
-    Riccati(LinearFeedback),
-    /// Formulas.
-    Formula(FormulaLaw),
-}
-
-impl Law {
-    /// The same law for tensors without autodiff (a network's weights moved
-    /// off the autodiff device).
-    pub fn valid(&self) -> Law {
-        match self {
-            Law::Policy(p) => Law::Policy(p.valid()),
-            other => other.clone(),
-        }
-    }
-
-    /// `u(x)` on a batch `[N, n]`.
-    pub fn control(&self, x: Tensor<2>) -> Tensor<2> {
-        match self {
-            Law::Policy(p) => p.forward(x),
-            Law::Riccati(k) => k.forward(x),
-            Law::Formula(f) => f.forward(x),
         }
     }
 }
@@ -160,28 +92,9 @@ pub struct Controller {
     pub disturbance: Option<Policy>,
     /// The trained value `V(x)`, a checkpoint's.
     pub value: Option<Value>,
-}
-
-/// The saturation levels the experiment's policy has: its `scale` where its
-/// head is `tanh` (1 where unscaled), none for a linear policy.
-pub fn policy_saturation(experiment: &Experiment) -> Option<Vec<f64>> {
-    tanh_scale(&experiment.policy, experiment.plant.dims().m)
-}
-
-/// The scale of the experiment's disturbance network (its bound `|w| <= s`
-/// with a `tanh` head), where it has one.
-pub fn disturbance_bound(experiment: &Experiment) -> Option<Vec<f64>> {
-    tanh_scale(&experiment.disturbance, experiment.plant.dims().q)
-}
-
-/// The bound `s` of a network `s tanh(z)` with `outputs` outputs.
-fn tanh_scale(config: &PolicyConfig, outputs: usize) -> Option<Vec<f64>> {
-    match config {
-        PolicyConfig::Mlp(mlp) if mlp.head == Head::Tanh => {
-            Some(mlp.scale.clone().unwrap_or_else(|| vec![1.0; outputs]))
-        }
-        _ => None,
-    }
+    /// The state set's step of the run it came from: a faithful audit
+    /// steps no coarser.
+    pub trained_step: Option<f64>,
 }
 
 /// The linearisation's game controller `K = -R^-1 B'P` at `(x_e, u_e)`.
@@ -231,11 +144,12 @@ pub fn load(
                     parts.gain,
                     &parts.state,
                     parts.control,
-                    policy_saturation(experiment),
+                    experiment.policy_bound(),
                     compute,
                 )),
                 disturbance: None,
                 value: None,
+                trained_step: None,
             })
         }
         ControllerSpec::Formula(text) => {
@@ -255,6 +169,7 @@ pub fn load(
                 law: Law::Formula(law),
                 disturbance: None,
                 value: None,
+                trained_step: None,
             })
         }
         ControllerSpec::Trained(path) if path.is_file() => {
@@ -272,9 +187,10 @@ pub fn load(
             }
             Ok(Controller {
                 label: file_label(path),
-                law: Law::Policy(imported.policy.no_grad()),
+                law: imported.law.no_grad(),
                 disturbance: None,
                 value: None,
+                trained_step: Some(experiment.state_set.dt),
             })
         }
         ControllerSpec::Trained(path) => {
@@ -288,14 +204,53 @@ pub fn load(
                 )));
             }
             let networks = loaded.networks;
+            let law = match networks.policy {
+                Some(policy) => Law::Policy(policy.no_grad()),
+                None => greedy_law(run, networks.value.clone(), compute)?,
+            };
             Ok(Controller {
                 label: trained_label(run),
-                law: Law::Policy(networks.policy.no_grad()),
+                law,
                 disturbance: networks.disturbance.map(Module::no_grad),
                 value: Some(networks.value.no_grad()),
+                trained_step: Some(run.state_set.dt),
+            })
+        }
+        ControllerSpec::Greedy(path) => {
+            let loaded = networks::load_checkpoint(path, Weights::Last)?;
+            let run = &loaded.state.experiment;
+            if run.plant != experiment.plant {
+                return Err(Error::input(format!(
+                    "{}: trained on another plant than `{}` (audit controllers of one plant together)",
+                    path.display(),
+                    experiment.name
+                )));
+            }
+            let networks = loaded.networks;
+            Ok(Controller {
+                label: format!("greedy {}", trained_label(run)),
+                law: greedy_law(run, networks.value.clone(), compute)?,
+                disturbance: networks.disturbance.map(Module::no_grad),
+                value: Some(networks.value.no_grad()),
+                trained_step: Some(run.state_set.dt),
             })
         }
     }
+}
+
+/// The greedy law of `value` for `run`'s plant (built in `compute`), with
+/// [`Experiment::greedy_config`]; an error for a plant that is not affine
+/// in its inputs.
+pub fn greedy_law(run: &Experiment, value: Value, compute: &Compute) -> Result<Law> {
+    let model: Arc<dyn plant::Plant> = Arc::from(plant::build(&run.plant, compute));
+    GreedyLaw::new(model, &run.greedy_config(), value, compute)
+        .map(Law::Greedy)
+        .ok_or_else(|| {
+            Error::input(format!(
+                "`{}`: the greedy law needs a plant affine in u and w with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this one is not",
+                run.name
+            ))
+        })
 }
 
 /// A trained controller's name: `TPI seed 0`, `DGPI seed 3`.

@@ -13,7 +13,6 @@
 //!   linearisation otherwise), which `g` approaches as `T` grows.
 
 pub mod controller;
-pub mod rollout;
 pub mod search;
 
 use rand::SeedableRng;
@@ -21,15 +20,18 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
-use self::controller::{Controller, Law, jacobian};
-use self::rollout::{Disturbance, Horizon, Integrator};
+use self::controller::{Controller, jacobian};
 use self::search::{Ascent, AscentSettings, Objective, Problem, RowEnd, ascend};
 use super::hinf::{hinf_norm, output_weight};
 use crate::approximator::Approximator;
-use crate::compute::{Compute, to_vec};
+use crate::closed_loop::{
+    Disturbance, Horizon, Integrator, Law, STEP_TOLERANCE, StepCheck, StepChoice, faithful_step,
+};
+use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::gare::dmatrix;
+use crate::parallel::in_pool;
 use crate::plant::{self, NonlinearExactPlant, Plant, PlantConfig, linearise};
 use crate::state_set::StateSpace;
 
@@ -47,13 +49,27 @@ pub enum Starts {
     Given(Vec<Vec<f64>>),
 }
 
+/// How the audit's step is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepRule {
+    /// `dt` as given (`--dt`).
+    Given,
+    /// Per controller, the step faithful to its continuous loop
+    /// ([`faithful_step`]), at most `dt` and, for a controller from a run,
+    /// the run's training step.
+    Faithful,
+}
+
 /// Every setting of an audit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AuditSettings {
     /// Horizon `T` (s).
     pub horizon: f64,
-    /// Step (s), the disturbance constant over each.
+    /// Step (s), the disturbance constant over each: the step itself
+    /// (`StepRule::Given`) or the largest one allowed (`Faithful`).
     pub dt: f64,
+    /// How the step is chosen.
+    pub step: StepRule,
     /// Integrator.
     pub integrator: Integrator,
     /// Starts of the worst-case cost.
@@ -80,22 +96,23 @@ const DEFAULT_TOLERANCE: f64 = 1e-4;
 
 impl AuditSettings {
     /// The defaults for `experiment` at horizon `horizon`: 64 starts drawn
-    /// with seed 0; RK4 at `dt = T / 200`, or the training's step where that
-    /// is longer; one restart; `w` bounded by the disturbance network's scale
-    /// where it has one; amplitudes 1, 3, 10, 30 and 100% of `w_max sqrt(T)`
-    /// (a constant `w` at the bound), else 0.1 and 1; 30 evaluations per
-    /// ascent.
+    /// with seed 0; RK4 at each controller's faithful step, at most `T /
+    /// 200` (and a run's training step); one restart; `w` bounded by the
+    /// disturbance network's scale where it has one; amplitudes 1, 3, 10, 30
+    /// and 100% of `w_max sqrt(T)` (a constant `w` at the bound), else 0.1
+    /// and 1; 30 evaluations per ascent.
     pub fn defaults(experiment: &Experiment, horizon: f64) -> Self {
         let mut settings = Self {
             horizon,
-            dt: (horizon / 200.0).max(experiment.state_set.dt),
+            dt: horizon / 200.0,
+            step: StepRule::Faithful,
             integrator: Integrator::Rk4,
             starts: Starts::Drawn {
                 count: DEFAULT_STARTS,
                 seed: 0,
             },
             restarts: 1,
-            w_max: controller::disturbance_bound(experiment),
+            w_max: experiment.disturbance_bound(),
             amplitudes: Vec::new(),
             ascent: AscentSettings {
                 steps: DEFAULT_STEPS,
@@ -121,7 +138,8 @@ impl AuditSettings {
         }
     }
 
-    /// The rollout's horizon.
+    /// The rollout's horizon at the step `dt` (of a controller's audit, the
+    /// step it chose).
     pub fn horizon(&self) -> Horizon {
         Horizon {
             dt: self.dt,
@@ -129,7 +147,96 @@ impl AuditSettings {
             integrator: self.integrator,
         }
     }
+
+    /// The settings for `controller`: its faithful step where the rule is
+    /// [`StepRule::Faithful`], with what the choice saw.
+    fn for_controller(
+        &self,
+        target: &AuditPlant,
+        controller: &Controller,
+        starts: &[Vec<f64>],
+    ) -> (Self, Option<StepChoice>) {
+        if self.step == StepRule::Given {
+            return (self.clone(), None);
+        }
+        let mut states = vec![target.plant.operating_point().state];
+        states.extend(starts.iter().take(STEP_STATES).cloned());
+        let cap = controller
+            .trained_step
+            .map_or(self.dt, |trained| self.dt.min(trained));
+        let choice = faithful_step(
+            target.plant.as_ref(),
+            &controller.law,
+            &states,
+            self.integrator,
+            cap,
+            &target.compute,
+        );
+        // A whole number of steps over the horizon, none longer than the
+        // choice; halved while the loop's costs from the starts, with `w =
+        // 0` and under the linearisation's worst disturbance, move by more
+        // than half the tolerance at half the step.
+        let mut settings = self.clone();
+        let mut dt = choice.dt;
+        for _ in 0..=MAX_HALVINGS {
+            let steps = (self.horizon / dt).ceil().max(1.0);
+            settings.dt = self.horizon / steps;
+            let horizon = settings.horizon();
+            let half = Horizon {
+                dt: horizon.dt / 2.0,
+                steps: 2 * horizon.steps,
+                ..horizon
+            };
+            let [at, halved] = [horizon, half].map(|h| step_figures(target, controller, starts, h));
+            let check = StepCheck {
+                dt: horizon.dt,
+                figures: vec![
+                    ("J(w=0) mean".into(), at[0], halved[0]),
+                    ("J(linear worst w) mean".into(), at[1], halved[1]),
+                ],
+            };
+            if check.change() <= STEP_TOLERANCE / 2.0 {
+                break;
+            }
+            dt = settings.dt / 2.0;
+        }
+        (settings, Some(choice))
+    }
 }
+
+/// Halvings of the step the audit's pre-check may make.
+const MAX_HALVINGS: usize = 3;
+
+/// The mean `J` from `starts` with `w = 0` and under the linearisation's
+/// worst disturbance `L (x - x_e)` (zero where it has none), forward only.
+fn step_figures(
+    target: &AuditPlant,
+    controller: &Controller,
+    starts: &[Vec<f64>],
+    horizon: Horizon,
+) -> [f64; 2] {
+    let p = problem(target, controller, starts.concat(), starts.len(), horizon);
+    let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let zero = mean(p.rollout(&Disturbance::Zero).0);
+    let worst = match controller::riccati_gain(&target.experiment) {
+        Ok(parts) => {
+            let q = target.plant.dims().q;
+            let feedback = crate::closed_loop::LinearFeedback::new(
+                parts.disturbance_gain,
+                &parts.state,
+                vec![0.0; q],
+                target.experiment.disturbance_bound(),
+                &target.compute,
+            );
+            mean(p.rollout(&Disturbance::Linear(&feedback)).0)
+        }
+        Err(_) => zero,
+    };
+    [zero, worst]
+}
+
+/// Starts (beside `x_e`) whose loop linearisations choose the step.
+const STEP_STATES: usize = 8;
 
 /// One start's figures.
 #[derive(Debug, Clone, Serialize)]
@@ -212,7 +319,14 @@ pub struct ControllerAudit {
     pub norm: Option<LoopNorm>,
     /// The start with the largest `sup J`.
     pub worst: Option<WorstCase>,
-    /// Notes: a horizon that changes the answer, an unconverged ascent.
+    /// The step it was audited at (s), and what chose it (`None`: given).
+    pub dt: f64,
+    /// What the faithful step's choice saw.
+    pub step_choice: Option<StepChoice>,
+    /// The figures again at half the step.
+    pub step_check: StepCheck,
+    /// Notes: a horizon that changes the answer, an unconverged ascent, a
+    /// step too coarse.
     pub notes: Vec<String>,
     /// Rollouts with a backward made: each ascent's evaluations.
     pub evaluations: usize,
@@ -364,10 +478,14 @@ pub fn audit_all(
         .collect::<Result<Vec<_>>>()?;
     let target = AuditPlant::new(experiment, compute);
     let starts = target.starts(&settings.starts)?;
-    let audits = controllers
-        .iter()
-        .map(|c| audit(&target, c, settings, &starts, progress))
-        .collect::<Result<Vec<_>>>()?;
+    // On a pool of the machine's threads, which the fused layers split
+    // their products over.
+    let audits = in_pool(BackendKind::Flex, || {
+        controllers
+            .iter()
+            .map(|c| audit(&target, c, settings, &starts, progress))
+            .collect::<Result<Vec<_>>>()
+    })?;
     Ok((target, starts, controllers, audits))
 }
 
@@ -458,9 +576,9 @@ fn end_name(end: RowEnd) -> &'static str {
 }
 
 /// A progress callback: `(what, evaluations done, best value so far)`.
-pub type Progress<'a> = dyn FnMut(&str, usize, f64) + 'a;
+pub type Progress<'a> = dyn FnMut(&str, usize, f64) + Send + 'a;
 
-/// Audit one controller.
+/// Audit one controller, at its own step where the step is faithful.
 pub fn audit(
     target: &AuditPlant,
     controller: &Controller,
@@ -469,13 +587,15 @@ pub fn audit(
     progress: &mut Progress,
 ) -> Result<ControllerAudit> {
     let start = std::time::Instant::now();
+    let (settings, step_choice) = settings.for_controller(target, controller, starts);
+    let settings = &settings;
     let mut notes = Vec::new();
     let mut evaluations = 0;
     let mut counted = |what: &str, k: usize, best: f64| {
         evaluations += 1;
         progress(what, k, best);
     };
-    let (starts_audit, worst) = worst_cost(
+    let (starts_audit, worst, worst_signals) = worst_cost(
         target,
         controller,
         settings,
@@ -483,11 +603,20 @@ pub fn audit(
         &mut notes,
         &mut counted,
     )?;
-    let gains = gains(target, controller, settings, &mut notes, &mut counted)?;
+    let (gains, gain_signals) = gains(target, controller, settings, &mut notes, &mut counted)?;
     let x_e = target.plant.operating_point().state;
     let cost_at_rest = problem(target, controller, x_e, 1, settings.horizon())
         .rollout(&Disturbance::Zero)
         .0[0];
+    let step_check = check_step(
+        target,
+        controller,
+        settings,
+        starts,
+        (&starts_audit, &worst_signals),
+        (&gains, &gain_signals),
+    );
+    notes.extend(step_check.note());
     Ok(ControllerAudit {
         label: controller.label.clone(),
         starts: starts_audit,
@@ -495,10 +624,85 @@ pub fn audit(
         cost_at_rest,
         norm: target.loop_norm(&controller.law),
         worst,
+        dt: settings.dt,
+        step_choice,
+        step_check,
         notes,
         evaluations,
         seconds: start.elapsed().as_secs_f64(),
     })
+}
+
+/// Each step's value held over two half steps: `[B][steps][q]` to `[B][2 steps][q]`.
+fn upsample(w: &[f64], q: usize) -> Vec<f64> {
+    w.chunks(q)
+        .flat_map(|s| [s, s])
+        .flatten()
+        .copied()
+        .collect()
+}
+
+/// The figures again at half the step (forward rollouts only): `J` with `w
+/// = 0` and under each start's worst signal, and each amplitude's gain
+/// under its worst signal, each held over two half steps.
+fn check_step(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+    (audits, worst): (&[StartAudit], &[f64]),
+    (gains, gain_signals): (&[GainAudit], &[f64]),
+) -> StepCheck {
+    let horizon = settings.horizon();
+    let half = Horizon {
+        dt: horizon.dt / 2.0,
+        steps: 2 * horizon.steps,
+        ..horizon
+    };
+    let q = target.plant.dims().q;
+    let count = starts.len();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let p = problem(target, controller, starts.concat(), count, half);
+    let zero = p.rollout(&Disturbance::Zero).0;
+    let mut figures = vec![(
+        "J(w=0) mean".to_string(),
+        mean(&audits.iter().map(|s| s.j_zero).collect::<Vec<_>>()),
+        mean(&zero),
+    )];
+    let finite: Vec<usize> = (0..count)
+        .filter(|s| audits[*s].j_worst.is_finite())
+        .collect();
+    if !finite.is_empty() {
+        let j_half = p.cost_under(&upsample(worst, q));
+        let pick = |v: &dyn Fn(usize) -> f64| finite.iter().map(|s| v(*s)).collect::<Vec<_>>();
+        let at = pick(&|s| audits[s].j_worst);
+        let halved = pick(&|s| j_half[s]);
+        let max = |v: &[f64]| v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        figures.push(("sup J mean".into(), mean(&at), mean(&halved)));
+        figures.push(("sup J max".into(), max(&at), max(&halved)));
+    }
+    let finite_gains: Vec<usize> = (0..gains.len())
+        .filter(|a| gains[*a].gain.is_finite())
+        .collect();
+    if !finite_gains.is_empty() {
+        let x_e = target.plant.operating_point().state;
+        let rows = gains.len();
+        let x0: Vec<f64> = (0..rows).flat_map(|_| x_e.clone()).collect();
+        let j_half =
+            problem(target, controller, x0, rows, half).cost_under(&upsample(gain_signals, q));
+        let gamma_sq = target.gamma().powi(2);
+        for a in finite_gains {
+            let g = &gains[a];
+            let halved = ((j_half[a] + gamma_sq * g.energy) / g.energy)
+                .max(0.0)
+                .sqrt();
+            figures.push((format!("g(r = {:.4})", g.amplitude), g.gain, halved));
+        }
+    }
+    StepCheck {
+        dt: horizon.dt,
+        figures,
+    }
 }
 
 /// A projection onto the bound `|w_i| <= w_max_i`.
@@ -599,7 +803,7 @@ fn linear_worst_case(target: &AuditPlant, p: &Problem, settings: &AuditSettings)
         return vec![0.0; b * k * q];
     };
     let zero = vec![0.0; q];
-    let feedback = controller::LinearFeedback::new(
+    let feedback = crate::closed_loop::LinearFeedback::new(
         parts.disturbance_gain,
         &parts.state,
         zero,
@@ -641,6 +845,7 @@ fn first_failure(states: &[Vec<Vec<f64>>]) -> Option<(usize, usize)> {
 
 /// The worst-case cost from every start, and the worst start's trajectory; `notes`
 /// gets what the search could not settle.
+/// Also gives each start's worst signal (its best restart's), `[starts][steps][q]`.
 pub fn worst_cost(
     target: &AuditPlant,
     controller: &Controller,
@@ -648,7 +853,7 @@ pub fn worst_cost(
     starts: &[Vec<f64>],
     notes: &mut Vec<String>,
     progress: &mut Progress,
-) -> Result<(Vec<StartAudit>, Option<WorstCase>)> {
+) -> Result<(Vec<StartAudit>, Option<WorstCase>, Vec<f64>)> {
     let horizon = settings.horizon();
     let count = starts.len();
     let n = target.plant.dims().n;
@@ -745,13 +950,19 @@ pub fn worst_cost(
             horizon.time()
         ));
     }
+    let q = target.plant.dims().q;
+    let per_row = horizon.steps * q;
+    let signals: Vec<f64> = (0..count)
+        .flat_map(|s| {
+            let best = best_restart(&ascent.value, count, s);
+            ascent.w[best * per_row..(best + 1) * per_row].to_vec()
+        })
+        .collect();
     let worst = (0..count)
         .filter(|s| audits[*s].j_worst.is_finite())
         .max_by(|a, b| audits[*a].j_worst.total_cmp(&audits[*b].j_worst))
         .map(|s| {
             let best = best_restart(&ascent.value, count, s);
-            let q = target.plant.dims().q;
-            let per_row = horizon.steps * q;
             WorstCase {
                 start: s,
                 time: (0..=horizon.steps).map(|k| k as f64 * horizon.dt).collect(),
@@ -762,7 +973,7 @@ pub fn worst_cost(
                 states: states[best].clone(),
             }
         });
-    Ok((audits, worst))
+    Ok((audits, worst, signals))
 }
 
 /// The signals a gain search starts from, for restart `k` of `restarts`: a
@@ -778,7 +989,8 @@ fn gain_start(k: usize, steps: usize, q: usize, dt: f64, seed: u64) -> Vec<f64> 
     }
 }
 
-/// `g_T(r)` per amplitude at `horizon` (the best restart): `(gain, energy, end)`.
+/// `g_T(r)` per amplitude at `horizon` (the best restart): `(gain, energy,
+/// end, signal)`.
 fn search_gain(
     target: &AuditPlant,
     controller: &Controller,
@@ -786,7 +998,7 @@ fn search_gain(
     horizon: Horizon,
     progress: &mut Progress,
     what: &str,
-) -> Vec<(f64, f64, RowEnd)> {
+) -> Vec<(f64, f64, RowEnd, Vec<f64>)> {
     let amplitudes = &settings.amplitudes;
     let restarts = settings.restarts.max(3);
     let rows = amplitudes.len() * restarts;
@@ -814,6 +1026,7 @@ fn search_gain(
         settings.ascent,
         &mut |k, best| progress(what, k, best),
     );
+    let per_row = horizon.steps * q;
     (0..amplitudes.len())
         .map(|a| {
             (0..restarts)
@@ -823,24 +1036,29 @@ fn search_gain(
                         RowEnd::Unbounded => f64::INFINITY,
                         _ => (ascent.value[row] / ascent.energy[row]).max(0.0).sqrt(),
                     };
-                    (gain, ascent.energy[row], ascent.end[row])
+                    (gain, ascent.energy[row], ascent.end[row], row)
                 })
                 .max_by(|x, y| x.0.total_cmp(&y.0))
+                .map(|(gain, energy, end, row)| {
+                    let signal = ascent.w[row * per_row..(row + 1) * per_row].to_vec();
+                    (gain, energy, end, signal)
+                })
                 .expect("three restarts")
         })
         .collect()
 }
 
-/// The attained gain at every amplitude, at `T` and `T / 2`, extrapolated.
+/// The attained gain at every amplitude, at `T` and `T / 2`, extrapolated,
+/// and each amplitude's worst signal at `T`, `[amplitudes][steps][q]`.
 pub fn gains(
     target: &AuditPlant,
     controller: &Controller,
     settings: &AuditSettings,
     notes: &mut Vec<String>,
     progress: &mut Progress,
-) -> Result<Vec<GainAudit>> {
+) -> Result<(Vec<GainAudit>, Vec<f64>)> {
     if settings.amplitudes.is_empty() {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), Vec::new()));
     }
     let horizon = settings.horizon();
     let gamma = target.gamma();
@@ -867,7 +1085,9 @@ pub fn gains(
         )
     });
     let mut out = Vec::new();
-    for (a, &(gain, energy, end)) in full.iter().enumerate() {
+    let mut signals = Vec::new();
+    for (a, (gain, energy, end, signal)) in full.into_iter().enumerate() {
+        signals.extend(signal);
         let gain_half = half.as_ref().map(|h| h[a].0);
         let extrapolated = gain_half.map(|gh| {
             let g2 = (4.0 * gain * gain - gh * gh) / 3.0;
@@ -900,5 +1120,5 @@ pub fn gains(
             attains_gamma: best < gamma,
         });
     }
-    Ok(out)
+    Ok((out, signals))
 }

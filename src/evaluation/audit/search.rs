@@ -9,8 +9,7 @@
 
 use burn::tensor::Tensor;
 
-use super::controller::Law;
-use super::rollout::{Disturbance, Horizon, rollout, step, zero_disturbance};
+use crate::closed_loop::{Disturbance, Horizon, Law, rollout, step, zero_disturbance};
 use crate::compute::{Compute, to_vec};
 use crate::plant::Plant;
 
@@ -186,6 +185,24 @@ impl Problem<'_> {
         );
         let steps: Vec<Tensor<2>> = (0..k).map(|i| all.clone().narrow(0, i * b, b)).collect();
         self.rollout(&Disturbance::Signal(&steps)).1
+    }
+
+    /// `J` per row under the signals `w` (row-major `[B][steps][q]`), no gradient.
+    pub fn cost_under(&self, w: &[f64]) -> Vec<f64> {
+        let (b, k, q) = (self.rows, self.horizon.steps, self.q());
+        let all = self.compute.tensor(transpose_steps(w, b, k, q), k * b, q);
+        let steps: Vec<Tensor<2>> = (0..k).map(|i| all.clone().narrow(0, i * b, b)).collect();
+        let x0 = self.compute.tensor(self.x0.clone(), b, self.plant.dims().n);
+        to_vec(
+            rollout(
+                self.plant,
+                &self.law.valid(),
+                x0,
+                &Disturbance::Signal(&steps),
+                self.horizon,
+            )
+            .j,
+        )
     }
 
     /// The rollout with `w = 0` or a trained disturbance, no gradient: `J`

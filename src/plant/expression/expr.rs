@@ -236,6 +236,39 @@ impl Expr {
         }
     }
 
+    /// Its degree as a polynomial in the signals `inputs` selects, every
+    /// other part a coefficient (a function of the states is degree 0);
+    /// `None` where it is not one (a function of an input, a division by
+    /// one, a non-integer power of one).
+    pub fn degree_in(&self, inputs: &impl Fn(Symbol) -> bool) -> Option<u32> {
+        match self {
+            Number(_) => Some(0),
+            Expr::Symbol(s) => Some(u32::from(inputs(*s))),
+            Expr::Neg(a) => a.degree_in(inputs),
+            Expr::Binary(Binary::Add | Binary::Sub, a, b) => {
+                Some(a.degree_in(inputs)?.max(b.degree_in(inputs)?))
+            }
+            Expr::Binary(Binary::Mul, a, b) => Some(a.degree_in(inputs)? + b.degree_in(inputs)?),
+            Expr::Binary(Binary::Div, a, b) if b.degree_in(inputs)? == 0 => a.degree_in(inputs),
+            Expr::Binary(Binary::Pow, a, b) => match (a.degree_in(inputs)?, &**b) {
+                (0, b) if b.degree_in(inputs)? == 0 => Some(0),
+                (d, Number(k)) if k.fract() == 0.0 && (0.0..=64.0).contains(k) => {
+                    Some(d * *k as u32)
+                }
+                _ => None,
+            },
+            Expr::Binary(..) => None,
+            Expr::Call(_, args) => {
+                for a in args {
+                    if a.degree_in(inputs)? != 0 {
+                        return None;
+                    }
+                }
+                Some(0)
+            }
+        }
+    }
+
     /// `d self / d s`, symbolically (folded as it is built).
     pub fn derivative(&self, s: Symbol) -> Expr {
         use Binary::{Add, Div, Mul, Pow, Sub};

@@ -151,6 +151,32 @@ struct Compiled {
     solution: Option<Solution>,
 }
 
+impl Compiled {
+    /// Affine in the inputs with a quadratic control cost ([`Plant::input_affine`]):
+    /// every formula of `xdot` of degree at most 1 in the controls and
+    /// disturbances together, and the cost's derivative in each control a
+    /// polynomial of degree at most 1 in the controls alone (no state in it),
+    /// so that the cost is `c(x)` plus a quadratic in `u` whose weight is `R`.
+    fn input_affine(&self) -> bool {
+        let inputs = |s: Symbol| matches!(s, Symbol::Control(_) | Symbol::Disturbance(_));
+        let affine = self
+            .dynamics
+            .iter()
+            .all(|f| f.degree_in(&inputs).is_some_and(|d| d <= 1));
+        let quadratic = match &self.cost {
+            Cost::Quadratic => true,
+            Cost::Formula(l) => (0..self.dims.m).all(|j| {
+                let slope = l.derivative(Symbol::Control(j));
+                let controls = |s: Symbol| matches!(s, Symbol::Control(_));
+                let states = |s: Symbol| matches!(s, Symbol::State(_));
+                slope.degree_in(&controls).is_some_and(|d| d <= 1)
+                    && slope.degree_in(&states) == Some(0)
+            }),
+        };
+        affine && quadratic
+    }
+}
+
 pub(crate) fn validate(p: &ExpressionPlantConfig) -> Check<Dims> {
     compile(p).map(|c| c.dims)
 }
@@ -652,6 +678,7 @@ pub struct ExpressionPlant {
     gamma_sq: f64,
     point: OperatingPoint,
     labels: Labels,
+    input_affine: bool,
 }
 
 /// The cost as the plant evaluates it.
@@ -705,6 +732,7 @@ impl ExpressionPlant {
         );
         Self {
             dims: c.dims,
+            input_affine: c.input_affine(),
             tape,
             roots,
             cost,
@@ -769,6 +797,10 @@ impl Plant for ExpressionPlant {
 
     fn labels(&self) -> &Labels {
         &self.labels
+    }
+
+    fn input_affine(&self) -> bool {
+        self.input_affine
     }
 }
 

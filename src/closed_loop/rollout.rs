@@ -8,7 +8,7 @@
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
-use super::controller::{Law, LinearFeedback};
+use super::law::{Law, LinearFeedback};
 use crate::approximator::{Approximator, Policy};
 use crate::plant::Plant;
 
