@@ -34,6 +34,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ),
     ("vehicle", include_str!("../experiments/vehicle.toml")),
     (
+        "vehicle-network",
+        include_str!("../experiments/vehicle-network.toml"),
+    ),
+    (
         "vehicle-expression",
         include_str!("../experiments/vehicle-expression.toml"),
     ),

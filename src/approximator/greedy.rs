@@ -8,10 +8,10 @@
 //! `sat` is the control's bound: a hard clip (the exact minimiser of `H` over
 //! the box, for a diagonal `R`) or `s tanh(v / s)`, the network head's form.
 //! `B(x)` comes from differences of the plant's own `F` (exact for an
-//! affine plant, whatever its formulas) and `B(x)' dV/dx` from the value's
-//! tangent along each column, so the law runs wherever the plant and the
-//! value run: in training, in a rollout with autodiff (the fused layers'
-//! backward covers the tangent), and through a plant of formulas.
+//! affine plant, whatever its formulas) and `dV/dx` from the value's reverse
+//! pass, so the law runs wherever the plant and the value run: in training,
+//! in a rollout with autodiff (the audit's backward), and through a plant of
+//! formulas.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
@@ -201,63 +201,27 @@ impl Greedy {
         Tensor::cat(columns, 0)
     }
 
-    /// `B(x)' dV/dx` (or `D(x)' dV/dx`) `[N, k]`: the value's derivative
-    /// along each input direction, by its tangent pass (forward mode, one
-    /// batch of `k N` rows), so that a rollout's backward runs through the
-    /// fused layers' own backward.
-    pub fn input_costate(
-        &self,
-        plant: &dyn Plant,
-        value: &dyn ValueFunction,
-        x: Tensor<2>,
-    ) -> Tensor<2> {
+    /// The law at states `x` `[N, n]` for costates `lambda = dV/dx` `[N, n]`:
+    /// `B(x)' lambda` (or `D(x)' lambda`) from the input directions.
+    pub fn law_of_gradient(&self, plant: &dyn Plant, x: Tensor<2>, lambda: Tensor<2>) -> Tensor<2> {
         let rows = x.dims()[0];
         let k = self.probes.len();
         let directions = self.directions(plant, &x);
-        let along = value.time_derivative(Tensor::cat(vec![x; k], 0), directions);
-        Tensor::cat(
-            (0..k)
-                .map(|j| along.clone().narrow(0, j * rows, rows))
-                .collect(),
-            1,
-        )
-    }
-
-    /// `B(x)' dV/dx` from `dV/dx` itself (the value's reverse pass, half the
-    /// work of `k` tangents, but no backward of its own on the fused layers).
-    pub fn input_costate_of_gradient(
-        &self,
-        plant: &dyn Plant,
-        value: &dyn ValueFunction,
-        x: Tensor<2>,
-    ) -> Tensor<2> {
-        let rows = x.dims()[0];
-        let k = self.probes.len();
-        let directions = self.directions(plant, &x);
-        let lambda = value.input_gradient(x);
-        Tensor::cat(
+        let b = Tensor::cat(
             (0..k)
                 .map(|j| (directions.clone().narrow(0, j * rows, rows) * lambda.clone()).sum_dim(1))
                 .collect(),
             1,
-        )
+        );
+        self.saturate(self.centre.clone() + b.matmul(self.gain.clone()))
     }
 
-    /// The law of `value` at states `x` `[N, n]`; `differentiable`: through
-    /// the value's tangents, which a rollout's backward can run through, else
-    /// through its gradient (no autodiff: training, the checks).
-    pub fn law(
-        &self,
-        plant: &dyn Plant,
-        value: &dyn ValueFunction,
-        x: Tensor<2>,
-        differentiable: bool,
-    ) -> Tensor<2> {
-        let b = match differentiable {
-            true => self.input_costate(plant, value, x),
-            false => self.input_costate_of_gradient(plant, value, x),
-        };
-        self.saturate(self.centre.clone() + b.matmul(self.gain.clone()))
+    /// The law of `value` at states `x` `[N, n]`, `dV/dx` from the value's
+    /// reverse pass (on the autodiff backend composed of tensor operations,
+    /// so a rollout's backward runs through it).
+    pub fn law(&self, plant: &dyn Plant, value: &dyn ValueFunction, x: Tensor<2>) -> Tensor<2> {
+        let lambda = value.input_gradient(x.clone());
+        self.law_of_gradient(plant, x, lambda)
     }
 
     /// The bound applied to the unsaturated law `v` `[N, k]`.

@@ -89,10 +89,6 @@ pub struct GreedyLaw {
     pub greedy: Greedy,
     /// The plant whose `B(x)` the law reads.
     pub model: Arc<dyn Plant>,
-    /// Whether a backward runs through the law (the audit's rollouts): its
-    /// `B' dV/dx` then comes from the value's tangents, else from its
-    /// gradient, which costs half as much.
-    pub differentiable: bool,
 }
 
 impl std::fmt::Debug for GreedyLaw {
@@ -127,14 +123,12 @@ impl GreedyLaw {
             value: value.no_grad(),
             greedy,
             model,
-            differentiable: true,
         })
     }
 
     /// The law at `x` `[N, n]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        self.greedy
-            .law(self.model.as_ref(), &self.value, x, self.differentiable)
+        self.greedy.law(self.model.as_ref(), &self.value, x)
     }
 }
 
@@ -159,7 +153,6 @@ impl Law {
             Law::Policy(p) => Law::Policy(p.valid()),
             Law::Greedy(g) => Law::Greedy(GreedyLaw {
                 value: g.value.valid(),
-                differentiable: false,
                 ..g.clone()
             }),
             other => other.clone(),

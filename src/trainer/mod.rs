@@ -154,6 +154,11 @@ pub struct Trainer {
     integral: Option<integral::Window>,
     /// The value targets from the cost paid, where the run keeps them.
     targets: Option<targets::Targets>,
+    /// The greedy law at the state set's states under the current value,
+    /// made by the policy phase from the gradient it computes anyway: the
+    /// next agents' step's control (none after a restore: made afresh, the
+    /// same bits).
+    next_control: Option<Tensor<2>>,
     /// The best iterate by the value check so far.
     best: Option<(Networks, BestState)>,
     /// The blow-up detector and the rollbacks so far.
@@ -299,6 +304,7 @@ impl Trainer {
                 .value_integral()
                 .map(|c| integral::Window::new(c, s.dt)),
             targets: experiment.value_targets.map(targets::Targets::new),
+            next_control: None,
             best: None,
             rollback: RollbackState::default(),
             check_worst,
@@ -454,7 +460,10 @@ impl Trainer {
     /// (no autodiff graph); the agents reset.
     fn agents_step(&mut self) -> Resets {
         let x = self.state_set.states();
-        let (u, w) = self.players(&x, false);
+        let (u, w) = match self.next_control.take() {
+            Some(u) => (u, self.disturbance_at(&x)),
+            None => self.players(&x, false),
+        };
         let plant = self.plant.as_ref();
         let Some(window) = &mut self.integral else {
             let xdot = plant.dynamics(x, u, w);
@@ -565,7 +574,11 @@ impl Trainer {
         k: usize,
         diagnostics: &mut Diagnostics,
     ) -> Result<f64> {
-        let (value_gradient, levels) = self.value.valid().gradient_and_levels(x);
+        let (value_gradient, levels) = self.value.valid().gradient_and_levels(x.clone());
+        if let Control::Greedy(greedy) = &self.control {
+            let u = greedy.law_of_gradient(self.plant.as_ref(), x, value_gradient.clone());
+            self.next_control = Some(u);
+        }
         if let Some([level, share]) = levels {
             diagnostics.network_level = Some(scalar(level));
             diagnostics.prior_share = Some(scalar(share));
@@ -630,12 +643,20 @@ impl Trainer {
         let control = || match &self.control {
             Control::Network { network, .. } => run(network),
             Control::Greedy(greedy) => {
-                greedy.law(self.plant.as_ref(), &self.value.valid(), x.clone(), false)
+                greedy.law(self.plant.as_ref(), &self.value.valid(), x.clone())
             }
         };
         match &self.disturbance {
             Some(d) => both(self.networks_side_by_side(), control, || run(&d.network)),
             None => (control(), self.no_disturbance.clone()),
+        }
+    }
+
+    /// `w(x)` alone, without a graph (`w = 0` for DGPI).
+    fn disturbance_at(&self, x: &Tensor<2>) -> Tensor<2> {
+        match &self.disturbance {
+            Some(d) => d.network.valid().forward(x.clone()),
+            None => self.no_disturbance.clone(),
         }
     }
 
@@ -648,7 +669,6 @@ impl Trainer {
                 value: self.value.clone(),
                 greedy: greedy.clone(),
                 model: self.plant.clone(),
-                differentiable: false,
             }),
         }
     }
@@ -765,6 +785,7 @@ impl Trainer {
                 targets.restore(snapshot, self.plant.dims().n, &self.compute);
             }
         }
+        self.next_control = None;
         self.rollback = state.rollback.unwrap_or_default();
         self.rng = state.rng;
         self.iteration = state.iteration;

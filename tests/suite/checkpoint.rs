@@ -36,10 +36,21 @@ fn small(dir: &Path, text: &str, name: &str) -> PathBuf {
     path
 }
 
-/// A small vehicle run of `iterations` in `dir/run`: the experiment file and the run folder.
+/// The small vehicle with the policy network of `vehicle-network` in place
+/// of the greedy law: for the tests of a policy network's checkpoint.
+fn small_network_vehicle(dir: &Path) -> PathBuf {
+    small(
+        dir,
+        include_str!("../../experiments/vehicle-network.toml"),
+        "small-vehicle-network",
+    )
+}
+
+/// A small vehicle run (with a policy network) of `iterations` in
+/// `dir/run`: the experiment file and the run folder.
 fn train_small_vehicle(dir: &Path, iterations: usize) -> (PathBuf, PathBuf) {
     let run = dir.join("run");
-    let experiment = small_vehicle(dir);
+    let experiment = small_network_vehicle(dir);
     let iterations = iterations.to_string();
     ok(&[
         "train",
@@ -206,7 +217,7 @@ fn a_run_that_rolls_back_resumes_bit_identical() {
     let dir = scratch("rollback");
     let text = format!(
         "{}\n[rollback]\nwindow = 3\nfactor = 1.02\nrelative = 0.0\nhealthy = 100.0\nmax = 3\n",
-        include_str!("../../experiments/vehicle.toml")
+        include_str!("../../experiments/vehicle-network.toml")
     );
     let experiment = small(&dir, &text, "small-vehicle-rollback");
     let (straight, split) = (dir.join("straight"), dir.join("split"));

@@ -324,3 +324,51 @@ fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
     let loss = to_vec(targets.loss(&value).unwrap().reshape([1]))[0];
     assert!(loss < 2e-3, "mean|V - y| / T = {loss}");
 }
+
+/// The audit differentiates its rollouts through the greedy law: through
+/// the plant's input directions and the value's reverse pass. Against
+/// central differences in f64, RK4, the smooth (tanh) bound.
+#[test]
+fn a_rollouts_gradient_through_the_greedy_law_is_the_central_difference() {
+    use tpi::closed_loop::{Horizon, Integrator};
+    use tpi::evaluation::audit::search::{Objective, Problem};
+    let compute = f64_compute();
+    let (plant, value, _) = vehicle_value(&compute, PriorForm::Exp);
+    let model: Arc<dyn Plant> = Arc::from(plant);
+    let config = GreedyConfig {
+        bound: Some(vec![std::f64::consts::PI / 9.0, 5.0]),
+        saturation: Saturation::Tanh,
+    };
+    let law = Law::Greedy(GreedyLaw::new(model.clone(), &config, value, &compute).unwrap());
+    let k = 40;
+    let problem = Problem {
+        plant: model.as_ref(),
+        law: &law,
+        compute: &compute,
+        x0: [vehicle_states(1, 3), vehicle_states(2, 4)[5..].to_vec()].concat(),
+        rows: 2,
+        horizon: Horizon {
+            dt: 0.005,
+            steps: k,
+            integrator: Integrator::Rk4,
+        },
+        gamma_sq: 25.0,
+    };
+    let w: Vec<f64> = (0..2 * k).map(|i| 0.2 * (0.37 * i as f64).sin()).collect();
+    let e = problem.evaluate(&w, Objective::Cost);
+    for i in [0, 17, k - 1, k + 5, 2 * k - 1] {
+        let h = 1e-6;
+        let at = |sign: f64| {
+            let mut v = w.clone();
+            v[i] += sign * h;
+            problem.evaluate(&v, Objective::Cost).j[i / k]
+        };
+        let fd = (at(1.0) - at(-1.0)) / (2.0 * h);
+        assert!(
+            (e.gradient[i] - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+            "step {i}: {} against {fd}",
+            e.gradient[i]
+        );
+        assert!(fd.abs() > 1e-8, "step {i}: no sensitivity to test");
+    }
+}
