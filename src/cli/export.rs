@@ -1,14 +1,20 @@
-//! `tpi export`: the trained networks of a checkpoint as safetensors (and JSON).
+//! `tpi export`: the trained networks of a checkpoint as safetensors (and
+//! JSON) or ONNX models, and the laws that are not networks (`riccati`,
+//! `formula:`) as ONNX models.
 
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
+use crate::closed_loop::Law;
 use crate::compute::Compute;
 use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::{self, ControllerSpec};
+use crate::experiment::Experiment;
 use crate::io::export::{
     self, ExportContext, NetworkExport, greedy_export, policy_export, value_export,
 };
+use crate::io::onnx::{self, Source};
 use crate::plant;
 use crate::trainer::networks::{self, Loaded, Weights};
 
@@ -21,7 +27,7 @@ pub enum What {
     Value,
     /// The disturbance policy `w(x)` (TPI runs only).
     Disturbance,
-    /// All of them in one file.
+    /// All of them (in one file; as ONNX one model each).
     All,
 }
 
@@ -32,15 +38,29 @@ pub enum Format {
     Safetensors,
     /// safetensors, and the same as plain JSON beside it (`<stem>.json`).
     Json,
+    /// ONNX models (opset 13, float32), one per network, each a complete function of
+    /// the state (`x` [batch, n] -> `u`, `V` or `w`): `--out` for one, `<stem>.<role>.onnx`
+    /// beside it for several.
+    Onnx,
 }
 
 /// Arguments of `tpi export`.
 #[derive(Debug, Args)]
 pub struct ExportArgs {
     /// A checkpoint folder, or a run folder (its newest checkpoint).
-    #[arg(long)]
-    checkpoint: PathBuf,
-    /// Output file, e.g. `policy.safetensors`.
+    #[arg(long, required_unless_present = "controller", conflicts_with = "controller")]
+    checkpoint: Option<PathBuf>,
+    /// A law that is not a network, exported as ONNX (with --experiment): `riccati`
+    /// (the linearisation's game controller, saturated as the experiment's policy) or
+    /// `formula:EXPR` (one formula per control in the state names, separated by `;`).
+    #[arg(long, allow_hyphen_values = true, requires = "experiment")]
+    controller: Option<String>,
+    /// The experiment of --controller (built-in name or TOML file).
+    #[arg(long, short)]
+    experiment: Option<String>,
+    /// Output file, e.g. `policy.safetensors` or `policy.onnx`. As ONNX, several
+    /// networks (`--what all`) go to `<stem>.<role>.onnx` beside it (`run.onnx`:
+    /// `run.policy.onnx`, `run.value.onnx`, `run.disturbance.onnx`).
     #[arg(long)]
     out: PathBuf,
     /// Which networks.
@@ -58,12 +78,23 @@ pub struct ExportArgs {
 
 /// Export and say what was written.
 pub fn run(args: ExportArgs) -> Result<()> {
+    if let Some(text) = &args.controller {
+        return export_controller(&args, text);
+    }
+    let checkpoint = args
+        .checkpoint
+        .as_ref()
+        .expect("clap asks for --checkpoint without --controller");
+    let loaded = networks::load_checkpoint(checkpoint, args.weights)?;
+    if args.format == Format::Onnx {
+        return export_onnx(&args, loaded);
+    }
     let Loaded {
         folder,
         state,
         networks: loaded,
         weights,
-    } = networks::load_checkpoint(&args.checkpoint, args.weights)?;
+    } = loaded;
     let (value, policy, disturbance) = (&loaded.value, &loaded.policy, loaded.disturbance.as_ref());
     let plant = plant::build(&state.experiment.plant, &Compute::exact());
     let controls = plant.labels().controls.clone();
@@ -121,5 +152,134 @@ pub fn run(args: ExportArgs) -> Result<()> {
             args.out.with_extension("json").display()
         );
     }
+    Ok(())
+}
+
+/// The networks of a checkpoint as ONNX models, one file each; a greedy
+/// run's policy is its law, the value folded in.
+fn export_onnx(args: &ExportArgs, loaded: Loaded) -> Result<()> {
+    let Loaded {
+        folder,
+        state,
+        networks: loaded,
+        weights,
+    } = loaded;
+    let experiment = &state.experiment;
+    let plant = plant::build(&experiment.plant, &Compute::exact());
+    let controls = plant.labels().controls.clone();
+    let source = Source {
+        experiment: experiment.name.clone(),
+        trained: Some((state.iteration, weights.clone())),
+        precision: experiment.precision,
+        states: plant.labels().states.clone(),
+        point: plant.operating_point(),
+    };
+    let mut models = Vec::new();
+    if matches!(args.what, What::Policy | What::All) {
+        models.push(match &loaded.policy {
+            Some(policy) => onnx::policy(&source, "policy", policy, &controls),
+            None => onnx::greedy(
+                &source,
+                &experiment.greedy_config(),
+                &experiment.plant,
+                &loaded.value,
+                &controls,
+            )
+            .map_err(|e| {
+                e.from_source(&format!(
+                    "`{}`: --format onnx of the greedy law",
+                    experiment.name
+                ))
+            })?,
+        });
+    }
+    if matches!(args.what, What::Value | What::All) {
+        models.push(onnx::value(&source, &loaded.value));
+    }
+    if matches!(args.what, What::Disturbance | What::All) {
+        match &loaded.disturbance {
+            Some(d) => {
+                let disturbances = plant.labels().disturbances(plant.dims().q);
+                models.push(onnx::policy(&source, "disturbance", d, &disturbances));
+            }
+            None if args.what == What::Disturbance => {
+                return Err(Error::input(format!(
+                    "{}: a DGPI run has no disturbance network",
+                    folder.display()
+                )));
+            }
+            None => {}
+        }
+    }
+    let roles: Vec<&str> = models.iter().map(|m| m.role).collect();
+    let paths = onnx::paths(&args.out, &roles);
+    for (model, path) in models.iter().zip(&paths) {
+        model.write(path)?;
+    }
+    println!(
+        "exported {} of `{}` at iteration {} (weights: {}) as ONNX to {}",
+        roles.join(", "),
+        experiment.name,
+        state.iteration,
+        weights,
+        paths
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
+}
+
+/// `--controller riccati` or `formula:...` of `--experiment` as one ONNX model.
+fn export_controller(args: &ExportArgs, text: &str) -> Result<()> {
+    if args.format != Format::Onnx {
+        return Err(Error::input(format!(
+            "--controller `{text}`: a law that is not a network exports as `--format onnx` only"
+        )));
+    }
+    if args.what != What::Policy {
+        return Err(Error::input(format!(
+            "--controller `{text}`: the law is a control policy (`--what policy`, the default)"
+        )));
+    }
+    let spec = match ControllerSpec::parse(text) {
+        Ok(spec @ (ControllerSpec::Riccati | ControllerSpec::Formula(_))) => spec,
+        _ => {
+            return Err(Error::input(format!(
+                "--controller `{text}`: expected `riccati` or `formula:EXPR` (a trained controller exports with --checkpoint)"
+            )));
+        }
+    };
+    let name = args
+        .experiment
+        .as_ref()
+        .expect("clap asks for --experiment with --controller");
+    let experiment = Experiment::load(name)?;
+    let compute = Compute::exact();
+    let built = controller::load(&spec, &experiment, &compute)?;
+    let plant = plant::build(&experiment.plant, &compute);
+    let controls = plant.labels().controls.clone();
+    let source = Source {
+        experiment: experiment.name.clone(),
+        trained: None,
+        precision: experiment.precision,
+        states: plant.labels().states.clone(),
+        point: plant.operating_point(),
+    };
+    let model = match (&built.law, &spec) {
+        (Law::Riccati(feedback), _) => onnx::riccati(&source, feedback, &controls),
+        (Law::Formula(law), ControllerSpec::Formula(formulas)) => {
+            onnx::formula(&source, law, formulas, &controls)
+        }
+        _ => unreachable!("only `riccati` and `formula:` pass the check above"),
+    };
+    model.write(&args.out)?;
+    println!(
+        "exported the {} controller of `{}` as ONNX to {}",
+        built.label,
+        experiment.name,
+        args.out.display()
+    );
     Ok(())
 }

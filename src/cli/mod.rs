@@ -35,7 +35,7 @@ enum Command {
     Train(train::TrainArgs),
     /// Solve the game algebraic Riccati equation of a linear experiment (the exact answer).
     Gare(gare::GareArgs),
-    /// Export trained networks from a checkpoint as safetensors (or JSON) with their description.
+    /// Export trained networks as safetensors (or JSON) with their description, or as ONNX models (laws too).
     Export(export::ExportArgs),
     /// Print the control a trained policy gives for one state.
     Act(act::ActArgs),

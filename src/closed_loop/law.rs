@@ -19,6 +19,8 @@ use crate::plant::{FormulaLaw, Plant};
 pub struct LinearFeedback {
     /// `K`, m x n.
     pub gain: DMatrix<f64>,
+    /// `x_e`.
+    pub state: Vec<f64>,
     /// `u_e`.
     pub control: Vec<f64>,
     /// The saturation levels `s`, where the policy saturates.
@@ -47,6 +49,7 @@ impl LinearFeedback {
             scale: saturation.as_ref().map(|s| compute.tensor(s.clone(), 1, m)),
             k_t,
             gain,
+            state: state.to_vec(),
             control,
             saturation,
         }

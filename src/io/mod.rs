@@ -5,6 +5,7 @@ pub mod audit;
 pub mod evaluation;
 pub mod export;
 pub mod figures;
+pub mod onnx;
 mod learning;
 mod metrics;
 mod run_dir;

@@ -13,8 +13,8 @@ mod symmetry;
 mod vehicle;
 
 pub use expression::{
-    ExpressionPlant, ExpressionPlantConfig, FormulaLaw, OperatingPointConfig, Solution,
-    SolutionConfig,
+    Binary, ExpressionPlant, ExpressionPlantConfig, FormulaLaw, Function, OperatingPointConfig,
+    Solution, SolutionConfig, Step, Symbol, Tape, product_power,
 };
 pub use library::{BuildPlant, LibraryPlantConfig};
 pub use linear::{LinearPlant, LinearPlantConfig};

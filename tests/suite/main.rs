@@ -17,6 +17,7 @@ mod greedy;
 mod hamiltonian;
 mod library;
 mod mlp;
+mod onnx;
 mod structure;
 mod sweep;
 mod tracking;

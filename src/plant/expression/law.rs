@@ -60,6 +60,11 @@ impl FormulaLaw {
         Ok(Self { tape, roots })
     }
 
+    /// The tape and its roots, one per control (for the ONNX export).
+    pub fn tape(&self) -> (&Tape, &[usize]) {
+        (&self.tape, &self.roots)
+    }
+
     /// `u(x)` `[N, m]` for states `[N, n]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         // The scope holds no controls or disturbances, so the tape reads `x` only.

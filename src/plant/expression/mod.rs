@@ -12,16 +12,18 @@ mod law;
 mod parse;
 mod tape;
 
+pub use expr::{Binary, Function, Symbol};
 pub use law::FormulaLaw;
+pub use tape::{Step, Tape, product_power};
 
 use std::collections::BTreeMap;
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
-use self::expr::{Expr, Function, Point, Symbol};
+use self::expr::{Expr, Point};
 use self::parse::{Scope, names_in, parse};
-use self::tape::{Batch, Tape};
+use self::tape::Batch;
 use super::linear::{LinearPlantConfig, cost_weights, quadratic_form, units};
 use super::{Dims, Labels, OperatingPoint, Plant};
 use crate::compute::Compute;
@@ -194,6 +196,22 @@ impl ExpressionPlantConfig {
     /// The known answer of `[plant.solution]`, if given (the file is checked).
     pub fn solution(&self) -> Option<Solution> {
         compile(self).ok()?.solution
+    }
+
+    /// `B(x) = dF/du` as formulas on one tape, the root of `dF_i/du_j` at
+    /// `j n + i`, where the plant is affine in its inputs (then they read
+    /// the states alone): the greedy law's input directions for the ONNX
+    /// export, exact where the library's differences of `F` round.
+    pub fn input_directions(&self) -> Option<(Tape, Vec<usize>)> {
+        let c = compile(self).ok().filter(Compiled::input_affine)?;
+        let mut tape = Tape::default();
+        let mut roots = Vec::with_capacity(c.dims.m * c.dims.n);
+        for j in 0..c.dims.m {
+            for f in &c.dynamics {
+                roots.push(tape.push(&f.derivative(Symbol::Control(j))));
+            }
+        }
+        Some((tape, roots))
     }
 
     /// The same plant as matrices, when it is one: every formula of `xdot`

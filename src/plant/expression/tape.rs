@@ -38,6 +38,22 @@ enum Value {
     Tensor(Tensor<2>),
 }
 
+/// A node as another evaluator reads it (the ONNX export, `src/io/onnx/`):
+/// children are indices of earlier nodes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Step<'a> {
+    /// A constant.
+    Number(f64),
+    /// A state, control or disturbance.
+    Symbol(Symbol),
+    /// `-a`.
+    Neg(usize),
+    /// `a op b`.
+    Binary(Binary, usize, usize),
+    /// `f(args)`.
+    Call(Function, &'a [usize]),
+}
+
 /// The batch a call evaluates on.
 pub struct Batch {
     /// States `[N, n]`.
@@ -64,6 +80,17 @@ impl Tape {
         self.nodes.push(node.clone());
         self.index.insert(node, self.nodes.len() - 1);
         self.nodes.len() - 1
+    }
+
+    /// The nodes in order, each after its children.
+    pub fn steps(&self) -> impl Iterator<Item = Step<'_>> {
+        self.nodes.iter().map(|node| match node {
+            Node::Number(bits) => Step::Number(f64::from_bits(*bits)),
+            Node::Symbol(s) => Step::Symbol(*s),
+            Node::Neg(a) => Step::Neg(*a),
+            Node::Binary(op, a, b) => Step::Binary(*op, *a, *b),
+            Node::Call(f, args) => Step::Call(*f, args),
+        })
     }
 
     /// The `[N, 1]` values of `roots` on a batch, each shared node computed once.
@@ -143,13 +170,19 @@ fn binary(op: Binary, a: Value, b: Value) -> Tensor<2> {
     }
 }
 
+/// `|k|` where `t^k` is computed by products (an integer exponent up to 16
+/// in magnitude, then a reciprocal for a negative one), `None` where by
+/// `powf`; the ONNX export follows the same choice.
+pub fn product_power(k: f64) -> Option<u32> {
+    (k.fract() == 0.0 && k.abs() <= 16.0).then_some(k.abs() as u32)
+}
+
 /// `t^k` for a constant `k`: small integer powers by products (exact, and
 /// defined for negative bases), others by `powf`.
 fn power(t: Tensor<2>, k: f64) -> Tensor<2> {
-    if k.fract() != 0.0 || k.abs() > 16.0 {
+    let Some(n) = product_power(k) else {
         return t.powf_scalar(k);
-    }
-    let n = k.abs() as u32;
+    };
     let positive = match n {
         0 => t.ones_like(),
         2 => t.square(),

@@ -1,0 +1,265 @@
+//! A small builder of ONNX graphs over the `onnx-protobuf` messages: float
+//! constants become initializers, each operation one node with a fresh
+//! output name, and the finished graph one model with one input `[batch, n]`
+//! and one output `[batch, k]`, the batch a named (dynamic) dimension.
+
+use onnx_protobuf::attribute_proto::AttributeType;
+use onnx_protobuf::tensor_proto::DataType;
+use onnx_protobuf::tensor_shape_proto::{Dimension, dimension};
+use onnx_protobuf::type_proto;
+use onnx_protobuf::{
+    AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto,
+    TensorProto, TensorShapeProto, TypeProto, ValueInfoProto,
+};
+
+/// The operator set the models are written against (ONNX 1.8, which every
+/// current runtime reads).
+pub const OPSET: i64 = 13;
+
+/// The IR version of opset 13 (ONNX 1.8).
+pub const IR_VERSION: i64 = 7;
+
+/// The name of the batch dimension of the input and the output.
+pub const BATCH: &str = "batch";
+
+/// A graph under construction. Every value is named; the builder hands out
+/// the names.
+#[derive(Debug, Default)]
+pub struct Graph {
+    nodes: Vec<NodeProto>,
+    initializers: Vec<TensorProto>,
+    count: usize,
+}
+
+/// An attribute of a node.
+pub enum Attribute {
+    /// A float.
+    Float(f32),
+    /// An integer.
+    Int(i64),
+}
+
+impl Graph {
+    fn fresh(&mut self, stem: &str) -> String {
+        self.count += 1;
+        format!("{stem}_{}", self.count)
+    }
+
+    /// A float constant of `shape` (row-major `values`), stored as f32.
+    pub fn constant(&mut self, stem: &str, values: &[f64], shape: &[usize]) -> String {
+        debug_assert_eq!(values.len(), shape.iter().product::<usize>());
+        let name = self.fresh(stem);
+        self.initializers.push(TensorProto {
+            name: name.clone(),
+            dims: shape.iter().map(|&d| d as i64).collect(),
+            data_type: DataType::FLOAT as i32,
+            float_data: values.iter().map(|&v| v as f32).collect(),
+            ..Default::default()
+        });
+        name
+    }
+
+    /// A float scalar (rank 0), broadcast against any tensor.
+    pub fn scalar(&mut self, value: f64) -> String {
+        self.constant("c", &[value], &[])
+    }
+
+    /// A one-dimensional int64 constant (indices, axes, shapes).
+    pub fn ints(&mut self, values: &[i64]) -> String {
+        let name = self.fresh("i");
+        self.initializers.push(TensorProto {
+            name: name.clone(),
+            dims: vec![values.len() as i64],
+            data_type: DataType::INT64 as i32,
+            int64_data: values.to_vec(),
+            ..Default::default()
+        });
+        name
+    }
+
+    /// A node `op(inputs)` with `attributes`; the name of its output.
+    pub fn node(&mut self, op: &str, inputs: &[&str], attributes: &[(&str, Attribute)]) -> String {
+        let output = self.fresh(&op.to_lowercase());
+        self.nodes.push(NodeProto {
+            op_type: op.to_string(),
+            name: format!("{output}_node"),
+            input: inputs.iter().map(|s| s.to_string()).collect(),
+            output: vec![output.clone()],
+            attribute: attributes
+                .iter()
+                .map(|(name, value)| attribute(name, value))
+                .collect(),
+            ..Default::default()
+        });
+        output
+    }
+
+    /// `op(inputs)` without attributes.
+    pub fn op(&mut self, op: &str, inputs: &[&str]) -> String {
+        self.node(op, inputs, &[])
+    }
+
+    /// `a + b` (broadcast).
+    pub fn add(&mut self, a: &str, b: &str) -> String {
+        self.op("Add", &[a, b])
+    }
+
+    /// `a - b` (broadcast).
+    pub fn sub(&mut self, a: &str, b: &str) -> String {
+        self.op("Sub", &[a, b])
+    }
+
+    /// `a * b` (broadcast).
+    pub fn mul(&mut self, a: &str, b: &str) -> String {
+        self.op("Mul", &[a, b])
+    }
+
+    /// `a / b` (broadcast).
+    pub fn div(&mut self, a: &str, b: &str) -> String {
+        self.op("Div", &[a, b])
+    }
+
+    /// `a * c` for a constant `c`.
+    pub fn mul_scalar(&mut self, a: &str, c: f64) -> String {
+        let c = self.scalar(c);
+        self.mul(a, &c)
+    }
+
+    /// `a + c` for a constant `c`.
+    pub fn add_scalar(&mut self, a: &str, c: f64) -> String {
+        let c = self.scalar(c);
+        self.add(a, &c)
+    }
+
+    /// `a @ b`.
+    pub fn matmul(&mut self, a: &str, b: &str) -> String {
+        self.op("MatMul", &[a, b])
+    }
+
+    /// `f(a)` for a one-input operator (`Tanh`, `Exp`, ...).
+    pub fn unary(&mut self, op: &str, a: &str) -> String {
+        self.op(op, &[a])
+    }
+
+    /// Column `i` of a `[batch, n]` tensor, `[batch, 1]`.
+    pub fn column(&mut self, x: &str, i: usize) -> String {
+        let index = self.ints(&[i as i64]);
+        self.node("Gather", &[x, &index], &[("axis", Attribute::Int(1))])
+    }
+
+    /// The sum over the columns of `[batch, n]`, `[batch, 1]`.
+    pub fn row_sum(&mut self, a: &str) -> String {
+        let axes = self.ints(&[1]);
+        self.node("ReduceSum", &[a, &axes], &[("keepdims", Attribute::Int(1))])
+    }
+
+    /// `[batch, k]` tensors side by side.
+    pub fn concat_columns(&mut self, columns: &[String]) -> String {
+        if columns.len() == 1 {
+            return columns[0].clone();
+        }
+        let inputs: Vec<&str> = columns.iter().map(String::as_str).collect();
+        self.node("Concat", &inputs, &[("axis", Attribute::Int(1))])
+    }
+
+    /// A `[batch, 1]` column of the constant `c`, the batch that of `x`.
+    pub fn full_column(&mut self, x: &str, c: f64) -> String {
+        let shape = self.op("Shape", &[x]);
+        let (start, end) = (self.ints(&[0]), self.ints(&[1]));
+        let batch = self.op("Slice", &[&shape, &start, &end]);
+        let one = self.ints(&[1]);
+        let target = self.node("Concat", &[&batch, &one], &[("axis", Attribute::Int(0))]);
+        let c = self.constant("c", &[c], &[1, 1]);
+        self.op("Expand", &[&c, &target])
+    }
+
+    /// The finished model: `input` `[batch, n]` to `output` (the name of a
+    /// value of this graph) `[batch, k]`, renamed `output_name`, with
+    /// `metadata` as its metadata_props.
+    pub fn model(mut self, input: (&str, usize), output: (&str, &str, usize), doc: String, metadata: Vec<(String, String)>) -> ModelProto {
+        let (from, output_name, k) = output;
+        self.nodes.push(NodeProto {
+            op_type: "Identity".into(),
+            name: format!("{output_name}_node"),
+            input: vec![from.to_string()],
+            output: vec![output_name.to_string()],
+            ..Default::default()
+        });
+        let graph = GraphProto {
+            name: "tpi".into(),
+            node: self.nodes,
+            initializer: self.initializers,
+            input: vec![value_info(input.0, input.1)],
+            output: vec![value_info(output_name, k)],
+            doc_string: doc.clone(),
+            ..Default::default()
+        };
+        ModelProto {
+            ir_version: IR_VERSION,
+            opset_import: vec![OperatorSetIdProto {
+                domain: String::new(),
+                version: OPSET,
+                ..Default::default()
+            }],
+            producer_name: "tpi".into(),
+            producer_version: env!("CARGO_PKG_VERSION").into(),
+            doc_string: doc,
+            graph: Some(graph).into(),
+            metadata_props: metadata
+                .into_iter()
+                .map(|(key, value)| StringStringEntryProto {
+                    key,
+                    value,
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        }
+    }
+}
+
+fn attribute(name: &str, value: &Attribute) -> AttributeProto {
+    let mut a = AttributeProto {
+        name: name.to_string(),
+        ..Default::default()
+    };
+    match value {
+        Attribute::Float(f) => {
+            a.type_ = AttributeType::FLOAT.into();
+            a.f = *f;
+        }
+        Attribute::Int(i) => {
+            a.type_ = AttributeType::INT.into();
+            a.i = *i;
+        }
+    }
+    a
+}
+
+/// A float tensor `[batch, k]`.
+fn value_info(name: &str, k: usize) -> ValueInfoProto {
+    let dim = |value| Dimension {
+        value: Some(value),
+        ..Default::default()
+    };
+    let shape = TensorShapeProto {
+        dim: vec![
+            dim(dimension::Value::DimParam(BATCH.into())),
+            dim(dimension::Value::DimValue(k as i64)),
+        ],
+        ..Default::default()
+    };
+    ValueInfoProto {
+        name: name.to_string(),
+        type_: Some(TypeProto {
+            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
+                elem_type: DataType::FLOAT as i32,
+                shape: Some(shape).into(),
+                ..Default::default()
+            })),
+            ..Default::default()
+        })
+        .into(),
+        ..Default::default()
+    }
+}

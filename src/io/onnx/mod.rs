@@ -1,0 +1,297 @@
+//! ONNX export (`tpi export --format onnx`): every controller as a
+//! self-contained model of the state, one float input `x` `[batch, n]` to
+//! one output `u`, `V` or `w` `[batch, k]`, the batch dynamic. The mirror,
+//! the head and its scale, the Riccati prior, the linear feedback, a
+//! formula law and the greedy law (with `dV/dx` and `B(x)` as nodes) are
+//! all in the graph, so any ONNX runtime evaluates what `tpi act` does.
+//! Opset 13, float32 weights (an f64 run's are rounded, and the metadata
+//! says so); the names and units, the experiment, the iteration and the
+//! operating point are in the model's metadata_props. The protobuf is
+//! written by the `onnx-protobuf` crate (docs/export.md).
+
+mod formula;
+mod graph;
+mod law;
+mod network;
+mod plant;
+
+pub use graph::{BATCH, IR_VERSION, OPSET};
+
+use std::path::{Path, PathBuf};
+
+use onnx_protobuf::{Message, ModelProto};
+use serde_json::{Value as Json, json};
+
+use crate::approximator::{GreedyConfig, Mlp, Policy, Value};
+use crate::closed_loop::LinearFeedback;
+use crate::compute::Precision;
+use crate::error::{Error, Result};
+use crate::io::write_atomic;
+use crate::plant::{FormulaLaw, OperatingPoint, PlantConfig};
+
+use self::graph::Graph;
+
+/// The name of every model's input.
+pub const INPUT: &str = "x";
+
+/// Where a model comes from, for its metadata.
+#[derive(Debug, Clone)]
+pub struct Source {
+    /// The experiment's name.
+    pub experiment: String,
+    /// The iteration and the weights (`last`, `best`, an average) of a
+    /// trained law; `None` for the Riccati controller and formulas.
+    pub trained: Option<(usize, String)>,
+    /// The precision the law was trained or built in.
+    pub precision: Precision,
+    /// `(name, unit)` per state: the input's columns.
+    pub states: Vec<(String, String)>,
+    /// The plant's operating point `(x_e, u_e)`.
+    pub point: OperatingPoint,
+}
+
+/// One ONNX model, ready to write.
+#[derive(Debug, Clone)]
+pub struct Model {
+    /// `policy`, `value` or `disturbance`.
+    pub role: &'static str,
+    proto: ModelProto,
+}
+
+impl Model {
+    /// The model's protobuf bytes.
+    pub fn bytes(&self) -> Result<Vec<u8>> {
+        self.proto
+            .write_to_bytes()
+            .map_err(|e| Error::Io(format!("encoding the ONNX model: {e}")))
+    }
+
+    /// Write the model to `path` (atomically).
+    pub fn write(&self, path: &Path) -> Result<()> {
+        write_atomic(path, &self.bytes()?)
+    }
+}
+
+/// The files of `roles` for `--out out`: `out` itself for one model, else
+/// `<stem>.<role>.onnx` beside it.
+pub fn paths(out: &Path, roles: &[&str]) -> Vec<PathBuf> {
+    if roles.len() == 1 {
+        return vec![out.to_path_buf()];
+    }
+    let stem = out
+        .file_stem()
+        .map_or_else(|| "export".into(), |s| s.to_string_lossy().into_owned());
+    roles
+        .iter()
+        .map(|role| out.with_file_name(format!("{stem}.{role}.onnx")))
+        .collect()
+}
+
+/// `[{name, unit}, ...]`.
+fn named(names: &[(String, String)]) -> Json {
+    Json::Array(
+        names
+            .iter()
+            .map(|(n, u)| json!({ "name": n, "unit": u }))
+            .collect(),
+    )
+}
+
+/// `name [unit]` per entry, for the model's description.
+fn listed(names: &[(String, String)]) -> String {
+    names
+        .iter()
+        .map(|(n, u)| if u.is_empty() { n.clone() } else { format!("{n} [{u}]") })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The network's kind, layers, head, scale and mirror.
+fn mlp_description(mlp: &Mlp) -> Json {
+    let (layers, scale, activation, head) = mlp.values();
+    let hidden: Vec<usize> = layers[..layers.len() - 1].iter().map(|l| l.outputs).collect();
+    json!({
+        "kind": "mlp",
+        "hidden": hidden,
+        "activation": activation,
+        "head": head.name(),
+        "scale": scale,
+        "mirror": mlp.mirror().map(|m| {
+            let (inputs, outputs) = m.signs();
+            json!({ "inputs": inputs, "outputs": outputs })
+        }),
+    })
+}
+
+fn policy_description(policy: &Policy) -> Json {
+    match policy {
+        Policy::Linear(_) => json!({ "kind": "linear" }),
+        Policy::Mlp(mlp) => mlp_description(mlp),
+    }
+}
+
+fn value_description(value: &Value) -> Json {
+    match value {
+        Value::Quadratic(_) => json!({ "kind": "quadratic" }),
+        Value::Mlp(mlp) => mlp_description(mlp),
+        Value::Prior(prior) => {
+            let values = prior.values();
+            let n = values.state.len();
+            let mut description = mlp_description(&prior.network);
+            description["prior"] = json!({
+                "form": values.form.name(),
+                "scale": values.scale,
+                "floor": values.floor,
+                "P": values.p.chunks(n).collect::<Vec<_>>(),
+                "state": values.state,
+            });
+            description
+        }
+    }
+}
+
+/// The finished model of `role` with its metadata: `output` (a value of
+/// `g`) named `output_name`, its columns `outputs`.
+fn finish(
+    g: Graph,
+    source: &Source,
+    role: &'static str,
+    law: Json,
+    (output, output_name, outputs): (&str, &str, &[(String, String)]),
+) -> Model {
+    let n = source.states.len();
+    let origin = match &source.trained {
+        Some((iteration, weights)) => format!(" at iteration {iteration} ({weights} weights)"),
+        None => String::new(),
+    };
+    let doc = format!(
+        "tpi {role} of `{}`{origin}: {INPUT} [{BATCH}, {n}] ({}) -> {output_name} [{BATCH}, {}] ({})",
+        source.experiment,
+        listed(&source.states),
+        outputs.len(),
+        listed(outputs)
+    );
+    let precision = match source.precision {
+        Precision::F32 => "f32",
+        Precision::F64 => "f64 (rounded to float32 here)",
+    };
+    let mut metadata = vec![
+        ("format", "tpi-onnx-1".to_string()),
+        ("tpi_version", env!("CARGO_PKG_VERSION").to_string()),
+        ("experiment", source.experiment.clone()),
+        ("role", role.to_string()),
+        ("law", law.to_string()),
+        ("input", INPUT.to_string()),
+        ("inputs", named(&source.states).to_string()),
+        ("output", output_name.to_string()),
+        ("outputs", named(outputs).to_string()),
+        (
+            "operating_point",
+            json!({ "state": source.point.state, "control": source.point.control }).to_string(),
+        ),
+        ("precision", "float32".to_string()),
+        ("trained_precision", precision.to_string()),
+    ];
+    if let Some((iteration, weights)) = &source.trained {
+        metadata.push(("iteration", iteration.to_string()));
+        metadata.push(("weights", weights.clone()));
+    }
+    let metadata = metadata
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+    Model {
+        role,
+        proto: g.model((INPUT, n), (output, output_name, outputs.len()), doc, metadata),
+    }
+}
+
+/// A control (`role` `policy`, output `u`) or disturbance (`disturbance`,
+/// `w`) policy with `outputs` columns.
+pub fn policy(
+    source: &Source,
+    role: &'static str,
+    policy: &Policy,
+    outputs: &[(String, String)],
+) -> Model {
+    let mut g = Graph::default();
+    let y = network::policy(&mut g, role, policy, INPUT);
+    let name = if role == "disturbance" { "w" } else { "u" };
+    finish(g, source, role, policy_description(policy), (&y, name, outputs))
+}
+
+/// The value `V(x)`, its prior folded in.
+pub fn value(source: &Source, value: &Value) -> Model {
+    let mut g = Graph::default();
+    let v = network::value(&mut g, value, INPUT, source.states.len());
+    let outputs = [("V".to_string(), String::new())];
+    finish(g, source, "value", value_description(value), (&v, "V", &outputs))
+}
+
+/// The greedy law of `value` on `plant`'s model (`u = sat(u_e - R^-1 B(x)'
+/// dV/dx / 2)`); an error where the plant's `B(x)` cannot be written.
+pub fn greedy(
+    source: &Source,
+    config: &GreedyConfig,
+    plant: &PlantConfig,
+    value: &Value,
+    outputs: &[(String, String)],
+) -> Result<Model> {
+    let mut g = Graph::default();
+    let u = law::greedy(&mut g, config, plant, &source.point, value, INPUT)?;
+    let description = json!({
+        "kind": "greedy",
+        "evaluation": "u = sat(control - R^-1 B(x)' dV/dx / 2), B(x) = dF/du of the plant, dV/dx of the value; sat: clip to +-bound, or bound * tanh(v / bound)",
+        "R": source.point.r,
+        "control": source.point.control,
+        "bound": config.bound,
+        "saturation": config.saturation.name(),
+        "plant": plant_kind(plant),
+        "value": value_description(value),
+    });
+    Ok(finish(g, source, "policy", description, (&u, "u", outputs)))
+}
+
+/// The plant's kind as written in `[plant]`.
+fn plant_kind(plant: &PlantConfig) -> &'static str {
+    match plant {
+        PlantConfig::Linear(_) => "linear",
+        PlantConfig::Vehicle(_) => "vehicle",
+        PlantConfig::NonlinearExact(_) => "nonlinear-exact",
+        PlantConfig::Expression(_) => "expression",
+        PlantConfig::Library(_) => "library",
+    }
+}
+
+/// The linearisation's game controller `u = sat(u_e + K (x - x_e))`.
+pub fn riccati(source: &Source, feedback: &LinearFeedback, outputs: &[(String, String)]) -> Model {
+    let mut g = Graph::default();
+    let u = law::riccati(&mut g, feedback, INPUT);
+    let rows: Vec<Vec<f64>> = feedback
+        .gain
+        .row_iter()
+        .map(|r| r.iter().copied().collect())
+        .collect();
+    let description = json!({
+        "kind": "riccati",
+        "evaluation": "u = sat(control + K (x - state)), sat(v) = saturation * tanh(v / saturation) where saturation is given",
+        "K": rows,
+        "state": feedback.state,
+        "control": feedback.control,
+        "saturation": feedback.saturation,
+    });
+    finish(g, source, "policy", description, (&u, "u", outputs))
+}
+
+/// A control law written as formulas (`text`, as given to `--controller`).
+pub fn formula(
+    source: &Source,
+    law: &FormulaLaw,
+    text: &str,
+    outputs: &[(String, String)],
+) -> Model {
+    let mut g = Graph::default();
+    let u = law::formula(&mut g, law, INPUT);
+    let description = json!({ "kind": "formula", "formulas": text });
+    finish(g, source, "policy", description, (&u, "u", outputs))
+}
