@@ -223,7 +223,7 @@ fn gamma_below_the_h_infinity_bound_has_no_solution() {
     );
 }
 
-const VEHICLE: &str = include_str!("../../experiments/vehicle.toml");
+const VEHICLE: &str = include_str!("../../experiments/vehicle-network.toml");
 
 #[test]
 fn bad_networks_and_optimisers() {
@@ -312,6 +312,27 @@ fn dgpi_trains_without_a_disturbance_network() {
     assert!(resolved.contains("algorithm = \"dgpi\""), "{resolved}");
     let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     assert!(metrics.lines().next().unwrap().contains("iteration_ms"));
+    // With the greedy law (the vehicle's default) there is no policy network either.
+    let greedy = include_str!("../../experiments/vehicle.toml")
+        .replace("hidden = [256, 256, 256]", "hidden = [8]")
+        .replace("agents = 512 ", "agents = 16 ");
+    let path = dir.join("greedy.toml");
+    std::fs::write(&path, greedy).unwrap();
+    let out = dir.join("greedy-run");
+    ok(&[
+        "train",
+        "-e",
+        path.to_str().unwrap(),
+        "--algorithm",
+        "dgpi",
+        "--iterations",
+        "5",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(out.join("value.bpk").is_file());
+    assert!(!out.join("policy.bpk").exists() && !out.join("disturbance.bpk").exists());
 }
 
 #[test]

@@ -136,9 +136,10 @@ fn the_f32_exponential_is_within_an_ulp_of_exp() {
     assert!((-200.0f32).exp_nonpositive() < 1e-37);
 }
 
-/// A vehicle run of more agents than one row block, small networks, in f64.
-fn vehicle_on(backend: BackendKind) -> Experiment {
-    let mut e = Experiment::load("vehicle").unwrap();
+/// A vehicle run (`name`: the greedy law, or the policy network) of more
+/// agents than one row block, small networks, in f64.
+fn vehicle_on(name: &str, backend: BackendKind) -> Experiment {
+    let mut e = Experiment::load(name).unwrap();
     e.iterations = 6;
     e.state_set.agents = 600;
     e.backend = backend;
@@ -157,8 +158,12 @@ fn vehicle_on(backend: BackendKind) -> Experiment {
 
 #[test]
 fn training_on_flex_fused_follows_ndarray_plain() {
-    let run = |backend| {
-        let experiment = vehicle_on(backend);
+    use tpi::approximator::{Policy, Value};
+    let layers = |mlp: &tpi::approximator::Mlp| -> Vec<f64> {
+        mlp.values().0.into_iter().flat_map(|l| l.weight).collect()
+    };
+    let run = |name: &str, backend| {
+        let experiment = vehicle_on(name, backend);
         let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
         let losses: Vec<f64> = (0..experiment.iterations)
             .flat_map(|_| {
@@ -166,17 +171,30 @@ fn training_on_flex_fused_follows_ndarray_plain() {
                 [r.mean_abs_h, r.mean_h]
             })
             .collect();
-        let (layers, ..) = match trainer.policy().expect("a policy network") {
-            tpi::approximator::Policy::Mlp(mlp) => mlp.values(),
-            tpi::approximator::Policy::Linear(_) => {
-                unreachable!("the vehicle's policy is a network")
-            }
+        let mut weights = match trainer.value() {
+            Value::Prior(prior) => layers(&prior.network),
+            _ => unreachable!("the vehicle's value is a network on the prior"),
         };
-        let weights: Vec<f64> = layers.into_iter().flat_map(|l| l.weight).collect();
+        if let Some(Policy::Mlp(mlp)) = trainer.policy() {
+            weights.extend(layers(mlp));
+        }
         (losses, weights)
     };
-    let (plain_losses, plain_weights) = run(BackendKind::Ndarray);
-    let (fused_losses, fused_weights) = run(BackendKind::Flex);
-    assert_close("losses", &fused_losses, &plain_losses, 1e-9);
-    assert_close("policy weights", &fused_weights, &plain_weights, 1e-9);
+    // The greedy law (the default) and the policy network.
+    for name in ["vehicle", "vehicle-network"] {
+        let (plain_losses, plain_weights) = run(name, BackendKind::Ndarray);
+        let (fused_losses, fused_weights) = run(name, BackendKind::Flex);
+        assert_close(
+            &format!("{name}: losses"),
+            &fused_losses,
+            &plain_losses,
+            1e-9,
+        );
+        assert_close(
+            &format!("{name}: weights"),
+            &fused_weights,
+            &plain_weights,
+            1e-9,
+        );
+    }
 }

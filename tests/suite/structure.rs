@@ -216,7 +216,15 @@ fn the_mirror_gives_zero_steering_at_the_operating_point_to_the_bit() {
 
 #[test]
 fn the_trained_vehicle_keeps_zero_steering_at_the_operating_point() {
-    let mut experiment = Experiment::load("vehicle").unwrap();
+    for name in ["vehicle", "vehicle-network"] {
+        zero_steering_after_training(name);
+    }
+}
+
+/// `name`'s control (the greedy law, or the policy network) at `x_e` after
+/// 30 iterations of a small run.
+fn zero_steering_after_training(name: &str) {
+    let mut experiment = Experiment::load(name).unwrap();
     experiment.state_set.agents = 32;
     for c in [&mut experiment.policy, &mut experiment.disturbance] {
         if let tpi::approximator::PolicyConfig::Mlp(m) = c {
@@ -233,14 +241,8 @@ fn the_trained_vehicle_keeps_zero_steering_at_the_operating_point() {
     }
     let compute = Compute::new(experiment.backend, experiment.precision);
     let x_e = compute.tensor(vec![10.0, 0.0, 0.0, 0.0, 0.0], 1, 5);
-    let u = host(
-        trainer
-            .policy()
-            .expect("a policy network")
-            .valid()
-            .forward(x_e.clone()),
-    );
-    assert_eq!(u[0], 0.0, "delta(x_e) after 30 iterations");
+    let u = host(trainer.law().valid().control(x_e.clone()));
+    assert_eq!(u[0], 0.0, "{name}: delta(x_e) after 30 iterations");
     assert_eq!(
         host(trainer.value().valid().forward(x_e)),
         vec![0.0],
