@@ -18,7 +18,10 @@ use crate::error::{Error, Result};
 use crate::optimizer::OptimizerConfig;
 use crate::plant::{MirrorSigns, PlantConfig, SymmetryConfig};
 use crate::state_set::StateSetConfig;
-use crate::trainer::{IntegralConfig, RollbackConfig, TargetsConfig, ValueCheckConfig};
+use crate::integral::IntegralConfig;
+use crate::rollback::RollbackConfig;
+use crate::value_check::ValueCheckConfig;
+use crate::value_targets::TargetsConfig;
 use crate::validate::{Check, invalid};
 
 /// Built-in experiments: name and file text.

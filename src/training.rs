@@ -23,8 +23,9 @@ use crate::parallel::in_pool;
 use crate::plant::{NonlinearExactPlant, PlantConfig};
 use crate::state_set::StateSpace;
 use crate::trainer::checkpoint::{self, CheckpointState};
-use crate::trainer::rollback::Event;
-use crate::trainer::{Checkpoints, IterationReport, Observer, Outcome, Trainer, ValueCheck};
+use crate::rollback::Event;
+use crate::trainer::{Checkpoints, IterationReport, Observer, Outcome, Trainer};
+use crate::value_check::ValueCheck;
 
 /// A run ready to train: its experiment, folder, trainer and metrics file.
 pub struct Run {

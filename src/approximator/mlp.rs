@@ -26,7 +26,7 @@ use rand_distr::{Distribution, Normal};
 use super::PriorConfig;
 use super::{Approximator, SELU_ALPHA, SELU_LAMBDA, ValueFunction, fused};
 use crate::compute::{Compute, to_vec};
-use crate::trainer::IntegralConfig;
+use crate::integral::IntegralConfig;
 use crate::validate::Check;
 use serde::{Deserialize, Serialize};
 

@@ -312,7 +312,7 @@ impl crate::trainer::Observer for PointProgress {
         Ok(())
     }
 
-    fn rolled_back(&mut self, event: &crate::trainer::rollback::Event) -> Result<()> {
+    fn rolled_back(&mut self, event: &crate::rollback::Event) -> Result<()> {
         self.0.suspend(|| eprintln!("{event}"));
         Ok(())
     }

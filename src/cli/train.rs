@@ -13,7 +13,7 @@ use crate::compute::{BackendKind, Precision};
 use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment};
 use crate::trainer::checkpoint;
-use crate::trainer::rollback::Event;
+use crate::rollback::Event;
 use crate::trainer::{IterationReport, Observer, Trainer};
 use crate::training::{Answer, Run};
 

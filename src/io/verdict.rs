@@ -10,7 +10,7 @@ use serde::Serialize;
 
 use super::learning::Metrics;
 use crate::error::Result;
-use crate::trainer::ValueCheck;
+use crate::value_check::ValueCheck;
 
 /// The median `J / V` of a calibrated value lies in this range.
 pub const CALIBRATED: [f64; 2] = [0.8, 1.25];

@@ -7,7 +7,7 @@
 //! synced, and the folder is renamed into place: a crash or kill at any point
 //! leaves the previous checkpoints intact and never a partial one under a
 //! checkpoint's name. Only the newest `keep` are kept, and the newest healthy
-//! one that a rollback would go back to (rollback.rs).
+//! one that a rollback would go back to (`crate::rollback`).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -18,9 +18,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::state_set::AgentsSnapshot;
-use crate::trainer::integral::WindowSnapshot;
-use crate::trainer::rollback::RollbackState;
-use crate::trainer::targets::TargetsSnapshot;
+use crate::integral::WindowSnapshot;
+use crate::rollback::RollbackState;
+use crate::value_targets::TargetsSnapshot;
 
 /// File of the non-network state inside a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";

@@ -18,21 +18,13 @@
 //! the experiment (`structure.rs`); the phases do not see them.
 
 pub mod checkpoint;
-pub mod integral;
 pub mod memory;
 pub mod networks;
-pub mod rollback;
 mod runner;
 mod structure;
-pub mod targets;
-pub mod value_check;
 
-pub use integral::IntegralConfig;
-pub use rollback::{RollbackConfig, RollbackState};
 pub use runner::{Checkpoints, Observer, Outcome};
 pub use structure::{Structure, calibrate, resolve as resolve_structure};
-pub use targets::TargetsConfig;
-pub use value_check::{ValueCheck, ValueCheckConfig};
 
 use std::path::Path;
 use std::sync::Arc;
@@ -50,10 +42,14 @@ use crate::compute::{Compute, scalar};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::hamiltonian::{self, PlayerGradients, Players};
+use crate::integral;
 use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
 use crate::parallel::{self, in_pool};
 use crate::plant::{self, Plant};
+use crate::rollback::{self, RollbackState};
 use crate::state_set::{Resets, StateSet};
+use crate::value_check::{self, ValueCheck};
+use crate::value_Targets;
 use checkpoint::{AverageState, BestState, CheckpointState};
 
 /// What one iteration measured.
@@ -153,7 +149,7 @@ pub struct Trainer {
     /// The integral residual's window, where the value has one.
     integral: Option<integral::Window>,
     /// The value targets from the cost paid, where the run keeps them.
-    targets: Option<targets::Targets>,
+    targets: Option<Targets>,
     /// The greedy law at the state set's states under the current value,
     /// made by the policy phase from the gradient it computes anyway: the
     /// next agents' step's control (none after a restore: made afresh, the
@@ -303,7 +299,7 @@ impl Trainer {
             integral: experiment
                 .value_integral()
                 .map(|c| integral::Window::new(c, s.dt)),
-            targets: experiment.value_targets.map(targets::Targets::new),
+            targets: experiment.value_targets.map(Targets::new),
             next_control: None,
             best: None,
             rollback: RollbackState::default(),
@@ -329,7 +325,7 @@ impl Trainer {
         let [value_factor, policy_factor, disturbance_factor] =
             [Network::Value, Network::Policy, Network::Disturbance]
                 .map(|network| lr_factor(schedule, network, self.iteration));
-        // Lowered by each rollback (rollback.rs).
+        // Lowered by each rollback (`crate::rollback`).
         let scale = self.rollback.rate_scale;
         let (policy_factor, disturbance_factor) =
             (scale * policy_factor, scale * disturbance_factor);
@@ -714,7 +710,7 @@ impl Trainer {
                     first: a.first,
                 }),
                 integral: self.integral.as_ref().map(integral::Window::snapshot),
-                targets: self.targets.as_ref().and_then(targets::Targets::snapshot),
+                targets: self.targets.as_ref().and_then(Targets::snapshot),
                 best: self.best.as_ref().map(|(_, b)| *b),
                 rollback: Some(self.rollback.clone()),
             },
@@ -780,7 +776,7 @@ impl Trainer {
             }
         }
         if let Some(targets) = &mut self.targets {
-            *targets = targets::Targets::new(targets.config());
+            *targets = Targets::new(targets.config());
             if let Some(snapshot) = &state.targets {
                 targets.restore(snapshot, self.plant.dims().n, &self.compute);
             }

@@ -1,6 +1,6 @@
 //! The training loop: iterations on the run's own thread pool, checkpoints
 //! at their cadence and at the end, a rollback to the last healthy
-//! checkpoint on a blow-up (rollback.rs), a stop on request (Ctrl-C) with a
+//! checkpoint on a blow-up (`crate::rollback`), a stop on request (Ctrl-C) with a
 //! checkpoint, and an observer that sees every iteration (progress, metrics).
 
 use std::path::{Path, PathBuf};
@@ -10,7 +10,7 @@ use super::{IterationReport, Trainer};
 use crate::error::{Error, Result};
 use crate::parallel::in_pool;
 use crate::trainer::checkpoint;
-use crate::trainer::rollback::{Alarm, Event};
+use crate::rollback::{Alarm, Event};
 
 /// What the caller of [`Trainer::run`] does alongside the loop.
 pub trait Observer: Send {

@@ -7,7 +7,7 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::value_check;
+use crate::value_check;
 use crate::approximator::{PriorSettings, PriorValues, Scale, symmetrised};
 use crate::closed_loop::{Disturbance, Law, LinearFeedback};
 use crate::compute::Compute;

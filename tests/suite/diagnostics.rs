@@ -14,7 +14,7 @@ use tpi::experiment::{Algorithm, Experiment};
 use tpi::hamiltonian::with_tangent;
 use tpi::plant::{self, PlantConfig, linearise};
 use tpi::trainer::calibrate;
-use tpi::trainer::integral::{IntegralConfig, Window};
+use tpi::integral::{IntegralConfig, Window};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

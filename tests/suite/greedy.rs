@@ -259,7 +259,7 @@ fn the_anchored_form_keeps_p_and_theta_star_at_the_operating_point_for_any_weigh
 #[test]
 fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
     use tpi::approximator::{LinearMap, Policy, QuadraticValue};
-    use tpi::trainer::targets::{Targets, TargetsConfig};
+    use tpi::value_targets::{Targets, TargetsConfig};
     let compute = f64_compute();
     let experiment = Experiment::load("aircraft").unwrap();
     let linear = experiment.plant.as_linear().unwrap();

@@ -11,6 +11,9 @@
 //! the loop to `x_e`, where the prior pins `V = 0`, so `y` is the cost to
 //! go itself. The targets are part of the checkpoint, so a resumed run
 //! repeats the straight one.
+//!
+//! Like the value check, it needs only the closed loop and the
+//! approximators, and sits below `experiment` and the trainer.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};

@@ -9,6 +9,10 @@
 //!
 //! The window keeps the last `T + 1` states and the running cost since each
 //! agent's reset, as tensors; a checkpoint keeps them as values.
+//!
+//! The settings are a field of the value network's (`[value.integral]`)
+//! and the window holds tensors only, so both sit below the approximators
+//! (docs/design.md, "The layers").
 
 use std::collections::VecDeque;
 

@@ -18,6 +18,9 @@
 //! checkpoint. A run killed after a rollback but before its next checkpoint
 //! resumes from the healthy checkpoint, replays the blow-up and rolls back
 //! the same way: the same result, bit for bit.
+//!
+//! The settings (`[rollback]`) sit beside the detector, below `experiment`,
+//! which gathers them, and the trainer, which runs them.
 
 use std::collections::VecDeque;
 

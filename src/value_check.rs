@@ -6,6 +6,9 @@
 //! policy pays (the vehicle's, before the calibrated prior) shows as a ratio
 //! of several. The rollouts are Euler steps at the state set's `dt`, the
 //! discretisation the agents move by, without autodiff.
+//!
+//! It needs only the closed loop and the approximators, so it sits below
+//! `experiment`, which gathers its settings, and the trainer, which runs it.
 
 use burn::tensor::Tensor;
 use rand::SeedableRng;
