@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use tpi::approximator::Approximator;
 use tpi::compute::{Compute, to_vec};
 use tpi::error::Result;
-use tpi::evaluation::simulate;
+use tpi::closed_loop::simulate;
 use tpi::experiment::Experiment;
 use tpi::plant::{self, Dims, Labels, LibraryPlantConfig, OperatingPoint, Plant, PlantConfig};
 use tpi::trainer::{IterationReport, Observer, Trainer};

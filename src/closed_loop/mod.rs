@@ -6,8 +6,10 @@
 
 mod law;
 mod rollout;
+mod simulate;
 mod step;
 
 pub use law::{GreedyLaw, Law, LinearFeedback};
 pub use rollout::{Disturbance, Horizon, Integrator, Totals, rollout, step, zero_disturbance};
+pub use simulate::simulate;
 pub use step::{STEP_TOLERANCE, StepCheck, StepChoice, faithful_step, stable_step};

@@ -10,7 +10,7 @@ use rand::Rng;
 use tpi::approximator::Approximator;
 use tpi::approximator::{PolicyConfig, ValueConfig};
 use tpi::compute::{BackendKind, Compute, Precision};
-use tpi::evaluation::simulate;
+use tpi::closed_loop::simulate;
 use tpi::experiment::{Algorithm, Experiment};
 use tpi::parallel::in_pool;
 use tpi::plant::fused::TERMS;
