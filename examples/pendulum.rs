@@ -14,9 +14,9 @@
 use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
 use tpi::approximator::Approximator;
+use tpi::closed_loop::simulate;
 use tpi::compute::{Compute, to_vec};
 use tpi::error::Result;
-use tpi::closed_loop::simulate;
 use tpi::experiment::Experiment;
 use tpi::plant::{self, Dims, Labels, LibraryPlantConfig, OperatingPoint, Plant, PlantConfig};
 use tpi::trainer::{IterationReport, Observer, Trainer};

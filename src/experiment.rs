@@ -15,14 +15,14 @@ use crate::approximator::{
 };
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};
+use crate::integral::IntegralConfig;
 use crate::optimizer::OptimizerConfig;
 use crate::plant::{MirrorSigns, PlantConfig, SymmetryConfig};
-use crate::state_set::StateSetConfig;
-use crate::integral::IntegralConfig;
 use crate::rollback::RollbackConfig;
+use crate::state_set::StateSetConfig;
+use crate::validate::{Check, invalid};
 use crate::value_check::ValueCheckConfig;
 use crate::value_targets::TargetsConfig;
-use crate::validate::{Check, invalid};
 
 /// Built-in experiments: name and file text.
 pub const BUILTIN: &[(&str, &str)] = &[

@@ -19,13 +19,14 @@ use clap::ValueEnum;
 
 use crate::error::{Error, Result};
 use crate::evaluation::RiccatiComparison;
-use crate::evaluation::audit::controller::ControllerSpec;
+use crate::evaluation::audit::controller::compute_for;
 use crate::evaluation::audit::{
     AuditSettings, ControllerAudit, DEFAULT_HORIZON, Starts, audit_all,
 };
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking::{self, TrackingSettings};
 use crate::io::audit::AuditHeader;
+use crate::io::controller::{ControllerSpec, load_all, load_for_tracking, vehicle_run};
 use crate::io::{self, evaluation, write_atomic};
 use crate::sweep::Sweep;
 use crate::sweep::runner::{self, LocalSettings, SweepObserver};
@@ -193,12 +194,20 @@ fn run_seed(
         Which::Aircraft => (aircraft_report(&folder.join("aircraft"))?, None),
         Which::Vehicle => {
             let (tpi, dgpi) = (folder.join("tpi"), folder.join("dgpi"));
-            let (experiment, _, mut one) =
-                tracking::evaluate(&tpi, &[1f64.to_radians()], TrackingSettings::default())?;
+            let (tpi_run, _, tpi_law) = vehicle_run(&tpi)?;
+            let slope = [1f64.to_radians()];
+            let mut one =
+                tracking::evaluate(&tpi_law, &tpi_run, &slope, TrackingSettings::default())?;
             let trajectory = one.pop().expect("one slope, one trajectory");
-            evaluation::write_tracking(folder, &experiment.name, 1.0, &trajectory)?;
-            let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?
-                .with_controllers(&tpi, &[ControllerSpec::Riccati])?;
+            evaluation::write_tracking(folder, &tpi_run.name, 1.0, &trajectory)?;
+            let (dgpi_run, _, dgpi_law) = vehicle_run(&dgpi)?;
+            let riccati = load_for_tracking(&ControllerSpec::Riccati, &tpi_run)?;
+            let sweep = robustness::sweep(
+                (&tpi_run, &tpi_law),
+                (&dgpi_run, &dgpi_law),
+                &options.slopes_deg,
+            )?
+            .with_controllers(&tpi_run, &[riccati])?;
             evaluation::write_sweep(folder, &sweep)?;
             let audit = audit_seed(&tpi, &dgpi, folder, options.audit)?;
             let body = format!(
@@ -250,7 +259,15 @@ fn audit_seed(
         ControllerSpec::Trained(dgpi.to_path_buf()),
         ControllerSpec::Riccati,
     ];
-    let (target, starts, _, audits) = audit_all(experiment, &specs, &settings, &mut |_, _, _| {})?;
+    let compute = compute_for(&experiment);
+    let controllers = load_all(&specs, &experiment, &compute)?;
+    let (target, starts, _, audits) = audit_all(
+        experiment,
+        controllers,
+        compute,
+        &settings,
+        &mut |_, _, _| {},
+    )?;
     let header = AuditHeader::new(&target, &settings, starts.len());
     let written = io::audit::write(&folder.join("audit"), &header, &audits, &[])?;
     for failure in &written.failed {

@@ -14,16 +14,16 @@ use crate::approximator::{Approximator, Networks, PriorValues, Value, monomials}
 use crate::closed_loop::{Law, StepCheck};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::greedy_law;
 use crate::evaluation::exact::{self, ExactComparison};
 use crate::evaluation::{RiccatiComparison, compare_with_gare, solve_gare};
 use crate::experiment::Experiment;
+use crate::io::controller::greedy_law;
 use crate::io::{MetricsWriter, RunDir, Verdict, learning_curves};
 use crate::parallel::in_pool;
 use crate::plant::{NonlinearExactPlant, PlantConfig};
+use crate::rollback::Event;
 use crate::state_set::StateSpace;
 use crate::trainer::checkpoint::{self, CheckpointState};
-use crate::rollback::Event;
 use crate::trainer::{Checkpoints, IterationReport, Observer, Outcome, Trainer};
 use crate::value_check::ValueCheck;
 

@@ -9,7 +9,7 @@ use serde_json::json;
 use crate::closed_loop::Law;
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::greedy_law;
+use crate::io::controller::greedy_law;
 use crate::io::export::read_policy;
 use crate::plant;
 use crate::trainer::networks::{self, Weights};

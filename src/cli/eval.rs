@@ -9,10 +9,10 @@ use serde_json::json;
 
 use crate::closed_loop::StepCheck;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::{ControllerSpec, trained_label};
 use crate::evaluation::tracking::{self, TrackingSettings, Trajectory, check_slope};
 use crate::experiment::Experiment;
 use crate::io;
+use crate::io::controller::{ControllerSpec, load_for_tracking, trained_label, vehicle_run};
 use crate::trainer::checkpoint;
 
 /// Arguments of `tpi eval`.
@@ -146,7 +146,8 @@ fn simulate(
 ) -> Result<(Experiment, String, Option<usize>, Trajectory)> {
     let Some(text) = &args.controller else {
         let path = args.checkpoint.as_ref().expect("clap requires one of them");
-        let (experiment, iteration, mut runs) = tracking::evaluate(path, &[slope], settings)?;
+        let (experiment, iteration, law) = vehicle_run(path)?;
+        let mut runs = tracking::evaluate(&law, &experiment, &[slope], settings)?;
         let label = trained_label(&experiment);
         return Ok((
             experiment,
@@ -168,6 +169,12 @@ fn simulate(
             }
         },
     };
-    let (label, mut runs) = tracking::evaluate_controller(&spec, &experiment, &[slope], settings)?;
-    Ok((experiment, label, None, runs.pop().expect("one slope")))
+    let controller = load_for_tracking(&spec, &experiment)?;
+    let mut runs = tracking::evaluate(&controller.law, &experiment, &[slope], settings)?;
+    Ok((
+        experiment,
+        controller.label,
+        None,
+        runs.pop().expect("one slope"),
+    ))
 }

@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::error::Result;
-use crate::evaluation::audit::controller::ControllerSpec;
 use crate::evaluation::robustness;
 use crate::io;
+use crate::io::controller::{ControllerSpec, load_for_tracking, vehicle_run};
 use crate::trainer::checkpoint;
 
 /// Arguments of `tpi robustness`.
@@ -41,8 +41,14 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         .iter()
         .map(|c| ControllerSpec::parse(c))
         .collect::<Result<Vec<_>>>()?;
-    let sweep =
-        robustness::sweep(&args.tpi, &args.dgpi, &slopes)?.with_controllers(&args.tpi, &specs)?;
+    let (tpi, _, tpi_law) = vehicle_run(&args.tpi)?;
+    let (dgpi, _, dgpi_law) = vehicle_run(&args.dgpi)?;
+    let controllers = specs
+        .iter()
+        .map(|spec| load_for_tracking(spec, &tpi))
+        .collect::<Result<Vec<_>>>()?;
+    let sweep = robustness::sweep((&tpi, &tpi_law), (&dgpi, &dgpi_law), &slopes)?
+        .with_controllers(&tpi, &controllers)?;
     println!("{}", sweep.table());
     let folder = match args.out {
         Some(out) => out,

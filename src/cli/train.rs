@@ -12,8 +12,8 @@ use crate::approximator::PriorForm;
 use crate::compute::{BackendKind, Precision};
 use crate::error::Result;
 use crate::experiment::{Algorithm, Experiment};
-use crate::trainer::checkpoint;
 use crate::rollback::Event;
+use crate::trainer::checkpoint;
 use crate::trainer::{IterationReport, Observer, Trainer};
 use crate::training::{Answer, Run};
 

@@ -3,12 +3,12 @@
 //! slopes) of their precision metrics, and their spread over seeds.
 
 use std::fmt::Write as _;
-use std::path::Path;
 
+use super::audit::Controller;
 use super::tracking::{self, TrackingSettings, Trajectory, check_slope};
+use crate::closed_loop::Law;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::ControllerSpec;
-use crate::trainer::checkpoint;
+use crate::experiment::Experiment;
 
 /// The paper's ranges (max - min over -10..10 deg): I_phi (deg) and I_y (m), TPI then DGPI.
 pub const PAPER_RANGES: [[f64; 2]; 2] = [[0.24, 1.20], [0.004, 0.233]];
@@ -41,29 +41,35 @@ pub struct Ranges {
     pub stopped: bool,
 }
 
-/// Simulate the policies of two vehicle checkpoints at `slopes_deg`.
-pub fn sweep(tpi: &Path, dgpi: &Path, slopes_deg: &[f64]) -> Result<Sweep> {
+/// A vehicle run's controller: its experiment and law.
+pub type Run<'a> = (&'a Experiment, &'a Law);
+
+/// The tracking evaluation of the TPI and the DGPI run's controllers at
+/// `slopes_deg`.
+pub fn sweep(tpi: Run, dgpi: Run, slopes_deg: &[f64]) -> Result<Sweep> {
     let radians: Vec<f64> = slopes_deg.iter().map(|s| s.to_radians()).collect();
+    let settings = TrackingSettings::default();
     Ok(Sweep {
         slopes_deg: slopes_deg.to_vec(),
-        tpi: tracking::evaluate(tpi, &radians, TrackingSettings::default())?.2,
-        dgpi: tracking::evaluate(dgpi, &radians, TrackingSettings::default())?.2,
+        tpi: tracking::evaluate(tpi.1, tpi.0, &radians, settings)?,
+        dgpi: tracking::evaluate(dgpi.1, dgpi.0, &radians, settings)?,
         others: Vec::new(),
     })
 }
 
 impl Sweep {
-    /// The same sweep with `specs` driven too, on the TPI run's experiment.
-    pub fn with_controllers(mut self, tpi: &Path, specs: &[ControllerSpec]) -> Result<Self> {
-        let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
+    /// The same sweep with `controllers` driven too, on the vehicle
+    /// `experiment` (the TPI run's).
+    pub fn with_controllers(
+        mut self,
+        experiment: &Experiment,
+        controllers: &[Controller],
+    ) -> Result<Self> {
         let radians: Vec<f64> = self.slopes_deg.iter().map(|s| s.to_radians()).collect();
-        for spec in specs {
-            self.others.push(tracking::evaluate_controller(
-                spec,
-                &experiment,
-                &radians,
-                TrackingSettings::default(),
-            )?);
+        for c in controllers {
+            let runs =
+                tracking::evaluate(&c.law, experiment, &radians, TrackingSettings::default())?;
+            self.others.push((c.label.clone(), runs));
         }
         Ok(self)
     }

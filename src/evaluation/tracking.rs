@@ -9,19 +9,11 @@
 //! Y - y_ref(X)]`; its control is held over each step (sample and hold) and
 //! the plant is integrated by classical RK4.
 
-use std::io::Write;
-use std::path::Path;
-
-use burn::module::Module;
-
 use crate::closed_loop::Law;
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::{self, ControllerSpec};
 use crate::experiment::Experiment;
 use crate::plant::{self, Plant, PlantConfig, VehicleModel};
-use crate::trainer::checkpoint;
-use crate::trainer::networks::{self, Loaded, Weights};
 
 /// Length of one period of the reference path (m).
 pub const PERIOD: f64 = 200.0;
@@ -237,8 +229,8 @@ pub fn check_slope(degrees: f64) -> Result<f64> {
 }
 
 /// The full vehicle model of a vehicle experiment (the experiment with
-/// `model = "full"`), or an error naming `source`.
-fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, Box<dyn Plant>)> {
+/// `model = "full"`, its plant), or an error naming `source`.
+pub fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, Box<dyn Plant>)> {
     let mut full = experiment.clone();
     let PlantConfig::Vehicle(vehicle) = &mut full.plant else {
         return Err(Error::input(format!(
@@ -252,83 +244,22 @@ fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, Box<
     Ok((full, plant))
 }
 
-/// The full vehicle model of a checkpoint's experiment (the experiment with
-/// `model = "full"`, the plant), and the checkpoint's trained networks.
-pub fn load_vehicle(path: &Path) -> Result<(Experiment, Box<dyn Plant>, Loaded)> {
-    let folder = checkpoint::resolve(path)?;
-    let state = checkpoint::read_state(&folder)?;
-    let (experiment, plant) = full_model(&state.experiment, &folder.display().to_string())?;
-    let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
-    Ok((experiment, plant, loaded))
-}
-
-/// The trajectory as CSV: time, position, heading, references, errors, controls.
-pub fn csv(t: &Trajectory) -> Vec<u8> {
-    let mut out = Vec::new();
-    writeln!(
-        out,
-        "time_s,x_m,y_m,psi_rad,y_ref_m,phi_ref_rad,e_y_m,e_phi_rad,delta_rad,a_x_m_s2"
-    )
-    .expect("in memory");
-    for i in 0..t.time.len() {
-        let [delta, a_x] = t.controls[i];
-        writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{}",
-            t.time[i],
-            t.x[i],
-            t.y[i],
-            t.psi[i],
-            t.y_ref[i],
-            t.phi_ref[i],
-            t.y[i] - t.y_ref[i],
-            t.psi[i] - t.phi_ref[i],
-            delta,
-            a_x
-        )
-        .expect("in memory");
-    }
-    out
-}
-
-/// The trained controller of a vehicle checkpoint (its policy, or the
-/// greedy law of its value, which reads the training's model) on the full
-/// model at each slope (radians): the checkpoint's experiment, its
-/// iteration, and the trajectories.
+/// `law` (a trained policy, the greedy law of a value, which reads the
+/// training's model, `riccati`, formulas) on the full model of the vehicle
+/// `experiment` at each slope (radians), off the autodiff device.
 pub fn evaluate(
-    path: &Path,
-    slopes: &[f64],
-    settings: TrackingSettings,
-) -> Result<(Experiment, usize, Vec<Trajectory>)> {
-    let (experiment, plant, loaded) = load_vehicle(path)?;
-    let compute = Compute::new(BackendKind::default(), experiment.precision);
-    let run = &loaded.state.experiment;
-    let law = match loaded.networks.policy {
-        Some(policy) => Law::Policy(policy.valid()),
-        None => controller::greedy_law(run, loaded.networks.value, &compute)?.valid(),
-    };
-    let trajectories = simulate(plant.as_ref(), &law, slopes, settings, &compute);
-    Ok((experiment, loaded.state.iteration, trajectories))
-}
-
-/// Any controller `spec` names (a checkpoint, an export, `riccati`, a
-/// formula) for the vehicle `experiment`, on the full model at each slope
-/// (radians): its label and the trajectories.
-pub fn evaluate_controller(
-    spec: &ControllerSpec,
+    law: &Law,
     experiment: &Experiment,
     slopes: &[f64],
     settings: TrackingSettings,
-) -> Result<(String, Vec<Trajectory>)> {
+) -> Result<Vec<Trajectory>> {
     let (full, plant) = full_model(experiment, &experiment.name)?;
     let compute = Compute::new(BackendKind::default(), full.precision);
-    let controller = controller::load(spec, experiment, &compute)?;
-    let trajectories = simulate(
+    Ok(simulate(
         plant.as_ref(),
-        &controller.law.valid(),
+        &law.valid(),
         slopes,
         settings,
         &compute,
-    );
-    Ok((controller.label, trajectories))
+    ))
 }

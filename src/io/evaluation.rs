@@ -2,6 +2,7 @@
 //! Fig. 4), and a robustness sweep's `robustness.md` (the table),
 //! `robustness.csv` and `robustness.png` (paper Fig. 5).
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use plotters::style::{BLUE, CYAN, GREEN, MAGENTA, RED};
@@ -10,7 +11,7 @@ use super::figures::{self, Line, Panel};
 use super::write_atomic;
 use crate::error::{Error, Result};
 use crate::evaluation::robustness::Sweep;
-use crate::evaluation::tracking::{self, Trajectory};
+use crate::evaluation::tracking::Trajectory;
 
 /// Write a trajectory at `slope_deg` as `eval-slope-<slope>deg.csv` and
 /// `.png` into `folder` (made if missing); the two paths.
@@ -22,7 +23,7 @@ pub fn write_tracking(
 ) -> Result<(PathBuf, PathBuf)> {
     std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
     let path = folder.join(format!("eval-slope-{slope_deg}deg.csv"));
-    write_atomic(&path, &tracking::csv(trajectory))?;
+    write_atomic(&path, &csv(trajectory))?;
     let figure = path.with_extension("png");
     figures::tracking(
         &figure,
@@ -30,6 +31,35 @@ pub fn write_tracking(
         &format!("{name} at {slope_deg} deg slope"),
     )?;
     Ok((path, figure))
+}
+
+/// The trajectory as CSV: time, position, heading, references, errors, controls.
+fn csv(t: &Trajectory) -> Vec<u8> {
+    let mut out = Vec::new();
+    writeln!(
+        out,
+        "time_s,x_m,y_m,psi_rad,y_ref_m,phi_ref_rad,e_y_m,e_phi_rad,delta_rad,a_x_m_s2"
+    )
+    .expect("in memory");
+    for i in 0..t.time.len() {
+        let [delta, a_x] = t.controls[i];
+        writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{}",
+            t.time[i],
+            t.x[i],
+            t.y[i],
+            t.psi[i],
+            t.y_ref[i],
+            t.phi_ref[i],
+            t.y[i] - t.y_ref[i],
+            t.psi[i] - t.phi_ref[i],
+            delta,
+            a_x
+        )
+        .expect("in memory");
+    }
+    out
 }
 
 /// Write the sweep's table, CSV and figure into `folder` (made if missing).

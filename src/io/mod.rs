@@ -1,7 +1,10 @@
-//! Files a run writes besides its checkpoints: its folder, the per-iteration
-//! metrics, exports and figures.
+//! What tpi reads and writes besides its checkpoints: a run's folder, the
+//! per-iteration metrics, exports, the controllers `--controller` names
+//! (read into laws), and the reports and figures of the evaluation's
+//! results.
 
 pub mod audit;
+pub mod controller;
 pub mod evaluation;
 pub mod export;
 pub mod figures;

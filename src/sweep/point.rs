@@ -11,10 +11,11 @@ use serde::{Deserialize, Serialize};
 
 use super::{After, Point, Sweep, value_text};
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::ControllerSpec;
+use crate::evaluation::audit::controller::compute_for;
 use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all};
 use crate::evaluation::robustness::parse_range;
 use crate::evaluation::tracking::{self, TrackingSettings};
+use crate::io::controller::{ControllerSpec, load_all, vehicle_run};
 use crate::io::write_atomic;
 use crate::trainer::{Observer, checkpoint};
 use crate::training::Run;
@@ -172,8 +173,8 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     let mut out = Evaluations::default();
     if !after.eval.is_empty() {
         let radians: Vec<f64> = after.eval.iter().map(|d| d.to_radians()).collect();
-        let (_, _, trajectories) =
-            tracking::evaluate(folder, &radians, TrackingSettings::default())?;
+        let (run, _, law) = vehicle_run(folder)?;
+        let trajectories = tracking::evaluate(&law, &run, &radians, TrackingSettings::default())?;
         out.eval = after
             .eval
             .iter()
@@ -184,8 +185,8 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     if let Some(range) = &after.robustness {
         let slopes = parse_range(range, "[after] `robustness`")?;
         let radians: Vec<f64> = slopes.iter().map(|d| d.to_radians()).collect();
-        let (_, _, trajectories) =
-            tracking::evaluate(folder, &radians, TrackingSettings::default())?;
+        let (run, _, law) = vehicle_run(folder)?;
+        let trajectories = tracking::evaluate(&law, &run, &radians, TrackingSettings::default())?;
         let worst = |f: &dyn Fn(&tracking::Trajectory) -> f64| {
             trajectories.iter().map(f).fold(0.0, f64::max)
         };
@@ -208,7 +209,15 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
             settings.ascent.steps = steps;
         }
         let specs = [ControllerSpec::Trained(folder.to_path_buf())];
-        let (_, _, _, audits) = audit_all(experiment, &specs, &settings, &mut |_, _, _| {})?;
+        let compute = compute_for(&experiment);
+        let controllers = load_all(&specs, &experiment, &compute)?;
+        let (_, _, _, audits) = audit_all(
+            experiment,
+            controllers,
+            compute,
+            &settings,
+            &mut |_, _, _| {},
+        )?;
         let a = &audits[0];
         let (j_worst_mean, j_worst_max, unbounded) = a.worst_cost();
         let j_zero = a.starts.iter().map(|s| s.j_zero).sum::<f64>() / a.starts.len().max(1) as f64;

@@ -17,9 +17,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-use crate::state_set::AgentsSnapshot;
 use crate::integral::WindowSnapshot;
 use crate::rollback::RollbackState;
+use crate::state_set::AgentsSnapshot;
 use crate::value_targets::TargetsSnapshot;
 
 /// File of the non-network state inside a checkpoint folder.

@@ -48,8 +48,8 @@ use crate::parallel::{self, in_pool};
 use crate::plant::{self, Plant};
 use crate::rollback::{self, RollbackState};
 use crate::state_set::{Resets, StateSet};
-use crate::value_check::{self, ValueCheck};
 use crate::value_Targets;
+use crate::value_check::{self, ValueCheck};
 use checkpoint::{AverageState, BestState, CheckpointState};
 
 /// What one iteration measured.

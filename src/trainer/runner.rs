@@ -9,8 +9,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use super::{IterationReport, Trainer};
 use crate::error::{Error, Result};
 use crate::parallel::in_pool;
-use crate::trainer::checkpoint;
 use crate::rollback::{Alarm, Event};
+use crate::trainer::checkpoint;
 
 /// What the caller of [`Trainer::run`] does alongside the loop.
 pub trait Observer: Send {

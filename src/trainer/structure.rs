@@ -7,7 +7,6 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::value_check;
 use crate::approximator::{PriorSettings, PriorValues, Scale, symmetrised};
 use crate::closed_loop::{Disturbance, Law, LinearFeedback};
 use crate::compute::Compute;
@@ -16,6 +15,7 @@ use crate::experiment::{Algorithm, Experiment};
 use crate::gare::GareSolution;
 use crate::plant::{self, Linearisation, MirrorSigns, Plant, check_mirror, linearise};
 use crate::state_set::StateSpace;
+use crate::value_check;
 
 /// Random states at which a declared mirror is checked.
 const MIRROR_SAMPLES: usize = 64;

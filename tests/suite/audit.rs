@@ -12,13 +12,14 @@ use nalgebra::DMatrix;
 use tpi::closed_loop::{Horizon, Integrator};
 use tpi::closed_loop::{Law, StepCheck};
 use tpi::compute::{BackendKind, Compute, Precision};
-use tpi::evaluation::audit::controller::{self, Controller, ControllerSpec};
+use tpi::evaluation::audit::controller::Controller;
 use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::evaluation::audit::{
     AuditPlant, AuditSettings, ControllerAudit, Starts, gains, worst_cost,
 };
 use tpi::evaluation::hinf::{gain_at, hinf_norm};
 use tpi::experiment::Experiment;
+use tpi::io::controller::{self, ControllerSpec};
 use tpi::trainer::Trainer;
 
 fn f64_experiment(name: &str) -> Experiment {

@@ -12,9 +12,9 @@ use tpi::approximator::{Head, MlpConfig, Value};
 use tpi::compute::{Compute, to_vec};
 use tpi::experiment::{Algorithm, Experiment};
 use tpi::hamiltonian::with_tangent;
+use tpi::integral::{IntegralConfig, Window};
 use tpi::plant::{self, PlantConfig, linearise};
 use tpi::trainer::calibrate;
-use tpi::integral::{IntegralConfig, Window};
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

@@ -463,19 +463,15 @@ pub type Audits = (
     Vec<ControllerAudit>,
 );
 
-/// Audit every controller `specs` names on `experiment`. `progress` sees
-/// every ascent step.
+/// Audit every controller on `experiment`, in `compute` (the controllers'
+/// own: [`controller::compute_for`]). `progress` sees every ascent step.
 pub fn audit_all(
     experiment: Experiment,
-    specs: &[controller::ControllerSpec],
+    controllers: Vec<Controller>,
+    compute: Compute,
     settings: &AuditSettings,
     progress: &mut Progress,
 ) -> Result<Audits> {
-    let compute = controller::compute_for(&experiment);
-    let controllers = specs
-        .iter()
-        .map(|s| controller::load(s, &experiment, &compute))
-        .collect::<Result<Vec<_>>>()?;
     let target = AuditPlant::new(experiment, compute);
     let starts = target.starts(&settings.starts)?;
     // On a pool of the machine's threads, which the fused layers split
@@ -553,11 +549,7 @@ pub fn state_maps(target: &AuditPlant, controllers: &[Controller]) -> Vec<StateM
             "exact: u*(x)".into(),
             (0..GRID * GRID).map(|k| plant.solution(at(k)).1).collect(),
         );
-    } else if let Ok(riccati) = controller::load(
-        &controller::ControllerSpec::Riccati,
-        &target.experiment,
-        compute,
-    ) {
+    } else if let Ok(riccati) = controller::riccati(&target.experiment, compute) {
         add("riccati: u(x)".into(), control(&riccati.law));
     }
     if let Some(v) = exact {

@@ -1,0 +1,244 @@
+//! Turning what `--controller` names into a controller (input, not
+//! computation: `crate::evaluation` takes the laws): a trained policy from a
+//! run, a checkpoint or an export; the greedy law of a run's value
+//! (`greedy:RUN`, and every run trained with `policy.kind = "greedy"`); the
+//! linearisation's game controller (`riccati`, computed by the evaluation);
+//! a control law written as formulas (`formula:...`). Each becomes a
+//! [`Controller`] around a [`Law`] of the closed loop.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use burn::module::Module;
+
+use crate::approximator::Value;
+use crate::closed_loop::{GreedyLaw, Law};
+use crate::compute::{BackendKind, Compute};
+use crate::error::{Error, Result};
+use crate::evaluation::audit::controller::{self, Controller};
+use crate::evaluation::tracking;
+use crate::experiment::{Algorithm, Experiment};
+use crate::io::export::{read_experiment_name, read_policy};
+use crate::plant::{self, FormulaLaw, PlantConfig};
+use crate::trainer::checkpoint;
+use crate::trainer::networks::{self, Weights};
+
+/// What `--controller` names.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ControllerSpec {
+    /// A run folder, checkpoint folder or export file.
+    Trained(PathBuf),
+    /// The linearisation's game controller.
+    Riccati,
+    /// `formula:EXPR[;EXPR...]`, one formula per control.
+    Formula(String),
+    /// `greedy:RUN`: the greedy law of a run's (or checkpoint's) value.
+    Greedy(PathBuf),
+}
+
+impl ControllerSpec {
+    /// `riccati`, `formula:...` or a path.
+    pub fn parse(text: &str) -> Result<Self> {
+        if text == "riccati" {
+            return Ok(ControllerSpec::Riccati);
+        }
+        if let Some(formula) = text.strip_prefix("formula:") {
+            return Ok(ControllerSpec::Formula(formula.to_string()));
+        }
+        if let Some(run) = text.strip_prefix("greedy:") {
+            let path = PathBuf::from(run);
+            if path.is_dir() {
+                return Ok(ControllerSpec::Greedy(path));
+            }
+            return Err(Error::input(format!(
+                "--controller `{text}`: expected `greedy:RUN`, RUN a run or checkpoint folder (no such folder)"
+            )));
+        }
+        let path = PathBuf::from(text);
+        if path.exists() {
+            Ok(ControllerSpec::Trained(path))
+        } else {
+            Err(Error::input(format!(
+                "--controller `{text}`: expected `riccati`, `formula:EXPR` (one formula per control, separated by `;`) or a run folder, checkpoint or export file (no such path)"
+            )))
+        }
+    }
+
+    /// The experiment a trained controller carries (a checkpoint's), if any.
+    pub fn experiment(&self) -> Result<Option<Experiment>> {
+        match self {
+            ControllerSpec::Trained(path) | ControllerSpec::Greedy(path) if !path.is_file() => {
+                let folder = checkpoint::resolve(path)?;
+                Ok(Some(checkpoint::read_state(&folder)?.experiment))
+            }
+            ControllerSpec::Trained(path) => {
+                // An export names its experiment; a built-in one can be loaded.
+                let name = read_experiment_name(path)?;
+                Ok(Experiment::load(&name).ok())
+            }
+            _ => Ok(None),
+        }
+    }
+}
+
+/// Build the controller `spec` names for `experiment`'s plant, in `compute`.
+pub fn load(
+    spec: &ControllerSpec,
+    experiment: &Experiment,
+    compute: &Compute,
+) -> Result<Controller> {
+    let dims = experiment.plant.dims();
+    match spec {
+        ControllerSpec::Riccati => controller::riccati(experiment, compute),
+        ControllerSpec::Formula(text) => {
+            let labels = plant::build(&experiment.plant, &Compute::exact())
+                .labels()
+                .clone();
+            let states: Vec<String> = labels.states.iter().map(|(n, _)| n.clone()).collect();
+            let controls: Vec<String> = labels.controls.iter().map(|(n, _)| n.clone()).collect();
+            let parameters = match &experiment.plant {
+                PlantConfig::Expression(p) => p.parameters.clone(),
+                _ => Default::default(),
+            };
+            let law = FormulaLaw::compile(text, &states, &parameters, &controls)
+                .map_err(|e| Error::input(format!("--controller formula:{text}: {e}")))?;
+            Ok(Controller {
+                label: "formula".into(),
+                law: Law::Formula(law),
+                disturbance: None,
+                value: None,
+                trained_step: None,
+            })
+        }
+        ControllerSpec::Trained(path) if path.is_file() => {
+            let imported = read_policy(path, |_| compute.clone())?;
+            if imported.inputs.len() != dims.n || imported.outputs.len() != dims.m {
+                return Err(Error::input(format!(
+                    "{}: the policy maps {} states to {} controls, `{}` has {} and {}",
+                    path.display(),
+                    imported.inputs.len(),
+                    imported.outputs.len(),
+                    experiment.name,
+                    dims.n,
+                    dims.m
+                )));
+            }
+            Ok(Controller {
+                label: file_label(path),
+                law: imported.law.no_grad(),
+                disturbance: None,
+                value: None,
+                trained_step: Some(experiment.state_set.dt),
+            })
+        }
+        ControllerSpec::Trained(path) => {
+            let loaded = networks::load_checkpoint(path, Weights::Last)?;
+            let run = &loaded.state.experiment;
+            if run.plant != experiment.plant {
+                return Err(Error::input(format!(
+                    "{}: trained on another plant than `{}` (audit controllers of one plant together)",
+                    path.display(),
+                    experiment.name
+                )));
+            }
+            let networks = loaded.networks;
+            let law = match networks.policy {
+                Some(policy) => Law::Policy(policy.no_grad()),
+                None => greedy_law(run, networks.value.clone(), compute)?,
+            };
+            Ok(Controller {
+                label: trained_label(run),
+                law,
+                disturbance: networks.disturbance.map(Module::no_grad),
+                value: Some(networks.value.no_grad()),
+                trained_step: Some(run.state_set.dt),
+            })
+        }
+        ControllerSpec::Greedy(path) => {
+            let loaded = networks::load_checkpoint(path, Weights::Last)?;
+            let run = &loaded.state.experiment;
+            if run.plant != experiment.plant {
+                return Err(Error::input(format!(
+                    "{}: trained on another plant than `{}` (audit controllers of one plant together)",
+                    path.display(),
+                    experiment.name
+                )));
+            }
+            let networks = loaded.networks;
+            Ok(Controller {
+                label: format!("greedy {}", trained_label(run)),
+                law: greedy_law(run, networks.value.clone(), compute)?,
+                disturbance: networks.disturbance.map(Module::no_grad),
+                value: Some(networks.value.no_grad()),
+                trained_step: Some(run.state_set.dt),
+            })
+        }
+    }
+}
+
+/// Every controller `specs` names, in order, for `experiment`'s plant.
+pub fn load_all(
+    specs: &[ControllerSpec],
+    experiment: &Experiment,
+    compute: &Compute,
+) -> Result<Vec<Controller>> {
+    specs.iter().map(|s| load(s, experiment, compute)).collect()
+}
+
+/// The controller `spec` names for the tracking evaluation of the vehicle
+/// `experiment`: an experiment that is not a vehicle is refused first.
+pub fn load_for_tracking(spec: &ControllerSpec, experiment: &Experiment) -> Result<Controller> {
+    tracking::full_model(experiment, &experiment.name)?;
+    let compute = Compute::new(BackendKind::default(), experiment.precision);
+    load(spec, experiment, &compute)
+}
+
+/// A vehicle checkpoint (or run folder, its newest checkpoint) for the
+/// tracking evaluation: the run's experiment, its iteration and its
+/// controller (its policy, or the greedy law of its value, which reads the
+/// training's model). A run that is not a vehicle's is refused before its
+/// networks are read.
+pub fn vehicle_run(path: &Path) -> Result<(Experiment, usize, Law)> {
+    let folder = checkpoint::resolve(path)?;
+    let state = checkpoint::read_state(&folder)?;
+    tracking::full_model(&state.experiment, &folder.display().to_string())?;
+    let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
+    let run = loaded.state.experiment;
+    let compute = Compute::new(BackendKind::default(), run.precision);
+    let law = match loaded.networks.policy {
+        Some(policy) => Law::Policy(policy),
+        None => greedy_law(&run, loaded.networks.value, &compute)?,
+    };
+    Ok((run, loaded.state.iteration, law))
+}
+
+/// The greedy law of `value` for `run`'s plant (built in `compute`), with
+/// [`Experiment::greedy_config`]; an error for a plant that is not affine
+/// in its inputs.
+pub fn greedy_law(run: &Experiment, value: Value, compute: &Compute) -> Result<Law> {
+    let model: Arc<dyn plant::Plant> = Arc::from(plant::build(&run.plant, compute));
+    GreedyLaw::new(model, &run.greedy_config(), value, compute)
+        .map(Law::Greedy)
+        .ok_or_else(|| {
+            Error::input(format!(
+                "`{}`: the greedy law needs a plant affine in u and w with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this one is not",
+                run.name
+            ))
+        })
+}
+
+/// A trained controller's name: `TPI seed 0`, `DGPI seed 3`.
+pub fn trained_label(run: &Experiment) -> String {
+    let algorithm = match run.algorithm {
+        Algorithm::Tpi => "TPI",
+        Algorithm::Dgpi => "DGPI",
+    };
+    format!("{algorithm} seed {}", run.seed)
+}
+
+fn file_label(path: &Path) -> String {
+    path.file_stem().map_or_else(
+        || path.display().to_string(),
+        |s| s.to_string_lossy().into_owned(),
+    )
+}
