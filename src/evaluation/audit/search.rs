@@ -8,6 +8,9 @@
 //! at any `dt`.
 
 use burn::tensor::Tensor;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 
 use crate::closed_loop::{Disturbance, Horizon, Law, rollout, step, zero_disturbance};
 use crate::compute::{Compute, to_vec};
@@ -391,4 +394,23 @@ pub fn ascend(
             .collect(),
         evaluations,
     }
+}
+
+/// A projection onto the bound `|w_i| <= w_max_i`.
+pub(super) fn clip(w_max: &Option<Vec<f64>>, signal: &mut [f64]) {
+    if let Some(bound) = w_max {
+        for (i, v) in signal.iter_mut().enumerate() {
+            let b = bound[i % bound.len()];
+            *v = v.clamp(-b, b);
+        }
+    }
+}
+
+/// Random signals `[rows][steps][q]` with entries `N(0, sigma^2)`.
+pub(super) fn noise(rows: usize, per_row: usize, sigma: f64, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(0.0, sigma).expect("a positive spread");
+    (0..rows * per_row)
+        .map(|_| normal.sample(&mut rng))
+        .collect()
 }

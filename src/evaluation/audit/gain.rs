@@ -1,0 +1,156 @@
+//! The attained L2 gain from the operating point: `g_T(r)` per amplitude
+//! at `T` and `T / 2`, extrapolated in `T`.
+
+use super::plant::{AuditPlant, problem};
+use super::results::{GainAudit, end_name};
+use super::search::{Objective, RowEnd, ascend, clip, noise};
+use super::{AuditSettings, Controller, Progress};
+use crate::closed_loop::Horizon;
+use crate::error::Result;
+
+/// The signals a gain search starts from, for restart `k` of `restarts`: a
+/// constant, one period of a sine over the horizon, then noise.
+fn gain_start(k: usize, steps: usize, q: usize, dt: f64, seed: u64) -> Vec<f64> {
+    let period = steps as f64 * dt;
+    match k {
+        0 => vec![1.0; steps * q],
+        1 => (0..steps * q)
+            .map(|i| (2.0 * std::f64::consts::PI * (i / q) as f64 * dt / period).sin() + 0.5)
+            .collect(),
+        _ => noise(1, steps * q, 1.0, seed + k as u64),
+    }
+}
+
+/// `g_T(r)` per amplitude at `horizon` (the best restart): `(gain, energy,
+/// end, signal)`.
+fn search_gain(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    horizon: Horizon,
+    progress: &mut Progress,
+    what: &str,
+) -> Vec<(f64, f64, RowEnd, Vec<f64>)> {
+    let amplitudes = &settings.amplitudes;
+    let restarts = settings.restarts.max(3);
+    let rows = amplitudes.len() * restarts;
+    let x_e = target.plant.operating_point().state;
+    let x0: Vec<f64> = (0..rows).flat_map(|_| x_e.clone()).collect();
+    let p = problem(target, controller, x0, rows, horizon);
+    let q = p.q();
+    let dt = horizon.dt;
+    let w: Vec<f64> = (0..rows)
+        .flat_map(|row| gain_start(row % restarts, horizon.steps, q, dt, 7))
+        .collect();
+    let project = |row: usize, s: &mut [f64]| {
+        let r = amplitudes[row / restarts];
+        let norm = (dt * s.iter().map(|v| v * v).sum::<f64>()).sqrt();
+        if norm > 0.0 {
+            s.iter_mut().for_each(|v| *v *= r / norm);
+        }
+        clip(&settings.w_max, s);
+    };
+    let ascent = ascend(
+        &p,
+        Objective::Gain,
+        w,
+        &project,
+        settings.ascent,
+        &mut |k, best| progress(what, k, best),
+    );
+    let per_row = horizon.steps * q;
+    (0..amplitudes.len())
+        .map(|a| {
+            (0..restarts)
+                .map(|k| {
+                    let row = a * restarts + k;
+                    let gain = match ascent.end[row] {
+                        RowEnd::Unbounded => f64::INFINITY,
+                        _ => (ascent.value[row] / ascent.energy[row]).max(0.0).sqrt(),
+                    };
+                    (gain, ascent.energy[row], ascent.end[row], row)
+                })
+                .max_by(|x, y| x.0.total_cmp(&y.0))
+                .map(|(gain, energy, end, row)| {
+                    let signal = ascent.w[row * per_row..(row + 1) * per_row].to_vec();
+                    (gain, energy, end, signal)
+                })
+                .expect("three restarts")
+        })
+        .collect()
+}
+
+/// The attained gain at every amplitude, at `T` and `T / 2`, extrapolated,
+/// and each amplitude's worst signal at `T`, `[amplitudes][steps][q]`.
+pub fn gains(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    notes: &mut Vec<String>,
+    progress: &mut Progress,
+) -> Result<(Vec<GainAudit>, Vec<f64>)> {
+    if settings.amplitudes.is_empty() {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let horizon = settings.horizon();
+    let gamma = target.gamma();
+    let full = search_gain(
+        target,
+        controller,
+        settings,
+        horizon,
+        progress,
+        &format!("{}: gain", controller.label),
+    );
+    let half = (horizon.steps >= 2).then(|| {
+        let half = Horizon {
+            steps: horizon.steps / 2,
+            ..horizon
+        };
+        search_gain(
+            target,
+            controller,
+            settings,
+            half,
+            progress,
+            &format!("{}: gain at T/2", controller.label),
+        )
+    });
+    let mut out = Vec::new();
+    let mut signals = Vec::new();
+    for (a, (gain, energy, end, signal)) in full.into_iter().enumerate() {
+        signals.extend(signal);
+        let gain_half = half.as_ref().map(|h| h[a].0);
+        let extrapolated = gain_half.map(|gh| {
+            let g2 = (4.0 * gain * gain - gh * gh) / 3.0;
+            g2.max(gain * gain).sqrt()
+        });
+        if let Some(gh) = gain_half
+            && gain.is_finite()
+            && (gain - gh).abs() > 0.01 * gain
+        {
+            notes.push(format!(
+                    "gain at r = {:.4}: {gain:.4} at T = {} s against {gh:.4} at T/2 (more than 1%): the extrapolation in T is the better estimate",
+                    settings.amplitudes[a],
+                    horizon.time()
+                ));
+        }
+        if end == RowEnd::Budget {
+            notes.push(format!(
+                "gain at r = {:.4}: the ascent had not converged in {} evaluations (raise --steps)",
+                settings.amplitudes[a], settings.ascent.steps
+            ));
+        }
+        let best = extrapolated.unwrap_or(gain);
+        out.push(GainAudit {
+            amplitude: settings.amplitudes[a],
+            gain,
+            gain_half_horizon: gain_half,
+            gain_extrapolated: extrapolated,
+            energy,
+            search: end_name(end),
+            attains_gamma: best < gamma,
+        });
+    }
+    Ok((out, signals))
+}

@@ -1,0 +1,244 @@
+//! The worst-case cost: `sup_w J_T(x0; w)` from every start, by the
+//! ascent, its first restart from the linearisation's worst disturbance.
+
+use super::controller::{self, Controller};
+use super::plant::{AuditPlant, problem};
+use super::results::{StartAudit, WorstCase, end_name};
+use super::search::{Ascent, Objective, Problem, RowEnd, ascend, clip, noise};
+use super::{AuditSettings, Progress};
+use crate::closed_loop::{Disturbance, Horizon, LinearFeedback};
+use crate::compute::to_vec;
+use crate::error::{Error, Result};
+use crate::state_set::StateSpace;
+
+/// The states of every row at every step, `[B][steps + 1][n]`.
+fn host_states(states: Vec<burn::tensor::Tensor<2>>, rows: usize) -> Vec<Vec<Vec<f64>>> {
+    let n = states[0].dims()[1];
+    let all = to_vec(burn::tensor::Tensor::cat(states, 1));
+    let per_row = all.len() / rows.max(1);
+    (0..rows)
+        .map(|r| {
+            all[r * per_row..(r + 1) * per_row]
+                .chunks(n)
+                .map(<[f64]>::to_vec)
+                .collect()
+        })
+        .collect()
+}
+
+/// `sup J` from every start (restart-major rows), its ascent.
+fn search_cost(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+    horizon: Horizon,
+    progress: &mut Progress,
+    what: &str,
+) -> (Ascent, Vec<Vec<Vec<f64>>>) {
+    let restarts = settings.restarts.max(1);
+    let rows = starts.len() * restarts;
+    let x0: Vec<f64> = (0..restarts).flat_map(|_| starts.concat()).collect();
+    let p = problem(target, controller, x0, rows, horizon);
+    let per_row = horizon.steps * p.q();
+    let sigma = settings
+        .w_max
+        .as_ref()
+        .map_or(0.1, |b| 0.1 * b.iter().copied().fold(0.0, f64::max));
+    let mut w = noise(rows, per_row, sigma, 1);
+    let first = problem(target, controller, starts.concat(), starts.len(), horizon);
+    w[..starts.len() * per_row].copy_from_slice(&linear_worst_case(target, &first, settings));
+    let ascent = ascend(
+        &p,
+        Objective::Cost,
+        w,
+        &|_, s| clip(&settings.w_max, s),
+        settings.ascent,
+        &mut |k, best| progress(what, k, best),
+    );
+    let states = host_states(p.states_under(&ascent.w), rows);
+    (ascent, states)
+}
+
+/// The first restart's signals: the linearisation's worst disturbance `w* =
+/// L (x - x_e)` along the closed loop it drives, within the bound (a start
+/// near the answer for a controller near the linearisation's); zero where
+/// the linearisation has no game Riccati solution.
+fn linear_worst_case(target: &AuditPlant, p: &Problem, settings: &AuditSettings) -> Vec<f64> {
+    let (b, k, q) = (p.rows, p.horizon.steps, p.q());
+    let Ok(parts) = controller::riccati_gain(&target.experiment) else {
+        return vec![0.0; b * k * q];
+    };
+    let zero = vec![0.0; q];
+    let feedback = LinearFeedback::new(
+        parts.disturbance_gain,
+        &parts.state,
+        zero,
+        None,
+        &target.compute,
+    );
+    let states = p.rollout(&Disturbance::Linear(&feedback)).1;
+    // The feedback at every step but the last, `[B, steps * q]`: the signal's layout.
+    let per_step: Vec<_> = states[..k]
+        .iter()
+        .map(|x| feedback.forward(x.clone()))
+        .collect();
+    let mut w = to_vec(burn::tensor::Tensor::cat(per_step, 1));
+    if w.iter().any(|v| !v.is_finite()) {
+        return vec![0.0; b * k * q];
+    }
+    clip(&settings.w_max, &mut w);
+    w
+}
+
+/// The best restart of start `s` among `starts` rows per restart.
+fn best_restart(values: &[f64], count: usize, s: usize) -> usize {
+    (0..values.len() / count.max(1))
+        .map(|r| r * count + s)
+        .max_by(|a, b| values[*a].total_cmp(&values[*b]))
+        .expect("one restart at least")
+}
+
+/// The first sample where a rollout of `rows` rows is not finite: `(row, step)`.
+fn first_failure(states: &[Vec<Vec<f64>>]) -> Option<(usize, usize)> {
+    let steps = states.first()?.len();
+    (0..steps).find_map(|k| {
+        states
+            .iter()
+            .position(|row| row[k].iter().any(|v| !v.is_finite()))
+            .map(|r| (r, k))
+    })
+}
+
+/// The worst-case cost from every start, and the worst start's trajectory; `notes`
+/// gets what the search could not settle.
+/// Also gives each start's worst signal (its best restart's), `[starts][steps][q]`.
+pub fn worst_cost(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+    notes: &mut Vec<String>,
+    progress: &mut Progress,
+) -> Result<(Vec<StartAudit>, Option<WorstCase>, Vec<f64>)> {
+    let horizon = settings.horizon();
+    let count = starts.len();
+    let n = target.plant.dims().n;
+    let p = problem(target, controller, starts.concat(), count, horizon);
+    let zero = p.rollout(&Disturbance::Zero);
+    if zero.0.iter().any(|v| !v.is_finite()) {
+        let states = host_states(zero.1, count);
+        let (row, step) = first_failure(&states).unwrap_or((0, horizon.steps));
+        return Err(Error::input(format!(
+            "`{}` under {}: the closed loop is not finite from start {} (x0 = {:?}) at t = {:.3} s with w = 0: the plant's formulas overflow there",
+            target.experiment.name,
+            controller.label,
+            row + 1,
+            starts[row],
+            step as f64 * horizon.dt
+        )));
+    }
+    let trained = controller
+        .disturbance
+        .as_ref()
+        .map(|d| p.rollout(&Disturbance::Feedback(d)).0);
+    let values = controller.value.as_ref().map(|v| {
+        let x =
+            target
+                .compute
+                .tensor_on(starts.concat(), count, n, &target.compute.autodiff_device());
+        to_vec(v.forward(x))
+    });
+    let (ascent, states) = search_cost(
+        target,
+        controller,
+        settings,
+        starts,
+        horizon,
+        progress,
+        &format!("{}: sup J", controller.label),
+    );
+    let half = settings.horizon_check.then(|| {
+        let half = Horizon {
+            steps: (horizon.steps / 2).max(1),
+            ..horizon
+        };
+        search_cost(
+            target,
+            controller,
+            settings,
+            starts,
+            half,
+            progress,
+            &format!("{}: sup J at T/2", controller.label),
+        )
+        .0
+    });
+    let v_star = target.v_star();
+    let space = StateSpace::new(&target.experiment.state_set);
+    let mut audits = Vec::with_capacity(count);
+    let (mut budget, mut horizon_sensitive) = (0, 0);
+    for s in 0..count {
+        let best = best_restart(&ascent.value, count, s);
+        let end = ascent.end[best];
+        let j_worst = match end {
+            RowEnd::Unbounded => f64::INFINITY,
+            _ => ascent.j[best],
+        };
+        let j_half = half.as_ref().map(|h| h.j[best_restart(&h.value, count, s)]);
+        if let Some(jh) = j_half
+            && j_worst.is_finite()
+            && (j_worst - jh).abs() > 0.01 * j_worst.abs()
+        {
+            horizon_sensitive += 1;
+        }
+        budget += usize::from(end == RowEnd::Budget);
+        audits.push(StartAudit {
+            state: starts[s].clone(),
+            j_zero: zero.0[s],
+            j_trained_disturbance: trained.as_ref().map(|t| t[s]),
+            j_worst,
+            j_worst_half_horizon: j_half,
+            v_trained: values.as_ref().map(|v| v[s]),
+            v_star: v_star.as_ref().map(|f| f(&starts[s])),
+            search: end_name(end),
+            left_state_set: !states[best].iter().all(|x| space.contains(x)),
+        });
+    }
+    if budget > 0 {
+        notes.push(format!(
+            "sup J: the ascent had not converged in {} evaluations at {budget} of {count} starts (raise --steps)",
+            settings.ascent.steps
+        ));
+    }
+    if horizon_sensitive > 0 {
+        notes.push(format!(
+            "sup J: at {horizon_sensitive} of {count} starts the value at T = {} s differs from T/2's by more than 1%: a longer --horizon may change it",
+            horizon.time()
+        ));
+    }
+    let q = target.plant.dims().q;
+    let per_row = horizon.steps * q;
+    let signals: Vec<f64> = (0..count)
+        .flat_map(|s| {
+            let best = best_restart(&ascent.value, count, s);
+            ascent.w[best * per_row..(best + 1) * per_row].to_vec()
+        })
+        .collect();
+    let worst = (0..count)
+        .filter(|s| audits[*s].j_worst.is_finite())
+        .max_by(|a, b| audits[*a].j_worst.total_cmp(&audits[*b].j_worst))
+        .map(|s| {
+            let best = best_restart(&ascent.value, count, s);
+            WorstCase {
+                start: s,
+                time: (0..=horizon.steps).map(|k| k as f64 * horizon.dt).collect(),
+                disturbance: ascent.w[best * per_row..(best + 1) * per_row]
+                    .chunks(q)
+                    .map(<[f64]>::to_vec)
+                    .collect(),
+                states: states[best].clone(),
+            }
+        });
+    Ok((audits, worst, signals))
+}
