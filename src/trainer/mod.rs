@@ -9,48 +9,54 @@
 //!    eta ascends (through a gradient reversal on `w`). With networks, that
 //!    backward stops at `u` and `w`, and each network's own backward and Adam
 //!    step run on a core each (the same gradients, see
-//!    [`Players`]).
+//!    [`Players`](crate::hamiltonian::Players)).
 //!
 //! `u(x)` and `w(x)` on the new state set are computed once and shared: the
 //! value phase uses them detached, the policy phase with their graph. DGPI,
 //! the paper's baseline, is the same loop with no disturbance network (`w = 0`).
 //! The value prior and the mirror are parts of the approximators, built from
 //! the experiment (`structure.rs`); the phases do not see them.
+//!
+//! Its rooms: the trainer and the loop's iteration (here), the phases
+//! (`phases.rs`), the value check and the targets' refresh (`checks.rs`),
+//! the checkpoint written and restored (`restore.rs`), the loop with its
+//! checkpoints and rollbacks (`runner.rs`), the structure built from the
+//! experiment (`structure.rs`), the networks (`networks.rs`), the memory
+//! estimate (`memory.rs`).
 
 pub mod checkpoint;
+mod checks;
 pub mod memory;
 pub mod networks;
+mod phases;
+mod restore;
 mod runner;
 mod structure;
 
 pub use runner::{Checkpoints, Observer, Outcome};
 pub use structure::{Structure, calibrate, resolve as resolve_structure};
 
-use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use burn::module::Module;
-use burn::optim::GradientsParams;
-use burn::tensor::{Gradients, Tensor};
+use burn::tensor::Tensor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{Approximator, Greedy, Networks, Player, Policy, PolicyConfig, Value};
+use crate::approximator::{Greedy, Networks, Player, Policy, PolicyConfig, Value};
 use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
-use crate::compute::{Compute, scalar};
-use crate::error::{Error, Result};
+use crate::compute::Compute;
+use crate::error::Result;
 use crate::experiment::Experiment;
-use crate::hamiltonian::{self, PlayerGradients, Players};
 use crate::integral;
-use crate::optimizer::{Averages, Network, NetworkOptimizer, finite, lr_factor};
-use crate::parallel::{self, in_pool};
+use crate::optimizer::{Averages, Network, NetworkOptimizer, lr_factor};
+use crate::parallel::in_pool;
 use crate::plant::{self, Plant};
 use crate::rollback::{self, RollbackState};
 use crate::state_set::{Resets, StateSet};
-use crate::value_Targets;
 use crate::value_check::{self, ValueCheck};
-use checkpoint::{AverageState, BestState, CheckpointState};
+use crate::value_targets::Targets;
+use checkpoint::BestState;
 
 /// What one iteration measured.
 #[derive(Debug, Clone, PartialEq)]
@@ -159,52 +165,6 @@ pub struct Trainer {
     best: Option<(Networks, BestState)>,
     /// The blow-up detector and the rollbacks so far.
     rollback: RollbackState,
-}
-
-fn save_optimizer(optimizer: &NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
-    let path = folder.join(format!("{name}.optim.bpk"));
-    optimizer.save(&path).map_err(|e| Error::io(&path, e))
-}
-
-fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
-    let path = folder.join(format!("{name}.optim.bpk"));
-    if !path.is_file() {
-        return Err(Error::input(format!(
-            "{}: missing from the checkpoint",
-            path.display()
-        )));
-    }
-    optimizer
-        .load(&path)
-        .map_err(|e| Error::input(format!("{}: corrupt optimiser state: {e}", path.display())))
-}
-
-/// `(a(), b())`, side by side on rayon's threads when `side_by_side`.
-fn both<A: Send, B: Send>(
-    side_by_side: bool,
-    a: impl FnOnce() -> A + Send,
-    b: impl FnOnce() -> B + Send,
-) -> (A, B) {
-    if side_by_side {
-        parallel::join(a, b)
-    } else {
-        (a(), b())
-    }
-}
-
-/// One step of `network` from its gradients in `grads` (taken out of them);
-/// the divergence check names it `which`.
-fn step_network(
-    optimizer: &mut NetworkOptimizer,
-    network: &mut Policy,
-    factor: f64,
-    grads: &mut Gradients,
-    which: Network,
-    k: usize,
-) -> Result<()> {
-    let params = GradientsParams::from_module(grads, &*network);
-    *network = optimizer.checked_step(factor, network.clone(), params, which, k)?;
-    Ok(())
 }
 
 /// Random streams: one for the state set, one per network's initial weights,
@@ -392,270 +352,6 @@ impl Trainer {
         })
     }
 
-    /// Roll the current pair out for new value targets, where iteration
-    /// `k` is due (counted in the agents' step's time).
-    fn refresh_targets(&mut self, k: usize) {
-        let Some(targets) = &self.targets else {
-            return;
-        };
-        if !targets.due(k) {
-            return;
-        }
-        let (value, law) = (self.value.valid(), self.law().valid());
-        let disturbance = self.disturbance.as_ref().map(|d| d.network.valid());
-        let (agents, starts) = (self.state_set.states(), self.check_starts.clone());
-        let dt = self.experiment.state_set.dt;
-        let (plant, space, compute) = (self.plant.as_ref(), self.state_set.space(), &self.compute);
-        if let Some(targets) = &mut self.targets {
-            let starts = (&agents, &starts);
-            targets.refresh(
-                plant,
-                &value,
-                &law,
-                disturbance.as_ref(),
-                space,
-                starts,
-                dt,
-                compute,
-            );
-        }
-    }
-
-    /// Keep the networks as the best iterate if `cost` is the lowest so far
-    /// (NaN never is).
-    fn keep_if_best(&mut self, k: usize, cost: f64) {
-        if self.best.as_ref().is_none_or(|(_, b)| cost < b.cost) {
-            let state = BestState { iteration: k, cost };
-            self.best = Some((self.networks(), state));
-        }
-    }
-
-    /// The value check of the current networks (docs/design.md section 16).
-    pub fn value_check(&self) -> ValueCheck {
-        self.value_check_at(self.experiment.state_set.dt)
-    }
-
-    /// The value check by Euler steps of `dt` (the state set's, or half of
-    /// it for the end's step check).
-    pub fn value_check_at(&self, dt: f64) -> ValueCheck {
-        value_check::run(
-            self.plant.as_ref(),
-            &self.value.valid(),
-            &self.law().valid(),
-            self.disturbance
-                .as_ref()
-                .map(|d| d.network.valid())
-                .as_ref(),
-            self.check_worst.as_ref(),
-            self.check_starts.clone(),
-            self.experiment.value_check.rollout_horizon(dt),
-        )
-    }
-
-    /// Step 0, the agents' step: every agent moves with the current policies
-    /// (no autodiff graph); the agents reset.
-    fn agents_step(&mut self) -> Resets {
-        let x = self.state_set.states();
-        let (u, w) = match self.next_control.take() {
-            Some(u) => (u, self.disturbance_at(&x)),
-            None => self.players(&x, false),
-        };
-        let plant = self.plant.as_ref();
-        let Some(window) = &mut self.integral else {
-            let xdot = plant.dynamics(x, u, w);
-            return self.state_set.step(xdot, &self.compute, &mut self.rng);
-        };
-        let (xdot, utility) = plant.terms(x.clone(), u, w);
-        let resets = self.state_set.step(xdot, &self.compute, &mut self.rng);
-        let steps = self.state_set.episode_steps();
-        let kept = steps.iter().map(|&k| f64::from(u8::from(k > 0))).collect();
-        let kept = self.compute.tensor(kept, steps.len(), 1);
-        window.record(x, self.state_set.states(), utility, kept);
-        resets
-    }
-
-    /// `weight * mean|R| / (T dt)` over the agents whose episode spans the
-    /// window (with omega's graph), once the window is full.
-    fn integral_loss(&self) -> Option<Tensor<1>> {
-        let window = self.integral.as_ref()?;
-        let (first, last, cost) = window.ends()?;
-        let config = window.config();
-        let steps = self.state_set.episode_steps();
-        let valid: Vec<f64> = steps
-            .iter()
-            .map(|&k| f64::from(u8::from(k >= config.window as u64)))
-            .collect();
-        let count = valid.iter().sum::<f64>().max(1.0);
-        let valid = self.compute.tensor(valid, steps.len(), 1);
-        let n = steps.len();
-        let v = self.value.forward(Tensor::cat(vec![first, last], 0));
-        let (v_first, v_last) = (v.clone().narrow(0, 0, n), v.narrow(0, n, n));
-        let residual = v_first - v_last - cost;
-        Some((residual.abs() * valid).sum() * (config.weight / (count * window.span())))
-    }
-
-    /// Step 1, the value phase: omega descends `mean|H|` with `u` and `w`
-    /// held fixed. Gives `mean|H|`, the players as the policy phase takes them,
-    /// and the policy phase's `F` and `l`, which do not need omega^{k+1} and
-    /// are computed on the other core during the value's step.
-    fn value_phase(
-        &mut self,
-        x: Tensor<2>,
-        u: Tensor<2>,
-        w: Tensor<2>,
-        factor: f64,
-        k: usize,
-        diagnostics: &mut Diagnostics,
-    ) -> Result<(f64, Players, hamiltonian::PolicyTerms)> {
-        let side_by_side = self.networks_side_by_side();
-        let plant = self.plant.as_ref();
-        let (h, utility) = hamiltonian::with_tangent_and_utility(
-            plant,
-            &self.value,
-            x.clone(),
-            u.clone().detach(),
-            w.clone().detach(),
-        );
-        diagnostics.positive_share = scalar(h.clone().detach().greater_elem(0.0).float().mean());
-        diagnostics.mean_utility = scalar(utility.detach().mean());
-        let mut value_loss = h.abs().mean();
-        let mean_abs_h = finite::loss(scalar(value_loss.clone()), k, "value phase", "mean|H|")?;
-        if let Some(integral) = self.integral_loss() {
-            let residual = scalar(integral.clone());
-            let weight = self.integral.as_ref().map_or(1.0, |w| w.config().weight);
-            diagnostics.integral_residual = Some(residual / weight);
-            value_loss = value_loss + integral;
-        }
-        if let Some(targets) = &self.targets
-            && let Some(loss) = targets.loss(&self.value)
-        {
-            let c = targets.config();
-            diagnostics.target_residual = Some(scalar(loss.clone()) * c.horizon / c.weight);
-            value_loss = value_loss + loss;
-        }
-        let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
-        let greedy = matches!(self.control, Control::Greedy(_));
-        let players = match (&self.disturbance, side_by_side && !greedy) {
-            (None, _) => Players::control_only(u, w),
-            // A backward per network, each on a core with the network's Adam step.
-            (Some(_), true) => Players::seeded(u, w),
-            // Linear policies: microseconds of work, less than a second
-            // backward; a greedy control: a constant, so the one backward
-            // reaches the disturbance alone.
-            (Some(_), false) => Players::joined(u, w),
-        };
-        let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
-        let (u, w) = players.inputs();
-        let held = k <= self.experiment.optimizer.value_warmup;
-        let (value, policy_terms) = both(
-            side_by_side,
-            || match held {
-                true => Ok(value),
-                false => optimizer.checked_step(factor, value, grads, Network::Value, k),
-            },
-            || hamiltonian::PolicyTerms::new(plant, x, u, w),
-        );
-        self.value = value?;
-        Ok((mean_abs_h, players, policy_terms))
-    }
-
-    /// Step 2, the policy phase with omega^{k+1}: `dV/dx` is a constant, and one
-    /// backward of `mean(H)` steps theta down and eta up. Gives `mean(H)`.
-    fn policy_phase(
-        &mut self,
-        x: Tensor<2>,
-        players: Players,
-        policy_terms: hamiltonian::PolicyTerms,
-        factors: [f64; 2],
-        k: usize,
-        diagnostics: &mut Diagnostics,
-    ) -> Result<f64> {
-        let (value_gradient, levels) = self.value.valid().gradient_and_levels(x.clone());
-        if let Control::Greedy(greedy) = &self.control {
-            let u = greedy.law_of_gradient(self.plant.as_ref(), x, value_gradient.clone());
-            self.next_control = Some(u);
-        }
-        if let Some([level, share]) = levels {
-            diagnostics.network_level = Some(scalar(level));
-            diagnostics.prior_share = Some(scalar(share));
-        }
-        let policy_loss = policy_terms.with_gradient(value_gradient).mean();
-        let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
-        if matches!(self.control, Control::Greedy(_)) && self.disturbance.is_none() {
-            // DGPI with the greedy law: nothing in the policy phase learns.
-            return Ok(mean_h);
-        }
-        let gradients = players.gradients(policy_loss.backward());
-        self.step_players(gradients, factors, k)?;
-        Ok(mean_h)
-    }
-
-    /// The policy phase's steps of theta and eta, from the backward of `mean(H)`.
-    fn step_players(
-        &mut self,
-        gradients: PlayerGradients,
-        [policy_factor, disturbance_factor]: [f64; 2],
-        k: usize,
-    ) -> Result<()> {
-        let mut step_policy = |grads: &mut Gradients| match &mut self.control {
-            Control::Network { network, optimizer } => {
-                step_network(optimizer, network, policy_factor, grads, Network::Policy, k)
-            }
-            Control::Greedy(_) => Ok(()),
-        };
-        let step_disturbance = |d: &mut Disturbance, grads: &mut Gradients| {
-            let (optimizer, network) = (&mut d.optimizer, &mut d.network);
-            let which = Network::Disturbance;
-            step_network(optimizer, network, disturbance_factor, grads, which, k)
-        };
-        match gradients {
-            PlayerGradients::Joined(mut grads) => {
-                step_policy(&mut grads)?;
-                if let Some(d) = &mut self.disturbance {
-                    step_disturbance(d, &mut grads)?;
-                }
-            }
-            PlayerGradients::Seeded(control, disturbance) => {
-                let d = self.disturbance.as_mut().expect("seeded players are TPI's");
-                let (policy, disturbance) = both(
-                    true,
-                    || step_policy(&mut control.backward()),
-                    || step_disturbance(d, &mut disturbance.backward()),
-                );
-                policy?;
-                disturbance?;
-            }
-        }
-        Ok(())
-    }
-
-    /// `u(x)` and `w(x)` (`w = 0` for DGPI), with the networks' graphs where
-    /// `graph`. A greedy control is the law of the current value, a constant.
-    fn players(&self, x: &Tensor<2>, graph: bool) -> (Tensor<2>, Tensor<2>) {
-        let run = |p: &Policy| match graph {
-            true => p.forward(x.clone()),
-            false => p.valid().forward(x.clone()),
-        };
-        let control = || match &self.control {
-            Control::Network { network, .. } => run(network),
-            Control::Greedy(greedy) => {
-                greedy.law(self.plant.as_ref(), &self.value.valid(), x.clone())
-            }
-        };
-        match &self.disturbance {
-            Some(d) => both(self.networks_side_by_side(), control, || run(&d.network)),
-            None => (control(), self.no_disturbance.clone()),
-        }
-    }
-
-    /// `w(x)` alone, without a graph (`w = 0` for DGPI).
-    fn disturbance_at(&self, x: &Tensor<2>) -> Tensor<2> {
-        match &self.disturbance {
-            Some(d) => d.network.valid().forward(x.clone()),
-            None => self.no_disturbance.clone(),
-        }
-    }
-
     /// The control law as a closed loop runs it: the network, or the
     /// greedy law of the current value.
     pub fn law(&self) -> Law {
@@ -667,125 +363,6 @@ impl Trainer {
                 model: self.plant.clone(),
             }),
         }
-    }
-
-    /// Whether the control and disturbance work runs side by side, each on a
-    /// core while the other is busy: for networks and the greedy law (a
-    /// linear policy is microseconds of work, less than the hand-off).
-    fn networks_side_by_side(&self) -> bool {
-        match &self.control {
-            Control::Network { network, .. } => matches!(network, Policy::Mlp(_)),
-            Control::Greedy(_) => true,
-        }
-    }
-
-    /// Write this run's checkpoint into `folder` (the caller makes it atomic,
-    /// see [`crate::trainer::checkpoint`]): the networks, their optimiser states and
-    /// everything else the next iteration reads.
-    pub fn write_checkpoint(&self, folder: &Path) -> Result<()> {
-        self.networks().save(folder, "")?;
-        save_optimizer(&self.value_optimizer, folder, "value")?;
-        if let Control::Network { optimizer, .. } = &self.control {
-            save_optimizer(optimizer, folder, "policy")?;
-        }
-        if let Some(d) = &self.disturbance {
-            save_optimizer(&d.optimizer, folder, "disturbance")?;
-        }
-        if let Some(a) = &self.average {
-            a.networks.save(folder, networks::AVERAGE_SUFFIX)?;
-        }
-        if let Some((best, _)) = &self.best {
-            best.save(folder, networks::BEST_SUFFIX)?;
-        }
-        checkpoint::write_state(
-            folder,
-            &CheckpointState {
-                tpi_version: env!("CARGO_PKG_VERSION").to_string(),
-                iteration: self.iteration,
-                experiment: self.experiment.clone(),
-                rng: self.rng.clone(),
-                agents: self.state_set.snapshot(),
-                average: self.average.as_ref().map(|a| AverageState {
-                    count: a.count,
-                    first: a.first,
-                }),
-                integral: self.integral.as_ref().map(integral::Window::snapshot),
-                targets: self.targets.as_ref().and_then(Targets::snapshot),
-                best: self.best.as_ref().map(|(_, b)| *b),
-                rollback: Some(self.rollback.clone()),
-            },
-        )
-    }
-
-    /// Continue from a checkpoint folder and its state (read by
-    /// [`checkpoint::read_state`]). `experiment` is the run's, possibly
-    /// with settings changed that do not change the problem (iterations,
-    /// checkpointing); the caller checks that.
-    pub fn resume(folder: &Path, state: CheckpointState, experiment: &Experiment) -> Result<Self> {
-        let mut trainer = Trainer::new(experiment)?;
-        trainer.restore(folder, state)?;
-        Ok(trainer)
-    }
-
-    /// Take everything a checkpoint holds into this trainer (a resume's
-    /// fresh one, or a running one that rolls back): networks, optimiser
-    /// states, average, agents, best iterate, integral window, the
-    /// detector, the generator and the iteration. What the experiment alone
-    /// makes (the plant, the prior's constants, the check's starts) stays.
-    fn restore(&mut self, folder: &Path, state: CheckpointState) -> Result<()> {
-        let loaded = self.networks().load(folder, "")?;
-        self.value = loaded.value;
-        if let (Control::Network { network, .. }, Some(policy)) = (&mut self.control, loaded.policy)
-        {
-            *network = policy;
-        }
-        if let (Some(d), Some(network)) = (&mut self.disturbance, loaded.disturbance) {
-            d.network = network;
-        }
-        load_optimizer(&mut self.value_optimizer, folder, "value")?;
-        if let Control::Network { optimizer, .. } = &mut self.control {
-            load_optimizer(optimizer, folder, "policy")?;
-        }
-        if let Some(d) = &mut self.disturbance {
-            load_optimizer(&mut d.optimizer, folder, "disturbance")?;
-        }
-        if let Some(a) = &mut self.average {
-            let counts = state.average.ok_or_else(|| {
-                Error::input(format!(
-                    "{}: no iterate average in this checkpoint, but the experiment asks for one (optimizer.average)",
-                    folder.join(checkpoint::STATE_FILE).display()
-                ))
-            })?;
-            a.networks = a.networks.clone().load(folder, networks::AVERAGE_SUFFIX)?;
-            (a.count, a.first) = (counts.count, counts.first);
-        }
-        self.state_set.restore(&state.agents, &self.compute).ok_or_else(|| {
-            Error::input(format!(
-                "{}: the agents do not match the experiment's state set (number of agents or states)",
-                folder.join(checkpoint::STATE_FILE).display()
-            ))
-        })?;
-        self.best = match state.best {
-            Some(best) => Some((self.networks().load(folder, networks::BEST_SUFFIX)?, best)),
-            None => None,
-        };
-        if let Some(window) = &mut self.integral {
-            *window = integral::Window::new(window.config(), self.experiment.state_set.dt);
-            if let Some(snapshot) = &state.integral {
-                window.restore(snapshot, self.plant.dims().n, &self.compute);
-            }
-        }
-        if let Some(targets) = &mut self.targets {
-            *targets = Targets::new(targets.config());
-            if let Some(snapshot) = &state.targets {
-                targets.restore(snapshot, self.plant.dims().n, &self.compute);
-            }
-        }
-        self.next_control = None;
-        self.rollback = state.rollback.unwrap_or_default();
-        self.rng = state.rng;
-        self.iteration = state.iteration;
-        Ok(())
     }
 
     /// Iterations done so far.

@@ -1,0 +1,260 @@
+//! One iteration's steps (docs/design.md section 1): the agents' step,
+//! the value phase with its extra terms (the integral residual, the value
+//! targets), the policy phase and the players' steps.
+
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::tensor::{Gradients, Tensor};
+
+use super::{Control, Diagnostics, Disturbance, Trainer};
+use crate::approximator::{Approximator, Policy};
+use crate::compute::scalar;
+use crate::error::Result;
+use crate::hamiltonian::{self, PlayerGradients, Players};
+use crate::optimizer::{Network, NetworkOptimizer, finite};
+use crate::parallel;
+use crate::state_set::Resets;
+
+/// `(a(), b())`, side by side on rayon's threads when `side_by_side`.
+fn both<A: Send, B: Send>(
+    side_by_side: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B + Send,
+) -> (A, B) {
+    if side_by_side {
+        parallel::join(a, b)
+    } else {
+        (a(), b())
+    }
+}
+
+/// One step of `network` from its gradients in `grads` (taken out of them);
+/// the divergence check names it `which`.
+fn step_network(
+    optimizer: &mut NetworkOptimizer,
+    network: &mut Policy,
+    factor: f64,
+    grads: &mut Gradients,
+    which: Network,
+    k: usize,
+) -> Result<()> {
+    let params = GradientsParams::from_module(grads, &*network);
+    *network = optimizer.checked_step(factor, network.clone(), params, which, k)?;
+    Ok(())
+}
+
+impl Trainer {
+    /// Step 0, the agents' step: every agent moves with the current policies
+    /// (no autodiff graph); the agents reset.
+    pub(super) fn agents_step(&mut self) -> Resets {
+        let x = self.state_set.states();
+        let (u, w) = match self.next_control.take() {
+            Some(u) => (u, self.disturbance_at(&x)),
+            None => self.players(&x, false),
+        };
+        let plant = self.plant.as_ref();
+        let Some(window) = &mut self.integral else {
+            let xdot = plant.dynamics(x, u, w);
+            return self.state_set.step(xdot, &self.compute, &mut self.rng);
+        };
+        let (xdot, utility) = plant.terms(x.clone(), u, w);
+        let resets = self.state_set.step(xdot, &self.compute, &mut self.rng);
+        let steps = self.state_set.episode_steps();
+        let kept = steps.iter().map(|&k| f64::from(u8::from(k > 0))).collect();
+        let kept = self.compute.tensor(kept, steps.len(), 1);
+        window.record(x, self.state_set.states(), utility, kept);
+        resets
+    }
+
+    /// `weight * mean|R| / (T dt)` over the agents whose episode spans the
+    /// window (with omega's graph), once the window is full.
+    fn integral_loss(&self) -> Option<Tensor<1>> {
+        let window = self.integral.as_ref()?;
+        let (first, last, cost) = window.ends()?;
+        let config = window.config();
+        let steps = self.state_set.episode_steps();
+        let valid: Vec<f64> = steps
+            .iter()
+            .map(|&k| f64::from(u8::from(k >= config.window as u64)))
+            .collect();
+        let count = valid.iter().sum::<f64>().max(1.0);
+        let valid = self.compute.tensor(valid, steps.len(), 1);
+        let n = steps.len();
+        let v = self.value.forward(Tensor::cat(vec![first, last], 0));
+        let (v_first, v_last) = (v.clone().narrow(0, 0, n), v.narrow(0, n, n));
+        let residual = v_first - v_last - cost;
+        Some((residual.abs() * valid).sum() * (config.weight / (count * window.span())))
+    }
+
+    /// Step 1, the value phase: omega descends `mean|H|` with `u` and `w`
+    /// held fixed. Gives `mean|H|`, the players as the policy phase takes them,
+    /// and the policy phase's `F` and `l`, which do not need omega^{k+1} and
+    /// are computed on the other core during the value's step.
+    pub(super) fn value_phase(
+        &mut self,
+        x: Tensor<2>,
+        u: Tensor<2>,
+        w: Tensor<2>,
+        factor: f64,
+        k: usize,
+        diagnostics: &mut Diagnostics,
+    ) -> Result<(f64, Players, hamiltonian::PolicyTerms)> {
+        let side_by_side = self.networks_side_by_side();
+        let plant = self.plant.as_ref();
+        let (h, utility) = hamiltonian::with_tangent_and_utility(
+            plant,
+            &self.value,
+            x.clone(),
+            u.clone().detach(),
+            w.clone().detach(),
+        );
+        diagnostics.positive_share = scalar(h.clone().detach().greater_elem(0.0).float().mean());
+        diagnostics.mean_utility = scalar(utility.detach().mean());
+        let mut value_loss = h.abs().mean();
+        let mean_abs_h = finite::loss(scalar(value_loss.clone()), k, "value phase", "mean|H|")?;
+        if let Some(integral) = self.integral_loss() {
+            let residual = scalar(integral.clone());
+            let weight = self.integral.as_ref().map_or(1.0, |w| w.config().weight);
+            diagnostics.integral_residual = Some(residual / weight);
+            value_loss = value_loss + integral;
+        }
+        if let Some(targets) = &self.targets
+            && let Some(loss) = targets.loss(&self.value)
+        {
+            let c = targets.config();
+            diagnostics.target_residual = Some(scalar(loss.clone()) * c.horizon / c.weight);
+            value_loss = value_loss + loss;
+        }
+        let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
+        let greedy = matches!(self.control, Control::Greedy(_));
+        let players = match (&self.disturbance, side_by_side && !greedy) {
+            (None, _) => Players::control_only(u, w),
+            // A backward per network, each on a core with the network's Adam step.
+            (Some(_), true) => Players::seeded(u, w),
+            // Linear policies: microseconds of work, less than a second
+            // backward; a greedy control: a constant, so the one backward
+            // reaches the disturbance alone.
+            (Some(_), false) => Players::joined(u, w),
+        };
+        let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
+        let (u, w) = players.inputs();
+        let held = k <= self.experiment.optimizer.value_warmup;
+        let (value, policy_terms) = both(
+            side_by_side,
+            || match held {
+                true => Ok(value),
+                false => optimizer.checked_step(factor, value, grads, Network::Value, k),
+            },
+            || hamiltonian::PolicyTerms::new(plant, x, u, w),
+        );
+        self.value = value?;
+        Ok((mean_abs_h, players, policy_terms))
+    }
+
+    /// Step 2, the policy phase with omega^{k+1}: `dV/dx` is a constant, and one
+    /// backward of `mean(H)` steps theta down and eta up. Gives `mean(H)`.
+    pub(super) fn policy_phase(
+        &mut self,
+        x: Tensor<2>,
+        players: Players,
+        policy_terms: hamiltonian::PolicyTerms,
+        factors: [f64; 2],
+        k: usize,
+        diagnostics: &mut Diagnostics,
+    ) -> Result<f64> {
+        let (value_gradient, levels) = self.value.valid().gradient_and_levels(x.clone());
+        if let Control::Greedy(greedy) = &self.control {
+            let u = greedy.law_of_gradient(self.plant.as_ref(), x, value_gradient.clone());
+            self.next_control = Some(u);
+        }
+        if let Some([level, share]) = levels {
+            diagnostics.network_level = Some(scalar(level));
+            diagnostics.prior_share = Some(scalar(share));
+        }
+        let policy_loss = policy_terms.with_gradient(value_gradient).mean();
+        let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
+        if matches!(self.control, Control::Greedy(_)) && self.disturbance.is_none() {
+            // DGPI with the greedy law: nothing in the policy phase learns.
+            return Ok(mean_h);
+        }
+        let gradients = players.gradients(policy_loss.backward());
+        self.step_players(gradients, factors, k)?;
+        Ok(mean_h)
+    }
+
+    /// The policy phase's steps of theta and eta, from the backward of `mean(H)`.
+    fn step_players(
+        &mut self,
+        gradients: PlayerGradients,
+        [policy_factor, disturbance_factor]: [f64; 2],
+        k: usize,
+    ) -> Result<()> {
+        let mut step_policy = |grads: &mut Gradients| match &mut self.control {
+            Control::Network { network, optimizer } => {
+                step_network(optimizer, network, policy_factor, grads, Network::Policy, k)
+            }
+            Control::Greedy(_) => Ok(()),
+        };
+        let step_disturbance = |d: &mut Disturbance, grads: &mut Gradients| {
+            let (optimizer, network) = (&mut d.optimizer, &mut d.network);
+            let which = Network::Disturbance;
+            step_network(optimizer, network, disturbance_factor, grads, which, k)
+        };
+        match gradients {
+            PlayerGradients::Joined(mut grads) => {
+                step_policy(&mut grads)?;
+                if let Some(d) = &mut self.disturbance {
+                    step_disturbance(d, &mut grads)?;
+                }
+            }
+            PlayerGradients::Seeded(control, disturbance) => {
+                let d = self.disturbance.as_mut().expect("seeded players are TPI's");
+                let (policy, disturbance) = both(
+                    true,
+                    || step_policy(&mut control.backward()),
+                    || step_disturbance(d, &mut disturbance.backward()),
+                );
+                policy?;
+                disturbance?;
+            }
+        }
+        Ok(())
+    }
+
+    /// `u(x)` and `w(x)` (`w = 0` for DGPI), with the networks' graphs where
+    /// `graph`. A greedy control is the law of the current value, a constant.
+    pub(super) fn players(&self, x: &Tensor<2>, graph: bool) -> (Tensor<2>, Tensor<2>) {
+        let run = |p: &Policy| match graph {
+            true => p.forward(x.clone()),
+            false => p.valid().forward(x.clone()),
+        };
+        let control = || match &self.control {
+            Control::Network { network, .. } => run(network),
+            Control::Greedy(greedy) => {
+                greedy.law(self.plant.as_ref(), &self.value.valid(), x.clone())
+            }
+        };
+        match &self.disturbance {
+            Some(d) => both(self.networks_side_by_side(), control, || run(&d.network)),
+            None => (control(), self.no_disturbance.clone()),
+        }
+    }
+
+    /// `w(x)` alone, without a graph (`w = 0` for DGPI).
+    fn disturbance_at(&self, x: &Tensor<2>) -> Tensor<2> {
+        match &self.disturbance {
+            Some(d) => d.network.valid().forward(x.clone()),
+            None => self.no_disturbance.clone(),
+        }
+    }
+
+    /// Whether the control and disturbance work runs side by side, each on a
+    /// core while the other is busy: for networks and the greedy law (a
+    /// linear policy is microseconds of work, less than the hand-off).
+    fn networks_side_by_side(&self) -> bool {
+        match &self.control {
+            Control::Network { network, .. } => matches!(network, Policy::Mlp(_)),
+            Control::Greedy(_) => true,
+        }
+    }
+}

@@ -1,0 +1,143 @@
+//! The run's bookkeeping: its checkpoint written (the networks, their
+//! optimisers, the average, the best iterate and `state.json`), and taken
+//! back into a trainer by a resume or a rollback, bit for bit
+//! (docs/design.md sections 11 and 18).
+
+use std::path::Path;
+
+use super::checkpoint::{self, AverageState, CheckpointState};
+use super::{Control, Trainer, networks};
+use crate::error::{Error, Result};
+use crate::experiment::Experiment;
+use crate::integral;
+use crate::optimizer::NetworkOptimizer;
+use crate::value_targets::Targets;
+
+fn save_optimizer(optimizer: &NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
+    let path = folder.join(format!("{name}.optim.bpk"));
+    optimizer.save(&path).map_err(|e| Error::io(&path, e))
+}
+
+fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
+    let path = folder.join(format!("{name}.optim.bpk"));
+    if !path.is_file() {
+        return Err(Error::input(format!(
+            "{}: missing from the checkpoint",
+            path.display()
+        )));
+    }
+    optimizer
+        .load(&path)
+        .map_err(|e| Error::input(format!("{}: corrupt optimiser state: {e}", path.display())))
+}
+
+impl Trainer {
+    /// Write this run's checkpoint into `folder` (the caller makes it atomic,
+    /// see [`crate::trainer::checkpoint`]): the networks, their optimiser states and
+    /// everything else the next iteration reads.
+    pub fn write_checkpoint(&self, folder: &Path) -> Result<()> {
+        self.networks().save(folder, "")?;
+        save_optimizer(&self.value_optimizer, folder, "value")?;
+        if let Control::Network { optimizer, .. } = &self.control {
+            save_optimizer(optimizer, folder, "policy")?;
+        }
+        if let Some(d) = &self.disturbance {
+            save_optimizer(&d.optimizer, folder, "disturbance")?;
+        }
+        if let Some(a) = &self.average {
+            a.networks.save(folder, networks::AVERAGE_SUFFIX)?;
+        }
+        if let Some((best, _)) = &self.best {
+            best.save(folder, networks::BEST_SUFFIX)?;
+        }
+        checkpoint::write_state(
+            folder,
+            &CheckpointState {
+                tpi_version: env!("CARGO_PKG_VERSION").to_string(),
+                iteration: self.iteration,
+                experiment: self.experiment.clone(),
+                rng: self.rng.clone(),
+                agents: self.state_set.snapshot(),
+                average: self.average.as_ref().map(|a| AverageState {
+                    count: a.count,
+                    first: a.first,
+                }),
+                integral: self.integral.as_ref().map(integral::Window::snapshot),
+                targets: self.targets.as_ref().and_then(Targets::snapshot),
+                best: self.best.as_ref().map(|(_, b)| *b),
+                rollback: Some(self.rollback.clone()),
+            },
+        )
+    }
+
+    /// Continue from a checkpoint folder and its state (read by
+    /// [`checkpoint::read_state`]). `experiment` is the run's, possibly
+    /// with settings changed that do not change the problem (iterations,
+    /// checkpointing); the caller checks that.
+    pub fn resume(folder: &Path, state: CheckpointState, experiment: &Experiment) -> Result<Self> {
+        let mut trainer = Trainer::new(experiment)?;
+        trainer.restore(folder, state)?;
+        Ok(trainer)
+    }
+
+    /// Take everything a checkpoint holds into this trainer (a resume's
+    /// fresh one, or a running one that rolls back): networks, optimiser
+    /// states, average, agents, best iterate, integral window, the
+    /// detector, the generator and the iteration. What the experiment alone
+    /// makes (the plant, the prior's constants, the check's starts) stays.
+    fn restore(&mut self, folder: &Path, state: CheckpointState) -> Result<()> {
+        let loaded = self.networks().load(folder, "")?;
+        self.value = loaded.value;
+        if let (Control::Network { network, .. }, Some(policy)) = (&mut self.control, loaded.policy)
+        {
+            *network = policy;
+        }
+        if let (Some(d), Some(network)) = (&mut self.disturbance, loaded.disturbance) {
+            d.network = network;
+        }
+        load_optimizer(&mut self.value_optimizer, folder, "value")?;
+        if let Control::Network { optimizer, .. } = &mut self.control {
+            load_optimizer(optimizer, folder, "policy")?;
+        }
+        if let Some(d) = &mut self.disturbance {
+            load_optimizer(&mut d.optimizer, folder, "disturbance")?;
+        }
+        if let Some(a) = &mut self.average {
+            let counts = state.average.ok_or_else(|| {
+                Error::input(format!(
+                    "{}: no iterate average in this checkpoint, but the experiment asks for one (optimizer.average)",
+                    folder.join(checkpoint::STATE_FILE).display()
+                ))
+            })?;
+            a.networks = a.networks.clone().load(folder, networks::AVERAGE_SUFFIX)?;
+            (a.count, a.first) = (counts.count, counts.first);
+        }
+        self.state_set.restore(&state.agents, &self.compute).ok_or_else(|| {
+            Error::input(format!(
+                "{}: the agents do not match the experiment's state set (number of agents or states)",
+                folder.join(checkpoint::STATE_FILE).display()
+            ))
+        })?;
+        self.best = match state.best {
+            Some(best) => Some((self.networks().load(folder, networks::BEST_SUFFIX)?, best)),
+            None => None,
+        };
+        if let Some(window) = &mut self.integral {
+            *window = integral::Window::new(window.config(), self.experiment.state_set.dt);
+            if let Some(snapshot) = &state.integral {
+                window.restore(snapshot, self.plant.dims().n, &self.compute);
+            }
+        }
+        if let Some(targets) = &mut self.targets {
+            *targets = Targets::new(targets.config());
+            if let Some(snapshot) = &state.targets {
+                targets.restore(snapshot, self.plant.dims().n, &self.compute);
+            }
+        }
+        self.next_control = None;
+        self.rollback = state.rollback.unwrap_or_default();
+        self.rng = state.rng;
+        self.iteration = state.iteration;
+        Ok(())
+    }
+}
