@@ -6,6 +6,7 @@
 //! so the Hamiltonian needs no double backward. A value approximator also gives
 //! `dV/dx` itself, used as a constant in the policy phase where omega is fixed.
 
+mod activation;
 pub mod fused;
 mod greedy;
 mod linear;
@@ -14,9 +15,11 @@ mod networks;
 mod prior;
 mod quadratic;
 
+pub use activation::{Activation, Head};
+pub(crate) use activation::{SELU_ALPHA, SELU_LAMBDA};
 pub use greedy::{Greedy, GreedyConfig, Player, Saturation};
 pub use linear::LinearMap;
-pub use mlp::{Activation, Dense, Head, LayerValues, Mirror, Mlp, MlpConfig};
+pub use mlp::{Dense, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;
 pub use prior::{
     CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, PriorValue, PriorValues, Scale,
@@ -166,11 +169,6 @@ impl PolicyConfig {
         Ok(())
     }
 }
-
-/// SELU's `lambda` and `alpha` (Klambauer et al.), for the plain and the
-/// fused paths alike.
-pub(crate) const SELU_LAMBDA: f64 = 1.050_700_987_355_480_5;
-pub(crate) const SELU_ALPHA: f64 = 1.673_263_242_354_377_3;
 
 /// A batch function `x [N, n] -> y [N, k]` with its tangent map.
 pub trait Approximator {

@@ -17,102 +17,22 @@
 //! With a [`Mirror`] the head takes `(z(x) + S z(Rx)) / 2`, computed as one
 //! pass over the rows `[x; Rx]` (docs/design.md section 7).
 
+mod config;
+mod mirror;
+
+pub use config::MlpConfig;
+pub(crate) use config::validate;
+pub use mirror::Mirror;
+
 use burn::module::{Module, Param};
 use burn::tensor::Tensor;
 use burn::tensor::activation::relu;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use super::PriorConfig;
-use super::{Approximator, SELU_ALPHA, SELU_LAMBDA, ValueFunction, fused};
+use super::activation::{SELU_ALPHA, SELU_LAMBDA};
+use super::{Activation, Approximator, Head, ValueFunction, fused};
 use crate::compute::{Compute, to_vec};
-use crate::integral::IntegralConfig;
-use crate::validate::Check;
-use serde::{Deserialize, Serialize};
-
-/// A fully connected network: hidden layers, their activation, an output head
-/// and a fixed per-output scale after it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MlpConfig {
-    /// Widths of the hidden layers (paper: `[256, 256, 256]`).
-    pub hidden: Vec<usize>,
-    /// Activation of every hidden layer.
-    #[serde(default)]
-    pub activation: Activation,
-    /// Output head.
-    pub head: Head,
-    /// Per-output scale after the head (default 1 for every output).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub scale: Option<Vec<f64>>,
-    /// The value's Riccati prior (value networks only; default `riccati`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub prior: Option<PriorConfig>,
-    /// The value's integral Bellman residual (value networks only; default off).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub integral: Option<IntegralConfig>,
-}
-
-/// Hidden-layer activations.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Activation {
-    /// Scaled exponential linear unit (the paper's choice).
-    #[default]
-    Selu,
-    /// Hyperbolic tangent.
-    Tanh,
-}
-
-/// Output heads.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Head {
-    /// `log(1 + e^z)`: a positive value (the paper's value head).
-    Softplus,
-    /// `tanh(z)`: a bounded output (the paper's policy and disturbance heads).
-    Tanh,
-    /// `z` itself.
-    Linear,
-}
-
-impl Head {
-    /// The name as written in the file.
-    pub fn name(self) -> &'static str {
-        match self {
-            Head::Softplus => "softplus",
-            Head::Tanh => "tanh",
-            Head::Linear => "linear",
-        }
-    }
-}
-
-pub(crate) fn validate(role: &str, mlp: &MlpConfig, outputs: usize, what: &str) -> Check {
-    if mlp.hidden.is_empty() || mlp.hidden.contains(&0) {
-        return Err((
-            format!("{role}.hidden"),
-            format!(
-                "expected one or more positive layer widths, got {:?}",
-                mlp.hidden
-            ),
-        ));
-    }
-    if let Some(scale) = &mlp.scale {
-        if scale.len() != outputs {
-            return Err((
-                format!("{role}.scale"),
-                format!("expected {outputs} values ({what}), got {}", scale.len()),
-            ));
-        }
-        if scale.iter().any(|s| !s.is_finite() || *s == 0.0) {
-            return Err((
-                format!("{role}.scale"),
-                "expected finite non-zero scales".into(),
-            ));
-        }
-    }
-    Ok(())
-}
 
 /// One affine layer `z = h W + b`.
 #[derive(Module, Debug)]
@@ -146,53 +66,6 @@ pub struct Mlp {
     /// The symmetry the network keeps, if any.
     #[module(skip)]
     mirror: Option<Mirror>,
-}
-
-/// A mirror symmetry of a network: `R` on the inputs, `S` on the pre-head
-/// outputs, both diagonal signs. The head then takes the symmetrised
-/// `(z(x) + S z(Rx)) / 2`, so `y(Rx) = S y(x)` (for an odd head) exactly.
-#[derive(Debug, Clone)]
-pub struct Mirror {
-    inputs: Tensor<2>,
-    outputs: Tensor<2>,
-}
-
-impl Mirror {
-    /// From the signs of the inputs (`R`) and the outputs (`S`).
-    pub fn new(inputs: &[f64], outputs: &[f64], compute: &Compute) -> Self {
-        Self {
-            inputs: compute.tensor(inputs.to_vec(), 1, inputs.len()),
-            outputs: compute.tensor(outputs.to_vec(), 1, outputs.len()),
-        }
-    }
-
-    /// `(R, S)` on the host (for export).
-    pub fn signs(&self) -> (Vec<f64>, Vec<f64>) {
-        (to_vec(self.inputs.clone()), to_vec(self.outputs.clone()))
-    }
-
-    /// The rows `[x; Rx]`.
-    fn rows(&self, x: Tensor<2>) -> Tensor<2> {
-        Tensor::cat(vec![x.clone(), x * self.inputs.clone()], 0)
-    }
-
-    /// `(z_top + S z_bottom) / 2` of the rows `[z(x); z(Rx)]`.
-    fn symmetrise(&self, z: Tensor<2>) -> Tensor<2> {
-        let n = z.dims()[0] / 2;
-        (z.clone().narrow(0, 0, n) + z.narrow(0, n, n) * self.outputs.clone()) * 0.5
-    }
-
-    /// The seed of the rows `[x; Rx]` for a seed `g` of the symmetrised output.
-    fn seed(&self, g: Tensor<2>) -> Tensor<2> {
-        let half = g * 0.5;
-        Tensor::cat(vec![half.clone(), half * self.outputs.clone()], 0)
-    }
-
-    /// `g(x) + g(Rx) R` from the input gradients of the rows `[x; Rx]`.
-    fn gather(&self, g: Tensor<2>) -> Tensor<2> {
-        let n = g.dims()[0] / 2;
-        g.clone().narrow(0, 0, n) + g.narrow(0, n, n) * self.inputs.clone()
-    }
 }
 
 /// What a forward pass keeps for the reverse pass of [`Mlp::input_gradient`].

@@ -1,0 +1,171 @@
+//! The prior's settings as written (`[value.prior]`): its kind, form,
+//! scale (a number or `"calibrated"`) and floor, and the form's head.
+
+use serde::{Deserialize, Serialize};
+
+use crate::approximator::Head;
+
+/// A value network's prior: `V = q(x) g(s(x))` with
+/// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
+/// `s` the network (docs/design.md section 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum PriorConfig {
+    /// `V = s(x)`, the paper's plain network.
+    None,
+    /// `P` from the game Riccati equation of the plant linearised at its
+    /// operating point (the plain Riccati equation for DGPI), or given.
+    Riccati {
+        /// How the network scales `q`.
+        #[serde(default)]
+        form: PriorForm,
+        /// `c`: a number (default 1), or `"calibrated"`: the cost the
+        /// linearisation's saturated controller pays from the initial states
+        /// over `sum q` there.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        scale: Option<PriorScale>,
+        /// The `unit` form's floor `f`, in `[0, c)`: `V = q (f + c
+        /// softplus(z + shift))`, `V = c q` at the start and never below
+        /// `f q` (default 0; 1 keeps the linearisation's `q` as the floor).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        floor: Option<f64>,
+        /// `P` itself, n x n symmetric (default: solved from the linearisation).
+        #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
+        p: Option<Vec<Vec<f64>>>,
+    },
+    /// `V = q exp(z(x) - z(x_e))`, with the game Riccati `P` of the
+    /// linearisation (or given): the Hessian at `x_e` is `2 P` whatever the
+    /// network's weights (docs/design.md section 20). No scale.
+    Anchored {
+        /// `P` itself, n x n symmetric (default: solved from the linearisation).
+        #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
+        p: Option<Vec<Vec<f64>>>,
+    },
+}
+
+/// The prior's scale `c` as written: a number or `"calibrated"`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum PriorScale {
+    /// `c` itself.
+    Given(f64),
+    /// A word; `"calibrated"` is the only one (checked by validation).
+    Named(String),
+}
+
+impl<'de> Deserialize<'de> for PriorScale {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = PriorScale;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "a positive number or \"{CALIBRATED}\"")
+            }
+            fn visit_f64<E>(self, v: f64) -> Result<PriorScale, E> {
+                Ok(PriorScale::Given(v))
+            }
+            fn visit_i64<E>(self, v: i64) -> Result<PriorScale, E> {
+                Ok(PriorScale::Given(v as f64))
+            }
+            fn visit_u64<E>(self, v: u64) -> Result<PriorScale, E> {
+                Ok(PriorScale::Given(v as f64))
+            }
+            fn visit_str<E>(self, v: &str) -> Result<PriorScale, E> {
+                Ok(PriorScale::Named(v.to_string()))
+            }
+        }
+        deserializer.deserialize_any(Visitor)
+    }
+}
+
+/// The word that asks for a calibrated scale.
+pub const CALIBRATED: &str = "calibrated";
+
+/// `c` as a run resolves it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Scale {
+    /// Given.
+    Given(f64),
+    /// From a rollout of the linearisation's controller.
+    Calibrated,
+}
+
+impl PriorScale {
+    /// The scale a file asks for, `None` (absent) meaning the default.
+    pub fn resolve(scale: Option<&PriorScale>) -> Scale {
+        match scale {
+            None => DEFAULT_SCALE,
+            Some(PriorScale::Given(c)) => Scale::Given(*c),
+            Some(PriorScale::Named(_)) => Scale::Calibrated,
+        }
+    }
+}
+
+/// The scale of a prior that leaves `scale` out.
+pub const DEFAULT_SCALE: Scale = Scale::Given(1.0);
+
+/// What a run's prior is made of: the form, `P` if given, the scale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PriorSettings<'a> {
+    /// `h`.
+    pub form: PriorForm,
+    /// `P` as given.
+    pub p: Option<&'a Vec<Vec<f64>>>,
+    /// `c`.
+    pub scale: Scale,
+    /// The unit form's floor.
+    pub floor: f64,
+}
+
+/// How the value network scales the prior's quadratic `q`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PriorForm {
+    /// `V = c q (1 + softplus(z))`: `V >= c q`, `V = 1.69 c q` at zero
+    /// initialisation; `softplus` is flat towards its floor `V = c q`.
+    #[default]
+    OnePlus,
+    /// `V = q (f + c softplus(z + shift))`, `c softplus(shift) = c - f`:
+    /// `V = c q` at zero initialisation, never below `f q`.
+    Unit,
+    /// `V = c q exp(z)` with a linear head: `V = c q` at zero
+    /// initialisation, and the level moves both ways at the same rate.
+    Exp,
+    /// `V = q exp(z(x) - z(x_e))` with a linear head (`kind = "anchored"`,
+    /// not a `form` of its own): the Hessian at `x_e` is `2 P` whatever the
+    /// weights (docs/design.md section 20), so the greedy law of `V` is the
+    /// Riccati controller there; `V = q` at zero initialisation. No scale:
+    /// one would multiply the local gain.
+    #[serde(skip)]
+    Anchored,
+}
+
+impl PriorForm {
+    /// The shift of the network's output bias at initialisation, so that
+    /// `V = c q` (one-plus: `1.69 c q`, `1 + softplus(0)`), for the unit
+    /// form's floor `f < c`.
+    pub fn shift(self, scale: f64, floor: f64) -> f64 {
+        match self {
+            PriorForm::OnePlus | PriorForm::Exp | PriorForm::Anchored => 0.0,
+            PriorForm::Unit => (1.0 - floor / scale).exp_m1().ln(),
+        }
+    }
+
+    /// The head the network must have under this form.
+    pub fn head(self) -> Head {
+        match self {
+            PriorForm::OnePlus | PriorForm::Unit => Head::Softplus,
+            PriorForm::Exp | PriorForm::Anchored => Head::Linear,
+        }
+    }
+
+    /// The name as written in the file.
+    pub fn name(self) -> &'static str {
+        match self {
+            PriorForm::OnePlus => "one-plus",
+            PriorForm::Unit => "unit",
+            PriorForm::Exp => "exp",
+            PriorForm::Anchored => "anchored",
+        }
+    }
+}
