@@ -23,32 +23,21 @@
 //! audit = { starts = 16, steps = 10 }
 //! ```
 
+mod axes;
 pub mod collect;
 pub mod plan;
 pub mod point;
 pub mod runner;
+mod settings;
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use self::axes::{Axes, canonical, check_template, folder_name};
+use self::settings::apply;
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-
-/// The command line's short names and the settings they stand for.
-const ALIASES: [(&str, &str); 6] = [
-    ("agents", "state_set.agents"),
-    ("lr_value", "optimizer.lr_value"),
-    ("lr_policy", "optimizer.lr_policy"),
-    ("lr_disturbance", "optimizer.lr_disturbance"),
-    ("dt", "state_set.dt"),
-    ("value_warmup", "optimizer.value_warmup"),
-];
-
-/// Settings that are not a path in the experiment: `gamma` (the plant's,
-/// whatever its kind; the prior's `P` is solved again), `symmetry = false`
-/// (`--no-symmetry`) and `prior = false` (`--no-prior`).
-const SPECIAL: [&str; 3] = ["gamma", "symmetry", "prior"];
 
 /// What runs on each finished training.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -111,35 +100,6 @@ impl Point {
     /// joined by `_`, or the sweep's `folders` template filled in.
     pub fn name(&self) -> &str {
         &self.name
-    }
-}
-
-/// A point's folder from its settings and the sweep's template, if any;
-/// characters a file name should not have become `-`.
-fn folder_name(settings: &[(String, toml::Value)], template: Option<&str>) -> String {
-    let safe = |text: &str| -> String {
-        text.chars()
-            .map(|c| match c.is_ascii_alphanumeric() || "._+-".contains(c) {
-                true => c,
-                false => '-',
-            })
-            .collect()
-    };
-    match template {
-        Some(t) => {
-            let filled = settings.iter().fold(t.to_string(), |text, (k, v)| {
-                text.replace(&format!("{{{k}}}"), &value_text(v))
-            });
-            filled.split('/').map(safe).collect::<Vec<_>>().join("/")
-        }
-        None if settings.is_empty() => "point".to_string(),
-        None => {
-            let parts: Vec<String> = settings
-                .iter()
-                .map(|(k, v)| format!("{k}-{}", value_text(v)))
-                .collect();
-            safe(&parts.join("_"))
-        }
     }
 }
 
@@ -261,36 +221,6 @@ impl Sweep {
     }
 }
 
-/// A `folders` template names only axes, in `{braces}`, and stays inside
-/// the sweep folder.
-fn check_template(template: &str, axes: &Axes) -> std::result::Result<(), String> {
-    let names = axes.names();
-    let mut rest = template;
-    while let Some(open) = rest.find('{') {
-        let Some(close) = rest[open..].find('}') else {
-            return Err(format!("`{template}` has a `{{` without its `}}`"));
-        };
-        let key = &rest[open + 1..open + close];
-        if !names.iter().any(|n| n == key) {
-            return Err(format!(
-                "`{{{key}}}` is not an axis (axes: {})",
-                names.join(", ")
-            ));
-        }
-        rest = &rest[open + close + 1..];
-    }
-    if template.starts_with('/')
-        || template
-            .split('/')
-            .any(|part| part == ".." || part.is_empty())
-    {
-        return Err(format!(
-            "`{template}`: expected a relative path inside the sweep folder"
-        ));
-    }
-    Ok(())
-}
-
 /// The base experiment's name, or its path relative to the sweep file.
 fn resolve_base(experiment: &str, sweep: &Path) -> String {
     let looks_like_path = experiment.ends_with(".toml") || experiment.contains(['/', '\\']);
@@ -299,126 +229,6 @@ fn resolve_base(experiment: &str, sweep: &Path) -> String {
             dir.join(experiment).display().to_string()
         }
         _ => experiment.to_string(),
-    }
-}
-
-/// The setting a key stands for (an alias's path, or the key itself).
-fn canonical(key: &str) -> String {
-    ALIASES
-        .iter()
-        .find(|(alias, _)| *alias == key)
-        .map_or(key, |(_, path)| path)
-        .to_string()
-}
-
-/// An axis as read: the setting it stands for, its key as written, its values.
-type Axis = (String, String, Vec<toml::Value>);
-
-/// A sweep file's settings: fixed, crossed and zipped, each setting claimed once.
-struct Axes {
-    /// `[set]`: setting and value.
-    fixed: Vec<(String, toml::Value)>,
-    /// `[axes]`.
-    crossed: Vec<Axis>,
-    /// `[zip]`, all of one length.
-    zipped: Vec<Axis>,
-}
-
-impl Axes {
-    /// Read and check the tables: lists that are not empty, zipped lists of
-    /// one length, no setting set twice (an alias and its path count as one).
-    fn read(file: &SweepFile) -> std::result::Result<Self, String> {
-        let mut seen: Vec<(String, &str)> = Vec::new();
-        let mut claim = |key: &str, table: &'static str| -> std::result::Result<String, String> {
-            let canonical = canonical(key);
-            if let Some((_, other)) = seen.iter().find(|(c, _)| *c == canonical) {
-                return Err(format!(
-                    "`{key}` in [{table}] sets `{canonical}`, which [{other}] sets too; each setting may be set once"
-                ));
-            }
-            seen.push((canonical.clone(), table));
-            Ok(canonical)
-        };
-        let list = |table: &str, key: &str, value: &toml::Value| match value {
-            toml::Value::Array(values) if !values.is_empty() => Ok(values.clone()),
-            toml::Value::Array(_) => Err(format!(
-                "[{table}] `{key}` is empty; give it at least one value"
-            )),
-            other => Err(format!(
-                "[{table}] `{key}` = {other}: expected a list of values, e.g. `{key} = [{other}]`"
-            )),
-        };
-        let mut axes = Axes {
-            fixed: Vec::new(),
-            crossed: Vec::new(),
-            zipped: Vec::new(),
-        };
-        for (key, value) in &file.set {
-            axes.fixed.push((claim(key, "set")?, value.clone()));
-        }
-        for (key, value) in &file.axes {
-            axes.crossed
-                .push((claim(key, "axes")?, key.clone(), list("axes", key, value)?));
-        }
-        for (key, value) in &file.zip {
-            axes.zipped
-                .push((claim(key, "zip")?, key.clone(), list("zip", key, value)?));
-        }
-        if let Some((_, first, values)) = axes.zipped.first()
-            && let Some((_, other, o)) =
-                axes.zipped.iter().find(|(_, _, v)| v.len() != values.len())
-        {
-            return Err(format!(
-                "[zip] `{first}` has {} values but `{other}` has {}; zipped axes need equal lengths",
-                values.len(),
-                o.len()
-            ));
-        }
-        Ok(axes)
-    }
-
-    /// The axes' keys as written: the crossed ones, then the zipped ones.
-    fn names(&self) -> Vec<String> {
-        self.crossed
-            .iter()
-            .chain(&self.zipped)
-            .map(|(_, k, _)| k.clone())
-            .collect()
-    }
-
-    /// Every combination: the crossed axes (the last varying fastest), each
-    /// with every row of the zipped ones.
-    fn combinations(&self) -> Vec<Vec<(String, toml::Value)>> {
-        let mut all: Vec<Vec<(String, toml::Value)>> = vec![Vec::new()];
-        for (_, key, values) in &self.crossed {
-            all = all
-                .into_iter()
-                .flat_map(|prefix| {
-                    values.iter().map(move |v| {
-                        let mut next = prefix.clone();
-                        next.push((key.clone(), v.clone()));
-                        next
-                    })
-                })
-                .collect();
-        }
-        let rows = self.zipped.first().map_or(0, |(_, _, v)| v.len());
-        if rows == 0 {
-            return all;
-        }
-        all.into_iter()
-            .flat_map(|prefix| {
-                (0..rows).map(move |i| {
-                    let mut next = prefix.clone();
-                    next.extend(
-                        self.zipped
-                            .iter()
-                            .map(|(_, k, v)| (k.clone(), v[i].clone())),
-                    );
-                    next
-                })
-            })
-            .collect()
     }
 }
 
@@ -440,88 +250,4 @@ fn check_after(after: &After, points: &[Point]) -> std::result::Result<(), Strin
         )),
         _ => Ok(()),
     }
-}
-
-/// The experiment `base` with `settings` (canonical names) applied, checked.
-fn apply(
-    base: &Experiment,
-    settings: &[(String, toml::Value)],
-) -> std::result::Result<Experiment, String> {
-    let mut table = toml::Table::try_from(base).map_err(|e| e.to_string())?;
-    let mut special = Vec::new();
-    for (key, value) in settings {
-        if SPECIAL.contains(&key.as_str()) {
-            special.push((key.as_str(), value));
-        } else {
-            set_path(&mut table, key, value.clone())?;
-        }
-    }
-    let text = toml::to_string(&table).map_err(|e| e.to_string())?;
-    let mut e = Experiment::from_toml(&text, "the experiment").map_err(|e| plain(&e))?;
-    for (key, value) in special {
-        match (key, value) {
-            ("gamma", v) => {
-                let gamma = v
-                    .as_float()
-                    .or_else(|| v.as_integer().map(|i| i as f64))
-                    .ok_or(format!("`gamma` = {v}: expected a number"))?;
-                e.plant.set_gamma(gamma);
-            }
-            ("symmetry", toml::Value::Boolean(keep)) => {
-                if !keep {
-                    e.drop_symmetry();
-                }
-            }
-            ("prior", toml::Value::Boolean(keep)) => {
-                if !keep {
-                    e.drop_prior();
-                }
-            }
-            (key, v) => {
-                return Err(format!(
-                    "`{key}` = {v}: expected true (the experiment's) or false (none)"
-                ));
-            }
-        }
-    }
-    e.check("the experiment").map_err(|e| plain(&e))?;
-    Ok(e)
-}
-
-/// An experiment error without its source's name or the line it points
-/// at (lines of the generated text would point nowhere in the sweep file).
-fn plain(e: &Error) -> String {
-    let text = e.to_string();
-    let text = text.strip_prefix("the experiment: ").unwrap_or(&text);
-    match text.find(" (line ") {
-        Some(i) => text[..i].to_string(),
-        None => text.to_string(),
-    }
-}
-
-/// Set `path` (dot-separated) in `table`, making the tables on the way.
-fn set_path(
-    table: &mut toml::Table,
-    path: &str,
-    value: toml::Value,
-) -> std::result::Result<(), String> {
-    let mut parts: Vec<&str> = path.split('.').collect();
-    let last = parts.pop().expect("split gives at least one part");
-    let mut here = table;
-    for (depth, part) in parts.iter().enumerate() {
-        let entry = here
-            .entry(part.to_string())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        here = match entry {
-            toml::Value::Table(t) => t,
-            _ => {
-                return Err(format!(
-                    "`{path}`: `{}` is a value, not a table",
-                    parts[..=depth].join(".")
-                ));
-            }
-        };
-    }
-    here.insert(last.to_string(), value);
-    Ok(())
 }
