@@ -2,8 +2,6 @@
 //! setting claimed once (an alias and its path count as one), their
 //! combinations in order, and the folder each point gets.
 
-use super::{SweepFile, value_text};
-
 /// The command line's short names and the settings they stand for.
 const ALIASES: [(&str, &str); 6] = [
     ("agents", "state_set.agents"),
@@ -39,7 +37,7 @@ pub(super) struct Axes {
 impl Axes {
     /// Read and check the tables: lists that are not empty, zipped lists of
     /// one length, no setting set twice (an alias and its path count as one).
-    pub(super) fn read(file: &SweepFile) -> std::result::Result<Self, String> {
+    pub(super) fn read([set, axes, zip]: [&toml::Table; 3]) -> std::result::Result<Self, String> {
         let mut seen: Vec<(String, &str)> = Vec::new();
         let mut claim = |key: &str, table: &'static str| -> std::result::Result<String, String> {
             let canonical = canonical(key);
@@ -65,14 +63,14 @@ impl Axes {
             crossed: Vec::new(),
             zipped: Vec::new(),
         };
-        for (key, value) in &file.set {
+        for (key, value) in set {
             axes.fixed.push((claim(key, "set")?, value.clone()));
         }
-        for (key, value) in &file.axes {
+        for (key, value) in axes {
             axes.crossed
                 .push((claim(key, "axes")?, key.clone(), list("axes", key, value)?));
         }
-        for (key, value) in &file.zip {
+        for (key, value) in zip {
             axes.zipped
                 .push((claim(key, "zip")?, key.clone(), list("zip", key, value)?));
         }
@@ -190,5 +188,13 @@ pub(super) fn folder_name(settings: &[(String, toml::Value)], template: Option<&
                 .collect();
             safe(&parts.join("_"))
         }
+    }
+}
+
+/// A value as a folder name or a table cell shows it.
+pub fn value_text(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
     }
 }

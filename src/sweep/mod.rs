@@ -34,6 +34,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub use self::axes::value_text;
 use self::axes::{Axes, canonical, check_template, folder_name};
 use self::settings::apply;
 use crate::error::{Error, Result};
@@ -103,14 +104,6 @@ impl Point {
     }
 }
 
-/// A value as a folder name or a table cell shows it.
-pub fn value_text(v: &toml::Value) -> String {
-    match v {
-        toml::Value::String(s) => s.clone(),
-        other => other.to_string(),
-    }
-}
-
 /// A checked sweep: where it came from, its points and its evaluations.
 #[derive(Debug, Clone)]
 pub struct Sweep {
@@ -142,7 +135,7 @@ impl Sweep {
         let bad = |what: String| Error::input(format!("{source}: {what}"));
         let base = resolve_base(&file.experiment, path);
         let base = Experiment::load(&base).map_err(|e| bad(format!("field `experiment`: {e}")))?;
-        let axes = Axes::read(&file).map_err(bad)?;
+        let axes = Axes::read([&file.set, &file.axes, &file.zip]).map_err(bad)?;
         if let Some(template) = &file.folders {
             check_template(template, &axes)
                 .map_err(|what| bad(format!("field `folders`: {what}")))?;

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use plotters::style::{BLACK, BLUE, CYAN, GREEN, MAGENTA, RED, RGBColor};
 
-use super::AuditHeader;
+use super::header::AuditHeader;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::{ControllerAudit, StateMap};
 use crate::io::figures::{self, Line, Panel};

@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use super::AuditHeader;
+use super::header::AuditHeader;
 use crate::evaluation::audit::ControllerAudit;
 
 fn number(v: f64) -> String {

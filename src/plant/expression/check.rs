@@ -31,6 +31,26 @@ pub(super) struct Compiled {
     pub(super) solution: Option<Solution>,
 }
 
+pub(crate) fn validate(p: &ExpressionPlantConfig) -> Check<Dims> {
+    compile(p).map(|c| c.dims)
+}
+
+impl ExpressionPlantConfig {
+    /// The plant's dimensions from its names.
+    pub fn dims(&self) -> Dims {
+        Dims {
+            n: self.states.len(),
+            m: self.controls.len(),
+            q: self.disturbances.len(),
+        }
+    }
+
+    /// The known answer of `[plant.solution]`, if given (the file is checked).
+    pub fn solution(&self) -> Option<Solution> {
+        compile(self).ok()?.solution
+    }
+}
+
 /// Parse and check everything, in the order a reader of the file would.
 pub(super) fn compile(p: &ExpressionPlantConfig) -> Check<Compiled> {
     let dims = p.dims();

@@ -5,11 +5,6 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use super::check::compile;
-use super::solution::Solution;
-use crate::plant::Dims;
-use crate::validate::Check;
-
 /// The plant's formulas and names, as written in `[plant]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -81,24 +76,4 @@ pub struct OperatingPointConfig {
     /// `u_e`, one value per control (default zeros).
     #[serde(default)]
     pub control: Vec<f64>,
-}
-
-pub(crate) fn validate(p: &ExpressionPlantConfig) -> Check<Dims> {
-    compile(p).map(|c| c.dims)
-}
-
-impl ExpressionPlantConfig {
-    /// The plant's dimensions from its names.
-    pub fn dims(&self) -> Dims {
-        Dims {
-            n: self.states.len(),
-            m: self.controls.len(),
-            q: self.disturbances.len(),
-        }
-    }
-
-    /// The known answer of `[plant.solution]`, if given (the file is checked).
-    pub fn solution(&self) -> Option<Solution> {
-        compile(self).ok()?.solution
-    }
 }

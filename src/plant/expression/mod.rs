@@ -23,7 +23,7 @@ mod scope;
 mod solution;
 mod tape;
 
-pub(crate) use config::validate;
+pub(crate) use check::validate;
 pub use config::{ExpressionPlantConfig, OperatingPointConfig, SolutionConfig};
 pub use law::FormulaLaw;
 pub use solution::Solution;
