@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
-use crate::sweep::plan::{Emit, emit};
+use crate::sweep::plan::{DEFAULT_CPUS, Emit, Resources, emit};
 use crate::sweep::point::{self, PointOutcome};
 use crate::sweep::runner::{self, LocalSettings, SweepObserver};
 use crate::sweep::{Sweep, collect};
@@ -75,6 +75,14 @@ struct PlanArgs {
     /// Threads per point (the Slurm script's --cpus-per-task; default 2 there).
     #[arg(long)]
     threads: Option<usize>,
+    /// The Slurm script's time limit per task (minutes, HH:MM:SS or D-HH:MM:SS). Default:
+    /// estimated for the longest point from its iterations and networks, doubled.
+    #[arg(long)]
+    time: Option<String>,
+    /// The Slurm script's memory per task (e.g. 4G). Default: the memory estimate of the
+    /// largest point, with a margin.
+    #[arg(long)]
+    mem: Option<String>,
 }
 
 #[derive(Debug, Args)]
@@ -252,6 +260,8 @@ fn plan(args: PlanArgs) -> Result<()> {
     if args.threads == Some(0) {
         return Err(Error::input("--threads: expected at least 1"));
     }
+    let cpus = args.threads.unwrap_or(DEFAULT_CPUS);
+    let resources = Resources::estimate(&sweep, cpus, args.time.as_deref(), args.mem.as_deref())?;
     prepare(&sweep, &out)?;
     let tpi = std::env::current_exe().map_err(|e| Error::io(Path::new("tpi"), e))?;
     // Absolute paths: a scheduler's task starts in a folder of its own.
@@ -261,7 +271,11 @@ fn plan(args: PlanArgs) -> Result<()> {
         ..sweep
     };
     let out = absolute(&out)?;
-    print!("{}", emit(&sweep, args.emit, &tpi, &out, args.threads));
+    let paths = (tpi.as_path(), out.as_path());
+    print!(
+        "{}",
+        emit(&sweep, args.emit, paths, args.threads, &resources)
+    );
     Ok(())
 }
 

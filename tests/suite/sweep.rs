@@ -1,7 +1,8 @@
 //! Sweeps through the binary as a user runs them: the points of crossed and
 //! zipped axes, an interrupted sweep resumed to the same `sweep.csv` as an
 //! uninterrupted one, the Slurm script's and the list's commands run
-//! locally, and bad sweep files as one-line errors.
+//! locally, the Slurm script's time and memory, and bad sweep files as
+//! one-line errors.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -243,6 +244,86 @@ fn the_slurm_scripts_task_i_and_the_lists_line_i_run_point_i() {
     assert!(done(5) && !done(6));
     let rows = ok(&["sweep", "collect", s(&out)]);
     assert!(rows.contains("all (2 points)"), "{rows}");
+}
+
+/// The `#SBATCH` line `key`'s value in `script`.
+fn sbatch<'a>(script: &'a str, key: &str) -> &'a str {
+    let prefix = format!("#SBATCH --{key}=");
+    let line = script.lines().find(|l| l.starts_with(&prefix));
+    line.unwrap_or_else(|| panic!("no {prefix} in {script}"))[prefix.len()..].trim()
+}
+
+/// `HH:MM:SS` or `D-HH:MM:SS` in seconds.
+fn slurm_seconds(time: &str) -> u64 {
+    let (days, clock) = time.split_once('-').unwrap_or(("0", time));
+    let hms: Vec<u64> = clock.split(':').map(|v| v.parse().unwrap()).collect();
+    assert_eq!(hms.len(), 3, "{time}");
+    days.parse::<u64>().unwrap() * 86_400 + hms[0] * 3600 + hms[1] * 60 + hms[2]
+}
+
+#[test]
+fn the_slurm_script_asks_for_the_estimated_time_and_memory() {
+    let dir = scratch("sweep-resources");
+    let sweep = |iterations: usize| {
+        write(
+            &dir,
+            &format!("vehicle-{iterations}.toml"),
+            &format!(
+                "experiment = \"vehicle\"\n[set]\niterations = {iterations}\nagents = 65536\n[axes]\nseed = [0, 1]\n"
+            ),
+        )
+    };
+    let plan = |file: &Path, extra: &[&str]| {
+        let out = dir.join("out");
+        let mut args = vec![
+            "sweep",
+            "plan",
+            s(file),
+            "--emit",
+            "slurm",
+            "--out",
+            s(&out),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args)
+    };
+    let long = sweep(5000);
+    let script = plan(&long, &[]);
+    // The memory: the largest point's estimate (docs/design.md section 12)
+    // with half again as margin, in MiB.
+    let experiment = &Sweep::load(&long).unwrap().points[0].experiment;
+    let estimate = tpi::trainer::memory::estimate(experiment).bytes;
+    let mib = (1.5 * estimate / (1024.0 * 1024.0)).ceil() as u64;
+    assert_eq!(sbatch(&script, "mem"), format!("{mib}M"), "{script}");
+    assert!(mib > 4096, "65536 vehicle agents need GiBs: {mib} MiB");
+    // The time: above what this machine measured (22 ms per paper-scale
+    // iteration on two cores, docs/performance.md, at 64 times the agents),
+    // longer for more iterations, shorter on more threads.
+    let time = slurm_seconds(sbatch(&script, "time"));
+    assert!(time as f64 > 5000.0 * 64.0 * 0.022, "{time} s");
+    assert!(time > slurm_seconds(sbatch(&plan(&sweep(500), &[]), "time")));
+    let wide = plan(&long, &["--threads", "8"]);
+    assert!(slurm_seconds(sbatch(&wide, "time")) < time);
+    assert_eq!(sbatch(&wide, "cpus-per-task"), "8");
+    // Both given.
+    let given = plan(&long, &["--time", "1-12:00:00", "--mem", "64G"]);
+    assert_eq!(sbatch(&given, "time"), "1-12:00:00");
+    assert_eq!(sbatch(&given, "mem"), "64G");
+    for (flag, value) in [("--time", "soon"), ("--time", "1:2:3:4"), ("--mem", "lots")] {
+        let out = dir.join("out");
+        let args = [
+            "sweep",
+            "plan",
+            s(&long),
+            "--emit",
+            "slurm",
+            "--out",
+            s(&out),
+            flag,
+            value,
+        ];
+        assert_input_error(&tpi(&args), &[flag, value]);
+    }
 }
 
 #[test]
