@@ -15,6 +15,7 @@ mod fused;
 mod gare;
 mod greedy;
 mod hamiltonian;
+mod layers;
 mod library;
 mod mlp;
 mod structure;

@@ -1,0 +1,171 @@
+//! The house's layers (docs/design.md, "The layers"): every `crate::` path
+//! in `src/` names a module of its own layer or below, so the import graph
+//! has no circle, and no file outside the fused kernels passes 500 lines.
+
+use std::path::{Path, PathBuf};
+
+/// The modules, bottom layer first; a module may import from the layers
+/// below it and from the modules before it in its own layer.
+const LAYERS: &[&[&str]] = &[
+    // Foundations: tensors and the host, errors, checks, threads, memory.
+    &[
+        "error",
+        "validate",
+        "compute",
+        "host",
+        "parallel",
+        "allocator",
+    ],
+    // The problem: the Riccati solver and the plants.
+    &["gare", "plant"],
+    // The learners: the integral residual's settings and window (tensors
+    // only; the value network's settings name them), the approximators.
+    &["integral", "approximator"],
+    // The iteration's parts.
+    &["hamiltonian", "state_set", "optimizer", "rollback"],
+    // The closed loop: laws, rollouts, the step a rollout can trust.
+    &["closed_loop"],
+    // What a run holds against the cost the closed loop pays.
+    &["value_check", "value_targets"],
+    // Every section's settings, gathered.
+    &["experiment"],
+    &["trainer"],
+    // Computation on laws and experiments: audit, tracking, exact answers.
+    &["evaluation"],
+    // Input and output: run folders, checkpoints and exports read into
+    // controllers, metrics, reports and figures.
+    &["io"],
+    // Whole runs.
+    &["bench", "training", "sweep", "reproduce"],
+    &["cli"],
+];
+
+/// The file allowed past [`MAX_LINES`]: a list of kernels.
+const LONG_FILE: &str = "approximator/fused/kernels.rs";
+const MAX_LINES: usize = 500;
+
+fn src() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
+}
+
+/// Every `.rs` file below `dir`, as paths relative to `src/`.
+fn files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path.strip_prefix(src()).unwrap().to_path_buf());
+        }
+    }
+}
+
+/// The position of a top-level module in the flattened order, and its layer.
+fn rank(module: &str) -> Option<(usize, usize)> {
+    let mut position = 0;
+    for (layer, modules) in LAYERS.iter().enumerate() {
+        for m in *modules {
+            if *m == module {
+                return Some((position, layer));
+            }
+            position += 1;
+        }
+    }
+    None
+}
+
+/// The top-level modules a file's code names with `crate::` (comments
+/// dropped), each with the path's start, for the message.
+fn imports(text: &str) -> Vec<(String, String)> {
+    let code: String = text
+        .lines()
+        .map(|l| l.split("//").next().unwrap_or(""))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let ident = |s: &str| -> String {
+        s.chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect()
+    };
+    let mut out = Vec::new();
+    for (at, _) in code.match_indices("crate::") {
+        let rest = &code[at + "crate::".len()..];
+        // `crate::{a::X, b}`: each top-level name in the braces.
+        let names = match rest.strip_prefix('{') {
+            Some(inner) => {
+                let inner = &inner[..inner.find('}').unwrap_or(inner.len())];
+                inner.split(',').map(|p| ident(p.trim())).collect()
+            }
+            None => vec![ident(rest)],
+        };
+        let shown: String = rest.chars().take_while(|c| !"; \n(".contains(*c)).collect();
+        out.extend(names.into_iter().map(|n| (n, format!("crate::{shown}"))));
+    }
+    out
+}
+
+#[test]
+fn no_module_imports_from_a_layer_above_it() {
+    let mut all = Vec::new();
+    files(&src(), &mut all);
+    all.sort();
+    let mut wrong = Vec::new();
+    for file in &all {
+        let first = file.components().next().unwrap().as_os_str();
+        let module = first.to_string_lossy().trim_end_matches(".rs").to_string();
+        if module == "lib" || module == "main" {
+            continue;
+        }
+        let Some((own, layer)) = rank(&module) else {
+            wrong.push(format!(
+                "src/{}: module `{module}` is in no layer (add it to LAYERS and docs/design.md)",
+                file.display()
+            ));
+            continue;
+        };
+        let text = std::fs::read_to_string(src().join(file)).unwrap();
+        for (target, path) in imports(&text) {
+            if target == module {
+                continue;
+            }
+            match rank(&target) {
+                Some((other, other_layer)) if other > own => wrong.push(format!(
+                    "src/{} (`{module}`, layer {layer}) imports `{path}` (`{target}`, layer {other_layer})",
+                    file.display()
+                )),
+                Some(_) => {}
+                None => wrong.push(format!(
+                    "src/{}: `{path}` names `{target}`, which is in no layer",
+                    file.display()
+                )),
+            }
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "imports against the layers:\n{}",
+        wrong.join("\n")
+    );
+}
+
+#[test]
+fn no_file_but_the_kernels_passes_500_lines() {
+    let mut all = Vec::new();
+    files(&src(), &mut all);
+    let long: Vec<String> = all
+        .iter()
+        .filter(|f| f.as_path() != Path::new(LONG_FILE))
+        .filter_map(|f| {
+            let lines = std::fs::read_to_string(src().join(f))
+                .unwrap()
+                .lines()
+                .count();
+            (lines > MAX_LINES).then(|| format!("src/{}: {lines} lines", f.display()))
+        })
+        .collect();
+    assert!(
+        long.is_empty(),
+        "files over {MAX_LINES} lines:\n{}",
+        long.join("\n")
+    );
+}
