@@ -1,7 +1,7 @@
-//! Checkpoints, exact resume, and policy export, through the binary as a user
-//! runs them: a resumed run ends bit-identical to the uninterrupted one, an
-//! interrupted checkpoint write leaves the previous one usable, an export
-//! round-trips, and bad input is a one-line error that touches nothing.
+//! Checkpoints and policy export, through the binary as a user runs them:
+//! an interrupted checkpoint write leaves the previous one usable, Ctrl-C
+//! saves one, an export round-trips, and bad input is a one-line error that
+//! touches nothing. The exact resume is `resume.rs`.
 
 use crate::common;
 
@@ -13,12 +13,12 @@ use common::{assert_input_error, interrupt, ok, scratch, tpi, wait_for};
 use safetensors::SafeTensors;
 use safetensors::tensor::Dtype;
 
-fn s(p: &Path) -> &str {
+pub(crate) fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
 /// The vehicle at test scale: 16 agents, one hidden layer of 8 per network.
-fn small_vehicle(dir: &Path) -> PathBuf {
+pub(crate) fn small_vehicle(dir: &Path) -> PathBuf {
     small(
         dir,
         include_str!("../../experiments/vehicle.toml"),
@@ -27,7 +27,7 @@ fn small_vehicle(dir: &Path) -> PathBuf {
 }
 
 /// An experiment's text at the small vehicle's scale, written as `name.toml`.
-fn small(dir: &Path, text: &str, name: &str) -> PathBuf {
+pub(crate) fn small(dir: &Path, text: &str, name: &str) -> PathBuf {
     let text = text
         .replace("hidden = [256, 256, 256]", "hidden = [8, 8]")
         .replace("agents = 512 ", "agents = 16 ");
@@ -63,227 +63,6 @@ fn train_small_vehicle(dir: &Path, iterations: usize) -> (PathBuf, PathBuf) {
         s(&run),
     ]);
     (experiment, run)
-}
-
-/// Every tensor of a run's newest checkpoint, via `tpi export --what all --format json`.
-fn weights(run: &Path, dir: &Path, name: &str) -> serde_json::Value {
-    weights_of(run, dir, name, "last")
-}
-
-/// The `which` weights (`last` or `average`) of a run, exported as JSON.
-fn weights_of(run: &Path, dir: &Path, name: &str, which: &str) -> serde_json::Value {
-    let out = dir.join(format!("{name}-{which}.safetensors"));
-    ok(&[
-        "export",
-        "--checkpoint",
-        s(run),
-        "--out",
-        s(&out),
-        "--what",
-        "all",
-        "--format",
-        "json",
-        "--weights",
-        which,
-    ]);
-    let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
-            .unwrap();
-    json["tensors"].clone()
-}
-
-/// metrics.csv rows without the timing column.
-fn metrics(run: &Path) -> Vec<String> {
-    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
-    text.lines()
-        .map(|l| {
-            l.split(',')
-                .enumerate()
-                .filter(|(i, _)| *i != 4)
-                .map(|(_, v)| v)
-                .collect::<Vec<_>>()
-                .join(",")
-        })
-        .collect()
-}
-
-fn assert_resume_is_exact(experiment: &str, n: usize, precision: &str, dir: &Path) {
-    let (straight, split) = (dir.join("straight"), dir.join("split"));
-    let (n, two_n) = (n.to_string(), (2 * n).to_string());
-    let train = |iterations: &str, out: &Path| {
-        ok(&[
-            "train",
-            "-e",
-            experiment,
-            "--precision",
-            precision,
-            "--iterations",
-            iterations,
-            "--quiet",
-            "--out",
-            s(out),
-        ])
-    };
-    train(&two_n, &straight);
-    train(&n, &split);
-    ok(&[
-        "train",
-        "--resume",
-        s(&split),
-        "--iterations",
-        &two_n,
-        "--quiet",
-    ]);
-    let (a, b) = (
-        weights(&straight, dir, "straight"),
-        weights(&split, dir, "split"),
-    );
-    assert!(a.as_object().is_some_and(|o| !o.is_empty()));
-    assert_eq!(
-        a, b,
-        "the resumed run's weights differ from the uninterrupted run's"
-    );
-    assert_eq!(metrics(&straight), metrics(&split), "metrics rows differ");
-    // The aircraft keeps an iterate average: it resumes exactly too.
-    if experiment == "aircraft" {
-        let (a, b) = (
-            weights_of(&straight, dir, "straight", "average"),
-            weights_of(&split, dir, "split", "average"),
-        );
-        assert_ne!(a, weights(&straight, dir, "straight"));
-        assert_eq!(a, b, "the resumed run's average differs");
-    }
-}
-
-#[test]
-fn a_resumed_aircraft_run_is_bit_identical() {
-    let dir = scratch("aircraft");
-    assert_resume_is_exact("aircraft", 300, "f32", &dir);
-}
-
-#[test]
-fn a_resumed_vehicle_run_is_bit_identical() {
-    let dir = scratch("vehicle");
-    let experiment = small_vehicle(&dir);
-    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
-    // The same with the plant written as formulas.
-    let dir = scratch("vehicle-expression");
-    let text = include_str!("../../experiments/vehicle-expression.toml");
-    let experiment = small(&dir, text, "small-vehicle-expression");
-    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
-}
-
-/// The value check (every 10 iterations, so one falls before the split and
-/// one after), the best iterate it keeps and the integral residual's window
-/// all come back from a checkpoint: the resumed run is the straight one.
-#[test]
-fn a_resumed_run_with_value_checks_and_an_integral_residual_is_bit_identical() {
-    let dir = scratch("vehicle-checked");
-    let text = format!(
-        "{}\n[value.integral]\nwindow = 5\n\n[value_check]\nevery = 10\nstarts = 4\nhorizon = 0.3\n",
-        include_str!("../../experiments/vehicle.toml")
-    );
-    let experiment = small(&dir, &text, "small-vehicle-checked");
-    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
-    let (straight, split) = (dir.join("straight"), dir.join("split"));
-    let (a, b) = (
-        weights_of(&straight, &dir, "straight", "best"),
-        weights_of(&split, &dir, "split", "best"),
-    );
-    assert_eq!(a, b, "the resumed run's best iterate differs");
-    let metrics = std::fs::read_to_string(straight.join("metrics.csv")).unwrap();
-    let header: Vec<&str> = metrics.lines().next().unwrap().split(',').collect();
-    let i = header
-        .iter()
-        .position(|h| *h == "integral_residual")
-        .unwrap();
-    let filled = metrics
-        .lines()
-        .skip(1)
-        .filter(|l| !l.split(',').nth(i).unwrap().is_empty());
-    assert!(
-        filled.count() >= 30,
-        "the residual is recorded once the window is full"
-    );
-}
-
-/// The safety net at a hair trigger (a 2% rise over 3 iterations is a
-/// blow-up, every checkpoint healthy): the rollbacks happen, each goes back
-/// to a checkpoint and halves the policy and disturbance rates, metrics.csv
-/// keeps one row per iteration of the path that was kept, and a run split
-/// across them ends bit-identical to the straight one.
-#[test]
-fn a_run_that_rolls_back_resumes_bit_identical() {
-    let dir = scratch("rollback");
-    let text = format!(
-        "{}\n[rollback]\nwindow = 3\nfactor = 1.02\nrelative = 0.0\nhealthy = 100.0\nmax = 3\n",
-        include_str!("../../experiments/vehicle-network.toml")
-    );
-    let experiment = small(&dir, &text, "small-vehicle-rollback");
-    let (straight, split) = (dir.join("straight"), dir.join("split"));
-    let train = |iterations: &str, out: &Path| {
-        ok(&[
-            "train",
-            "-e",
-            s(&experiment),
-            "--iterations",
-            iterations,
-            "--checkpoint-every",
-            "5",
-            "--quiet",
-            "--out",
-            s(out),
-        ])
-    };
-    train("40", &straight);
-    train("20", &split);
-    ok(&[
-        "train",
-        "--resume",
-        s(&split),
-        "--iterations",
-        "40",
-        "--quiet",
-    ]);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(straight.join("summary.json")).unwrap())
-            .unwrap();
-    let events = summary["rollbacks"].as_array().unwrap();
-    assert_eq!(events.len(), 3, "{events:?}");
-    for (i, e) in events.iter().enumerate() {
-        assert!(e["to"].as_u64() < e["detected"].as_u64(), "{e}");
-        assert_eq!(e["rate_scale"].as_f64(), Some(0.5f64.powi(i as i32 + 1)));
-    }
-    let rows = metrics(&straight);
-    let header: Vec<&str> = rows[0].split(',').collect();
-    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let iterations: Vec<String> = rows[1..]
-        .iter()
-        .map(|r| r.split(',').next().unwrap().to_string())
-        .collect();
-    let expected: Vec<String> = (1..=40).map(|k| k.to_string()).collect();
-    assert_eq!(iterations, expected, "one row per iteration kept");
-    let last: Vec<&str> = rows.last().unwrap().split(',').collect();
-    assert_eq!(last[column("rollbacks")], "3");
-    assert_eq!(last[column("rate_scale")], "1.25e-1");
-    assert_eq!(
-        weights(&straight, &dir, "straight"),
-        weights(&split, &dir, "split"),
-        "the resumed run's weights differ from the uninterrupted run's"
-    );
-    assert_eq!(metrics(&straight), metrics(&split), "metrics rows differ");
-}
-
-/// In f64 the agents' states survive `state.json` only with serde_json's
-/// exact float parsing (`float_roundtrip`); without it a state can come back
-/// one unit in the last place off and the resumed run drifts from there.
-#[test]
-fn a_resumed_f64_run_is_bit_identical() {
-    let dir = scratch("aircraft-f64");
-    assert_resume_is_exact("aircraft", 300, "f64", &dir);
-    let dir = scratch("vehicle-f64");
-    let experiment = small_vehicle(&dir);
-    assert_resume_is_exact(s(&experiment), 20, "f64", &dir);
 }
 
 #[test]

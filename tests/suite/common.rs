@@ -196,3 +196,7 @@ pub fn central_difference(
         .map(|(a, b)| (a - b) / (2.0 * h))
         .collect()
 }
+
+/// The vehicle with networks for every player (`vehicle-network`), the
+/// base of the tests that vary its networks.
+pub const VEHICLE: &str = include_str!("../../experiments/vehicle-network.toml");

@@ -1,6 +1,7 @@
 //! The house's layers (docs/design.md, "The layers"): every `crate::` path
 //! in `src/` names a module of its own layer or below, so the import graph
-//! has no circle, and no file outside the fused kernels passes 500 lines.
+//! has no circle, and no source file (the library's, the tests', the
+//! benches' and examples') outside the fused kernels passes 500 lines.
 
 use std::path::{Path, PathBuf};
 
@@ -48,14 +49,14 @@ fn src() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
 }
 
-/// Every `.rs` file below `dir`, as paths relative to `src/`.
-fn files(dir: &Path, out: &mut Vec<PathBuf>) {
+/// Every `.rs` file below `dir`, as paths relative to `root`.
+fn files(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         if path.is_dir() {
-            files(&path, out);
+            files(root, &path, out);
         } else if path.extension().is_some_and(|e| e == "rs") {
-            out.push(path.strip_prefix(src()).unwrap().to_path_buf());
+            out.push(path.strip_prefix(root).unwrap().to_path_buf());
         }
     }
 }
@@ -107,7 +108,7 @@ fn imports(text: &str) -> Vec<(String, String)> {
 #[test]
 fn no_module_imports_from_a_layer_above_it() {
     let mut all = Vec::new();
-    files(&src(), &mut all);
+    files(&src(), &src(), &mut all);
     all.sort();
     let mut wrong = Vec::new();
     for file in &all {
@@ -150,17 +151,20 @@ fn no_module_imports_from_a_layer_above_it() {
 
 #[test]
 fn no_file_but_the_kernels_passes_500_lines() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut all = Vec::new();
-    files(&src(), &mut all);
+    for dir in ["src", "tests", "benches", "examples"] {
+        files(root, &root.join(dir), &mut all);
+    }
     let long: Vec<String> = all
         .iter()
-        .filter(|f| f.as_path() != Path::new(LONG_FILE))
+        .filter(|f| f.as_path() != Path::new("src").join(LONG_FILE))
         .filter_map(|f| {
-            let lines = std::fs::read_to_string(src().join(f))
+            let lines = std::fs::read_to_string(root.join(f))
                 .unwrap()
                 .lines()
                 .count();
-            (lines > MAX_LINES).then(|| format!("src/{}: {lines} lines", f.display()))
+            (lines > MAX_LINES).then(|| format!("{}: {lines} lines", f.display()))
         })
         .collect();
     assert!(
