@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::approximator::{
-    GreedyConfig, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings, Saturation,
+    GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings,
+    Saturation,
     ValueConfig,
 };
 use crate::compute::{BackendKind, Precision};
@@ -323,6 +324,7 @@ impl Experiment {
             _ => GreedyConfig {
                 bound: self.policy_bound(),
                 saturation: Saturation::Clip,
+                input: InputMatrix::State,
             },
         }
     }

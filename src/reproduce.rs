@@ -24,7 +24,7 @@ use crate::evaluation::audit::{
     AuditSettings, ControllerAudit, DEFAULT_HORIZON, Starts, audit_all,
 };
 use crate::evaluation::robustness::{self, Ranges};
-use crate::evaluation::tracking::{self, TrackingSettings};
+use crate::evaluation::tracking;
 use crate::io::audit::AuditHeader;
 use crate::io::{self, evaluation, write_atomic};
 use crate::sweep::Sweep;
@@ -193,8 +193,8 @@ fn run_seed(
         Which::Aircraft => (aircraft_report(&folder.join("aircraft"))?, None),
         Which::Vehicle => {
             let (tpi, dgpi) = (folder.join("tpi"), folder.join("dgpi"));
-            let (experiment, _, mut one) =
-                tracking::evaluate(&tpi, &[1f64.to_radians()], TrackingSettings::default())?;
+            let (experiment, _, mut one, _) =
+                tracking::evaluate(&tpi, &[1f64.to_radians()], None)?;
             let trajectory = one.pop().expect("one slope, one trajectory");
             evaluation::write_tracking(folder, &experiment.name, 1.0, &trajectory)?;
             let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?

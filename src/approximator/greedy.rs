@@ -1,9 +1,9 @@
 //! The greedy law of a value (docs/design.md section 20). For a plant
 //! affine in its inputs, `F = f(x) + B(x) u + D(x) w`, with the cost
 //! `c(x) + (u - u_e)' R (u - u_e) - gamma^2 |w|^2`, the Hamiltonian is a
-//! quadratic in `u` and in `w`, and its saddle point is explicit:
+//! quadratic in `u`, and its minimiser is explicit:
 //!
-//!     u = sat(u_e - R^-1 B(x)' dV/dx / 2),    w = sat(D(x)' dV/dx / (2 gamma^2))
+//!     u = sat(u_e - R^-1 B(x)' dV/dx / 2)
 //!
 //! `sat` is the control's bound: a hard clip (the exact minimiser of `H` over
 //! the box, for a diagonal `R`) or `s tanh(v / s)`, the network head's form.
@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use super::ValueFunction;
 use crate::compute::Compute;
-use crate::plant::{OperatingPoint, Plant};
+use crate::plant::Plant;
 use crate::validate::{Check, invalid};
 
 /// How a greedy law meets its bound.
@@ -53,6 +53,9 @@ pub struct GreedyConfig {
     /// How the bound is met.
     #[serde(default)]
     pub saturation: Saturation,
+    /// Where `B` is read: at the state (default) or at the operating point.
+    #[serde(default)]
+    pub input: InputMatrix,
 }
 
 impl GreedyConfig {
@@ -79,124 +82,103 @@ impl GreedyConfig {
     }
 }
 
-/// Which player a greedy law is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Player {
-    /// `u = sat(u_e - R^-1 B' dV/dx / 2)`, minimising `H`.
-    Control,
-    /// `w = sat(D' dV/dx / (2 gamma^2))`, maximising it.
-    Disturbance,
+/// Where the law reads the input matrix `B`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum InputMatrix {
+    /// `B(x)` at each state: the exact minimiser of `H`.
+    #[default]
+    State,
+    /// `B(x_e)`, the linearisation's: the minimiser of `H` for the plant
+    /// linearised in its inputs at the operating point. On the vehicle the
+    /// state's `B(x)` lets steering brake (its drag `k_f slip delta / m`),
+    /// and the law of an approximate value uses it to regulate the speed at
+    /// the lateral motion's expense (docs/results.md, "The greedy law").
+    OperatingPoint,
 }
 
-/// The greedy law of one player, its constants made once.
+/// The greedy law of the control, its constants made once.
 #[derive(Debug, Clone)]
 pub struct Greedy {
-    player: Player,
-    /// `u_e` (zeros for the disturbance) `[1, k]`.
+    /// `u_e` `[1, m]`.
     centre: Tensor<2>,
-    /// The map from `B' dV/dx` (or `D' dV/dx`) to the unsaturated law,
-    /// `-R^-1 / 2` or `I / (2 gamma^2)`, `[k, k]` (symmetric).
+    /// The map from `B' dV/dx` to the unsaturated law, `-R^-1 / 2`, `[m, m]`
+    /// (symmetric).
     gain: Tensor<2>,
-    /// The probes of the differences: `u_e + p_j e_j` (`w = p_j e_j`) per
-    /// input, `p_j` the bound (1 where unbounded), `[k, 1, k]` as rows.
+    /// The probes of the differences: `u_e + p_j e_j` per control, `p_j`
+    /// the bound (1 where unbounded), `[1, m]` each.
     probes: Vec<(Tensor<2>, f64)>,
-    /// `u_e` for the other player's rows and `w = 0`, `[1, m]` and `[1, q]`.
-    rest: [Tensor<2>; 2],
-    /// `(s, -s)` as `[1, k]`, where bounded.
+    /// `w = 0`, `[1, q]`.
+    calm: Tensor<2>,
+    /// `B(x_e)'` `[n, m]`, where the law reads the operating point's.
+    fixed: Option<Tensor<2>>,
+    /// `(s, -s)` as `[1, m]`, where bounded.
     bound: Option<(Tensor<2>, Tensor<2>)>,
     saturation: Saturation,
 }
 
 impl Greedy {
-    /// The law of `player` for a plant with operating point `point` and
-    /// `m` controls, `q` disturbances.
-    pub fn new(
-        player: Player,
-        config: &GreedyConfig,
-        point: &OperatingPoint,
-        q: usize,
-        compute: &Compute,
-    ) -> Self {
+    /// The law for `plant` (its operating point's `u_e` and `R`), in `compute`.
+    pub fn new(config: &GreedyConfig, plant: &dyn Plant, compute: &Compute) -> Self {
+        let point = plant.operating_point();
         let m = point.control.len();
-        let (k, centre, gain) = match player {
-            Player::Control => {
-                let r = nalgebra::DMatrix::from_fn(m, m, |i, j| point.r[i][j]);
-                let inverse = r.try_inverse().expect("R is positive definite (validated)");
-                let gain: Vec<f64> = (0..m * m)
-                    .map(|ij| -0.5 * inverse[(ij / m, ij % m)])
-                    .collect();
-                (m, point.control.clone(), gain)
-            }
-            Player::Disturbance => {
-                let g = 1.0 / (2.0 * point.gamma * point.gamma);
-                let gain = (0..q * q)
-                    .map(|ij| if ij / q == ij % q { g } else { 0.0 })
-                    .collect();
-                (q, vec![0.0; q], gain)
-            }
-        };
-        let probes = (0..k)
+        let r = nalgebra::DMatrix::from_fn(m, m, |i, j| point.r[i][j]);
+        let inverse = r.try_inverse().expect("R is positive definite (validated)");
+        let gain: Vec<f64> = (0..m * m)
+            .map(|ij| -0.5 * inverse[(ij / m, ij % m)])
+            .collect();
+        let probes = (0..m)
             .map(|j| {
                 let p = config.bound.as_ref().map_or(1.0, |b| b[j]);
-                let mut row = centre.clone();
+                let mut row = point.control.clone();
                 row[j] += p;
-                (compute.tensor(row, 1, k), p)
+                (compute.tensor(row, 1, m), p)
             })
             .collect();
-        Self {
-            player,
-            centre: compute.tensor(centre, 1, k),
-            gain: compute.tensor(gain, k, k),
+        let mut greedy = Self {
+            centre: compute.tensor(point.control.clone(), 1, m),
+            gain: compute.tensor(gain, m, m),
             probes,
-            rest: [
-                compute.tensor(point.control.clone(), 1, m),
-                compute.zeros(1, q),
-            ],
+            calm: compute.zeros(1, plant.dims().q),
+            fixed: None,
             bound: config.bound.as_ref().map(|b| {
                 (
-                    compute.tensor(b.clone(), 1, k),
-                    compute.tensor(b.iter().map(|v| -v).collect(), 1, k),
+                    compute.tensor(b.clone(), 1, m),
+                    compute.tensor(b.iter().map(|v| -v).collect(), 1, m),
                 )
             }),
             saturation: config.saturation,
+        };
+        if config.input == InputMatrix::OperatingPoint {
+            let n = point.state.len();
+            let x_e = compute.tensor(point.state.clone(), 1, n);
+            // Rows B_j(x_e), [m, n]: transposed, the map from dV/dx.
+            greedy.fixed = Some(greedy.directions(plant, &x_e).transpose());
         }
+        greedy
     }
 
-    /// Which player this is.
-    pub fn player(&self) -> Player {
-        self.player
-    }
-
-    /// The input directions `B_j(x)` (or `D_j(x)`), `[k N, n]` stacked:
-    /// `(F(x, .., probe_j, ..) - F(x, .., centre, ..)) / p_j`, one plant
-    /// call on `(1 + k) N` rows.
+    /// The input directions `B_j(x)`, `[m N, n]` stacked: `(F(x, u_e + p_j
+    /// e_j, 0) - F(x, u_e, 0)) / p_j`, one plant call on `(1 + m) N` rows.
     fn directions(&self, plant: &dyn Plant, x: &Tensor<2>) -> Tensor<2> {
         let rows = x.dims()[0];
-        let k = self.probes.len();
+        let m = self.probes.len();
         let expand = |t: &Tensor<2>| t.clone().expand([rows, t.dims()[1]]);
-        let mine: Vec<Tensor<2>> = std::iter::once(&self.centre)
+        let controls: Vec<Tensor<2>> = std::iter::once(&self.centre)
             .chain(self.probes.iter().map(|(t, _)| t))
             .map(expand)
             .collect();
-        let other = expand(match self.player {
-            Player::Control => &self.rest[1],
-            Player::Disturbance => &self.rest[0],
-        });
-        let xs = Tensor::cat(vec![x.clone(); k + 1], 0);
-        let mine = Tensor::cat(mine, 0);
-        let other = Tensor::cat(vec![other; k + 1], 0);
-        let f = match self.player {
-            Player::Control => plant.dynamics(xs, mine, other),
-            Player::Disturbance => plant.dynamics(xs, other, mine),
-        };
+        let f = plant.dynamics(
+            Tensor::cat(vec![x.clone(); m + 1], 0),
+            Tensor::cat(controls, 0),
+            Tensor::cat(vec![expand(&self.calm); m + 1], 0),
+        );
         let base = f.clone().narrow(0, 0, rows);
         let columns: Vec<Tensor<2>> = self
             .probes
             .iter()
             .enumerate()
-            .map(|(j, (_, p))| {
-                (f.clone().narrow(0, (j + 1) * rows, rows) - base.clone()) * (1.0 / p)
-            })
+            .map(|(j, (_, p))| (f.clone().narrow(0, (j + 1) * rows, rows) - base.clone()) * (1.0 / p))
             .collect();
         Tensor::cat(columns, 0)
     }
@@ -204,15 +186,17 @@ impl Greedy {
     /// The law at states `x` `[N, n]` for costates `lambda = dV/dx` `[N, n]`:
     /// `B(x)' lambda` (or `D(x)' lambda`) from the input directions.
     pub fn law_of_gradient(&self, plant: &dyn Plant, x: Tensor<2>, lambda: Tensor<2>) -> Tensor<2> {
-        let rows = x.dims()[0];
-        let k = self.probes.len();
-        let directions = self.directions(plant, &x);
-        let b = Tensor::cat(
-            (0..k)
-                .map(|j| (directions.clone().narrow(0, j * rows, rows) * lambda.clone()).sum_dim(1))
-                .collect(),
-            1,
-        );
+        let b = match &self.fixed {
+            Some(b_t) => lambda.matmul(b_t.clone()),
+            None => {
+                let rows = x.dims()[0];
+                let directions = self.directions(plant, &x);
+                let column = |j: usize| {
+                    (directions.clone().narrow(0, j * rows, rows) * lambda.clone()).sum_dim(1)
+                };
+                Tensor::cat((0..self.probes.len()).map(column).collect(), 1)
+            }
+        };
         self.saturate(self.centre.clone() + b.matmul(self.gain.clone()))
     }
 

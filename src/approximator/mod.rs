@@ -14,7 +14,7 @@ mod networks;
 mod prior;
 mod quadratic;
 
-pub use greedy::{Greedy, GreedyConfig, Player, Saturation};
+pub use greedy::{Greedy, GreedyConfig, InputMatrix, Saturation};
 pub use linear::LinearMap;
 pub use mlp::{Activation, Dense, Head, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;

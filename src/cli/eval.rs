@@ -32,11 +32,13 @@ pub struct EvalArgs {
     /// Road side slope beta in degrees (w = sin(beta)).
     #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     slope_deg: f64,
-    /// Step (s) of the RK4 integration and of the control's sample and hold; the run
-    /// is repeated at half of it, and a note says where that moves I_phi or I_y by
-    /// more than 1%.
-    #[arg(long, default_value_t = TrackingSettings::default().dt)]
-    dt: f64,
+    /// Step (s) of the RK4 integration and of the control's sample and hold. Default:
+    /// the step faithful to the continuous loop (the sample and hold's stability
+    /// region for the loop linearised at x_e, at most the paper's 0.01 s, halved while
+    /// I_phi or I_y move by more than 1% at half of it). The run is repeated at half
+    /// the step either way, and a note says where that moves them by more than 1%.
+    #[arg(long)]
+    dt: Option<f64>,
     /// Folder for the trajectory CSV (default: the run folder, or
     /// `checkpoints/eval-<experiment>-<controller>`).
     #[arg(long)]
@@ -49,33 +51,15 @@ pub struct EvalArgs {
 /// Simulate, print the metrics, write the CSV.
 pub fn run(args: EvalArgs) -> Result<()> {
     let slope = check_slope(args.slope_deg)?;
-    if !(args.dt.is_finite() && args.dt > 0.0 && args.dt <= 1.0) {
+    if let Some(dt) = args.dt
+        && !(dt.is_finite() && dt > 0.0 && dt <= 1.0)
+    {
         return Err(Error::input(format!(
-            "--dt {}: expected a step in (0, 1] s",
-            args.dt
+            "--dt {dt}: expected a step in (0, 1] s"
         )));
     }
-    let settings = TrackingSettings {
-        dt: args.dt,
-        ..TrackingSettings::default()
-    };
-    let (experiment, label, iteration, trajectory) = simulate(&args, slope, settings)?;
-    let half = TrackingSettings {
-        dt: settings.dt / 2.0,
-        ..settings
-    };
-    let halved = simulate(&args, slope, half)?.3;
-    let step_check = StepCheck {
-        dt: settings.dt,
-        figures: vec![
-            (
-                "I_phi".into(),
-                trajectory.i_phi_degrees(),
-                halved.i_phi_degrees(),
-            ),
-            ("I_y".into(), trajectory.i_y(), halved.i_y()),
-        ],
-    };
+    let settings = TrackingSettings::default();
+    let (experiment, label, iteration, trajectory, step_check) = simulate(&args, slope)?;
     let folder = match (&args.out, &args.checkpoint, &args.controller) {
         (Some(out), _, _) => out.clone(),
         (None, Some(path), None) => checkpoint::run_folder(path)?,
@@ -100,7 +84,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
                 "i_y_m": trajectory.i_y(),
                 "stopped_at_s": trajectory.stopped_at,
                 "duration_s": settings.duration,
-                "dt_s": settings.dt,
+                "dt_s": step_check.dt,
                 "step_check": {
                     "change": step_check.change(),
                     "note": step_check.note(),
@@ -114,7 +98,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     let at = iteration.map_or(String::new(), |i| format!(" at iteration {i}"));
     println!(
         "`{}` ({label}){at}, slope {} deg, full model, RK4, dt {} s, {} s:",
-        experiment.name, args.slope_deg, settings.dt, settings.duration
+        experiment.name, args.slope_deg, step_check.dt, settings.duration
     );
     println!(
         "  I_phi = {:.4} deg   I_y = {:.4} m",
@@ -138,22 +122,19 @@ pub fn run(args: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// The experiment, the controller's label, the checkpoint's iteration and the run.
+/// The experiment, the controller's label, the checkpoint's iteration, the
+/// run and its step's check.
 fn simulate(
     args: &EvalArgs,
     slope: f64,
-    settings: TrackingSettings,
-) -> Result<(Experiment, String, Option<usize>, Trajectory)> {
+) -> Result<(Experiment, String, Option<usize>, Trajectory, StepCheck)> {
     let Some(text) = &args.controller else {
         let path = args.checkpoint.as_ref().expect("clap requires one of them");
-        let (experiment, iteration, mut runs) = tracking::evaluate(path, &[slope], settings)?;
+        let (experiment, iteration, mut runs, check) =
+            tracking::evaluate(path, &[slope], args.dt)?;
         let label = trained_label(&experiment);
-        return Ok((
-            experiment,
-            label,
-            Some(iteration),
-            runs.pop().expect("one slope"),
-        ));
+        let run = runs.pop().expect("one slope");
+        return Ok((experiment, label, Some(iteration), run, check));
     };
     let spec = ControllerSpec::parse(text)?;
     let experiment = match (&args.experiment, &args.checkpoint) {
@@ -168,6 +149,7 @@ fn simulate(
             }
         },
     };
-    let (label, mut runs) = tracking::evaluate_controller(&spec, &experiment, &[slope], settings)?;
-    Ok((experiment, label, None, runs.pop().expect("one slope")))
+    let (label, mut runs, check) =
+        tracking::evaluate_controller(&spec, &experiment, &[slope], args.dt)?;
+    Ok((experiment, label, None, runs.pop().expect("one slope"), check))
 }

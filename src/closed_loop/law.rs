@@ -9,7 +9,7 @@ use burn::module::Module;
 use burn::tensor::Tensor;
 use nalgebra::DMatrix;
 
-use crate::approximator::{Approximator, Greedy, GreedyConfig, Player, Policy, Value};
+use crate::approximator::{Approximator, Greedy, GreedyConfig, Policy, Value};
 use crate::compute::Compute;
 use crate::plant::{FormulaLaw, Plant};
 
@@ -112,13 +112,7 @@ impl GreedyLaw {
         if !model.input_affine() {
             return None;
         }
-        let greedy = Greedy::new(
-            Player::Control,
-            config,
-            &model.operating_point(),
-            model.dims().q,
-            compute,
-        );
+        let greedy = Greedy::new(config, model.as_ref(), compute);
         Some(Self {
             value: value.no_grad(),
             greedy,

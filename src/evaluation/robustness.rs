@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use super::tracking::{self, TrackingSettings, Trajectory, check_slope};
+use super::tracking::{self, Trajectory, check_slope};
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::ControllerSpec;
 use crate::trainer::checkpoint;
@@ -46,8 +46,8 @@ pub fn sweep(tpi: &Path, dgpi: &Path, slopes_deg: &[f64]) -> Result<Sweep> {
     let radians: Vec<f64> = slopes_deg.iter().map(|s| s.to_radians()).collect();
     Ok(Sweep {
         slopes_deg: slopes_deg.to_vec(),
-        tpi: tracking::evaluate(tpi, &radians, TrackingSettings::default())?.2,
-        dgpi: tracking::evaluate(dgpi, &radians, TrackingSettings::default())?.2,
+        tpi: tracking::evaluate(tpi, &radians, None)?.2,
+        dgpi: tracking::evaluate(dgpi, &radians, None)?.2,
         others: Vec::new(),
     })
 }
@@ -58,12 +58,8 @@ impl Sweep {
         let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
         let radians: Vec<f64> = self.slopes_deg.iter().map(|s| s.to_radians()).collect();
         for spec in specs {
-            self.others.push(tracking::evaluate_controller(
-                spec,
-                &experiment,
-                &radians,
-                TrackingSettings::default(),
-            )?);
+            let (label, runs, _) = tracking::evaluate_controller(spec, &experiment, &radians, None)?;
+            self.others.push((label, runs));
         }
         Ok(self)
     }

@@ -14,7 +14,7 @@ use std::path::Path;
 
 use burn::module::Module;
 
-use crate::closed_loop::Law;
+use crate::closed_loop::{Integrator, Law, STEP_TOLERANCE, StepCheck, faithful_step};
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::{self, ControllerSpec};
@@ -222,6 +222,52 @@ pub fn simulate(
     out
 }
 
+/// The step of a tracking run faithful to the continuous loop (docs/design.md
+/// section 20): the stable step of the control's sample and hold (explicit
+/// Euler's region, for the loop `d/dx F(x, u(x), 0)` linearised at `x_e`
+/// on `model`, the law's own plant), at most `settings.dt`; halved (at
+/// most three times) while `I_phi` or `I_y` at the slopes move by more
+/// than 1% at half the step. The settings at that step and its check
+/// (which notes a step still too coarse).
+pub fn faithful(
+    plant: &dyn Plant,
+    model: &dyn Plant,
+    law: &Law,
+    slopes: &[f64],
+    settings: TrackingSettings,
+    compute: &Compute,
+) -> (TrackingSettings, StepCheck) {
+    let x_e = model.operating_point().state;
+    let choice = faithful_step(model, law, &[x_e], Integrator::Euler, settings.dt, compute);
+    // A whole number of steps over the run.
+    let mut dt = settings.duration / (settings.duration / choice.dt).ceil();
+    for halvings in 0.. {
+        let at = TrackingSettings { dt, ..settings };
+        let half = TrackingSettings { dt: dt / 2.0, ..settings };
+        let [a, b] = [at, half].map(|s| simulate(plant, law, slopes, s, compute));
+        let figures = a
+            .iter()
+            .zip(&b)
+            .flat_map(|(a, b)| {
+                let deg = a.slope.to_degrees();
+                [
+                    (format!("I_phi at {deg} deg"), a.i_phi_degrees(), b.i_phi_degrees()),
+                    (format!("I_y at {deg} deg"), a.i_y(), b.i_y()),
+                ]
+            })
+            .collect();
+        let check = StepCheck { dt, figures };
+        if check.change() <= STEP_TOLERANCE || halvings == MAX_HALVINGS {
+            return (at, check);
+        }
+        dt /= 2.0;
+    }
+    unreachable!("the loop returns")
+}
+
+/// Halvings of the step [`faithful`] may make.
+const MAX_HALVINGS: usize = 3;
+
 /// Largest slope accepted, in degrees: `w = sin(beta)` must stay a side slope.
 pub const MAX_SLOPE_DEG: f64 = 45.0;
 
@@ -293,13 +339,14 @@ pub fn csv(t: &Trajectory) -> Vec<u8> {
 
 /// The trained controller of a vehicle checkpoint (its policy, or the
 /// greedy law of its value, which reads the training's model) on the full
-/// model at each slope (radians): the checkpoint's experiment, its
-/// iteration, and the trajectories.
+/// model at each slope (radians), at `dt` or the faithful step
+/// ([`faithful`]): the checkpoint's experiment, its iteration, the
+/// trajectories and the step's check.
 pub fn evaluate(
     path: &Path,
     slopes: &[f64],
-    settings: TrackingSettings,
-) -> Result<(Experiment, usize, Vec<Trajectory>)> {
+    dt: Option<f64>,
+) -> Result<(Experiment, usize, Vec<Trajectory>, StepCheck)> {
     let (experiment, plant, loaded) = load_vehicle(path)?;
     let compute = Compute::new(BackendKind::default(), experiment.precision);
     let run = &loaded.state.experiment;
@@ -307,28 +354,66 @@ pub fn evaluate(
         Some(policy) => Law::Policy(policy.valid()),
         None => controller::greedy_law(run, loaded.networks.value, &compute)?.valid(),
     };
-    let trajectories = simulate(plant.as_ref(), &law, slopes, settings, &compute);
-    Ok((experiment, loaded.state.iteration, trajectories))
+    let model = plant::build(&run.plant, &compute);
+    let (trajectories, check) = run_at(plant.as_ref(), model.as_ref(), &law, slopes, dt, &compute);
+    Ok((experiment, loaded.state.iteration, trajectories, check))
+}
+
+/// The runs at `dt`, or at the faithful step, and the step's check.
+fn run_at(
+    plant: &dyn Plant,
+    model: &dyn Plant,
+    law: &Law,
+    slopes: &[f64],
+    dt: Option<f64>,
+    compute: &Compute,
+) -> (Vec<Trajectory>, StepCheck) {
+    let defaults = TrackingSettings::default();
+    let settings = match dt {
+        None => faithful(plant, model, law, slopes, defaults, compute).0,
+        Some(dt) => TrackingSettings { dt, ..defaults },
+    };
+    let runs = simulate(plant, law, slopes, settings, compute);
+    let half = TrackingSettings {
+        dt: settings.dt / 2.0,
+        ..settings
+    };
+    let halved = simulate(plant, law, slopes, half, compute);
+    let figures = runs
+        .iter()
+        .zip(&halved)
+        .flat_map(|(a, b)| {
+            let deg = a.slope.to_degrees();
+            [
+                (format!("I_phi at {deg} deg"), a.i_phi_degrees(), b.i_phi_degrees()),
+                (format!("I_y at {deg} deg"), a.i_y(), b.i_y()),
+            ]
+        })
+        .collect();
+    (
+        runs,
+        StepCheck {
+            dt: settings.dt,
+            figures,
+        },
+    )
 }
 
 /// Any controller `spec` names (a checkpoint, an export, `riccati`, a
 /// formula) for the vehicle `experiment`, on the full model at each slope
-/// (radians): its label and the trajectories.
+/// (radians), at `dt` or the faithful step: its label, the trajectories and
+/// the step's check.
 pub fn evaluate_controller(
     spec: &ControllerSpec,
     experiment: &Experiment,
     slopes: &[f64],
-    settings: TrackingSettings,
-) -> Result<(String, Vec<Trajectory>)> {
+    dt: Option<f64>,
+) -> Result<(String, Vec<Trajectory>, StepCheck)> {
     let (full, plant) = full_model(experiment, &experiment.name)?;
     let compute = Compute::new(BackendKind::default(), full.precision);
     let controller = controller::load(spec, experiment, &compute)?;
-    let trajectories = simulate(
-        plant.as_ref(),
-        &controller.law.valid(),
-        slopes,
-        settings,
-        &compute,
-    );
-    Ok((controller.label, trajectories))
+    let model = plant::build(&experiment.plant, &compute);
+    let law = controller.law.valid();
+    let (trajectories, check) = run_at(plant.as_ref(), model.as_ref(), &law, slopes, dt, &compute);
+    Ok((controller.label, trajectories, check))
 }

@@ -157,8 +157,9 @@ pub fn greedy_export(
         "control": point.control,
         "bound": config.bound,
         "saturation": config.saturation.name(),
+        "input": config.input,
         "plant": plant,
-        "evaluation": "u = sat(control - R^-1 B(x)' dV/dx / 2), B(x) = dF/du of `plant` (constant in u), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound)",
+        "evaluation": "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of `plant` (constant in u) at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound)",
     });
     description["outputs"] = named(outputs);
     NetworkExport {
@@ -495,6 +496,8 @@ impl<'a> ExportFile<'a> {
                 .map_err(|e| bad(self.path, format!("metadata `bound`: {e}")))?,
             saturation: serde_json::from_value(net["saturation"].clone())
                 .map_err(|e| bad(self.path, format!("metadata `saturation`: {e}")))?,
+            input: serde_json::from_value(net["input"].clone())
+                .map_err(|e| bad(self.path, format!("metadata `input`: {e}")))?,
         };
         let plant: PlantConfig = serde_json::from_value(net["plant"].clone())
             .map_err(|e| bad(self.path, format!("metadata `plant`: {e}")))?;

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::ControllerSpec;
 use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all};
 use crate::evaluation::robustness::parse_range;
-use crate::evaluation::tracking::{self, TrackingSettings};
+use crate::evaluation::tracking;
 use crate::io::write_atomic;
 use crate::trainer::{Observer, checkpoint};
 use crate::training::Run;
@@ -46,6 +46,12 @@ pub struct RobustnessResult {
     pub max_i_y: f64,
     /// Slopes at which the car left the model's range.
     pub off_road: usize,
+    /// The tracking's step (s): faithful to the loop (docs/design.md section 20).
+    #[serde(default)]
+    pub dt: f64,
+    /// How far the figures moved at half the step.
+    #[serde(default)]
+    pub step_change: f64,
 }
 
 /// The audit's figures of the point's controller.
@@ -172,8 +178,7 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     let mut out = Evaluations::default();
     if !after.eval.is_empty() {
         let radians: Vec<f64> = after.eval.iter().map(|d| d.to_radians()).collect();
-        let (_, _, trajectories) =
-            tracking::evaluate(folder, &radians, TrackingSettings::default())?;
+        let (_, _, trajectories, _) = tracking::evaluate(folder, &radians, None)?;
         out.eval = after
             .eval
             .iter()
@@ -184,8 +189,7 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     if let Some(range) = &after.robustness {
         let slopes = parse_range(range, "[after] `robustness`")?;
         let radians: Vec<f64> = slopes.iter().map(|d| d.to_radians()).collect();
-        let (_, _, trajectories) =
-            tracking::evaluate(folder, &radians, TrackingSettings::default())?;
+        let (_, _, trajectories, check) = tracking::evaluate(folder, &radians, None)?;
         let worst = |f: &dyn Fn(&tracking::Trajectory) -> f64| {
             trajectories.iter().map(f).fold(0.0, f64::max)
         };
@@ -196,6 +200,8 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
                 .iter()
                 .filter(|t| t.stopped_at.is_some())
                 .count(),
+            dt: check.dt,
+            step_change: check.change(),
         });
     }
     if let Some(audit) = &after.audit {

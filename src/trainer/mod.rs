@@ -44,7 +44,7 @@ use burn::tensor::{Gradients, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{Approximator, Greedy, Networks, Player, Policy, PolicyConfig, Value};
+use crate::approximator::{Approximator, Greedy, Networks, Policy, PolicyConfig, Value};
 use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
 use crate::compute::{Compute, scalar};
 use crate::error::{Error, Result};
@@ -277,13 +277,9 @@ impl Trainer {
                 network,
                 optimizer: NetworkOptimizer::new(o, o.lr_policy),
             },
-            (None, PolicyConfig::Greedy(greedy)) => Control::Greedy(Greedy::new(
-                Player::Control,
-                greedy,
-                &plant.operating_point(),
-                dims.q,
-                &compute,
-            )),
+            (None, PolicyConfig::Greedy(greedy)) => {
+                Control::Greedy(Greedy::new(greedy, plant.as_ref(), &compute))
+            }
             (None, _) => unreachable!("only the greedy law has no approximator"),
         };
         let mut trainer = Self {

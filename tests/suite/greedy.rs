@@ -8,7 +8,7 @@ use std::sync::Arc;
 use burn::module::Module;
 
 use tpi::approximator::{
-    Approximator, GreedyConfig, Head, Mirror, MlpConfig, PriorForm, PriorValue, PriorValues,
+    Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm, PriorValue, PriorValues,
     Saturation, Value, ValueFunction,
 };
 use tpi::closed_loop::{GreedyLaw, Law, LinearFeedback};
@@ -74,6 +74,7 @@ fn the_greedy_law_is_the_argmin_of_h_over_a_grid_of_controls() {
         let config = GreedyConfig {
             bound: Some(bound.clone()),
             saturation,
+            input: InputMatrix::State,
         };
         GreedyLaw::new(model.clone(), &config, value.clone(), &compute).unwrap()
     };
@@ -178,6 +179,7 @@ fn the_greedy_law_of_the_riccati_value_is_the_riccati_gain() {
     let config = GreedyConfig {
         bound: None,
         saturation: Saturation::Clip,
+        input: InputMatrix::State,
     };
     let law = GreedyLaw::new(model, &config, value, &compute).unwrap();
     let (x, xs) = random(&compute, &mut rng(4), 8, n, 1.0);
@@ -241,6 +243,7 @@ fn the_anchored_form_keeps_p_and_theta_star_at_the_operating_point_for_any_weigh
     let config = GreedyConfig {
         bound: None,
         saturation: Saturation::Clip,
+        input: InputMatrix::State,
     };
     let law = Law::Greedy(GreedyLaw::new(model.clone(), &config, value, &compute).unwrap());
     let k = tpi::evaluation::audit::controller::jacobian(&law, &x_e, 2, &compute).unwrap();
@@ -338,6 +341,7 @@ fn a_rollouts_gradient_through_the_greedy_law_is_the_central_difference() {
     let config = GreedyConfig {
         bound: Some(vec![std::f64::consts::PI / 9.0, 5.0]),
         saturation: Saturation::Tanh,
+        input: InputMatrix::State,
     };
     let law = Law::Greedy(GreedyLaw::new(model.clone(), &config, value, &compute).unwrap());
     let k = 40;
