@@ -11,8 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::approximator::{
     GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings,
-    Saturation,
-    ValueConfig,
+    Saturation, ValueConfig,
 };
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};

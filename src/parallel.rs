@@ -101,36 +101,6 @@ impl Drop for AddOnDrop<'_> {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn results_come_in_task_order() {
-        let squares = map_tasks((0..37u64).collect(), |i, t| {
-            assert_eq!(i as u64, t);
-            t * t
-        });
-        assert_eq!(squares, (0..37u64).map(|t| t * t).collect::<Vec<_>>());
-    }
-
-    #[test]
-    fn join_returns_both_sides() {
-        assert_eq!(join(|| 1, || "two"), (1, "two"));
-    }
-
-    #[test]
-    fn a_panicking_task_panics_the_caller() {
-        let outcome = std::panic::catch_unwind(|| {
-            map_tasks(vec![1, 2, 3, 4], |_, t| {
-                assert_ne!(t, 3, "task 3 fails");
-                t
-            })
-        });
-        assert!(outcome.is_err());
-    }
-}
-
 /// Run `f` (a loop of iterations, an audit, on `backend`) on a thread pool of its own,
 /// as many threads as rayon's global pool, whose other threads, on burn-flex,
 /// spin looking for work until `f` returns.
@@ -189,5 +159,35 @@ struct SetOnDrop<'a>(&'a AtomicBool);
 impl Drop for SetOnDrop<'_> {
     fn drop(&mut self) {
         self.0.store(true, Ordering::Release);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn results_come_in_task_order() {
+        let squares = map_tasks((0..37u64).collect(), |i, t| {
+            assert_eq!(i as u64, t);
+            t * t
+        });
+        assert_eq!(squares, (0..37u64).map(|t| t * t).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn join_returns_both_sides() {
+        assert_eq!(join(|| 1, || "two"), (1, "two"));
+    }
+
+    #[test]
+    fn a_panicking_task_panics_the_caller() {
+        let outcome = std::panic::catch_unwind(|| {
+            map_tasks(vec![1, 2, 3, 4], |_, t| {
+                assert_ne!(t, 3, "task 3 fails");
+                t
+            })
+        });
+        assert!(outcome.is_err());
     }
 }

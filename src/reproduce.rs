@@ -193,8 +193,7 @@ fn run_seed(
         Which::Aircraft => (aircraft_report(&folder.join("aircraft"))?, None),
         Which::Vehicle => {
             let (tpi, dgpi) = (folder.join("tpi"), folder.join("dgpi"));
-            let (experiment, _, mut one, _) =
-                tracking::evaluate(&tpi, &[1f64.to_radians()], None)?;
+            let (experiment, _, mut one, _) = tracking::evaluate(&tpi, &[1f64.to_radians()], None)?;
             let trajectory = one.pop().expect("one slope, one trajectory");
             evaluation::write_tracking(folder, &experiment.name, 1.0, &trajectory)?;
             let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?

@@ -178,7 +178,9 @@ impl Greedy {
             .probes
             .iter()
             .enumerate()
-            .map(|(j, (_, p))| (f.clone().narrow(0, (j + 1) * rows, rows) - base.clone()) * (1.0 / p))
+            .map(|(j, (_, p))| {
+                (f.clone().narrow(0, (j + 1) * rows, rows) - base.clone()) * (1.0 / p)
+            })
             .collect();
         Tensor::cat(columns, 0)
     }

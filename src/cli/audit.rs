@@ -46,10 +46,11 @@ pub struct AuditArgs {
     /// Horizon T of every rollout (s).
     #[arg(long, default_value_t = DEFAULT_HORIZON)]
     horizon: f64,
-    /// Step (s); the disturbance is constant over each. Default: per controller, the
-    /// step faithful to its continuous loop (from its linearisations and the
+    /// Step (s); the disturbance is constant over each. Default: the finest of the
+    /// controllers' faithful steps (each from its loop's linearisations and the
     /// integrator's stability region, at most T/200 and, for a trained controller, its
-    /// training step), checked at half of it.
+    /// training step), one for all so that they compare (a finer step is a finer
+    /// disturbance), checked at half of it.
     #[arg(long)]
     dt: Option<f64>,
     /// Integrator of the closed loop (`euler` is the training's).

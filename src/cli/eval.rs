@@ -130,8 +130,7 @@ fn simulate(
 ) -> Result<(Experiment, String, Option<usize>, Trajectory, StepCheck)> {
     let Some(text) = &args.controller else {
         let path = args.checkpoint.as_ref().expect("clap requires one of them");
-        let (experiment, iteration, mut runs, check) =
-            tracking::evaluate(path, &[slope], args.dt)?;
+        let (experiment, iteration, mut runs, check) = tracking::evaluate(path, &[slope], args.dt)?;
         let label = trained_label(&experiment);
         let run = runs.pop().expect("one slope");
         return Ok((experiment, label, Some(iteration), run, check));
@@ -151,5 +150,11 @@ fn simulate(
     };
     let (label, mut runs, check) =
         tracking::evaluate_controller(&spec, &experiment, &[slope], args.dt)?;
-    Ok((experiment, label, None, runs.pop().expect("one slope"), check))
+    Ok((
+        experiment,
+        label,
+        None,
+        runs.pop().expect("one slope"),
+        check,
+    ))
 }

@@ -208,6 +208,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
     );
     summary.answers.iter().for_each(print_answer);
     println!("{}", summary.verdict.line());
+    if let Some(note) = summary.check_step.note() {
+        println!("value check: {note}");
+    }
     if let Some(last) = summary.rollbacks.last() {
         println!(
             "{} rollback(s); policy and disturbance rates x{} from iteration {} (summary.json `rollbacks`)",

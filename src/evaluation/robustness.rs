@@ -58,7 +58,8 @@ impl Sweep {
         let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
         let radians: Vec<f64> = self.slopes_deg.iter().map(|s| s.to_radians()).collect();
         for spec in specs {
-            let (label, runs, _) = tracking::evaluate_controller(spec, &experiment, &radians, None)?;
+            let (label, runs, _) =
+                tracking::evaluate_controller(spec, &experiment, &radians, None)?;
             self.others.push((label, runs));
         }
         Ok(self)

@@ -243,7 +243,10 @@ pub fn faithful(
     let mut dt = settings.duration / (settings.duration / choice.dt).ceil();
     for halvings in 0.. {
         let at = TrackingSettings { dt, ..settings };
-        let half = TrackingSettings { dt: dt / 2.0, ..settings };
+        let half = TrackingSettings {
+            dt: dt / 2.0,
+            ..settings
+        };
         let [a, b] = [at, half].map(|s| simulate(plant, law, slopes, s, compute));
         let figures = a
             .iter()
@@ -251,7 +254,11 @@ pub fn faithful(
             .flat_map(|(a, b)| {
                 let deg = a.slope.to_degrees();
                 [
-                    (format!("I_phi at {deg} deg"), a.i_phi_degrees(), b.i_phi_degrees()),
+                    (
+                        format!("I_phi at {deg} deg"),
+                        a.i_phi_degrees(),
+                        b.i_phi_degrees(),
+                    ),
                     (format!("I_y at {deg} deg"), a.i_y(), b.i_y()),
                 ]
             })
@@ -385,7 +392,11 @@ fn run_at(
         .flat_map(|(a, b)| {
             let deg = a.slope.to_degrees();
             [
-                (format!("I_phi at {deg} deg"), a.i_phi_degrees(), b.i_phi_degrees()),
+                (
+                    format!("I_phi at {deg} deg"),
+                    a.i_phi_degrees(),
+                    b.i_phi_degrees(),
+                ),
                 (format!("I_y at {deg} deg"), a.i_y(), b.i_y()),
             ]
         })

@@ -48,7 +48,7 @@ impl AuditHeader {
         let step = match settings.step {
             StepRule::Given => format!("dt = {} s", horizon.dt),
             StepRule::Faithful => format!(
-                "dt faithful per controller (at most {} s, checked at half)",
+                "dt the finest of the controllers' faithful steps (at most {} s; checked at half)",
                 horizon.dt
             ),
         };
@@ -180,7 +180,7 @@ pub fn table(header: &AuditHeader, audits: &[ControllerAudit]) -> String {
     out.push('\n');
     for a in audits {
         let stiffest = a.step_choice.map_or(String::new(), |c| {
-            format!(", chosen for |lambda| up to {:.1}/s", c.stiffest)
+            format!(" (its loop's |lambda| up to {:.1}/s)", c.stiffest)
         });
         let _ = writeln!(
             out,

@@ -54,6 +54,8 @@ pub fn rows(folder: &Path) -> Result<Vec<Row>> {
             figures.insert("robust_max_i_phi".into(), r.max_i_phi);
             figures.insert("robust_max_i_y".into(), r.max_i_y);
             figures.insert("robust_off_road".into(), r.off_road as f64);
+            figures.insert("robust_dt".into(), r.dt);
+            figures.insert("robust_step_change".into(), r.step_change);
         }
         if let Some(a) = &e.audit {
             figures.insert("audit_j_zero".into(), a.j_zero);
@@ -114,6 +116,15 @@ fn summary_figures(s: &serde_json::Value) -> BTreeMap<String, f64> {
     put("calibrated", flag(&s["verdict"]["calibrated"]));
     put("check_median_ratio", num(&s["value_check"]["median_ratio"]));
     put("check_cost", num(&s["value_check"]["mean_cost"]));
+    put(
+        "check_worst_estimate",
+        num(&s["value_check"]["worst_estimate"]),
+    );
+    put(
+        "start_worst_estimate",
+        num(&s["verdict"]["worst_estimate"][1]),
+    );
+    put("check_step_change", num(&s["value_check_step"]["change"]));
     put(
         "rollbacks",
         s["rollbacks"].as_array().map(|a| a.len() as f64),

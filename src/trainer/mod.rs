@@ -115,6 +115,8 @@ struct Disturbance {
 /// The control player: a network (or linear policy) and its optimiser, or
 /// the greedy law of the value, which has neither (docs/design.md section
 /// 20): its policy phase is the law's evaluation against the new value.
+/// One per trainer, never moved in the loop: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 enum Control {
     /// A trained approximator.
     Network {

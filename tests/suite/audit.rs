@@ -15,7 +15,7 @@ use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::audit::controller::{self, Controller, ControllerSpec};
 use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::evaluation::audit::{
-    AuditPlant, AuditSettings, ControllerAudit, Starts, gains, worst_cost,
+    AuditPlant, AuditSettings, ControllerAudit, Starts, StepRule, audit, gains, worst_cost,
 };
 use tpi::evaluation::hinf::{gain_at, hinf_norm};
 use tpi::experiment::Experiment;
@@ -495,4 +495,58 @@ fn eval_prints_json_and_train_help_lists_every_built_in() {
     for name in tpi::experiment::builtin_names() {
         assert!(help.contains(name), "{name} missing from train --help");
     }
+}
+
+/// The greedy law of `V = 2 q` (the Riccati gain doubled, clipped to the
+/// steering's bound), as formulas: a stiff loop, eigenvalues near 80/s.
+const STIFF: &str = "formula:min(max(2*(-0.8532538414962847*v_y - 0.3724831416740235*omega_r - 18.348427397545162*phi - 14.173760079140322*y), -0.3490658503988659), 0.3490658503988659); min(max(2*(-1.2909944487358058*(v_x - 10)), -5), 5)";
+
+/// The audit's step check flags the audit's old default for a stiff law
+/// (RK4 at T/200 = 0.05 s, outside its stability region there), and the
+/// faithful step it picks itself is inside the region and passes.
+#[test]
+fn the_step_check_flags_a_step_too_coarse_for_a_stiff_law() {
+    let target = target(Experiment::load("vehicle").unwrap());
+    let stiff = controller::load(&spec(STIFF), &target.experiment, &target.compute).unwrap();
+    // 4 s suffice for the coarse step's artefacts to show, and keep it short.
+    let mut settings = AuditSettings::defaults(&target.experiment, 4.0);
+    settings.dt = 0.05;
+    settings.starts = Starts::Drawn { count: 4, seed: 0 };
+    settings.ascent.steps = 2;
+    settings.amplitudes = vec![0.3];
+    let starts = target.starts(&settings.starts).unwrap();
+    let given = AuditSettings {
+        dt: 0.05,
+        step: StepRule::Given,
+        ..settings.clone()
+    };
+    let coarse = audit(&target, &stiff, &given, &starts, &mut |_, _, _| {}).unwrap();
+    assert!(
+        coarse.step_check.change() > 0.01 && coarse.notes.iter().any(|n| n.starts_with("step:")),
+        "0.05 s not flagged: change {}, notes {:?}",
+        coarse.step_check.change(),
+        coarse.notes
+    );
+    let faithful = audit(&target, &stiff, &settings, &starts, &mut |_, _, _| {}).unwrap();
+    let choice = faithful
+        .step_choice
+        .expect("the faithful rule chose the step");
+    assert!(
+        choice.stiffest > 40.0,
+        "the law's stiffest mode: {}",
+        choice.stiffest
+    );
+    assert!(
+        faithful.dt * choice.stiffest <= 2.785 * 0.9,
+        "dt {} outside RK4's region for |lambda| {}",
+        faithful.dt,
+        choice.stiffest
+    );
+    assert!(
+        faithful.step_check.change() <= 0.01,
+        "the faithful step {} still moves the figures by {}: {:?}",
+        faithful.dt,
+        faithful.step_check.change(),
+        faithful.step_check.figures
+    );
 }

@@ -8,8 +8,8 @@ use std::sync::Arc;
 use burn::module::Module;
 
 use tpi::approximator::{
-    Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm, PriorValue, PriorValues,
-    Saturation, Value, ValueFunction,
+    Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm, PriorValue,
+    PriorValues, Saturation, Value, ValueFunction,
 };
 use tpi::closed_loop::{GreedyLaw, Law, LinearFeedback};
 use tpi::compute::{Compute, to_vec};

@@ -481,9 +481,26 @@ pub fn audit_all(
     // On a pool of the machine's threads, which the fused layers split
     // their products over.
     let audits = in_pool(BackendKind::Flex, || {
+        // One step for all, the finest any of them needs: a finer step is
+        // also a finer disturbance signal, which finds a larger sup J (the
+        // Riccati controller's: 20.1, 21.9, 24.6 at 0.025, 0.0125 and
+        // 0.00625 s), so controllers compare only at a common step.
+        let chosen: Vec<_> = controllers
+            .iter()
+            .map(|c| settings.for_controller(&target, c, &starts))
+            .collect();
+        let common = AuditSettings {
+            dt: chosen
+                .iter()
+                .map(|(s, _)| s.dt)
+                .fold(f64::INFINITY, f64::min),
+            step: StepRule::Given,
+            ..settings.clone()
+        };
         controllers
             .iter()
-            .map(|c| audit(&target, c, settings, &starts, progress))
+            .zip(chosen)
+            .map(|(c, (_, choice))| audit_at(&target, c, &common, choice, &starts, progress))
             .collect::<Result<Vec<_>>>()
     })?;
     Ok((target, starts, controllers, audits))
@@ -586,9 +603,21 @@ pub fn audit(
     starts: &[Vec<f64>],
     progress: &mut Progress,
 ) -> Result<ControllerAudit> {
-    let start = std::time::Instant::now();
     let (settings, step_choice) = settings.for_controller(target, controller, starts);
-    let settings = &settings;
+    audit_at(target, controller, &settings, step_choice, starts, progress)
+}
+
+/// Audit one controller at the step `settings` gives; `step_choice`: what
+/// the faithful step's choice saw, where it made one.
+fn audit_at(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    step_choice: Option<StepChoice>,
+    starts: &[Vec<f64>],
+    progress: &mut Progress,
+) -> Result<ControllerAudit> {
+    let start = std::time::Instant::now();
     let mut notes = Vec::new();
     let mut evaluations = 0;
     let mut counted = |what: &str, k: usize, best: f64| {
