@@ -17,7 +17,7 @@ mod quadratic;
 
 pub use activation::{Activation, Head};
 pub(crate) use activation::{SELU_ALPHA, SELU_LAMBDA};
-pub use greedy::{Greedy, GreedyConfig, Player, Saturation};
+pub use greedy::{Greedy, GreedyConfig, InputMatrix, Saturation};
 pub use linear::LinearMap;
 pub use mlp::{Dense, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;

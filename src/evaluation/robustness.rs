@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use super::audit::Controller;
-use super::tracking::{self, TrackingSettings, Trajectory, check_slope};
+use super::tracking::{self, Trajectory, check_slope};
 use crate::closed_loop::Law;
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
@@ -48,11 +48,10 @@ pub type Run<'a> = (&'a Experiment, &'a Law);
 /// `slopes_deg`.
 pub fn sweep(tpi: Run, dgpi: Run, slopes_deg: &[f64]) -> Result<Sweep> {
     let radians: Vec<f64> = slopes_deg.iter().map(|s| s.to_radians()).collect();
-    let settings = TrackingSettings::default();
     Ok(Sweep {
         slopes_deg: slopes_deg.to_vec(),
-        tpi: tracking::evaluate(tpi.1, tpi.0, &radians, settings)?,
-        dgpi: tracking::evaluate(dgpi.1, dgpi.0, &radians, settings)?,
+        tpi: tracking::evaluate(tpi.1, tpi.0, &radians, None)?.0,
+        dgpi: tracking::evaluate(dgpi.1, dgpi.0, &radians, None)?.0,
         others: Vec::new(),
     })
 }
@@ -67,8 +66,7 @@ impl Sweep {
     ) -> Result<Self> {
         let radians: Vec<f64> = self.slopes_deg.iter().map(|s| s.to_radians()).collect();
         for c in controllers {
-            let runs =
-                tracking::evaluate(&c.law, experiment, &radians, TrackingSettings::default())?;
+            let (runs, _) = tracking::evaluate(&c.law, experiment, &radians, None)?;
             self.others.push((c.label.clone(), runs));
         }
         Ok(self)

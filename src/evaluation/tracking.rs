@@ -9,7 +9,7 @@
 //! Y - y_ref(X)]`; its control is held over each step (sample and hold) and
 //! the plant is integrated by classical RK4.
 
-use crate::closed_loop::Law;
+use crate::closed_loop::{Integrator, Law, STEP_TOLERANCE, StepCheck, faithful_step};
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
@@ -214,6 +214,45 @@ pub fn simulate(
     out
 }
 
+/// The step of a tracking run faithful to the continuous loop (docs/design.md
+/// section 20): the stable step of the control's sample and hold (explicit
+/// Euler's region, for the loop `d/dx F(x, u(x), 0)` linearised at `x_e`
+/// on `model`, the law's own plant), at most `settings.dt`; halved (at
+/// most three times) while `I_phi` or `I_y` at the slopes move by more
+/// than 1% at half the step. The runs at that step and its check
+/// (which notes a step still too coarse).
+pub fn faithful(
+    plant: &dyn Plant,
+    model: &dyn Plant,
+    law: &Law,
+    slopes: &[f64],
+    settings: TrackingSettings,
+    compute: &Compute,
+) -> (Vec<Trajectory>, StepCheck) {
+    let x_e = model.operating_point().state;
+    let choice = faithful_step(model, law, &[x_e], Integrator::Euler, settings.dt, compute);
+    let at = |dt: f64| TrackingSettings { dt, ..settings };
+    // A whole number of steps over the run.
+    let mut dt = settings.duration / (settings.duration / choice.dt).ceil();
+    let mut runs = simulate(plant, law, slopes, at(dt), compute);
+    for halvings in 0.. {
+        let halved = simulate(plant, law, slopes, at(dt / 2.0), compute);
+        let check = StepCheck {
+            dt,
+            figures: step_figures(&runs, &halved),
+        };
+        if check.change() <= STEP_TOLERANCE || halvings == MAX_HALVINGS {
+            return (runs, check);
+        }
+        // The half step's runs are the next candidate's.
+        (dt, runs) = (dt / 2.0, halved);
+    }
+    unreachable!("the loop returns")
+}
+
+/// Halvings of the step [`faithful`] may make.
+const MAX_HALVINGS: usize = 3;
+
 /// Largest slope accepted, in degrees: `w = sin(beta)` must stay a side slope.
 pub const MAX_SLOPE_DEG: f64 = 45.0;
 
@@ -246,20 +285,61 @@ pub fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, 
 
 /// `law` (a trained policy, the greedy law of a value, which reads the
 /// training's model, `riccati`, formulas) on the full model of the vehicle
-/// `experiment` at each slope (radians), off the autodiff device.
+/// `experiment` at each slope (radians), off the autodiff device, at `dt`
+/// or the faithful step ([`faithful`]): the trajectories and the step's check.
 pub fn evaluate(
     law: &Law,
     experiment: &Experiment,
     slopes: &[f64],
-    settings: TrackingSettings,
-) -> Result<Vec<Trajectory>> {
+    dt: Option<f64>,
+) -> Result<(Vec<Trajectory>, StepCheck)> {
     let (full, plant) = full_model(experiment, &experiment.name)?;
     let compute = Compute::new(BackendKind::default(), full.precision);
-    Ok(simulate(
+    let model = plant::build(&experiment.plant, &compute);
+    Ok(run_at(
         plant.as_ref(),
+        model.as_ref(),
         &law.valid(),
         slopes,
-        settings,
+        dt,
         &compute,
     ))
+}
+
+/// The runs at `dt`, or at the faithful step, and the step's check.
+fn run_at(
+    plant: &dyn Plant,
+    model: &dyn Plant,
+    law: &Law,
+    slopes: &[f64],
+    dt: Option<f64>,
+    compute: &Compute,
+) -> (Vec<Trajectory>, StepCheck) {
+    let defaults = TrackingSettings::default();
+    let Some(dt) = dt else {
+        return faithful(plant, model, law, slopes, defaults, compute);
+    };
+    let at = |dt: f64| TrackingSettings { dt, ..defaults };
+    let runs = simulate(plant, law, slopes, at(dt), compute);
+    let halved = simulate(plant, law, slopes, at(dt / 2.0), compute);
+    let figures = step_figures(&runs, &halved);
+    (runs, StepCheck { dt, figures })
+}
+
+/// `I_phi` and `I_y` at each slope, at a step and at half of it.
+fn step_figures(runs: &[Trajectory], halved: &[Trajectory]) -> Vec<(String, f64, f64)> {
+    runs.iter()
+        .zip(halved)
+        .flat_map(|(a, b)| {
+            let deg = a.slope.to_degrees();
+            [
+                (
+                    format!("I_phi at {deg} deg"),
+                    a.i_phi_degrees(),
+                    b.i_phi_degrees(),
+                ),
+                (format!("I_y at {deg} deg"), a.i_y(), b.i_y()),
+            ]
+        })
+        .collect()
 }

@@ -13,8 +13,8 @@ pub(crate) use file::toml_message;
 pub use file::{BUILTIN, builtin_names};
 
 use crate::approximator::{
-    GreedyConfig, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings, Saturation,
-    ValueConfig,
+    GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings,
+    Saturation, ValueConfig,
 };
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};
@@ -244,6 +244,7 @@ impl Experiment {
             _ => GreedyConfig {
                 bound: self.policy_bound(),
                 saturation: Saturation::Clip,
+                input: InputMatrix::State,
             },
         }
     }

@@ -27,7 +27,7 @@ type Axis = (String, String, Vec<toml::Value>);
 /// A sweep file's settings: fixed, crossed and zipped, each setting claimed once.
 pub(super) struct Axes {
     /// `[set]`: setting and value.
-    fixed: Vec<(String, toml::Value)>,
+    pub(super) fixed: Vec<(String, toml::Value)>,
     /// `[axes]`.
     crossed: Vec<Axis>,
     /// `[zip]`, all of one length.
@@ -58,25 +58,25 @@ impl Axes {
                 "[{table}] `{key}` = {other}: expected a list of values, e.g. `{key} = [{other}]`"
             )),
         };
-        let mut axes = Axes {
+        let mut read = Axes {
             fixed: Vec::new(),
             crossed: Vec::new(),
             zipped: Vec::new(),
         };
         for (key, value) in set {
-            axes.fixed.push((claim(key, "set")?, value.clone()));
+            read.fixed.push((claim(key, "set")?, value.clone()));
         }
         for (key, value) in axes {
-            axes.crossed
+            read.crossed
                 .push((claim(key, "axes")?, key.clone(), list("axes", key, value)?));
         }
         for (key, value) in zip {
-            axes.zipped
+            read.zipped
                 .push((claim(key, "zip")?, key.clone(), list("zip", key, value)?));
         }
-        if let Some((_, first, values)) = axes.zipped.first()
+        if let Some((_, first, values)) = read.zipped.first()
             && let Some((_, other, o)) =
-                axes.zipped.iter().find(|(_, _, v)| v.len() != values.len())
+                read.zipped.iter().find(|(_, _, v)| v.len() != values.len())
         {
             return Err(format!(
                 "[zip] `{first}` has {} values but `{other}` has {}; zipped axes need equal lengths",
@@ -84,7 +84,7 @@ impl Axes {
                 o.len()
             ));
         }
-        Ok(axes)
+        Ok(read)
     }
 
     /// The axes' keys as written: the crossed ones, then the zipped ones.

@@ -64,6 +64,8 @@ pub struct AuditAfter {
     pub starts: Option<usize>,
     /// Evaluations per ascent.
     pub steps: Option<usize>,
+    /// Horizon in seconds.
+    pub horizon: Option<f64>,
 }
 
 /// A sweep file as written.
@@ -225,9 +227,16 @@ fn resolve_base(experiment: &str, sweep: &Path) -> String {
     }
 }
 
-/// `[after]` fits the points: a slope range that parses, and tracking only
-/// on the vehicle.
+/// `[after]` fits the points: a slope range that parses, an audit horizon
+/// above 0, and tracking only on the vehicle.
 fn check_after(after: &After, points: &[Point]) -> std::result::Result<(), String> {
+    if let Some(t) = after.audit.and_then(|a| a.horizon)
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(format!(
+            "[after] `audit.horizon` = {t}: expected a horizon in seconds above 0, e.g. 10"
+        ));
+    }
     if let Some(range) = &after.robustness {
         crate::evaluation::robustness::parse_range(range, "[after] `robustness`")
             .map_err(|e| e.to_string())?;

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::compute_for;
 use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all};
 use crate::evaluation::robustness::parse_range;
-use crate::evaluation::tracking::{self, TrackingSettings};
+use crate::evaluation::tracking;
 use crate::io::controller::{ControllerSpec, load_all, vehicle_run};
 use crate::io::write_atomic;
 use crate::trainer::{Observer, checkpoint};
@@ -47,6 +47,12 @@ pub struct RobustnessResult {
     pub max_i_y: f64,
     /// Slopes at which the car left the model's range.
     pub off_road: usize,
+    /// The tracking's step (s): faithful to the loop (docs/design.md section 20).
+    #[serde(default)]
+    pub dt: f64,
+    /// How far the figures moved at half the step.
+    #[serde(default)]
+    pub step_change: f64,
 }
 
 /// The audit's figures of the point's controller.
@@ -174,7 +180,7 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     if !after.eval.is_empty() {
         let radians: Vec<f64> = after.eval.iter().map(|d| d.to_radians()).collect();
         let (run, _, law) = vehicle_run(folder)?;
-        let trajectories = tracking::evaluate(&law, &run, &radians, TrackingSettings::default())?;
+        let (trajectories, _) = tracking::evaluate(&law, &run, &radians, None)?;
         out.eval = after
             .eval
             .iter()
@@ -186,7 +192,7 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
         let slopes = parse_range(range, "[after] `robustness`")?;
         let radians: Vec<f64> = slopes.iter().map(|d| d.to_radians()).collect();
         let (run, _, law) = vehicle_run(folder)?;
-        let trajectories = tracking::evaluate(&law, &run, &radians, TrackingSettings::default())?;
+        let (trajectories, check) = tracking::evaluate(&law, &run, &radians, None)?;
         let worst = |f: &dyn Fn(&tracking::Trajectory) -> f64| {
             trajectories.iter().map(f).fold(0.0, f64::max)
         };
@@ -197,11 +203,14 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
                 .iter()
                 .filter(|t| t.stopped_at.is_some())
                 .count(),
+            dt: check.dt,
+            step_change: check.change(),
         });
     }
     if let Some(audit) = &after.audit {
         let experiment = checkpoint::read_state(&checkpoint::resolve(folder)?)?.experiment;
-        let mut settings = AuditSettings::defaults(&experiment, DEFAULT_HORIZON);
+        let horizon = audit.horizon.unwrap_or(DEFAULT_HORIZON);
+        let mut settings = AuditSettings::defaults(&experiment, horizon);
         if let Some(count) = audit.starts {
             settings.starts = Starts::Drawn { count, seed: 0 };
         }

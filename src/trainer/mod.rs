@@ -43,7 +43,7 @@ use burn::tensor::Tensor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{Greedy, Networks, Player, Policy, PolicyConfig, Value};
+use crate::approximator::{Greedy, Networks, Policy, PolicyConfig, Value};
 use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
 use crate::compute::Compute;
 use crate::error::Result;
@@ -117,6 +117,8 @@ struct Disturbance {
 /// The control player: a network (or linear policy) and its optimiser, or
 /// the greedy law of the value, which has neither (docs/design.md section
 /// 20): its policy phase is the law's evaluation against the new value.
+/// One per trainer, never moved in the loop: the variants' sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 enum Control {
     /// A trained approximator.
     Network {
@@ -233,13 +235,9 @@ impl Trainer {
                 network,
                 optimizer: NetworkOptimizer::new(o, o.lr_policy),
             },
-            (None, PolicyConfig::Greedy(greedy)) => Control::Greedy(Greedy::new(
-                Player::Control,
-                greedy,
-                &plant.operating_point(),
-                dims.q,
-                &compute,
-            )),
+            (None, PolicyConfig::Greedy(greedy)) => {
+                Control::Greedy(Greedy::new(greedy, plant.as_ref(), &compute))
+            }
             (None, _) => unreachable!("only the greedy law has no approximator"),
         };
         let mut trainer = Self {

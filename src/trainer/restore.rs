@@ -85,7 +85,7 @@ impl Trainer {
     /// states, average, agents, best iterate, integral window, the
     /// detector, the generator and the iteration. What the experiment alone
     /// makes (the plant, the prior's constants, the check's starts) stays.
-    fn restore(&mut self, folder: &Path, state: CheckpointState) -> Result<()> {
+    pub(super) fn restore(&mut self, folder: &Path, state: CheckpointState) -> Result<()> {
         let loaded = self.networks().load(folder, "")?;
         self.value = loaded.value;
         if let (Control::Network { network, .. }, Some(policy)) = (&mut self.control, loaded.policy)

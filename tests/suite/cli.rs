@@ -330,6 +330,11 @@ fn reproduce_vehicle_over_seeds_reports_each_seed_and_their_spread() {
         "2",
         "--audit-steps",
         "2",
+        // Two slopes and a 2 s audit: the machinery, not its length, is what is tested.
+        "--audit-horizon",
+        "2",
+        "--slopes-deg",
+        "0:1:1",
         "--out",
         o,
     ]);

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 
 use burn::module::Module;
 use burn::tensor::Tensor;
-use common::{assert_close, f64_compute, host, ok, random, rng, scratch, tpi};
+use common::{assert_close, f64_compute, host, ok, random, rng, scratch};
 use rand::Rng;
 use tpi::approximator::Approximator;
 use tpi::closed_loop::simulate;

@@ -7,6 +7,7 @@ mod common;
 
 mod approximators;
 mod audit;
+mod audit_step;
 mod checkpoint;
 mod cli;
 mod diagnostics;

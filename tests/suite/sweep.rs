@@ -269,7 +269,7 @@ fn the_slurm_script_asks_for_the_estimated_time_and_memory() {
             &dir,
             &format!("vehicle-{iterations}.toml"),
             &format!(
-                "experiment = \"vehicle\"\n[set]\niterations = {iterations}\nagents = 65536\n[axes]\nseed = [0, 1]\n"
+                "experiment = \"vehicle-network\"\n[set]\niterations = {iterations}\nagents = 65536\n[axes]\nseed = [0, 1]\n"
             ),
         )
     };
@@ -396,7 +396,8 @@ fn the_shipped_sweep_files_load() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         let sweep = Sweep::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert!(sweep.points.len() >= 10, "{}", path.display());
+        // The smallest shipped study is two configurations at three seeds.
+        assert!(sweep.points.len() >= 6, "{}", path.display());
         count += 1;
     }
     assert!(count >= 2);
@@ -416,7 +417,7 @@ fn a_vehicle_sweeps_evaluations_are_collected() {
         &dir,
         "after.toml",
         "experiment = \"small.toml\"\n[set]\niterations = 20\n[axes]\nseed = [0, 1]\n\
-         [after]\neval = [1.0]\nrobustness = \"-2:2:2\"\naudit = { starts = 2, steps = 2 }\n",
+         [after]\neval = [1.0]\nrobustness = \"-2:2:2\"\naudit = { starts = 2, steps = 2, horizon = 2 }\n",
     );
     let out = dir.join("out");
     ok(&["sweep", "run", s(&file), "--out", s(&out), "--jobs", "2"]);

@@ -241,7 +241,12 @@ fn fused_terms_gradients_match_finite_differences() {
 
 /// The vehicle at test scale: 64 agents, two hidden layers of 32, Adam 1e-3.
 fn small_vehicle() -> Experiment {
-    let mut e = Experiment::load("vehicle").unwrap();
+    small("vehicle")
+}
+
+/// The built-in experiment `name`, small: 64 agents, 32x32 networks.
+fn small(name: &str) -> Experiment {
+    let mut e = Experiment::load(name).unwrap();
     e.iterations = 800;
     e.state_set.agents = 64;
     for config in [&mut e.policy, &mut e.disturbance] {
@@ -318,7 +323,7 @@ fn the_training_pool_changes_no_number_and_lets_a_panic_out() {
 fn the_closed_loop_of_the_zero_policy_drifts_as_the_dynamics_say() {
     // No control, no slope, yaw angle 0.1 rad: v_x stays, y grows by about v_x sin(phi) per second.
     let compute = f64_compute();
-    let experiment = small_vehicle();
+    let experiment = small("vehicle-network");
     let trainer = Trainer::new(&experiment).expect("a valid experiment");
     let zero = trainer.policy().expect("a policy network").valid();
     let initial = vec![vec![10.0, 0.0, 0.0, 0.1, 0.0]];

@@ -6,6 +6,7 @@ use super::plant::{AuditPlant, problem};
 use super::results::{StartAudit, WorstCase, end_name};
 use super::search::{Ascent, Objective, Problem, RowEnd, ascend, clip, noise};
 use super::{AuditSettings, Progress};
+use crate::approximator::Approximator;
 use crate::closed_loop::{Disturbance, Horizon, LinearFeedback};
 use crate::compute::to_vec;
 use crate::error::{Error, Result};

@@ -34,7 +34,7 @@ impl AuditHeader {
         let step = match settings.step {
             StepRule::Given => format!("dt = {} s", horizon.dt),
             StepRule::Faithful => format!(
-                "dt faithful per controller (at most {} s, checked at half)",
+                "dt the finest of the controllers' faithful steps (at most {} s; checked at half)",
                 horizon.dt
             ),
         };

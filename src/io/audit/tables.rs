@@ -94,7 +94,7 @@ pub fn table(header: &AuditHeader, audits: &[ControllerAudit]) -> String {
     out.push('\n');
     for a in audits {
         let stiffest = a.step_choice.map_or(String::new(), |c| {
-            format!(", chosen for |lambda| up to {:.1}/s", c.stiffest)
+            format!(" (its loop's |lambda| up to {:.1}/s)", c.stiffest)
         });
         let _ = writeln!(
             out,

@@ -216,6 +216,8 @@ impl<'a> ExportFile<'a> {
                 .map_err(|e| bad(self.path, format!("metadata `bound`: {e}")))?,
             saturation: serde_json::from_value(net["saturation"].clone())
                 .map_err(|e| bad(self.path, format!("metadata `saturation`: {e}")))?,
+            input: serde_json::from_value(net["input"].clone())
+                .map_err(|e| bad(self.path, format!("metadata `input`: {e}")))?,
         };
         let plant: PlantConfig = serde_json::from_value(net["plant"].clone())
             .map_err(|e| bad(self.path, format!("metadata `plant`: {e}")))?;

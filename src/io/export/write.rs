@@ -148,8 +148,9 @@ pub fn greedy_export(
         "control": point.control,
         "bound": config.bound,
         "saturation": config.saturation.name(),
+        "input": config.input,
         "plant": plant,
-        "evaluation": "u = sat(control - R^-1 B(x)' dV/dx / 2), B(x) = dF/du of `plant` (constant in u), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound)",
+        "evaluation": "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of `plant` (constant in u) at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound)",
     });
     description["outputs"] = named(outputs);
     NetworkExport {
