@@ -19,13 +19,14 @@ use clap::ValueEnum;
 
 use crate::error::{Error, Result};
 use crate::evaluation::RiccatiComparison;
-use crate::evaluation::audit::controller::ControllerSpec;
+use crate::evaluation::audit::controller::compute_for;
 use crate::evaluation::audit::{
     AuditSettings, ControllerAudit, DEFAULT_HORIZON, Starts, audit_all,
 };
 use crate::evaluation::robustness::{self, Ranges};
-use crate::evaluation::tracking::{self, TrackingSettings};
+use crate::evaluation::tracking;
 use crate::io::audit::AuditHeader;
+use crate::io::controller::{ControllerSpec, load_all, load_for_tracking, vehicle_run};
 use crate::io::{self, evaluation, write_atomic};
 use crate::sweep::Sweep;
 use crate::sweep::runner::{self, LocalSettings, SweepObserver};
@@ -63,9 +64,8 @@ pub struct Options {
     pub iterations: Option<usize>,
     /// Slopes of the robustness sweep, degrees.
     pub slopes_deg: Vec<f64>,
-    /// Starts and evaluations per ascent of the vehicle's audits, where not
-    /// `tpi audit`'s defaults.
-    pub audit: (Option<usize>, Option<usize>),
+    /// The vehicle's audits, where not `tpi audit`'s defaults.
+    pub audit: AuditChoices,
     /// The report folder.
     pub folder: PathBuf,
     /// How the trainings run: at once, threads each, the `tpi` binary.
@@ -82,14 +82,35 @@ impl Options {
                 .map_or(String::new(), |g| format!(" --gamma {g}")),
             self.iterations
                 .map_or(String::new(), |i| format!(" --iterations {i}")),
-        ) + &self
-            .audit
-            .0
-            .map_or(String::new(), |n| format!(" --audit-starts {n}"))
-            + &self
-                .audit
-                .1
-                .map_or(String::new(), |n| format!(" --audit-steps {n}"))
+        ) + &self.audit.flags()
+    }
+}
+
+/// What a reproduction's audits change from `tpi audit`'s defaults.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AuditChoices {
+    /// Starts (64).
+    pub starts: Option<usize>,
+    /// Evaluations per ascent (30).
+    pub steps: Option<usize>,
+    /// Horizon in seconds (10).
+    pub horizon: Option<f64>,
+}
+
+impl AuditChoices {
+    /// The command-line flags that give these choices.
+    fn flags(&self) -> String {
+        let mut out = String::new();
+        if let Some(n) = self.starts {
+            out += &format!(" --audit-starts {n}");
+        }
+        if let Some(n) = self.steps {
+            out += &format!(" --audit-steps {n}");
+        }
+        if let Some(t) = self.horizon {
+            out += &format!(" --audit-horizon {t}");
+        }
+        out
     }
 }
 
@@ -193,12 +214,19 @@ fn run_seed(
         Which::Aircraft => (aircraft_report(&folder.join("aircraft"))?, None),
         Which::Vehicle => {
             let (tpi, dgpi) = (folder.join("tpi"), folder.join("dgpi"));
-            let (experiment, _, mut one) =
-                tracking::evaluate(&tpi, &[1f64.to_radians()], TrackingSettings::default())?;
+            let (tpi_run, _, tpi_law) = vehicle_run(&tpi)?;
+            let slope = [1f64.to_radians()];
+            let (mut one, _) = tracking::evaluate(&tpi_law, &tpi_run, &slope, None)?;
             let trajectory = one.pop().expect("one slope, one trajectory");
-            evaluation::write_tracking(folder, &experiment.name, 1.0, &trajectory)?;
-            let sweep = robustness::sweep(&tpi, &dgpi, &options.slopes_deg)?
-                .with_controllers(&tpi, &[ControllerSpec::Riccati])?;
+            evaluation::write_tracking(folder, &tpi_run.name, 1.0, &trajectory)?;
+            let (dgpi_run, _, dgpi_law) = vehicle_run(&dgpi)?;
+            let riccati = load_for_tracking(&ControllerSpec::Riccati, &tpi_run)?;
+            let sweep = robustness::sweep(
+                (&tpi_run, &tpi_law),
+                (&dgpi_run, &dgpi_law),
+                &options.slopes_deg,
+            )?
+            .with_controllers(&tpi_run, &[riccati])?;
             evaluation::write_sweep(folder, &sweep)?;
             let audit = audit_seed(&tpi, &dgpi, folder, options.audit)?;
             let body = format!(
@@ -231,14 +259,15 @@ fn audit_seed(
     tpi: &Path,
     dgpi: &Path,
     folder: &Path,
-    (starts, steps): (Option<usize>, Option<usize>),
+    choices: AuditChoices,
 ) -> Result<(String, Vec<ControllerAudit>)> {
     let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
-    let mut settings = AuditSettings::defaults(&experiment, DEFAULT_HORIZON);
-    if let Some(count) = starts.filter(|c| *c > 0) {
+    let horizon = choices.horizon.unwrap_or(DEFAULT_HORIZON);
+    let mut settings = AuditSettings::defaults(&experiment, horizon);
+    if let Some(count) = choices.starts.filter(|c| *c > 0) {
         settings.starts = Starts::Drawn { count, seed: 0 };
     }
-    if let Some(steps) = steps.filter(|s| *s > 0) {
+    if let Some(steps) = choices.steps.filter(|s| *s > 0) {
         settings.ascent.steps = steps;
     }
     eprintln!(
@@ -250,7 +279,15 @@ fn audit_seed(
         ControllerSpec::Trained(dgpi.to_path_buf()),
         ControllerSpec::Riccati,
     ];
-    let (target, starts, _, audits) = audit_all(experiment, &specs, &settings, &mut |_, _, _| {})?;
+    let compute = compute_for(&experiment);
+    let controllers = load_all(&specs, &experiment, &compute)?;
+    let (target, starts, _, audits) = audit_all(
+        experiment,
+        controllers,
+        compute,
+        &settings,
+        &mut |_, _, _| {},
+    )?;
     let header = AuditHeader::new(&target, &settings, starts.len());
     let written = io::audit::write(&folder.join("audit"), &header, &audits, &[])?;
     for failure in &written.failed {

@@ -9,12 +9,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::closed_loop::Integrator;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::ControllerSpec;
+use crate::evaluation::audit::controller::compute_for;
 use crate::evaluation::audit::{
     AuditSettings, DEFAULT_HORIZON, Starts, StepRule, audit_all, state_maps,
 };
 use crate::experiment::Experiment;
 use crate::io::audit::{AuditHeader, table, write};
+use crate::io::controller::{ControllerSpec, load_all};
 use crate::trainer::checkpoint;
 
 /// Arguments of `tpi audit`.
@@ -46,10 +47,11 @@ pub struct AuditArgs {
     /// Horizon T of every rollout (s).
     #[arg(long, default_value_t = DEFAULT_HORIZON)]
     horizon: f64,
-    /// Step (s); the disturbance is constant over each. Default: per controller, the
-    /// step faithful to its continuous loop (from its linearisations and the
+    /// Step (s); the disturbance is constant over each. Default: the finest of the
+    /// controllers' faithful steps (each from its loop's linearisations and the
     /// integrator's stability region, at most T/200 and, for a trained controller, its
-    /// training step), checked at half of it.
+    /// training step), one for all so that they compare (a finer step is a finer
+    /// disturbance), checked at half of it.
     #[arg(long)]
     dt: Option<f64>,
     /// Integrator of the closed loop (`euler` is the training's).
@@ -209,8 +211,10 @@ pub fn run(args: AuditArgs) -> Result<()> {
         bar.set_position(k as u64);
         bar.set_message(format!("{what}: best {best:.4}"));
     };
+    let compute = compute_for(&experiment);
+    let controllers = load_all(&specs, &experiment, &compute)?;
     let (target, starts, controllers, audits) =
-        audit_all(experiment, &specs, &settings, &mut progress)?;
+        audit_all(experiment, controllers, compute, &settings, &mut progress)?;
     bar.finish_and_clear();
     let folder = match &args.out {
         Some(out) => out.clone(),

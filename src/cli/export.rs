@@ -9,8 +9,8 @@ use clap::{Args, ValueEnum};
 use crate::closed_loop::Law;
 use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::{self, ControllerSpec};
 use crate::experiment::Experiment;
+use crate::io::controller::{self, ControllerSpec};
 use crate::io::export::{
     self, ExportContext, NetworkExport, greedy_export, policy_export, value_export,
 };
@@ -48,7 +48,11 @@ pub enum Format {
 #[derive(Debug, Args)]
 pub struct ExportArgs {
     /// A checkpoint folder, or a run folder (its newest checkpoint).
-    #[arg(long, required_unless_present = "controller", conflicts_with = "controller")]
+    #[arg(
+        long,
+        required_unless_present = "controller",
+        conflicts_with = "controller"
+    )]
     checkpoint: Option<PathBuf>,
     /// A law that is not a network, exported as ONNX (with --experiment): `riccati`
     /// (the linearisation's game controller, saturated as the experiment's policy) or

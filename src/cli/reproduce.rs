@@ -8,7 +8,7 @@ use clap::Args;
 use super::sweep::{Progress, local_settings};
 use crate::error::Result;
 use crate::evaluation::robustness::parse_range;
-use crate::reproduce::{Options, Which, prepare, reproduce};
+use crate::reproduce::{AuditChoices, Options, Which, prepare, reproduce};
 
 /// Arguments of `tpi reproduce`.
 #[derive(Debug, Args)]
@@ -37,6 +37,9 @@ pub struct ReproduceArgs {
     /// Evaluations per ascent of each vehicle audit (`tpi audit`'s default 30).
     #[arg(long)]
     audit_steps: Option<usize>,
+    /// Horizon of each vehicle audit in seconds (`tpi audit`'s default 10).
+    #[arg(long, value_parser = positive_seconds)]
+    audit_horizon: Option<f64>,
     /// Report folder (default `checkpoints/reproduce-<which>[-gamma<G>]-seed<seeds>`).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -65,7 +68,11 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
         gamma: args.gamma,
         iterations: args.iterations,
         slopes_deg: parse_range(&args.slopes_deg, "--slopes-deg")?,
-        audit: (args.audit_starts, args.audit_steps),
+        audit: AuditChoices {
+            starts: args.audit_starts,
+            steps: args.audit_steps,
+            horizon: args.audit_horizon,
+        },
         folder,
         local: local_settings(args.jobs, args.threads)?,
     };
@@ -86,4 +93,14 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
     progress.bar.finish_and_clear();
     println!("report: {}", report?.display());
     Ok(())
+}
+
+/// A horizon in seconds: finite and positive.
+fn positive_seconds(text: &str) -> std::result::Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(t) if t.is_finite() && t > 0.0 => Ok(t),
+        _ => Err(format!(
+            "`{text}`: expected a horizon in seconds above 0, e.g. 10"
+        )),
+    }
 }

@@ -9,19 +9,11 @@
 //! Y - y_ref(X)]`; its control is held over each step (sample and hold) and
 //! the plant is integrated by classical RK4.
 
-use std::io::Write;
-use std::path::Path;
-
-use burn::module::Module;
-
-use crate::closed_loop::Law;
+use crate::closed_loop::{Integrator, Law, STEP_TOLERANCE, StepCheck, faithful_step};
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::{self, ControllerSpec};
 use crate::experiment::Experiment;
 use crate::plant::{self, Plant, PlantConfig, VehicleModel};
-use crate::trainer::checkpoint;
-use crate::trainer::networks::{self, Loaded, Weights};
 
 /// Length of one period of the reference path (m).
 pub const PERIOD: f64 = 200.0;
@@ -222,6 +214,45 @@ pub fn simulate(
     out
 }
 
+/// The step of a tracking run faithful to the continuous loop (docs/design.md
+/// section 20): the stable step of the control's sample and hold (explicit
+/// Euler's region, for the loop `d/dx F(x, u(x), 0)` linearised at `x_e`
+/// on `model`, the law's own plant), at most `settings.dt`; halved (at
+/// most three times) while `I_phi` or `I_y` at the slopes move by more
+/// than 1% at half the step. The runs at that step and its check
+/// (which notes a step still too coarse).
+pub fn faithful(
+    plant: &dyn Plant,
+    model: &dyn Plant,
+    law: &Law,
+    slopes: &[f64],
+    settings: TrackingSettings,
+    compute: &Compute,
+) -> (Vec<Trajectory>, StepCheck) {
+    let x_e = model.operating_point().state;
+    let choice = faithful_step(model, law, &[x_e], Integrator::Euler, settings.dt, compute);
+    let at = |dt: f64| TrackingSettings { dt, ..settings };
+    // A whole number of steps over the run.
+    let mut dt = settings.duration / (settings.duration / choice.dt).ceil();
+    let mut runs = simulate(plant, law, slopes, at(dt), compute);
+    for halvings in 0.. {
+        let halved = simulate(plant, law, slopes, at(dt / 2.0), compute);
+        let check = StepCheck {
+            dt,
+            figures: step_figures(&runs, &halved),
+        };
+        if check.change() <= STEP_TOLERANCE || halvings == MAX_HALVINGS {
+            return (runs, check);
+        }
+        // The half step's runs are the next candidate's.
+        (dt, runs) = (dt / 2.0, halved);
+    }
+    unreachable!("the loop returns")
+}
+
+/// Halvings of the step [`faithful`] may make.
+const MAX_HALVINGS: usize = 3;
+
 /// Largest slope accepted, in degrees: `w = sin(beta)` must stay a side slope.
 pub const MAX_SLOPE_DEG: f64 = 45.0;
 
@@ -237,8 +268,8 @@ pub fn check_slope(degrees: f64) -> Result<f64> {
 }
 
 /// The full vehicle model of a vehicle experiment (the experiment with
-/// `model = "full"`), or an error naming `source`.
-fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, Box<dyn Plant>)> {
+/// `model = "full"`, its plant), or an error naming `source`.
+pub fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, Box<dyn Plant>)> {
     let mut full = experiment.clone();
     let PlantConfig::Vehicle(vehicle) = &mut full.plant else {
         return Err(Error::input(format!(
@@ -252,83 +283,63 @@ fn full_model(experiment: &Experiment, source: &str) -> Result<(Experiment, Box<
     Ok((full, plant))
 }
 
-/// The full vehicle model of a checkpoint's experiment (the experiment with
-/// `model = "full"`, the plant), and the checkpoint's trained networks.
-pub fn load_vehicle(path: &Path) -> Result<(Experiment, Box<dyn Plant>, Loaded)> {
-    let folder = checkpoint::resolve(path)?;
-    let state = checkpoint::read_state(&folder)?;
-    let (experiment, plant) = full_model(&state.experiment, &folder.display().to_string())?;
-    let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
-    Ok((experiment, plant, loaded))
-}
-
-/// The trajectory as CSV: time, position, heading, references, errors, controls.
-pub fn csv(t: &Trajectory) -> Vec<u8> {
-    let mut out = Vec::new();
-    writeln!(
-        out,
-        "time_s,x_m,y_m,psi_rad,y_ref_m,phi_ref_rad,e_y_m,e_phi_rad,delta_rad,a_x_m_s2"
-    )
-    .expect("in memory");
-    for i in 0..t.time.len() {
-        let [delta, a_x] = t.controls[i];
-        writeln!(
-            out,
-            "{},{},{},{},{},{},{},{},{},{}",
-            t.time[i],
-            t.x[i],
-            t.y[i],
-            t.psi[i],
-            t.y_ref[i],
-            t.phi_ref[i],
-            t.y[i] - t.y_ref[i],
-            t.psi[i] - t.phi_ref[i],
-            delta,
-            a_x
-        )
-        .expect("in memory");
-    }
-    out
-}
-
-/// The trained controller of a vehicle checkpoint (its policy, or the
-/// greedy law of its value, which reads the training's model) on the full
-/// model at each slope (radians): the checkpoint's experiment, its
-/// iteration, and the trajectories.
+/// `law` (a trained policy, the greedy law of a value, which reads the
+/// training's model, `riccati`, formulas) on the full model of the vehicle
+/// `experiment` at each slope (radians), off the autodiff device, at `dt`
+/// or the faithful step ([`faithful`]): the trajectories and the step's check.
 pub fn evaluate(
-    path: &Path,
-    slopes: &[f64],
-    settings: TrackingSettings,
-) -> Result<(Experiment, usize, Vec<Trajectory>)> {
-    let (experiment, plant, loaded) = load_vehicle(path)?;
-    let compute = Compute::new(BackendKind::default(), experiment.precision);
-    let run = &loaded.state.experiment;
-    let law = match loaded.networks.policy {
-        Some(policy) => Law::Policy(policy.valid()),
-        None => controller::greedy_law(run, loaded.networks.value, &compute)?.valid(),
-    };
-    let trajectories = simulate(plant.as_ref(), &law, slopes, settings, &compute);
-    Ok((experiment, loaded.state.iteration, trajectories))
-}
-
-/// Any controller `spec` names (a checkpoint, an export, `riccati`, a
-/// formula) for the vehicle `experiment`, on the full model at each slope
-/// (radians): its label and the trajectories.
-pub fn evaluate_controller(
-    spec: &ControllerSpec,
+    law: &Law,
     experiment: &Experiment,
     slopes: &[f64],
-    settings: TrackingSettings,
-) -> Result<(String, Vec<Trajectory>)> {
+    dt: Option<f64>,
+) -> Result<(Vec<Trajectory>, StepCheck)> {
     let (full, plant) = full_model(experiment, &experiment.name)?;
     let compute = Compute::new(BackendKind::default(), full.precision);
-    let controller = controller::load(spec, experiment, &compute)?;
-    let trajectories = simulate(
+    let model = plant::build(&experiment.plant, &compute);
+    Ok(run_at(
         plant.as_ref(),
-        &controller.law.valid(),
+        model.as_ref(),
+        &law.valid(),
         slopes,
-        settings,
+        dt,
         &compute,
-    );
-    Ok((controller.label, trajectories))
+    ))
+}
+
+/// The runs at `dt`, or at the faithful step, and the step's check.
+fn run_at(
+    plant: &dyn Plant,
+    model: &dyn Plant,
+    law: &Law,
+    slopes: &[f64],
+    dt: Option<f64>,
+    compute: &Compute,
+) -> (Vec<Trajectory>, StepCheck) {
+    let defaults = TrackingSettings::default();
+    let Some(dt) = dt else {
+        return faithful(plant, model, law, slopes, defaults, compute);
+    };
+    let at = |dt: f64| TrackingSettings { dt, ..defaults };
+    let runs = simulate(plant, law, slopes, at(dt), compute);
+    let halved = simulate(plant, law, slopes, at(dt / 2.0), compute);
+    let figures = step_figures(&runs, &halved);
+    (runs, StepCheck { dt, figures })
+}
+
+/// `I_phi` and `I_y` at each slope, at a step and at half of it.
+fn step_figures(runs: &[Trajectory], halved: &[Trajectory]) -> Vec<(String, f64, f64)> {
+    runs.iter()
+        .zip(halved)
+        .flat_map(|(a, b)| {
+            let deg = a.slope.to_degrees();
+            [
+                (
+                    format!("I_phi at {deg} deg"),
+                    a.i_phi_degrees(),
+                    b.i_phi_degrees(),
+                ),
+                (format!("I_y at {deg} deg"), a.i_y(), b.i_y()),
+            ]
+        })
+        .collect()
 }

@@ -9,38 +9,44 @@ use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
-use common::{assert_input_error, f64_compute, network_of, ok, rng, scratch, tpi};
+use burn::module::Module;
+
+use common::{f64_compute, ok, rng, scratch};
 use onnx_protobuf::tensor_shape_proto::dimension;
 use onnx_protobuf::{Message, ModelProto, type_proto};
 use rand::Rng;
 use tract_onnx::prelude::*;
 
 use tpi::approximator::{
-    Activation, Approximator, GreedyConfig, Head, LinearMap, Mirror, Mlp, MlpConfig, Policy,
-    PriorForm, PriorValue, PriorValues, QuadraticValue, Saturation, Value,
+    Approximator, LinearMap, Mirror, Mlp, Policy, PriorValue, QuadraticValue, Value,
 };
-use tpi::closed_loop::{GreedyLaw, Law};
-use tpi::compute::{Compute, Precision, to_vec};
-use tpi::evaluation::audit::controller::{self, ControllerSpec, greedy_law};
+use tpi::closed_loop::Law;
+use tpi::compute::{Compute, to_vec};
 use tpi::experiment::Experiment;
-use tpi::io::onnx::{self as export, Source};
-use tpi::plant::{self, PlantConfig};
+use tpi::io::controller::greedy_law;
+use tpi::plant;
 use tpi::trainer::networks::{self, Weights};
 
 /// States each model is evaluated at.
-const ROWS: usize = 100;
+pub(crate) const ROWS: usize = 100;
 
 /// The largest error allowed, relative to the reference's magnitude.
-const TOLERANCE: f64 = 1e-6;
+pub(crate) const TOLERANCE: f64 = 1e-6;
 
-fn s(p: &Path) -> &str {
+/// The same for the laws computed through long chains in f32 by the runtime
+/// against f64 here: the greedy law (`B' dV/dx`, a sum with cancellation,
+/// measured 2.1e-6) and the kitchen-sink formula of every grammar function
+/// (measured 1.3e-5 at its worst state, near `theta^5` and the powers). Not
+/// chased further; the networks and the linear feedback meet 1e-6.
+pub(crate) const LAW_TOLERANCE: f64 = 2e-5;
+
+pub(crate) fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
 /// `ROWS` states drawn uniformly from the experiment's state set bounds.
-fn states(experiment: &Experiment, seed: u64) -> Vec<f64> {
+pub(crate) fn states(experiment: &Experiment, seed: u64) -> Vec<f64> {
     let (lower, upper) = (&experiment.state_set.lower, &experiment.state_set.upper);
     let mut rng = rng(seed);
     (0..ROWS)
@@ -56,7 +62,7 @@ fn states(experiment: &Experiment, seed: u64) -> Vec<f64> {
 
 /// The model run by tract on `xs` (`rows x n`, row-major): its output,
 /// row-major, and its column count.
-fn run(path: &Path, xs: &[f64], n: usize) -> (Vec<f64>, usize) {
+pub(crate) fn run(path: &Path, xs: &[f64], n: usize) -> (Vec<f64>, usize) {
     let rows = xs.len() / n;
     let model = tract_onnx::onnx()
         .model_for_path(path)
@@ -68,7 +74,7 @@ fn run(path: &Path, xs: &[f64], n: usize) -> (Vec<f64>, usize) {
     let input: Vec<f32> = xs.iter().map(|v| *v as f32).collect();
     let input = Tensor::from_shape(&[rows, n], &input).unwrap();
     let outputs = model.run(tvec!(input.into())).unwrap();
-    let output = outputs[0].to_array_view::<f32>().unwrap();
+    let output = outputs[0].to_plain_array_view::<f32>().unwrap();
     assert_eq!(output.shape()[0], rows, "{}: rows", path.display());
     let k = output.shape()[1];
     (output.iter().map(|v| *v as f64).collect(), k)
@@ -77,7 +83,7 @@ fn run(path: &Path, xs: &[f64], n: usize) -> (Vec<f64>, usize) {
 /// The model's protobuf, read back: opset 13, one input `x` `[batch, n]`
 /// with a named batch dimension, one output `output` `[batch, k]`; its
 /// metadata.
-fn read_back(path: &Path, n: usize, output: &str, k: usize) -> BTreeMap<String, String> {
+pub(crate) fn read_back(path: &Path, n: usize, output: &str, k: usize) -> BTreeMap<String, String> {
     let model = ModelProto::parse_from_bytes(&std::fs::read(path).unwrap()).unwrap();
     let opsets: Vec<(&str, i64)> = model
         .opset_import
@@ -106,7 +112,10 @@ fn read_back(path: &Path, n: usize, output: &str, k: usize) -> BTreeMap<String, 
     assert_eq!(shape(&graph.input[0]), ["batch".to_string(), n.to_string()]);
     assert_eq!(graph.output.len(), 1);
     assert_eq!(graph.output[0].name, output);
-    assert_eq!(shape(&graph.output[0]), ["batch".to_string(), k.to_string()]);
+    assert_eq!(
+        shape(&graph.output[0]),
+        ["batch".to_string(), k.to_string()]
+    );
     model
         .metadata_props
         .iter()
@@ -117,7 +126,12 @@ fn read_back(path: &Path, n: usize, output: &str, k: usize) -> BTreeMap<String, 
 /// `onnx` within [`TOLERANCE`] of `reference` relative to the reference's
 /// largest magnitude in each column (a column that is zero at one state
 /// is held to its scale, not to zero).
-fn assert_matches(what: &str, onnx: &[f64], reference: &[f64], k: usize) {
+pub(crate) fn assert_matches(what: &str, onnx: &[f64], reference: &[f64], k: usize) {
+    assert_within(what, onnx, reference, k, TOLERANCE);
+}
+
+/// [`assert_matches`] within `tolerance`.
+pub(crate) fn assert_within(what: &str, onnx: &[f64], reference: &[f64], k: usize, tolerance: f64) {
     assert_eq!(onnx.len(), reference.len(), "{what}: sizes");
     for j in 0..k {
         let column = |v: &[f64]| v.iter().skip(j).step_by(k).copied().collect::<Vec<_>>();
@@ -132,7 +146,7 @@ fn assert_matches(what: &str, onnx: &[f64], reference: &[f64], k: usize) {
         eprintln!("{what}[{j}]: largest error {worst:.2e} of the scale {scale:.3e}");
         for (row, (a, b)) in a.iter().zip(&b).enumerate() {
             assert!(
-                (a - b).abs() <= TOLERANCE * scale,
+                (a - b).abs() <= tolerance * scale,
                 "{what}[{row}, {j}]: ONNX {a} vs tpi {b} (scale {scale})"
             );
         }
@@ -140,7 +154,7 @@ fn assert_matches(what: &str, onnx: &[f64], reference: &[f64], k: usize) {
 }
 
 /// The same network in `compute` (the reference runs in f64).
-fn mlp_in(mlp: &Mlp, compute: &Compute) -> Mlp {
+pub(crate) fn mlp_in(mlp: &Mlp, compute: &Compute) -> Mlp {
     let (layers, scale, activation, head) = mlp.values();
     let mirror = mlp.mirror().map(|m| {
         let (r, s) = m.signs();
@@ -149,7 +163,7 @@ fn mlp_in(mlp: &Mlp, compute: &Compute) -> Mlp {
     Mlp::from_values(layers, scale, activation, head, compute).with_mirror(mirror)
 }
 
-fn policy_in(policy: &Policy, compute: &Compute) -> Policy {
+pub(crate) fn policy_in(policy: &Policy, compute: &Compute) -> Policy {
     match policy {
         Policy::Linear(map) => {
             let [n, k] = map.weight.val().dims();
@@ -164,11 +178,13 @@ fn policy_in(policy: &Policy, compute: &Compute) -> Policy {
     }
 }
 
-fn value_in(value: &Value, n: usize, compute: &Compute) -> Value {
+pub(crate) fn value_in(value: &Value, n: usize, compute: &Compute) -> Value {
     match value {
-        Value::Quadratic(q) => {
-            Value::Quadratic(QuadraticValue::from_weights(&to_vec(q.omega.val()), n, compute))
-        }
+        Value::Quadratic(q) => Value::Quadratic(QuadraticValue::from_weights(
+            &to_vec(q.omega.val()),
+            n,
+            compute,
+        )),
         Value::Mlp(mlp) => Value::Mlp(mlp_in(mlp, compute)),
         Value::Prior(p) => Value::Prior(PriorValue::new(
             mlp_in(&p.network, compute),
@@ -180,7 +196,12 @@ fn value_in(value: &Value, n: usize, compute: &Compute) -> Value {
 
 /// A small run of the experiment text `text` (hidden layers `[8, 8]`, 16
 /// agents) for `iterations`, in `dir/<name>`: the experiment and the run.
-fn train(dir: &Path, text: &str, name: &str, iterations: usize) -> (Experiment, PathBuf) {
+pub(crate) fn train(
+    dir: &Path,
+    text: &str,
+    name: &str,
+    iterations: usize,
+) -> (Experiment, PathBuf) {
     let text = text
         .replace("hidden = [256, 256, 256]", "hidden = [8, 8]")
         .replace("hidden = [64, 64]", "hidden = [8, 8]")
@@ -203,7 +224,7 @@ fn train(dir: &Path, text: &str, name: &str, iterations: usize) -> (Experiment, 
 }
 
 /// The names of a metadata entry `[{name, unit}, ...]`.
-fn names(metadata: &BTreeMap<String, String>, key: &str) -> Vec<String> {
+pub(crate) fn names(metadata: &BTreeMap<String, String>, key: &str) -> Vec<String> {
     let list: serde_json::Value = serde_json::from_str(&metadata[key]).unwrap();
     list.as_array()
         .unwrap()
@@ -213,7 +234,11 @@ fn names(metadata: &BTreeMap<String, String>, key: &str) -> Vec<String> {
 }
 
 /// The metadata every model carries, and what it says of its source.
-fn assert_metadata(metadata: &BTreeMap<String, String>, experiment: &Experiment, role: &str) {
+pub(crate) fn assert_metadata(
+    metadata: &BTreeMap<String, String>,
+    experiment: &Experiment,
+    role: &str,
+) {
     for key in [
         "format",
         "tpi_version",
@@ -225,30 +250,37 @@ fn assert_metadata(metadata: &BTreeMap<String, String>, experiment: &Experiment,
         "operating_point",
         "precision",
     ] {
-        assert!(metadata.contains_key(key), "metadata lacks `{key}`: {metadata:?}");
+        assert!(
+            metadata.contains_key(key),
+            "metadata lacks `{key}`: {metadata:?}"
+        );
     }
     assert_eq!(metadata["experiment"], experiment.name);
     assert_eq!(metadata["role"], role);
     assert_eq!(metadata["tpi_version"], env!("CARGO_PKG_VERSION"));
-    let labels = plant::build(&experiment.plant, &f64_compute()).labels().clone();
+    let labels = plant::build(&experiment.plant, &f64_compute())
+        .labels()
+        .clone();
     let states: Vec<String> = labels.states.iter().map(|(n, _)| n.clone()).collect();
     assert_eq!(names(metadata, "inputs"), states);
     let point: serde_json::Value = serde_json::from_str(&metadata["operating_point"]).unwrap();
     let x_e: Vec<f64> = serde_json::from_value(point["state"].clone()).unwrap();
     assert_eq!(
         x_e,
-        plant::build(&experiment.plant, &f64_compute()).operating_point().state
+        plant::build(&experiment.plant, &f64_compute())
+            .operating_point()
+            .state
     );
 }
 
 /// Export every network of `run` as ONNX and hold each model to the
 /// library in f64 at `ROWS` states, and the policy to `tpi act` at three.
-fn check_run(dir: &Path, experiment: &Experiment, run: &Path) {
+fn check_run(dir: &Path, experiment: &Experiment, folder: &Path) {
     let out = dir.join("model.onnx");
     ok(&[
         "export",
         "--checkpoint",
-        s(run),
+        s(folder),
         "--what",
         "all",
         "--format",
@@ -256,7 +288,7 @@ fn check_run(dir: &Path, experiment: &Experiment, run: &Path) {
         "--out",
         s(&out),
     ]);
-    let loaded = networks::load_checkpoint(run, Weights::Last).unwrap();
+    let loaded = networks::load_checkpoint(folder, Weights::Last).unwrap();
     let compute = f64_compute();
     let plant = plant::build(&experiment.plant, &compute);
     let dims = plant.dims();
@@ -292,7 +324,14 @@ fn check_run(dir: &Path, experiment: &Experiment, run: &Path) {
     let mut acted = Vec::new();
     for row in xs.chunks(dims.n).take(3) {
         let state: Vec<String> = row.iter().map(|v| format!("{:e}", *v as f32)).collect();
-        let act = ok(&["act", "--policy", s(run), "--state", &state.join(","), "--json"]);
+        let act = ok(&[
+            "act",
+            "--policy",
+            s(folder),
+            "--state",
+            &state.join(","),
+            "--json",
+        ]);
         let act: serde_json::Value = serde_json::from_str(&act).unwrap();
         acted.extend(serde_json::from_value::<Vec<f64>>(act["control"].clone()).unwrap());
     }
@@ -385,247 +424,4 @@ fn greedy_runs_export_their_law_as_onnx_equal_to_tpi() {
     );
     let (pendulum, run) = train(&dir, &pendulum, "pendulum-greedy", 40);
     check_run(&dir, &pendulum, &run);
-}
-
-/// The controller `spec` of `experiment` exported as ONNX, held to the
-/// library's law in f64 and in the experiment's precision (what the audit
-/// drives) at `ROWS` states.
-fn check_controller(dir: &Path, experiment: &str, spec: &str, file: &str) {
-    let out = dir.join(file);
-    ok(&[
-        "export",
-        "--controller",
-        spec,
-        "--experiment",
-        experiment,
-        "--format",
-        "onnx",
-        "--out",
-        s(&out),
-    ]);
-    let experiment = Experiment::load(experiment).unwrap();
-    let dims = experiment.plant.dims();
-    let metadata = read_back(&out, dims.n, "u", dims.m);
-    assert_metadata(&metadata, &experiment, "policy");
-    assert!(!metadata.contains_key("iteration"), "a law has no iteration");
-    let xs = states(&experiment, 11);
-    let spec = ControllerSpec::parse(spec).unwrap();
-    let (onnx, m) = run(&out, &xs, dims.n);
-    assert_eq!(m, dims.m);
-    for (label, compute) in [
-        ("f64", f64_compute()),
-        ("the run's precision", controller::compute_for(&experiment)),
-    ] {
-        let law = controller::load(&spec, &experiment, &compute).unwrap().law;
-        let reference = to_vec(law.control(compute.tensor(xs.clone(), ROWS, dims.n)));
-        assert_matches(
-            &format!("{} {file} ({label})", experiment.name),
-            &onnx,
-            &reference,
-            dims.m,
-        );
-    }
-}
-
-#[test]
-fn the_riccati_and_formula_controllers_export_as_onnx_equal_to_tpi() {
-    let dir = scratch("onnx-laws");
-    // Saturated (the vehicle's policy head is a scaled tanh) and not (the aircraft's).
-    check_controller(&dir, "vehicle-network", "riccati", "vehicle-riccati.onnx");
-    check_controller(&dir, "aircraft", "riccati", "aircraft-riccati.onnx");
-    // Every operator and function of the grammar, the pendulum's parameters,
-    // constant folding, and a constant control.
-    let pendulum = "formula:-g/l*sin(theta) - 2*omega + 0.3*tanh(theta - omega/2) \
-        + atan2(theta, omega) - atan2(-omega, theta) + atan(omega) \
-        + min(theta, 0.2) - max(omega, -0.1)*abs(theta)^3/(1 + omega^2) \
-        + sign(theta)*sqrt(abs(omega))*exp(-theta^2) + log(1 + theta^2) \
-        + cos(omega)*tan(theta/4) + asin(theta/3) + acos(omega/10) \
-        + sinh(theta/2) - cosh(omega/5) + 2^theta + (2 + theta)^(omega/6) \
-        + 3*omega^0 + abs(omega)^1.5 + 1/(3 + omega) - (1 + theta^2)^-2 + theta^5 \
-        + max(theta, omega) - min(1, omega)";
-    check_controller(&dir, "pendulum", pendulum, "pendulum-formula.onnx");
-    check_controller(
-        &dir,
-        "vehicle-network",
-        "formula:-0.5*phi - 0.1*y;-(v_x - 10)",
-        "vehicle-formula.onnx",
-    );
-}
-
-/// A value on the prior of `form` with random weights and the vehicle's
-/// mirror.
-fn prior(form: PriorForm, compute: &Compute) -> Value {
-    let head = match form {
-        PriorForm::OnePlus | PriorForm::Unit => Head::Softplus,
-        PriorForm::Exp | PriorForm::Anchored => Head::Linear,
-    };
-    let config = MlpConfig {
-        hidden: vec![9, 7],
-        activation: Activation::Selu,
-        head,
-        scale: None,
-        prior: None,
-        integral: None,
-    };
-    let mirror = Mirror::new(&[1.0, -1.0, -1.0, -1.0, -1.0], &[1.0], compute);
-    let network = network_of(&config, 5, 1, 4, compute).with_mirror(Some(mirror));
-    let p: Vec<f64> = (0..25)
-        .map(|k| match (k / 5, k % 5) {
-            (i, j) if i == j => 2.0 + i as f64,
-            (1, 2) | (2, 1) => 0.4,
-            _ => 0.0,
-        })
-        .collect();
-    let values = PriorValues {
-        p,
-        state: vec![10.0, 0.0, 0.0, 0.0, 0.0],
-        scale: if form == PriorForm::Anchored { 1.0 } else { 3.7 },
-        form,
-        floor: if form == PriorForm::Unit { 0.5 } else { 0.0 },
-    };
-    Value::Prior(PriorValue::new(network, values, compute))
-}
-
-#[test]
-fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
-    let dir = scratch("onnx-forms");
-    let compute = f64_compute();
-    let experiment = Experiment::load("vehicle").unwrap();
-    let model = plant::build(&experiment.plant, &compute);
-    let source = Source {
-        experiment: "forms".into(),
-        trained: None,
-        precision: Precision::F64,
-        states: model.labels().states.clone(),
-        point: model.operating_point(),
-    };
-    let controls = model.labels().controls.clone();
-    let xs = states(&experiment, 5);
-    let x = || compute.tensor(xs.clone(), ROWS, 5);
-    let model: Arc<dyn plant::Plant> = Arc::from(model);
-    for form in [
-        PriorForm::OnePlus,
-        PriorForm::Unit,
-        PriorForm::Exp,
-        PriorForm::Anchored,
-    ] {
-        let value = prior(form, &compute);
-        let path = dir.join(format!("{}.onnx", form.name()));
-        export::value(&source, &value).write(&path).unwrap();
-        read_back(&path, 5, "V", 1);
-        let (onnx, _) = run(&path, &xs, 5);
-        let reference = to_vec(value.valid().forward(x()));
-        assert_matches(&format!("V {}", form.name()), &onnx, &reference, 1);
-        for saturation in [Saturation::Clip, Saturation::Tanh] {
-            let config = GreedyConfig {
-                bound: Some(vec![0.35, 5.0]),
-                saturation,
-            };
-            let law = GreedyLaw::new(model.clone(), &config, value.clone(), &compute).unwrap();
-            let path = dir.join(format!("{}-{}.onnx", form.name(), saturation.name()));
-            export::greedy(&source, &config, &experiment.plant, &value, &controls)
-                .unwrap()
-                .write(&path)
-                .unwrap();
-            read_back(&path, 5, "u", 2);
-            let (onnx, _) = run(&path, &xs, 5);
-            let reference = to_vec(Law::Greedy(law).valid().control(x()));
-            assert_matches(
-                &format!("greedy {} {}", form.name(), saturation.name()),
-                &onnx,
-                &reference,
-                2,
-            );
-        }
-    }
-    // Unbounded, on the linear aircraft (a constant B) and `nonlinear-exact`.
-    for name in ["aircraft", "nonlinear-exact"] {
-        let experiment = Experiment::load(name).unwrap();
-        let model = plant::build(&experiment.plant, &compute);
-        let n = model.dims().n;
-        let config = MlpConfig {
-            hidden: vec![6],
-            activation: Activation::Tanh,
-            head: Head::Softplus,
-            scale: None,
-            prior: None,
-            integral: None,
-        };
-        let value = Value::Mlp(network_of(&config, n, 1, 9, &compute));
-        let source = Source {
-            experiment: name.into(),
-            states: model.labels().states.clone(),
-            point: model.operating_point(),
-            ..source.clone()
-        };
-        let config = GreedyConfig {
-            bound: None,
-            saturation: Saturation::Clip,
-        };
-        let path = dir.join(format!("{name}-greedy.onnx"));
-        export::greedy(&source, &config, &experiment.plant, &value, &model.labels().controls)
-            .unwrap()
-            .write(&path)
-            .unwrap();
-        let xs = states(&experiment, 6);
-        let (onnx, m) = run(&path, &xs, n);
-        let law = GreedyLaw::new(Arc::from(model), &config, value, &compute).unwrap();
-        let reference = to_vec(Law::Greedy(law).valid().control(compute.tensor(xs, ROWS, n)));
-        assert_matches(&format!("{name} greedy"), &onnx, &reference, m);
-    }
-}
-
-#[test]
-fn a_greedy_law_whose_plant_cannot_be_written_is_a_one_line_error() {
-    let compute = f64_compute();
-    let mut experiment = Experiment::load("vehicle").unwrap();
-    let PlantConfig::Vehicle(vehicle) = &mut experiment.plant else {
-        panic!("the vehicle")
-    };
-    vehicle.model = plant::VehicleModel::Full;
-    let model = plant::build(&experiment.plant, &compute);
-    let source = Source {
-        experiment: "full".into(),
-        trained: None,
-        precision: Precision::F32,
-        states: model.labels().states.clone(),
-        point: model.operating_point(),
-    };
-    let error = export::greedy(
-        &source,
-        &experiment.greedy_config(),
-        &experiment.plant,
-        &prior(PriorForm::OnePlus, &compute),
-        &model.labels().controls,
-    )
-    .unwrap_err();
-    assert_eq!(error.exit_code(), 2);
-    assert!(error.to_string().contains("full vehicle"), "{error}");
-
-    let dir = scratch("onnx-errors");
-    let out = dir.join("u.onnx");
-    let export = |args: &[&str]| {
-        let mut all = vec!["export", "--out", s(&out)];
-        all.extend(args);
-        tpi(&all)
-    };
-    assert_input_error(
-        &export(&["--controller", "riccati", "-e", "aircraft"]),
-        &["--controller `riccati`", "--format onnx"],
-    );
-    assert_input_error(
-        &export(&["--controller", "greedy:nowhere", "-e", "aircraft", "--format", "onnx"]),
-        &["expected `riccati` or `formula:EXPR`"],
-    );
-    assert_input_error(
-        &export(&["--controller", "formula:x1 +", "-e", "aircraft", "--format", "onnx"]),
-        &["formula"],
-    );
-    assert_input_error(
-        &export(&["--controller", "riccati", "-e", "aircraft", "--format", "onnx", "--what", "all"]),
-        &["--what policy"],
-    );
-    assert!(!out.exists(), "a refused export writes nothing");
-    // Without --experiment, clap refuses (exit code 2).
-    assert_eq!(export(&["--controller", "riccati"]).status.code(), Some(2));
 }

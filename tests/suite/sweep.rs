@@ -1,7 +1,8 @@
 //! Sweeps through the binary as a user runs them: the points of crossed and
 //! zipped axes, an interrupted sweep resumed to the same `sweep.csv` as an
 //! uninterrupted one, the Slurm script's and the list's commands run
-//! locally, and bad sweep files as one-line errors.
+//! locally, the Slurm script's time and memory, and bad sweep files as
+//! one-line errors.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -245,6 +246,86 @@ fn the_slurm_scripts_task_i_and_the_lists_line_i_run_point_i() {
     assert!(rows.contains("all (2 points)"), "{rows}");
 }
 
+/// The `#SBATCH` line `key`'s value in `script`.
+fn sbatch<'a>(script: &'a str, key: &str) -> &'a str {
+    let prefix = format!("#SBATCH --{key}=");
+    let line = script.lines().find(|l| l.starts_with(&prefix));
+    line.unwrap_or_else(|| panic!("no {prefix} in {script}"))[prefix.len()..].trim()
+}
+
+/// `HH:MM:SS` or `D-HH:MM:SS` in seconds.
+fn slurm_seconds(time: &str) -> u64 {
+    let (days, clock) = time.split_once('-').unwrap_or(("0", time));
+    let hms: Vec<u64> = clock.split(':').map(|v| v.parse().unwrap()).collect();
+    assert_eq!(hms.len(), 3, "{time}");
+    days.parse::<u64>().unwrap() * 86_400 + hms[0] * 3600 + hms[1] * 60 + hms[2]
+}
+
+#[test]
+fn the_slurm_script_asks_for_the_estimated_time_and_memory() {
+    let dir = scratch("sweep-resources");
+    let sweep = |iterations: usize| {
+        write(
+            &dir,
+            &format!("vehicle-{iterations}.toml"),
+            &format!(
+                "experiment = \"vehicle-network\"\n[set]\niterations = {iterations}\nagents = 65536\n[axes]\nseed = [0, 1]\n"
+            ),
+        )
+    };
+    let plan = |file: &Path, extra: &[&str]| {
+        let out = dir.join("out");
+        let mut args = vec![
+            "sweep",
+            "plan",
+            s(file),
+            "--emit",
+            "slurm",
+            "--out",
+            s(&out),
+        ];
+        args.extend_from_slice(extra);
+        ok(&args)
+    };
+    let long = sweep(5000);
+    let script = plan(&long, &[]);
+    // The memory: the largest point's estimate (docs/design.md section 12)
+    // with half again as margin, in MiB.
+    let experiment = &Sweep::load(&long).unwrap().points[0].experiment;
+    let estimate = tpi::trainer::memory::estimate(experiment).bytes;
+    let mib = (1.5 * estimate / (1024.0 * 1024.0)).ceil() as u64;
+    assert_eq!(sbatch(&script, "mem"), format!("{mib}M"), "{script}");
+    assert!(mib > 4096, "65536 vehicle agents need GiBs: {mib} MiB");
+    // The time: above what this machine measured (22 ms per paper-scale
+    // iteration on two cores, docs/performance.md, at 64 times the agents),
+    // longer for more iterations, shorter on more threads.
+    let time = slurm_seconds(sbatch(&script, "time"));
+    assert!(time as f64 > 5000.0 * 64.0 * 0.022, "{time} s");
+    assert!(time > slurm_seconds(sbatch(&plan(&sweep(500), &[]), "time")));
+    let wide = plan(&long, &["--threads", "8"]);
+    assert!(slurm_seconds(sbatch(&wide, "time")) < time);
+    assert_eq!(sbatch(&wide, "cpus-per-task"), "8");
+    // Both given.
+    let given = plan(&long, &["--time", "1-12:00:00", "--mem", "64G"]);
+    assert_eq!(sbatch(&given, "time"), "1-12:00:00");
+    assert_eq!(sbatch(&given, "mem"), "64G");
+    for (flag, value) in [("--time", "soon"), ("--time", "1:2:3:4"), ("--mem", "lots")] {
+        let out = dir.join("out");
+        let args = [
+            "sweep",
+            "plan",
+            s(&long),
+            "--emit",
+            "slurm",
+            "--out",
+            s(&out),
+            flag,
+            value,
+        ];
+        assert_input_error(&tpi(&args), &[flag, value]);
+    }
+}
+
 #[test]
 fn bad_sweep_files_are_one_line_errors_that_run_nothing() {
     let dir = scratch("sweep-bad");
@@ -315,7 +396,8 @@ fn the_shipped_sweep_files_load() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         let sweep = Sweep::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert!(sweep.points.len() >= 10, "{}", path.display());
+        // The smallest shipped study is two configurations at three seeds.
+        assert!(sweep.points.len() >= 6, "{}", path.display());
         count += 1;
     }
     assert!(count >= 2);
@@ -335,7 +417,7 @@ fn a_vehicle_sweeps_evaluations_are_collected() {
         &dir,
         "after.toml",
         "experiment = \"small.toml\"\n[set]\niterations = 20\n[axes]\nseed = [0, 1]\n\
-         [after]\neval = [1.0]\nrobustness = \"-2:2:2\"\naudit = { starts = 2, steps = 2 }\n",
+         [after]\neval = [1.0]\nrobustness = \"-2:2:2\"\naudit = { starts = 2, steps = 2, horizon = 2 }\n",
     );
     let out = dir.join("out");
     ok(&["sweep", "run", s(&file), "--out", s(&out), "--jobs", "2"]);

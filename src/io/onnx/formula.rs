@@ -219,7 +219,10 @@ fn atan2(g: &mut Graph, y: &str, x: &str) -> String {
     let zero = g.scalar(0.0);
     let left = g.op("Less", &[x, &zero]);
     let lower = g.op("Less", &[y, &zero]);
-    let (pi, minus_pi) = (g.scalar(std::f64::consts::PI), g.scalar(-std::f64::consts::PI));
+    let (pi, minus_pi) = (
+        g.scalar(std::f64::consts::PI),
+        g.scalar(-std::f64::consts::PI),
+    );
     let turn = g.op("Where", &[&lower, &minus_pi, &pi]);
     let shift = g.op("Where", &[&left, &turn, &zero]);
     let angle = g.add(&base, &shift);

@@ -176,7 +176,13 @@ impl Graph {
     /// The finished model: `input` `[batch, n]` to `output` (the name of a
     /// value of this graph) `[batch, k]`, renamed `output_name`, with
     /// `metadata` as its metadata_props.
-    pub fn model(mut self, input: (&str, usize), output: (&str, &str, usize), doc: String, metadata: Vec<(String, String)>) -> ModelProto {
+    pub fn model(
+        mut self,
+        input: (&str, usize),
+        output: (&str, &str, usize),
+        doc: String,
+        metadata: Vec<(String, String)>,
+    ) -> ModelProto {
         let (from, output_name, k) = output;
         self.nodes.push(NodeProto {
             op_type: "Identity".into(),

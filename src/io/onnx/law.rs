@@ -3,15 +3,16 @@
 //! feedback `u = sat(u_e + K (x - x_e))`, a formula law, and the greedy law
 //! `u = sat(u_e - R^-1 B(x)' dV/dx / 2)` of a value.
 
-use crate::approximator::{GreedyConfig, Saturation, Value};
+use crate::approximator::{GreedyConfig, InputMatrix, Saturation, Value};
 use crate::closed_loop::LinearFeedback;
+use crate::compute::Precision;
 use crate::error::Result;
 use crate::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
 use super::formula::{Column, lower};
 use super::graph::Graph;
 use super::network::value_gradient;
-use super::plant::input_directions;
+use super::plant::{fixed_directions, input_directions};
 
 /// `s tanh(v / s)` with `s` `[m]`.
 fn soft_saturation(g: &mut Graph, v: &str, s: &str) -> String {
@@ -51,20 +52,24 @@ pub fn formula(g: &mut Graph, law: &FormulaLaw, x: &str) -> String {
 }
 
 /// The greedy law of `value` on `plant`'s model, as
-/// `crate::approximator::Greedy` computes it: `b_j = B_j(x)' dV/dx`, `v =
-/// u_e + b G` with `G = -R^-1 / 2`, then the bound (a clip, or `s tanh(v /
-/// s)`); an error where the plant's `B(x)` cannot be written.
+/// `crate::approximator::Greedy` computes it: `b_j = B_j' dV/dx` (`B(x)`,
+/// or the constant `B(x_e)` with `input = "operating-point"`), `v = u_e + b
+/// G` with `G = -R^-1 / 2`, then the bound (a clip, or `s tanh(v / s)`); an
+/// error where the plant's `B(x)` cannot be written.
 pub fn greedy(
     g: &mut Graph,
     config: &GreedyConfig,
-    plant: &PlantConfig,
+    (plant, precision): (&PlantConfig, Precision),
     point: &OperatingPoint,
     value: &Value,
     x: &str,
 ) -> Result<String> {
     let n = point.state.len();
     let m = point.control.len();
-    let directions = input_directions(g, plant, x)?;
+    let directions = match config.input {
+        InputMatrix::State => input_directions(g, plant, x)?,
+        InputMatrix::OperatingPoint => fixed_directions(config, plant, precision),
+    };
     let lambda = value_gradient(g, value, x, n);
     let costates: Vec<String> = (0..n).map(|i| g.column(&lambda, i)).collect();
     let columns: Vec<String> = directions

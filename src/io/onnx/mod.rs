@@ -101,7 +101,13 @@ fn named(names: &[(String, String)]) -> Json {
 fn listed(names: &[(String, String)]) -> String {
     names
         .iter()
-        .map(|(n, u)| if u.is_empty() { n.clone() } else { format!("{n} [{u}]") })
+        .map(|(n, u)| {
+            if u.is_empty() {
+                n.clone()
+            } else {
+                format!("{n} [{u}]")
+            }
+        })
         .collect::<Vec<_>>()
         .join(", ")
 }
@@ -109,7 +115,10 @@ fn listed(names: &[(String, String)]) -> String {
 /// The network's kind, layers, head, scale and mirror.
 fn mlp_description(mlp: &Mlp) -> Json {
     let (layers, scale, activation, head) = mlp.values();
-    let hidden: Vec<usize> = layers[..layers.len() - 1].iter().map(|l| l.outputs).collect();
+    let hidden: Vec<usize> = layers[..layers.len() - 1]
+        .iter()
+        .map(|l| l.outputs)
+        .collect();
     json!({
         "kind": "mlp",
         "hidden": hidden,
@@ -202,7 +211,12 @@ fn finish(
         .collect();
     Model {
         role,
-        proto: g.model((INPUT, n), (output, output_name, outputs.len()), doc, metadata),
+        proto: g.model(
+            (INPUT, n),
+            (output, output_name, outputs.len()),
+            doc,
+            metadata,
+        ),
     }
 }
 
@@ -217,7 +231,13 @@ pub fn policy(
     let mut g = Graph::default();
     let y = network::policy(&mut g, role, policy, INPUT);
     let name = if role == "disturbance" { "w" } else { "u" };
-    finish(g, source, role, policy_description(policy), (&y, name, outputs))
+    finish(
+        g,
+        source,
+        role,
+        policy_description(policy),
+        (&y, name, outputs),
+    )
 }
 
 /// The value `V(x)`, its prior folded in.
@@ -225,11 +245,18 @@ pub fn value(source: &Source, value: &Value) -> Model {
     let mut g = Graph::default();
     let v = network::value(&mut g, value, INPUT, source.states.len());
     let outputs = [("V".to_string(), String::new())];
-    finish(g, source, "value", value_description(value), (&v, "V", &outputs))
+    finish(
+        g,
+        source,
+        "value",
+        value_description(value),
+        (&v, "V", &outputs),
+    )
 }
 
-/// The greedy law of `value` on `plant`'s model (`u = sat(u_e - R^-1 B(x)'
-/// dV/dx / 2)`); an error where the plant's `B(x)` cannot be written.
+/// The greedy law of `value` on `plant`'s model (`u = sat(u_e - R^-1 B'
+/// dV/dx / 2)`, `B` at the state or the operating point); an error where
+/// the plant's `B(x)` cannot be written.
 pub fn greedy(
     source: &Source,
     config: &GreedyConfig,
@@ -238,14 +265,22 @@ pub fn greedy(
     outputs: &[(String, String)],
 ) -> Result<Model> {
     let mut g = Graph::default();
-    let u = law::greedy(&mut g, config, plant, &source.point, value, INPUT)?;
+    let u = law::greedy(
+        &mut g,
+        config,
+        (plant, source.precision),
+        &source.point,
+        value,
+        INPUT,
+    )?;
     let description = json!({
         "kind": "greedy",
-        "evaluation": "u = sat(control - R^-1 B(x)' dV/dx / 2), B(x) = dF/du of the plant, dV/dx of the value; sat: clip to +-bound, or bound * tanh(v / bound)",
+        "evaluation": "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of the plant at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the value; sat: clip to +-bound, or bound * tanh(v / bound)",
         "R": source.point.r,
         "control": source.point.control,
         "bound": config.bound,
         "saturation": config.saturation.name(),
+        "input": config.input,
         "plant": plant_kind(plant),
         "value": value_description(value),
     });

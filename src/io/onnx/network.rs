@@ -5,7 +5,9 @@
 //! `tpi act` does; and `dV/dx` by the MLP's reverse pass written out as
 //! nodes, for the greedy law.
 
-use crate::approximator::{Activation, Head, Mlp, Policy, PriorForm, SELU_ALPHA, SELU_LAMBDA, Value};
+use crate::approximator::{
+    Activation, Head, Mlp, Policy, PriorForm, SELU_ALPHA, SELU_LAMBDA, Value,
+};
 use crate::compute::to_vec;
 
 use super::graph::{Attribute, Graph};
@@ -41,9 +43,17 @@ impl Network {
                     .map(|k| l.weight[(k % rows) * cols + k / rows])
                     .collect();
                 (
-                    g.constant(&format!("{role}.layers.{i}.weight"), &l.weight, &[rows, cols]),
+                    g.constant(
+                        &format!("{role}.layers.{i}.weight"),
+                        &l.weight,
+                        &[rows, cols],
+                    ),
                     g.constant(&format!("{role}.layers.{i}.bias"), &l.bias, &[cols]),
-                    g.constant(&format!("{role}.layers.{i}.weight_t"), &transposed, &[cols, rows]),
+                    g.constant(
+                        &format!("{role}.layers.{i}.weight_t"),
+                        &transposed,
+                        &[cols, rows],
+                    ),
                 )
             })
             .collect();
@@ -228,7 +238,11 @@ pub fn policy(g: &mut Graph, role: &str, policy: &Policy, x: &str) -> String {
     match policy {
         Policy::Linear(map) => {
             let [n, k] = map.weight.val().dims();
-            let w = g.constant(&format!("{role}.weight"), &to_vec(map.weight.val()), &[n, k]);
+            let w = g.constant(
+                &format!("{role}.weight"),
+                &to_vec(map.weight.val()),
+                &[n, k],
+            );
             g.matmul(x, &w)
         }
         Policy::Mlp(mlp) => Network::new(g, role, mlp).forward(g, x),

@@ -4,8 +4,10 @@
 //! plant's derivatives in its controls, each written exactly (the library
 //! takes differences of `F`, exact for an affine plant up to rounding).
 
+use crate::approximator::{Greedy, GreedyConfig};
+use crate::compute::{BackendKind, Compute, Precision, to_vec};
 use crate::error::{Error, Result};
-use crate::plant::{PlantConfig, VehicleModel};
+use crate::plant::{self, PlantConfig, VehicleModel};
 
 use super::formula::{Column, lower};
 use super::graph::Graph;
@@ -45,7 +47,13 @@ pub fn input_directions(g: &mut Graph, plant: &PlantConfig, x: &str) -> Result<V
                     zero.clone(),
                     zero.clone(),
                 ],
-                vec![Column::Number(1.0), zero.clone(), zero.clone(), zero.clone(), zero],
+                vec![
+                    Column::Number(1.0),
+                    zero.clone(),
+                    zero.clone(),
+                    zero.clone(),
+                    zero,
+                ],
             ])
         }
         PlantConfig::Vehicle(_) => Err(Error::input(
@@ -64,4 +72,26 @@ pub fn input_directions(g: &mut Graph, plant: &PlantConfig, x: &str) -> Result<V
             "the plant is Rust code (`kind = \"library\"`): its B(x) cannot be written as ONNX, so its greedy law cannot (export the value with `--what value`)",
         )),
     }
+}
+
+/// `B(x_e)`, entry `[j][i]` = `dF_i/du_j` at the operating point, as
+/// constants: what a greedy law with `input = "operating-point"` reads,
+/// computed as the library computes it (in `precision`), for any plant.
+pub fn fixed_directions(
+    config: &GreedyConfig,
+    plant: &PlantConfig,
+    precision: Precision,
+) -> Vec<Vec<Column>> {
+    let compute = Compute::new(BackendKind::default(), precision);
+    let built = plant::build(plant, &compute);
+    let greedy = Greedy::new(config, built.as_ref(), &compute);
+    let b_t = to_vec(greedy.fixed_input().expect("the law reads B(x_e)"));
+    let dims = plant.dims();
+    (0..dims.m)
+        .map(|j| {
+            (0..dims.n)
+                .map(|i| Column::Number(b_t[i * dims.m + j]))
+                .collect()
+        })
+        .collect()
 }
