@@ -20,9 +20,7 @@ use clap::ValueEnum;
 use crate::error::{Error, Result};
 use crate::evaluation::RiccatiComparison;
 use crate::evaluation::audit::controller::compute_for;
-use crate::evaluation::audit::{
-    AuditSettings, ControllerAudit, DEFAULT_HORIZON, Starts, audit_all,
-};
+use crate::evaluation::audit::{AuditChoices, AuditSettings, ControllerAudit, audit_all};
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking;
 use crate::io::audit::AuditHeader;
@@ -84,17 +82,6 @@ impl Options {
                 .map_or(String::new(), |i| format!(" --iterations {i}")),
         ) + &self.audit.flags()
     }
-}
-
-/// What a reproduction's audits change from `tpi audit`'s defaults.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct AuditChoices {
-    /// Starts (64).
-    pub starts: Option<usize>,
-    /// Evaluations per ascent (30).
-    pub steps: Option<usize>,
-    /// Horizon in seconds (10).
-    pub horizon: Option<f64>,
 }
 
 impl AuditChoices {
@@ -262,14 +249,7 @@ fn audit_seed(
     choices: AuditChoices,
 ) -> Result<(String, Vec<ControllerAudit>)> {
     let experiment = checkpoint::read_state(&checkpoint::resolve(tpi)?)?.experiment;
-    let horizon = choices.horizon.unwrap_or(DEFAULT_HORIZON);
-    let mut settings = AuditSettings::defaults(&experiment, horizon);
-    if let Some(count) = choices.starts.filter(|c| *c > 0) {
-        settings.starts = Starts::Drawn { count, seed: 0 };
-    }
-    if let Some(steps) = choices.steps.filter(|s| *s > 0) {
-        settings.ascent.steps = steps;
-    }
+    let settings = AuditSettings::chosen(&experiment, &choices);
     eprintln!(
         "auditing TPI, DGPI and the Riccati controller of {} ...",
         folder.display()

@@ -7,8 +7,9 @@ use clap::Args;
 
 use super::sweep::{Progress, local_settings};
 use crate::error::Result;
+use crate::evaluation::audit::AuditChoices;
 use crate::evaluation::robustness::parse_range;
-use crate::reproduce::{AuditChoices, Options, Which, prepare, reproduce};
+use crate::reproduce::{Options, Which, prepare, reproduce};
 
 /// Arguments of `tpi reproduce`.
 #[derive(Debug, Args)]

@@ -134,13 +134,7 @@ pub fn load(
         ControllerSpec::Trained(path) => {
             let loaded = networks::load_checkpoint(path, Weights::Last)?;
             let run = &loaded.state.experiment;
-            if run.plant != experiment.plant {
-                return Err(Error::input(format!(
-                    "{}: trained on another plant than `{}` (audit controllers of one plant together)",
-                    path.display(),
-                    experiment.name
-                )));
-            }
+            same_plant(path, run, experiment)?;
             let networks = loaded.networks;
             let law = match networks.policy {
                 Some(policy) => Law::Policy(policy.no_grad()),
@@ -157,13 +151,7 @@ pub fn load(
         ControllerSpec::Greedy(path) => {
             let loaded = networks::load_checkpoint(path, Weights::Last)?;
             let run = &loaded.state.experiment;
-            if run.plant != experiment.plant {
-                return Err(Error::input(format!(
-                    "{}: trained on another plant than `{}` (audit controllers of one plant together)",
-                    path.display(),
-                    experiment.name
-                )));
-            }
+            same_plant(path, run, experiment)?;
             let networks = loaded.networks;
             Ok(Controller {
                 label: format!("greedy {}", trained_label(run)),
@@ -225,6 +213,18 @@ pub fn greedy_law(run: &Experiment, value: Value, compute: &Compute) -> Result<L
                 run.name
             ))
         })
+}
+
+/// A run's controller is audited with `experiment`'s: one plant for all.
+fn same_plant(path: &Path, run: &Experiment, experiment: &Experiment) -> Result<()> {
+    if run.plant == experiment.plant {
+        return Ok(());
+    }
+    Err(Error::input(format!(
+        "{}: trained on another plant than `{}` (audit controllers of one plant together)",
+        path.display(),
+        experiment.name
+    )))
 }
 
 /// A trained controller's name: `TPI seed 0`, `DGPI seed 3`.

@@ -38,6 +38,7 @@ pub use self::axes::value_text;
 use self::axes::{Axes, canonical, check_template, folder_name};
 use self::settings::apply;
 use crate::error::{Error, Result};
+use crate::evaluation::audit::AuditChoices;
 use crate::experiment::Experiment;
 
 /// What runs on each finished training.
@@ -53,19 +54,7 @@ pub struct After {
     pub robustness: Option<String>,
     /// `tpi audit` of the point's controller.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub audit: Option<AuditAfter>,
-}
-
-/// The audit's settings in a sweep (the defaults of `tpi audit` where left out).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AuditAfter {
-    /// Starts of the worst-case cost.
-    pub starts: Option<usize>,
-    /// Evaluations per ascent.
-    pub steps: Option<usize>,
-    /// Horizon in seconds.
-    pub horizon: Option<f64>,
+    pub audit: Option<AuditChoices>,
 }
 
 /// A sweep file as written.

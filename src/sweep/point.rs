@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::{After, Point, Sweep, value_text};
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::compute_for;
-use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, audit_all};
+use crate::evaluation::audit::{AuditSettings, audit_all};
 use crate::evaluation::robustness::parse_range;
 use crate::evaluation::tracking;
 use crate::io::controller::{ControllerSpec, load_all, vehicle_run};
@@ -209,14 +209,7 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
     }
     if let Some(audit) = &after.audit {
         let experiment = checkpoint::read_state(&checkpoint::resolve(folder)?)?.experiment;
-        let horizon = audit.horizon.unwrap_or(DEFAULT_HORIZON);
-        let mut settings = AuditSettings::defaults(&experiment, horizon);
-        if let Some(count) = audit.starts {
-            settings.starts = Starts::Drawn { count, seed: 0 };
-        }
-        if let Some(steps) = audit.steps {
-            settings.ascent.steps = steps;
-        }
+        let settings = AuditSettings::chosen(&experiment, audit);
         let specs = [ControllerSpec::Trained(folder.to_path_buf())];
         let compute = compute_for(&experiment);
         let controllers = load_all(&specs, &experiment, &compute)?;

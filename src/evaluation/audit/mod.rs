@@ -33,7 +33,7 @@ pub use gain::gains;
 pub use maps::{StateMap, state_maps};
 pub use plant::{AuditPlant, ExactValue};
 pub use results::{ControllerAudit, GainAudit, LoopNorm, StartAudit, WorstCase};
-pub use settings::{AuditSettings, DEFAULT_HORIZON, Starts, StepRule};
+pub use settings::{AuditChoices, AuditSettings, DEFAULT_HORIZON, Starts, StepRule};
 pub use worst::worst_cost;
 
 use self::plant::problem;

@@ -1,8 +1,23 @@
 //! Every setting of an audit and its defaults.
 
+use serde::{Deserialize, Serialize};
+
 use super::search::AscentSettings;
 use crate::closed_loop::{Horizon, Integrator};
 use crate::experiment::Experiment;
+
+/// What a caller (a sweep's `[after] audit`, `tpi reproduce`'s `--audit-*`)
+/// changes from the defaults; each left out keeps its default.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AuditChoices {
+    /// Starts of the worst-case cost (64).
+    pub starts: Option<usize>,
+    /// Evaluations per ascent (30).
+    pub steps: Option<usize>,
+    /// Horizon in seconds (10).
+    pub horizon: Option<f64>,
+}
 
 /// Where the worst-case cost is searched from.
 #[derive(Debug, Clone, PartialEq)]
@@ -90,6 +105,18 @@ impl AuditSettings {
             horizon_check: false,
         };
         settings.amplitudes = settings.default_amplitudes();
+        settings
+    }
+
+    /// The defaults with `choices` where given (a count of 0 keeps the default).
+    pub fn chosen(experiment: &Experiment, choices: &AuditChoices) -> Self {
+        let mut settings = Self::defaults(experiment, choices.horizon.unwrap_or(DEFAULT_HORIZON));
+        if let Some(count) = choices.starts.filter(|c| *c > 0) {
+            settings.starts = Starts::Drawn { count, seed: 0 };
+        }
+        if let Some(steps) = choices.steps.filter(|s| *s > 0) {
+            settings.ascent.steps = steps;
+        }
         settings
     }
 
