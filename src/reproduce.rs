@@ -19,12 +19,11 @@ use clap::ValueEnum;
 
 use crate::error::{Error, Result};
 use crate::evaluation::RiccatiComparison;
-use crate::evaluation::audit::controller::compute_for;
-use crate::evaluation::audit::{AuditChoices, AuditSettings, ControllerAudit, audit_all};
+use crate::evaluation::audit::{AuditChoices, AuditSettings, ControllerAudit};
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking;
 use crate::io::audit::AuditHeader;
-use crate::io::controller::{ControllerSpec, load_all, load_for_tracking, vehicle_run};
+use crate::io::controller::{ControllerSpec, audit_specs, load_for_tracking, vehicle_run};
 use crate::io::{self, evaluation, write_atomic};
 use crate::sweep::Sweep;
 use crate::sweep::runner::{self, LocalSettings, SweepObserver};
@@ -259,15 +258,8 @@ fn audit_seed(
         ControllerSpec::Trained(dgpi.to_path_buf()),
         ControllerSpec::Riccati,
     ];
-    let compute = compute_for(&experiment);
-    let controllers = load_all(&specs, &experiment, &compute)?;
-    let (target, starts, _, audits) = audit_all(
-        experiment,
-        controllers,
-        compute,
-        &settings,
-        &mut |_, _, _| {},
-    )?;
+    let (target, starts, _, audits) =
+        audit_specs(&specs, experiment, &settings, &mut |_, _, _| {})?;
     let header = AuditHeader::new(&target, &settings, starts.len());
     let written = io::audit::write(&folder.join("audit"), &header, &audits, &[])?;
     for failure in &written.failed {

@@ -9,13 +9,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::closed_loop::Integrator;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::compute_for;
-use crate::evaluation::audit::{
-    AuditSettings, DEFAULT_HORIZON, Starts, StepRule, audit_all, state_maps,
-};
+use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, StepRule, state_maps};
 use crate::experiment::Experiment;
 use crate::io::audit::{AuditHeader, table, write};
-use crate::io::controller::{ControllerSpec, load_all};
+use crate::io::controller::{ControllerSpec, audit_specs};
 use crate::trainer::checkpoint;
 
 /// Arguments of `tpi audit`.
@@ -211,10 +208,8 @@ pub fn run(args: AuditArgs) -> Result<()> {
         bar.set_position(k as u64);
         bar.set_message(format!("{what}: best {best:.4}"));
     };
-    let compute = compute_for(&experiment);
-    let controllers = load_all(&specs, &experiment, &compute)?;
     let (target, starts, controllers, audits) =
-        audit_all(experiment, controllers, compute, &settings, &mut progress)?;
+        audit_specs(&specs, experiment, &settings, &mut progress)?;
     bar.finish_and_clear();
     let folder = match &args.out {
         Some(out) => out.clone(),

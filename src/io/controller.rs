@@ -15,7 +15,8 @@ use crate::approximator::Value;
 use crate::closed_loop::{GreedyLaw, Law};
 use crate::compute::{BackendKind, Compute};
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::{self, Controller};
+use crate::evaluation::audit::controller::{self, Controller, compute_for};
+use crate::evaluation::audit::{AuditSettings, Audits, Progress, audit_all};
 use crate::evaluation::tracking;
 use crate::experiment::{Algorithm, Experiment};
 use crate::io::export::{read_experiment_name, read_policy};
@@ -171,6 +172,20 @@ pub fn load_all(
     compute: &Compute,
 ) -> Result<Vec<Controller>> {
     specs.iter().map(|s| load(s, experiment, compute)).collect()
+}
+
+/// Audit the controllers `specs` names on `experiment`'s plant, each in
+/// the compute its plant asks for: `tpi audit`, a sweep's `[after] audit`
+/// and `tpi reproduce` load and audit through this one door.
+pub fn audit_specs(
+    specs: &[ControllerSpec],
+    experiment: Experiment,
+    settings: &AuditSettings,
+    progress: &mut Progress,
+) -> Result<Audits> {
+    let compute = compute_for(&experiment);
+    let controllers = load_all(specs, &experiment, &compute)?;
+    audit_all(experiment, controllers, compute, settings, progress)
 }
 
 /// The controller `spec` names for the tracking evaluation of the vehicle

@@ -11,6 +11,7 @@ use plotters::style::{FontStyle, register_font};
 
 use crate::error::{Error, Result};
 use crate::evaluation::tracking::Trajectory;
+use crate::io::run_dir::write_atomic;
 
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
@@ -22,14 +23,41 @@ fn fail(path: &Path) -> impl Fn(String) -> Error + '_ {
     move |e| Error::io(path, format!("cannot draw the figure: {e}"))
 }
 
-fn canvas(path: &Path) -> Result<DrawingArea<BitMapBackend<'_>, Shift>> {
+/// A figure's drawing area: an RGB buffer in memory.
+pub type Canvas<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// Draw a `size` figure with `draw` and write it to `path` as a PNG: drawn
+/// in memory, encoded by the `png` crate, written atomically, so a failed
+/// figure leaves no half-made file. Text is in the bundled font.
+pub fn png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Canvas<'_>) -> Result<()>,
+) -> Result<()> {
     REGISTER.call_once(|| {
         // The bundled file is a valid TrueType font; a failure would only show as missing text.
         let _ = register_font("sans-serif", FontStyle::Normal, FONT);
     });
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fail(path)(e.to_string()))?;
-    Ok(root)
+    let err = fail(path);
+    let mut pixels = vec![0u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        draw(&root)?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    let mut encoded = Vec::new();
+    let mut encoder = ::png::Encoder::new(&mut encoded, size.0, size.1);
+    encoder.set_color(::png::ColorType::Rgb);
+    encoder.set_depth(::png::BitDepth::Eight);
+    encoder
+        .write_header()
+        .and_then(|mut writer| {
+            writer.write_image_data(&pixels)?;
+            writer.finish()
+        })
+        .map_err(|e| err(e.to_string()))?;
+    write_atomic(path, &encoded)
 }
 
 /// A line to draw: points, colour, legend label, dashed or not.
@@ -90,11 +118,7 @@ fn tick(value: f64, span: f64) -> String {
     }
 }
 
-fn draw_panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
-    panel: &Panel,
-    path: &Path,
-) -> Result<()> {
+fn draw_panel(area: &Canvas<'_>, panel: &Panel, path: &Path) -> Result<()> {
     let err = fail(path);
     let points = || panel.lines.iter().flat_map(|l| l.points.iter());
     let ((x0, x1), (y0, y1)) = (bounds(points().map(|p| p.0)), bounds(points().map(|p| p.1)));
@@ -156,12 +180,13 @@ fn draw_panel(
 
 /// Panels stacked vertically into one PNG.
 pub fn panels(path: &Path, panels: &[Panel]) -> Result<()> {
-    let root = canvas(path)?;
-    let areas = root.split_evenly((panels.len(), 1));
-    for (area, panel) in areas.iter().zip(panels) {
-        draw_panel(area, panel, path)?;
-    }
-    root.present().map_err(|e| fail(path)(e.to_string()))
+    png(path, SIZE, |root| {
+        let areas = root.split_evenly((panels.len(), 1));
+        for (area, panel) in areas.iter().zip(panels) {
+            draw_panel(area, panel, path)?;
+        }
+        Ok(())
+    })
 }
 
 /// Paper Fig. 4: the path against the reference, and the yaw and lateral errors.

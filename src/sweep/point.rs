@@ -11,11 +11,10 @@ use serde::{Deserialize, Serialize};
 
 use super::{After, Point, Sweep, value_text};
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::compute_for;
-use crate::evaluation::audit::{AuditSettings, audit_all};
+use crate::evaluation::audit::AuditSettings;
 use crate::evaluation::robustness::parse_range;
 use crate::evaluation::tracking;
-use crate::io::controller::{ControllerSpec, load_all, vehicle_run};
+use crate::io::controller::{ControllerSpec, audit_specs, vehicle_run};
 use crate::io::write_atomic;
 use crate::trainer::{Observer, checkpoint};
 use crate::training::Run;
@@ -211,15 +210,7 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
         let experiment = checkpoint::read_state(&checkpoint::resolve(folder)?)?.experiment;
         let settings = AuditSettings::chosen(&experiment, audit);
         let specs = [ControllerSpec::Trained(folder.to_path_buf())];
-        let compute = compute_for(&experiment);
-        let controllers = load_all(&specs, &experiment, &compute)?;
-        let (_, _, _, audits) = audit_all(
-            experiment,
-            controllers,
-            compute,
-            &settings,
-            &mut |_, _, _| {},
-        )?;
+        let (_, _, _, audits) = audit_specs(&specs, experiment, &settings, &mut |_, _, _| {})?;
         let a = &audits[0];
         let (j_worst_mean, j_worst_max, unbounded) = a.worst_cost();
         let j_zero = a.starts.iter().map(|s| s.j_zero).sum::<f64>() / a.starts.len().max(1) as f64;

@@ -173,8 +173,7 @@ pub(super) fn maps_figure(path: &Path, header: &AuditHeader, maps: &[StateMap]) 
     let err = |e: String| Error::io(path, format!("cannot draw the figure: {e}"));
     let cols = 3.min(maps.len());
     let rows = maps.len().div_ceil(cols);
-    let root = BitMapBackend::new(path, (420 * cols as u32, 380 * rows as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let size = (420 * cols as u32, 380 * rows as u32);
     let range = |value: bool| {
         maps.iter()
             .filter(|m| m.value == value)
@@ -185,38 +184,40 @@ pub(super) fn maps_figure(path: &Path, header: &AuditHeader, maps: &[StateMap]) 
             })
     };
     let ranges = [range(false), range(true)];
-    for (area, map) in root.split_evenly((rows, cols)).iter().zip(maps) {
-        let [x, y] = &map.axes;
-        let (lo, hi) = ranges[usize::from(map.value)];
-        let mut chart = ChartBuilder::on(area)
-            .caption(
-                format!("{} [{lo:.3}, {hi:.3}]", map.title),
-                ("sans-serif", 16),
-            )
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(40)
-            .build_cartesian_2d(x[0]..x[x.len() - 1], y[0]..y[y.len() - 1])
-            .map_err(|e| err(e.to_string()))?;
-        chart
-            .configure_mesh()
-            .x_desc(header.states[0].as_str())
-            .y_desc(header.states[1].as_str())
-            .disable_mesh()
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
-        let (dx, dy) = ((x[1] - x[0]) / 2.0, (y[1] - y[0]) / 2.0);
-        chart
-            .draw_series(map.values.iter().enumerate().flat_map(|(j, row)| {
-                row.iter().enumerate().map(move |(i, v)| {
-                    let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
-                    Rectangle::new(
-                        [(x[i] - dx, y[j] - dy), (x[i] + dx, y[j] + dy)],
-                        heat(t).filled(),
-                    )
-                })
-            }))
-            .map_err(|e| err(e.to_string()))?;
-    }
-    root.present().map_err(|e| err(e.to_string()))
+    figures::png(path, size, |root| {
+        for (area, map) in root.split_evenly((rows, cols)).iter().zip(maps) {
+            let [x, y] = &map.axes;
+            let (lo, hi) = ranges[usize::from(map.value)];
+            let mut chart = ChartBuilder::on(area)
+                .caption(
+                    format!("{} [{lo:.3}, {hi:.3}]", map.title),
+                    ("sans-serif", 16),
+                )
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(40)
+                .build_cartesian_2d(x[0]..x[x.len() - 1], y[0]..y[y.len() - 1])
+                .map_err(|e| err(e.to_string()))?;
+            chart
+                .configure_mesh()
+                .x_desc(header.states[0].as_str())
+                .y_desc(header.states[1].as_str())
+                .disable_mesh()
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+            let (dx, dy) = ((x[1] - x[0]) / 2.0, (y[1] - y[0]) / 2.0);
+            chart
+                .draw_series(map.values.iter().enumerate().flat_map(|(j, row)| {
+                    row.iter().enumerate().map(move |(i, v)| {
+                        let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
+                        Rectangle::new(
+                            [(x[i] - dx, y[j] - dy), (x[i] + dx, y[j] + dy)],
+                            heat(t).filled(),
+                        )
+                    })
+                }))
+                .map_err(|e| err(e.to_string()))?;
+        }
+        Ok(())
+    })
 }

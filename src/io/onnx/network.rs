@@ -267,6 +267,18 @@ impl Prior {
         (g.row_sum(&product), pe)
     }
 
+    /// The network's output `s` the level reads: `s(x) - s(x_e)` on the
+    /// anchored form, `s(x)` on the others.
+    fn anchor(&self, g: &mut Graph, network: &Network, s: String) -> String {
+        match self.form {
+            PriorForm::Anchored => {
+                let at_point = network.forward(g, &self.state);
+                g.sub(&s, &at_point)
+            }
+            _ => s,
+        }
+    }
+
     /// `g(s)` of the form.
     fn level(&self, g: &mut Graph, s: &str) -> String {
         match self.form {
@@ -326,13 +338,7 @@ pub fn value(g: &mut Graph, value: &Value, x: &str, n: usize) -> String {
             let (prior, network) = prior_parts(g, v);
             let (q, _) = prior.quadratic(g, x);
             let s = network.forward(g, x);
-            let s = match prior.form {
-                PriorForm::Anchored => {
-                    let anchor = network.forward(g, &prior.state);
-                    g.sub(&s, &anchor)
-                }
-                _ => s,
-            };
+            let s = prior.anchor(g, &network, s);
             let level = prior.level(g, &s);
             g.mul(&q, &level)
         }
@@ -354,13 +360,7 @@ pub fn value_gradient(g: &mut Graph, value: &Value, x: &str, n: usize) -> String
             let (prior, network) = prior_parts(g, v);
             let (q, pe) = prior.quadratic(g, x);
             let (s, ds) = network.value_and_gradient(g, x);
-            let s = match prior.form {
-                PriorForm::Anchored => {
-                    let anchor = network.forward(g, &prior.state);
-                    g.sub(&s, &anchor)
-                }
-                _ => s,
-            };
+            let s = prior.anchor(g, &network, s);
             let level = prior.level(g, &s);
             let slope = match prior.form {
                 PriorForm::OnePlus | PriorForm::Unit => g.mul_scalar(&q, prior.scale),

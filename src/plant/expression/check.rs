@@ -277,7 +277,7 @@ mod tests {
     use std::collections::BTreeMap;
 
     use super::super::expr::{Expr, Point, Symbol};
-    use super::super::parse::{Scope, parse};
+    use super::super::parse::parse_xy;
 
     /// The symbolic first and second derivatives (what the operating point's
     /// checks, `Q`, `R` and the linear matrices come from) against central
@@ -311,17 +311,6 @@ mod tests {
             "x/(y + 2)",
             "-x^2 * y",
         ];
-        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-        let (states, controls, none) = (names(&["x", "y"]), names(&["u"]), names(&["w"]));
-        let (parameters, definitions) = (BTreeMap::new(), BTreeMap::new());
-        let scope = Scope {
-            states: &states,
-            controls: &controls,
-            disturbances: &none,
-            parameters: &parameters,
-            definitions: &definitions,
-            disturbances_allowed: true,
-        };
         let symbols = [Symbol::State(0), Symbol::State(1)];
         let at = |e: &Expr, x: f64, y: f64| {
             e.at(&Point {
@@ -332,7 +321,7 @@ mod tests {
         };
         let h = 1e-4;
         for text in formulas {
-            let f = parse(text, &scope).unwrap();
+            let f = parse_xy(text, &BTreeMap::new());
             for (x, y) in [(0.3, -0.2), (-0.4, 0.35)] {
                 let shifted = |i: usize, d: f64| if i == 0 { (x + d, y) } else { (x, y + d) };
                 for (i, a) in symbols.iter().enumerate() {

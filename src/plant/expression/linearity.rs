@@ -108,23 +108,12 @@ impl ExpressionPlantConfig {
 mod tests {
     use std::collections::BTreeMap;
 
-    use super::super::parse::{Scope, parse};
+    use super::super::parse::parse_xy;
 
     /// The structural degree decides linearity.
     #[test]
     fn degrees() {
-        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-        let (states, controls, none) = (names(&["x", "y"]), names(&["u"]), names(&["w"]));
         let parameters = BTreeMap::from([("k".to_string(), 2.0)]);
-        let definitions = BTreeMap::new();
-        let scope = Scope {
-            states: &states,
-            controls: &controls,
-            disturbances: &none,
-            parameters: &parameters,
-            definitions: &definitions,
-            disturbances_allowed: true,
-        };
         for (text, degree) in [
             ("3*x - k*y/4 + u - w", Some(1)),
             ("sin(k)*x", Some(1)),
@@ -135,7 +124,7 @@ mod tests {
             ("x^0.5", None),
             ("2^x", None),
         ] {
-            assert_eq!(parse(text, &scope).unwrap().degree(), degree, "{text}");
+            assert_eq!(parse_xy(text, &parameters).degree(), degree, "{text}");
         }
     }
 }

@@ -332,3 +332,21 @@ fn describe_rule(rule: Rule) -> &'static str {
         _ => "a number, a name, `-` or `(`",
     }
 }
+
+/// `text` parsed over states `x`, `y`, control `u`, disturbance `w` and
+/// the constants `parameters`: the scope the expression tests share.
+#[cfg(test)]
+pub(super) fn parse_xy(text: &str, parameters: &BTreeMap<String, f64>) -> Expr {
+    let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let (states, controls, disturbances) = (names(&["x", "y"]), names(&["u"]), names(&["w"]));
+    let definitions = BTreeMap::new();
+    let scope = Scope {
+        states: &states,
+        controls: &controls,
+        disturbances: &disturbances,
+        parameters,
+        definitions: &definitions,
+        disturbances_allowed: true,
+    };
+    parse(text, &scope).unwrap_or_else(|e| panic!("{text}: {e:?}"))
+}
