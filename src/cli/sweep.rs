@@ -246,10 +246,14 @@ fn summary_line(folder: &Path) -> String {
             true => "settled",
             false => "not settled",
         };
+        // A NaN ratio is written as null: the check's loop diverged.
+        let check = match s["value_check"]["median_ratio"].as_f64() {
+            Some(ratio) => format!("median J/V {ratio:.2}"),
+            None => "the value check's loop DIVERGES (no J/V)".to_string(),
+        };
         Some(format!(
-            "final mean|H| {:.4e}, {settled}, median J/V {:.2}",
-            s["final_mean_abs_h"].as_f64()?,
-            s["value_check"]["median_ratio"].as_f64()?
+            "final mean|H| {:.4e}, {settled}, {check}",
+            s["final_mean_abs_h"].as_f64()?
         ))
     };
     read().unwrap_or_default()

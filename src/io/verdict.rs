@@ -120,9 +120,12 @@ impl Verdict {
         );
         let [median, low, high] = self.check;
         let worst = self.worst_estimate.map_or(String::new(), |[end, start]| {
+            // A NaN end is a closed loop that diverged from some start.
             format!(
                 "; worst-case estimate {end:.4} against {start:.4} at the start{}",
-                if end > start {
+                if end.is_nan() {
+                    ": the trained controller's loop DIVERGES from the check's starts and LOSES TO ITS START"
+                } else if end > start {
                     ": the trained controller LOSES TO ITS START"
                 } else {
                     ""
@@ -137,5 +140,40 @@ impl Verdict {
                 "not calibrated"
             }
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Verdict;
+
+    fn with_estimate(end: f64, start: f64) -> String {
+        Verdict {
+            block: 100,
+            window: 400,
+            mean_abs_h: 1.0,
+            mean_h_share: 0.0,
+            abs_h_over_l: 0.1,
+            best_block: 1.0,
+            worst_rise: 1.0,
+            settled: true,
+            check: [f64::NAN; 3],
+            calibrated: false,
+            worst_estimate: Some([end, start]),
+        }
+        .line()
+    }
+
+    /// A trained controller worse than its start, or whose loop diverged
+    /// (a NaN estimate, which compares false with anything), says so.
+    #[test]
+    fn a_controller_that_loses_to_its_start_says_so() {
+        assert!(!with_estimate(15.0, 15.5).contains("LOSES"));
+        assert!(with_estimate(16.0, 15.5).contains("LOSES TO ITS START"));
+        let diverged = with_estimate(f64::NAN, 15.5);
+        assert!(
+            diverged.contains("DIVERGES") && diverged.contains("LOSES"),
+            "{diverged}"
+        );
     }
 }
