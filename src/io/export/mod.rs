@@ -10,6 +10,7 @@ mod read;
 mod write;
 
 pub use read::{ImportedPolicy, read_experiment_name, read_policy};
+pub(crate) use write::named;
 pub use write::{
     ExportContext, NamedTensor, NetworkExport, greedy_export, metadata, policy_export,
     value_export, write,

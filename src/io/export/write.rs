@@ -63,7 +63,8 @@ fn tensor(name: String, shape: Vec<usize>, values: Vec<f64>) -> NamedTensor {
     }
 }
 
-fn named(names: &[(String, String)]) -> Json {
+/// `[{name, unit}, ...]`, the description's inputs and outputs.
+pub(crate) fn named(names: &[(String, String)]) -> Json {
     Json::Array(
         names
             .iter()

@@ -84,21 +84,11 @@ fn value(
     v
 }
 
-/// `a op b` on host numbers (only after `t^0`, which is 1 for any `t`).
-fn host_binary(op: Binary, a: f64, b: f64) -> f64 {
-    match op {
-        Binary::Add => a + b,
-        Binary::Sub => a - b,
-        Binary::Mul => a * b,
-        Binary::Div => a / b,
-        Binary::Pow => a.powf(b),
-    }
-}
-
 fn binary(g: &mut Graph, op: Binary, a: Column, b: Column) -> Column {
     use Column::{Number as N, Tensor as T};
     let t = match (op, a, b) {
-        (op, N(a), N(b)) => return N(host_binary(op, a, b)),
+        // Only after `t^0`, which is 1 for any `t`.
+        (op, N(a), N(b)) => return N(op.apply(a, b)),
         (Binary::Add, T(a), T(b)) => g.add(&a, &b),
         (Binary::Add, T(t), N(c)) | (Binary::Add, N(c), T(t)) => g.add_scalar(&t, c),
         (Binary::Sub, T(a), T(b)) => g.sub(&a, &b),

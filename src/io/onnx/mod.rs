@@ -26,6 +26,7 @@ use crate::approximator::{GreedyConfig, Mlp, Policy, Value};
 use crate::closed_loop::LinearFeedback;
 use crate::compute::Precision;
 use crate::error::{Error, Result};
+use crate::io::export::named;
 use crate::io::write_atomic;
 use crate::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
@@ -85,16 +86,6 @@ pub fn paths(out: &Path, roles: &[&str]) -> Vec<PathBuf> {
         .iter()
         .map(|role| out.with_file_name(format!("{stem}.{role}.onnx")))
         .collect()
-}
-
-/// `[{name, unit}, ...]`.
-fn named(names: &[(String, String)]) -> Json {
-    Json::Array(
-        names
-            .iter()
-            .map(|(n, u)| json!({ "name": n, "unit": u }))
-            .collect(),
-    )
 }
 
 /// `name [unit]` per entry, for the model's description.

@@ -169,7 +169,7 @@ impl Expr {
     /// exact in floating point (`a + 0`, `a * 1`, `a / 1`, `a ^ 1`) dropped.
     pub fn binary(op: Binary, a: Expr, b: Expr) -> Expr {
         match (op, &a, &b) {
-            (_, Number(x), Number(y)) => Number(apply(op, *x, *y)),
+            (_, Number(x), Number(y)) => Number(op.apply(*x, *y)),
             (Binary::Add, Number(z), _) if *z == 0.0 => b,
             (Binary::Add | Binary::Sub, _, Number(z)) if *z == 0.0 => a,
             (Binary::Sub, Number(z), _) if *z == 0.0 => Expr::neg(b),
@@ -200,7 +200,7 @@ impl Expr {
             Number(v) => *v,
             Expr::Symbol(s) => p.value(*s),
             Expr::Neg(a) => -a.at(p),
-            Expr::Binary(op, a, b) => apply(*op, a.at(p), b.at(p)),
+            Expr::Binary(op, a, b) => op.apply(a.at(p), b.at(p)),
             Expr::Call(f, args) => f.apply(&args.iter().map(|a| a.at(p)).collect::<Vec<_>>()),
         }
     }
@@ -379,13 +379,15 @@ fn call_derivative(f: Function, args: &[Expr], s: Symbol) -> Expr {
     times(outer, da)
 }
 
-/// A binary operator on host numbers.
-fn apply(op: Binary, a: f64, b: f64) -> f64 {
-    match op {
-        Binary::Add => a + b,
-        Binary::Sub => a - b,
-        Binary::Mul => a * b,
-        Binary::Div => a / b,
-        Binary::Pow => a.powf(b),
+impl Binary {
+    /// The operator on host numbers.
+    pub fn apply(self, a: f64, b: f64) -> f64 {
+        match self {
+            Binary::Add => a + b,
+            Binary::Sub => a - b,
+            Binary::Mul => a * b,
+            Binary::Div => a / b,
+            Binary::Pow => a.powf(b),
+        }
     }
 }
