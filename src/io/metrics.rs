@@ -16,7 +16,7 @@ use crate::error::{Error, Result};
 use crate::trainer::IterationReport;
 
 /// The diagnostics' columns, after the weights.
-pub const DIAGNOSTICS: [&str; 11] = [
+pub const DIAGNOSTICS: [&str; 12] = [
     "positive_h_share",
     "mean_l",
     "abs_h_over_l",
@@ -24,6 +24,7 @@ pub const DIAGNOSTICS: [&str; 11] = [
     "prior_share",
     "integral_residual",
     "target_residual",
+    "costate_residual",
     "exits",
     "episode_ends",
     "rollbacks",
@@ -121,7 +122,7 @@ impl MetricsWriter {
         let d = &report.diagnostics;
         let optional = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
         line.push_str(&format!(
-            ",{:e},{:e},{:e},{},{},{},{},{},{},{},{:e}",
+            ",{:e},{:e},{:e},{},{},{},{},{},{},{},{},{:e}",
             d.positive_share,
             d.mean_utility,
             report.mean_abs_h / d.mean_utility,
@@ -129,6 +130,7 @@ impl MetricsWriter {
             optional(d.prior_share),
             optional(d.integral_residual),
             optional(d.target_residual),
+            optional(d.costate_residual),
             d.resets.exits,
             d.resets.episode_ends,
             report.rollbacks,

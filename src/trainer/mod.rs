@@ -104,6 +104,9 @@ pub struct Diagnostics {
     /// `mean|V(x0) - y|` over the value targets (where the run keeps them,
     /// docs/design.md section 20).
     pub target_residual: Option<f64>,
+    /// `mean|dV/dx(x0) - lambda| r` over the costate targets (where the
+    /// run keeps them).
+    pub costate_residual: Option<f64>,
     /// The agents reset, and why.
     pub resets: Resets,
 }
@@ -240,6 +243,9 @@ impl Trainer {
             }
             (None, _) => unreachable!("only the greedy law has no approximator"),
         };
+        let targets = experiment
+            .value_targets
+            .map(|c| Targets::new(c, state_set.space(), &compute));
         let mut trainer = Self {
             value,
             control,
@@ -257,7 +263,7 @@ impl Trainer {
             integral: experiment
                 .value_integral()
                 .map(|c| integral::Window::new(c, s.dt)),
-            targets: experiment.value_targets.map(Targets::new),
+            targets,
             next_control: None,
             best: None,
             rollback: RollbackState::default(),

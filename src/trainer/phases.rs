@@ -118,12 +118,10 @@ impl Trainer {
             diagnostics.integral_residual = Some(residual / weight);
             value_loss = value_loss + integral;
         }
-        if let Some(targets) = &self.targets
-            && let Some(loss) = targets.loss(&self.value)
-        {
-            let c = targets.config();
-            diagnostics.target_residual = Some(scalar(loss.clone()) * c.horizon / c.weight);
-            value_loss = value_loss + loss;
+        if let Some(terms) = self.targets.as_ref().and_then(|t| t.loss(&self.value)) {
+            diagnostics.target_residual = terms.level.map(|l| scalar(l.detach()));
+            diagnostics.costate_residual = terms.slope.map(|s| scalar(s.detach()));
+            value_loss = value_loss + terms.loss;
         }
         let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
         let greedy = matches!(self.control, Control::Greedy(_));

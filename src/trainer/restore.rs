@@ -129,9 +129,9 @@ impl Trainer {
             }
         }
         if let Some(targets) = &mut self.targets {
-            *targets = Targets::new(targets.config());
+            targets.clear();
             if let Some(snapshot) = &state.targets {
-                targets.restore(snapshot, self.plant.dims().n, &self.compute);
+                targets.restore(snapshot, &self.compute);
             }
         }
         self.next_control = None;

@@ -273,7 +273,7 @@ fn the_value_study_files_load() {
 #[test]
 fn bad_value_settings_are_one_line_errors() {
     let dir = scratch("bad-value-settings");
-    let cases: [(&str, &[&str]); 8] = [
+    let cases: [(&str, &[&str]); 9] = [
         (
             "[value.prior]\nkind = \"riccati\"\nscale = \"calibrate\"\n",
             &["value.prior.scale", "\"calibrate\""],
@@ -300,6 +300,10 @@ fn bad_value_settings_are_one_line_errors() {
         ),
         ("[value_check]\nstarts = 0\n", &["value_check.starts"]),
         ("[value.integral]\nwindow = 0\n", &["value.integral.window"]),
+        (
+            "[value_targets]\ncostate = -1.0\n",
+            &["value_targets.costate", "0 (off) or more"],
+        ),
     ];
     for (i, (text, needles)) in cases.iter().enumerate() {
         let file = dir.join(format!("bad{i}.toml"));

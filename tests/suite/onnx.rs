@@ -32,14 +32,7 @@ use tpi::trainer::networks::{self, Weights};
 pub(crate) const ROWS: usize = 100;
 
 /// The largest error allowed, relative to the reference's magnitude.
-pub(crate) const TOLERANCE: f64 = 1e-6;
-
-/// The same for the laws computed through long chains in f32 by the runtime
-/// against f64 here: the greedy law (`B' dV/dx`, a sum with cancellation,
-/// measured 2.1e-6) and the kitchen-sink formula of every grammar function
-/// (measured 1.3e-5 at its worst state, near `theta^5` and the powers). Not
-/// chased further; the networks and the linear feedback meet 1e-6.
-pub(crate) const LAW_TOLERANCE: f64 = 2e-5;
+const TOLERANCE: f64 = 1e-6;
 
 pub(crate) fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -54,7 +47,9 @@ pub(crate) fn states(experiment: &Experiment, seed: u64) -> Vec<f64> {
             lower
                 .iter()
                 .zip(upper)
-                .map(|(l, u)| rng.random_range(*l..*u))
+                // At float32 values: the model's input is float32, so a
+                // reference at other states would measure the input's rounding.
+                .map(|(l, u)| f64::from(rng.random_range(*l..*u) as f32))
                 .collect::<Vec<_>>()
         })
         .collect()
@@ -127,11 +122,6 @@ pub(crate) fn read_back(path: &Path, n: usize, output: &str, k: usize) -> BTreeM
 /// largest magnitude in each column (a column that is zero at one state
 /// is held to its scale, not to zero).
 pub(crate) fn assert_matches(what: &str, onnx: &[f64], reference: &[f64], k: usize) {
-    assert_within(what, onnx, reference, k, TOLERANCE);
-}
-
-/// [`assert_matches`] within `tolerance`.
-pub(crate) fn assert_within(what: &str, onnx: &[f64], reference: &[f64], k: usize, tolerance: f64) {
     assert_eq!(onnx.len(), reference.len(), "{what}: sizes");
     for j in 0..k {
         let column = |v: &[f64]| v.iter().skip(j).step_by(k).copied().collect::<Vec<_>>();
@@ -146,7 +136,7 @@ pub(crate) fn assert_within(what: &str, onnx: &[f64], reference: &[f64], k: usiz
         eprintln!("{what}[{j}]: largest error {worst:.2e} of the scale {scale:.3e}");
         for (row, (a, b)) in a.iter().zip(&b).enumerate() {
             assert!(
-                (a - b).abs() <= tolerance * scale,
+                (a - b).abs() <= TOLERANCE * scale,
                 "{what}[{row}, {j}]: ONNX {a} vs tpi {b} (scale {scale})"
             );
         }
@@ -249,6 +239,7 @@ pub(crate) fn assert_metadata(
         "outputs",
         "operating_point",
         "precision",
+        "arithmetic",
     ] {
         assert!(
             metadata.contains_key(key),

@@ -9,10 +9,7 @@ use std::sync::Arc;
 use burn::module::Module;
 
 use crate::common::{assert_input_error, f64_compute, network_of, ok, scratch, tpi};
-use crate::onnx::{
-    LAW_TOLERANCE, ROWS, TOLERANCE, assert_matches, assert_metadata, assert_within, read_back, run,
-    s, states,
-};
+use crate::onnx::{ROWS, assert_matches, assert_metadata, read_back, run, s, states};
 
 use tpi::approximator::{
     Activation, Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm,
@@ -49,6 +46,7 @@ fn check_controller(dir: &Path, experiment: &str, spec: &str, file: &str) {
         !metadata.contains_key("iteration"),
         "a law has no iteration"
     );
+    assert_eq!(metadata["arithmetic"], "float32");
     let xs = states(&experiment, 11);
     let spec = ControllerSpec::parse(spec).unwrap();
     let (onnx, m) = run(&out, &xs, dims.n);
@@ -62,16 +60,11 @@ fn check_controller(dir: &Path, experiment: &str, spec: &str, file: &str) {
     ] {
         let law = controller::load(&spec, &experiment, &compute).unwrap().law;
         let reference = to_vec(law.control(compute.tensor(xs.clone(), ROWS, dims.n)));
-        let tolerance = match spec {
-            ControllerSpec::Formula(_) => LAW_TOLERANCE,
-            _ => TOLERANCE,
-        };
-        assert_within(
+        assert_matches(
             &format!("{} {file} ({label})", experiment.name),
             &onnx,
             &reference,
             dims.m,
-            tolerance,
         );
     }
 }
@@ -188,15 +181,16 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
                 .unwrap()
                 .write(&path)
                 .unwrap();
-            read_back(&path, 5, "u", 2);
+            // The greedy law's `B' dV/dx` in float64 inside: float32 rounds
+            // it by 2e-6 of the scale.
+            assert_eq!(read_back(&path, 5, "u", 2)["arithmetic"], "float64");
             let (onnx, _) = run(&path, &xs, 5);
             let reference = to_vec(Law::Greedy(law).valid().control(x()));
-            assert_within(
+            assert_matches(
                 &format!("greedy {} {} {input:?}", form.name(), saturation.name()),
                 &onnx,
                 &reference,
                 2,
-                LAW_TOLERANCE,
             );
         }
     }
@@ -244,13 +238,7 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
                 .valid()
                 .control(compute.tensor(xs, ROWS, n)),
         );
-        assert_within(
-            &format!("{name} greedy"),
-            &onnx,
-            &reference,
-            m,
-            LAW_TOLERANCE,
-        );
+        assert_matches(&format!("{name} greedy"), &onnx, &reference, m);
     }
 }
 

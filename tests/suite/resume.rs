@@ -1,7 +1,7 @@
 //! Exact resume through the binary: a run stopped and resumed, an f64 run,
-//! a run with value checks and an integral residual, and one that rolls
-//! back, each ends bit-identical to the uninterrupted run, weights and
-//! metrics.
+//! a run with value checks, an integral residual and value targets, and one
+//! that rolls back, each ends bit-identical to the uninterrupted run,
+//! weights and metrics.
 
 use std::path::Path;
 
@@ -75,13 +75,15 @@ fn a_resumed_vehicle_run_is_bit_identical() {
 }
 
 /// The value check (every 10 iterations, so one falls before the split and
-/// one after), the best iterate it keeps and the integral residual's window
-/// all come back from a checkpoint: the resumed run is the straight one.
+/// one after), the best iterate it keeps, the integral residual's window
+/// and the value targets with their costates (refreshed every 7) all come
+/// back from a checkpoint: the resumed run is the straight one.
 #[test]
-fn a_resumed_run_with_value_checks_and_an_integral_residual_is_bit_identical() {
+fn a_resumed_run_with_value_checks_an_integral_residual_and_targets_is_bit_identical() {
     let dir = scratch("vehicle-checked");
     let text = format!(
-        "{}\n[value.integral]\nwindow = 5\n\n[value_check]\nevery = 10\nstarts = 4\nhorizon = 0.3\n",
+        "{}\n[value.integral]\nwindow = 5\n\n[value_check]\nevery = 10\nstarts = 4\nhorizon = 0.3\n\n\
+         [value_targets]\nevery = 7\nstarts = 8\nhorizon = 0.6\ncostate = 1.0\n",
         include_str!("../../experiments/vehicle.toml")
     );
     let experiment = small(&dir, &text, "small-vehicle-checked");

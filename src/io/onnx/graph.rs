@@ -1,7 +1,9 @@
 //! A small builder of ONNX graphs over the `onnx-protobuf` messages: float
 //! constants become initializers, each operation one node with a fresh
-//! output name, and the finished graph one model with one input `[batch, n]`
-//! and one output `[batch, k]`, the batch a named (dynamic) dimension.
+//! output name, and the finished graph one model with one float32 input
+//! `[batch, n]` and one float32 output `[batch, k]`, the batch a named
+//! (dynamic) dimension. Between them a graph computes in float32 or in
+//! float64 (its [`Arithmetic`]).
 
 use onnx_protobuf::attribute_proto::AttributeType;
 use onnx_protobuf::tensor_proto::DataType;
@@ -22,6 +24,38 @@ pub const IR_VERSION: i64 = 7;
 /// The name of the batch dimension of the input and the output.
 pub const BATCH: &str = "batch";
 
+/// The float type a graph computes in between its float32 input and output.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Arithmetic {
+    /// float32 throughout: the networks, the linear feedback and the
+    /// formulas, which a runtime's float32 kernels evaluate to within 1e-6
+    /// of the output's scale.
+    #[default]
+    Single,
+    /// float64 between a cast of the input and one of the output: the
+    /// greedy law, whose `B' dV/dx` (the value's reverse pass, then a sum
+    /// with cancellation) float32 rounds by 2e-6 of the output's scale.
+    Double,
+}
+
+impl Arithmetic {
+    /// The ONNX element type of the graph's values.
+    fn data_type(self) -> DataType {
+        match self {
+            Arithmetic::Single => DataType::FLOAT,
+            Arithmetic::Double => DataType::DOUBLE,
+        }
+    }
+
+    /// The name in the model's metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            Arithmetic::Single => "float32",
+            Arithmetic::Double => "float64",
+        }
+    }
+}
+
 /// A graph under construction. Every value is named; the builder hands out
 /// the names.
 #[derive(Debug, Default)]
@@ -29,6 +63,7 @@ pub struct Graph {
     nodes: Vec<NodeProto>,
     initializers: Vec<TensorProto>,
     count: usize,
+    arithmetic: Arithmetic,
 }
 
 /// An attribute of a node.
@@ -40,20 +75,52 @@ pub enum Attribute {
 }
 
 impl Graph {
+    /// An empty graph computing in `arithmetic`.
+    pub fn new(arithmetic: Arithmetic) -> Self {
+        Graph {
+            arithmetic,
+            ..Default::default()
+        }
+    }
+
+    /// The float type the graph computes in.
+    pub fn arithmetic(&self) -> Arithmetic {
+        self.arithmetic
+    }
+
+    /// The graph's working copy of the model's float32 input `name`: the
+    /// input itself, or its cast to float64.
+    pub fn input(&mut self, name: &str) -> String {
+        match self.arithmetic {
+            Arithmetic::Single => name.to_string(),
+            Arithmetic::Double => self.cast(name, DataType::DOUBLE),
+        }
+    }
+
+    fn cast(&mut self, a: &str, to: DataType) -> String {
+        self.node("Cast", &[a], &[("to", Attribute::Int(to as i64))])
+    }
+
     fn fresh(&mut self, stem: &str) -> String {
         self.count += 1;
         format!("{stem}_{}", self.count)
     }
 
-    /// A float constant of `shape` (row-major `values`), stored as f32.
+    /// A float constant of `shape` (row-major `values`), stored in the
+    /// graph's arithmetic.
     pub fn constant(&mut self, stem: &str, values: &[f64], shape: &[usize]) -> String {
         debug_assert_eq!(values.len(), shape.iter().product::<usize>());
         let name = self.fresh(stem);
+        let (float_data, double_data) = match self.arithmetic {
+            Arithmetic::Single => (values.iter().map(|&v| v as f32).collect(), vec![]),
+            Arithmetic::Double => (vec![], values.to_vec()),
+        };
         self.initializers.push(TensorProto {
             name: name.clone(),
             dims: shape.iter().map(|&d| d as i64).collect(),
-            data_type: DataType::FLOAT as i32,
-            float_data: values.iter().map(|&v| v as f32).collect(),
+            data_type: self.arithmetic.data_type() as i32,
+            float_data,
+            double_data,
             ..Default::default()
         });
         name
@@ -184,10 +251,14 @@ impl Graph {
         metadata: Vec<(String, String)>,
     ) -> ModelProto {
         let (from, output_name, k) = output;
+        let from = match self.arithmetic {
+            Arithmetic::Single => from.to_string(),
+            Arithmetic::Double => self.cast(from, DataType::FLOAT),
+        };
         self.nodes.push(NodeProto {
             op_type: "Identity".into(),
             name: format!("{output_name}_node"),
-            input: vec![from.to_string()],
+            input: vec![from],
             output: vec![output_name.to_string()],
             ..Default::default()
         });

@@ -4,8 +4,9 @@
 //! the head and its scale, the Riccati prior, the linear feedback, a
 //! formula law and the greedy law (with `dV/dx` and `B(x)` as nodes) are
 //! all in the graph, so any ONNX runtime evaluates what `tpi act` does.
-//! Opset 13, float32 weights (an f64 run's are rounded, and the metadata
-//! says so); the names and units, the experiment, the iteration and the
+//! Opset 13, float32 in and out; every graph computes in float32 (an f64
+//! run's weights are rounded, and the metadata says so) but the greedy
+//! law's, in float64 inside; the names and units, the experiment, the iteration and the
 //! operating point are in the model's metadata_props. The protobuf is
 //! written by the `onnx-protobuf` crate (docs/export.md).
 
@@ -15,7 +16,7 @@ mod law;
 mod network;
 mod plant;
 
-pub use graph::{BATCH, IR_VERSION, OPSET};
+pub use graph::{Arithmetic, BATCH, IR_VERSION, OPSET};
 
 use std::path::{Path, PathBuf};
 
@@ -190,6 +191,7 @@ fn finish(
             json!({ "state": source.point.state, "control": source.point.control }).to_string(),
         ),
         ("precision", "float32".to_string()),
+        ("arithmetic", g.arithmetic().name().to_string()),
         ("trained_precision", precision.to_string()),
     ];
     if let Some((iteration, weights)) = &source.trained {
@@ -219,7 +221,7 @@ pub fn policy(
     policy: &Policy,
     outputs: &[(String, String)],
 ) -> Model {
-    let mut g = Graph::default();
+    let mut g = Graph::new(Arithmetic::Single);
     let y = network::policy(&mut g, role, policy, INPUT);
     let name = if role == "disturbance" { "w" } else { "u" };
     finish(
@@ -233,7 +235,7 @@ pub fn policy(
 
 /// The value `V(x)`, its prior folded in.
 pub fn value(source: &Source, value: &Value) -> Model {
-    let mut g = Graph::default();
+    let mut g = Graph::new(Arithmetic::Single);
     let v = network::value(&mut g, value, INPUT, source.states.len());
     let outputs = [("V".to_string(), String::new())];
     finish(
@@ -255,14 +257,15 @@ pub fn greedy(
     value: &Value,
     outputs: &[(String, String)],
 ) -> Result<Model> {
-    let mut g = Graph::default();
+    let mut g = Graph::new(Arithmetic::Double);
+    let x = g.input(INPUT);
     let u = law::greedy(
         &mut g,
         config,
         (plant, source.precision),
         &source.point,
         value,
-        INPUT,
+        &x,
     )?;
     let description = json!({
         "kind": "greedy",
@@ -291,7 +294,7 @@ fn plant_kind(plant: &PlantConfig) -> &'static str {
 
 /// The linearisation's game controller `u = sat(u_e + K (x - x_e))`.
 pub fn riccati(source: &Source, feedback: &LinearFeedback, outputs: &[(String, String)]) -> Model {
-    let mut g = Graph::default();
+    let mut g = Graph::new(Arithmetic::Single);
     let u = law::riccati(&mut g, feedback, INPUT);
     let rows: Vec<Vec<f64>> = feedback
         .gain
@@ -316,7 +319,7 @@ pub fn formula(
     text: &str,
     outputs: &[(String, String)],
 ) -> Model {
-    let mut g = Graph::default();
+    let mut g = Graph::new(Arithmetic::Single);
     let u = law::formula(&mut g, law, INPUT);
     let description = json!({ "kind": "formula", "formulas": text });
     finish(g, source, "policy", description, (&u, "u", outputs))

@@ -10,7 +10,7 @@ use crate::approximator::{
 };
 use crate::compute::to_vec;
 
-use super::graph::{Attribute, Graph};
+use super::graph::{Arithmetic, Attribute, Graph};
 
 /// An MLP's constants on the graph.
 pub struct Network {
@@ -83,14 +83,7 @@ impl Network {
             let product = g.matmul(&h, w);
             let z = g.add(&product, b);
             let a = match self.activation {
-                Activation::Selu => g.node(
-                    "Selu",
-                    &[&z],
-                    &[
-                        ("alpha", Attribute::Float(SELU_ALPHA as f32)),
-                        ("gamma", Attribute::Float(SELU_LAMBDA as f32)),
-                    ],
-                ),
+                Activation::Selu => selu(g, &z),
                 Activation::Tanh => g.unary("Tanh", &z),
             };
             h = a.clone();
@@ -230,6 +223,30 @@ impl Network {
         let bottom = self.reverse(g, &kept_r, &half_flipped);
         let bottom = g.mul(&bottom, &r);
         (y, g.add(&top, &bottom))
+    }
+}
+
+/// SELU: the `Selu` operator in float32; in float64, which onnxruntime's
+/// `Selu` does not take, `lambda where(z > 0, z, alpha (exp(z) - 1))`.
+fn selu(g: &mut Graph, z: &str) -> String {
+    match g.arithmetic() {
+        Arithmetic::Single => g.node(
+            "Selu",
+            &[z],
+            &[
+                ("alpha", Attribute::Float(SELU_ALPHA as f32)),
+                ("gamma", Attribute::Float(SELU_LAMBDA as f32)),
+            ],
+        ),
+        Arithmetic::Double => {
+            let zero = g.scalar(0.0);
+            let positive = g.op("Greater", &[z, &zero]);
+            let e = g.unary("Exp", z);
+            let scaled = g.mul_scalar(&e, SELU_ALPHA);
+            let negative = g.add_scalar(&scaled, -SELU_ALPHA);
+            let a = g.op("Where", &[&positive, z, &negative]);
+            g.mul_scalar(&a, SELU_LAMBDA)
+        }
     }
 }
 
