@@ -216,6 +216,7 @@ impl Targets {
             None => Disturbance::Zero,
         };
         let zero = zero_disturbance(plant, &x0);
+        let differentiate = self.config.costate > 0.0;
         let mut x = x0.clone();
         let mut here = to_vec(x0.clone());
         let mut cost = vec![0.0; rows];
@@ -225,7 +226,7 @@ impl Targets {
         let mut segments = Vec::new();
         let mut ran = 0;
         for k in 0..horizon.steps {
-            if k % SEGMENT == 0 {
+            if differentiate && k % SEGMENT == 0 {
                 segments.push((k, here.clone()));
             }
             let (next, dj) = step(plant, law, x, &w, k, horizon, &zero);
@@ -248,12 +249,13 @@ impl Targets {
             }
         }
         let y = compute.tensor(cost, rows, 1) + value.forward(x);
-        self.costates = (self.config.costate > 0.0).then(|| {
+        self.costates = differentiate.then(|| {
             let rollout = Replay {
                 plant,
                 value,
                 law,
                 w: &w,
+                zero: &zero,
                 horizon,
                 stop: &stop,
                 compute,
@@ -276,12 +278,10 @@ impl Targets {
                 * finite.clone())
             .mean()
         });
-        let loss = match (&level, &slope) {
-            (Some(l), Some(s)) => l.clone() * (weight / horizon) + s.clone() * (costate / horizon),
-            (Some(l), None) => l.clone() * (weight / horizon),
-            (None, Some(s)) => s.clone() * (costate / horizon),
-            (None, None) => return None,
-        };
+        let loss = [(&level, weight), (&slope, costate)]
+            .into_iter()
+            .filter_map(|(term, w)| term.clone().map(|t| t * (w / horizon)))
+            .reduce(|a, b| a + b)?;
         Some(TargetLoss { loss, level, slope })
     }
 
@@ -346,6 +346,7 @@ struct Replay<'a> {
     value: &'a Value,
     law: &'a Law,
     w: &'a Disturbance<'a>,
+    zero: &'a Tensor<2>,
     horizon: Horizon,
     stop: &'a [usize],
     compute: &'a Compute,
@@ -363,7 +364,6 @@ impl Replay<'_> {
         let rows = self.stop.len();
         let n = segments[0].1.len() / rows;
         let device = self.compute.autodiff_device();
-        let zero = zero_disturbance(self.plant, &self.compute.zeros(rows, n));
         let mut costate: Option<Tensor<2>> = None;
         for (i, (first, start)) in segments.iter().enumerate().rev() {
             let end = segments.get(i + 1).map_or(ran, |(next, _)| *next);
@@ -381,9 +381,13 @@ impl Replay<'_> {
                     self.w,
                     k,
                     self.horizon,
-                    &zero,
+                    self.zero,
                 );
                 let stopped: Vec<bool> = self.stop.iter().map(|&s| s <= k).collect();
+                if !stopped.contains(&true) {
+                    (j, x) = (j + dj, next);
+                    continue;
+                }
                 let held = |cols: usize| {
                     let flags: Vec<bool> = stopped
                         .iter()

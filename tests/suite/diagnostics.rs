@@ -273,7 +273,7 @@ fn the_value_study_files_load() {
 #[test]
 fn bad_value_settings_are_one_line_errors() {
     let dir = scratch("bad-value-settings");
-    let cases: [(&str, &[&str]); 9] = [
+    let cases: [(&str, &[&str]); 10] = [
         (
             "[value.prior]\nkind = \"riccati\"\nscale = \"calibrate\"\n",
             &["value.prior.scale", "\"calibrate\""],
@@ -303,6 +303,10 @@ fn bad_value_settings_are_one_line_errors() {
         (
             "[value_targets]\ncostate = -1.0\n",
             &["value_targets.costate", "0 (off) or more"],
+        ),
+        (
+            "[value_targets]\nweight = 0.0\n",
+            &["value_targets", "both 0"],
         ),
     ];
     for (i, (text, needles)) in cases.iter().enumerate() {

@@ -6,8 +6,8 @@
 //! all in the graph, so any ONNX runtime evaluates what `tpi act` does.
 //! Opset 13, float32 in and out; every graph computes in float32 (an f64
 //! run's weights are rounded, and the metadata says so) but the greedy
-//! law's, in float64 inside; the names and units, the experiment, the iteration and the
-//! operating point are in the model's metadata_props. The protobuf is
+//! law's, in float64 inside; the names and units, the experiment, the
+//! iteration and the operating point are in the model's metadata_props. The protobuf is
 //! written by the `onnx-protobuf` crate (docs/export.md).
 
 mod formula;
@@ -16,7 +16,7 @@ mod law;
 mod network;
 mod plant;
 
-pub use graph::{Arithmetic, BATCH, IR_VERSION, OPSET};
+pub use graph::{BATCH, IR_VERSION, OPSET};
 
 use std::path::{Path, PathBuf};
 
@@ -31,7 +31,7 @@ use crate::io::export::named;
 use crate::io::write_atomic;
 use crate::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
-use self::graph::Graph;
+use self::graph::{Arithmetic, Graph};
 
 /// The name of every model's input.
 pub const INPUT: &str = "x";
