@@ -19,7 +19,7 @@ pub use activation::{Activation, Head};
 pub(crate) use activation::{SELU_ALPHA, SELU_LAMBDA};
 pub use greedy::{Greedy, GreedyConfig, InputMatrix, Saturation};
 pub use linear::LinearMap;
-pub use mlp::{Dense, LayerValues, Mirror, Mlp, MlpConfig};
+pub use mlp::{AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;
 pub use prior::{
     CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, PriorValue, PriorValues, Scale,
@@ -65,6 +65,12 @@ impl ValueConfig {
     pub fn validate(&self, n: usize) -> Check {
         if let ValueConfig::Mlp(mlp) = self {
             mlp::validate("value", mlp, 1, "the value")?;
+            if mlp.anchor.is_some() {
+                return invalid(
+                    "value.anchor",
+                    "expected no anchor: it belongs to the policies (the value's is `[value.prior]`)",
+                );
+            }
             if let Some(integral) = &mlp.integral {
                 integral.validate()?;
             }
@@ -165,6 +171,15 @@ impl PolicyConfig {
                     "expected no integral residual: it belongs to the value",
                 );
             }
+            if mlp.anchor.is_some() && !matches!(mlp.head, Head::Tanh | Head::Linear) {
+                return invalid(
+                    &format!("{role}.head"),
+                    format!(
+                        "expected \"tanh\" or \"linear\" with `{role}.anchor` (the anchored law is `scale head(z)`), got \"{}\"",
+                        mlp.head.name()
+                    ),
+                );
+            }
         }
         Ok(())
     }
@@ -248,8 +263,8 @@ impl Value {
 
 impl Policy {
     /// Zero-initialised policy with `outputs` outputs on the autodiff device; a
-    /// network keeps the mirror `(R, S)` where it is given. `None` for the
-    /// greedy law, which has no approximator of its own.
+    /// network keeps the mirror `(R, S)` and the anchor where they are given.
+    /// `None` for the greedy law, which has no approximator of its own.
     pub fn new(
         config: &PolicyConfig,
         n: usize,
@@ -257,12 +272,14 @@ impl Policy {
         compute: &Compute,
         rng: &mut ChaCha8Rng,
         mirror: Option<(&[f64], &[f64])>,
+        anchor: Option<AnchorValues>,
     ) -> Option<Self> {
         match config {
             PolicyConfig::Linear => Some(Policy::Linear(LinearMap::zeros(n, outputs, compute))),
             PolicyConfig::Mlp(mlp) => Some(Policy::Mlp(
                 Mlp::new(mlp, n, outputs, compute, rng)
-                    .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute))),
+                    .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute)))
+                    .with_anchor(anchor, compute),
             )),
             PolicyConfig::Greedy(_) => None,
         }

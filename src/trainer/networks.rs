@@ -46,6 +46,7 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
             compute,
             &mut stream(seed, DISTURBANCE_STREAM),
             mirror.map(|m| (&m.states[..], &m.disturbances[..])),
+            structure.anchors[1].clone(),
         )
         .expect("the disturbance is an approximator (validated)")
     });
@@ -65,6 +66,7 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
             compute,
             &mut stream(seed, POLICY_STREAM),
             mirror.map(|m| (&m.states[..], &m.controls[..])),
+            structure.anchors[0].clone(),
         ),
         disturbance,
     }

@@ -7,7 +7,9 @@ use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use crate::approximator::{PriorSettings, PriorValues, Scale, symmetrised};
+use crate::approximator::{
+    AnchorValues, PolicyConfig, PriorSettings, PriorValues, Scale, symmetrised,
+};
 use crate::closed_loop::{Disturbance, Law, LinearFeedback};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
@@ -28,6 +30,9 @@ pub struct Structure {
     pub prior: Option<(PriorValues, f64)>,
     /// The mirror the networks keep.
     pub mirror: Option<MirrorSigns>,
+    /// The linear laws the control and disturbance networks are anchored
+    /// at, where they ask for one (`anchor = "riccati"`).
+    pub anchors: [Option<AnchorValues>; 2],
     /// The linearisation's worst disturbance `w = L (x - x_e)`: `L` (q x n)
     /// and `x_e`, where its game Riccati equation has a solution (the value
     /// check's worst-case estimate).
@@ -73,11 +78,104 @@ pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<St
         .riccati(true)
         .ok()
         .map(|solution| (solution.eta_star, linearisation.point.state.clone()));
+    let anchors = anchors(
+        experiment,
+        &linearisation,
+        prior.as_ref().map(|(values, _)| values),
+        mirror.as_ref(),
+    )?;
     Ok(Structure {
         prior,
         mirror,
+        anchors,
         worst_case,
     })
+}
+
+/// The anchors of the control and the disturbance networks that ask for
+/// one: the greedy pair of `V = c q` linearised at `x_e`,
+/// `K_u = -R^-1 B' c P` and `K_w = gamma^-2 D' c P`, with the value prior's
+/// `c` and `P` (with none, `c = 1` and the Riccati `P`: `theta*`, `eta*`),
+/// made exactly equivariant under the mirror, `K = (K + S K R) / 2`.
+fn anchors(
+    experiment: &Experiment,
+    linearisation: &Linearisation,
+    prior: Option<&PriorValues>,
+    mirror: Option<&MirrorSigns>,
+) -> Result<[Option<AnchorValues>; 2]> {
+    let asks = |config: &PolicyConfig| matches!(config, PolicyConfig::Mlp(m) if m.anchor.is_some());
+    let control = asks(&experiment.policy);
+    let disturbance = experiment.algorithm == Algorithm::Tpi && asks(&experiment.disturbance);
+    if !(control || disturbance) {
+        return Ok([None, None]);
+    }
+    let point = &linearisation.point;
+    let n = point.state.len();
+    let cp = match prior {
+        Some(values) => DMatrix::from_row_slice(n, n, &values.p) * values.scale,
+        None => {
+            let game = experiment.algorithm == Algorithm::Tpi;
+            let field = if control {
+                "policy.anchor"
+            } else {
+                "disturbance.anchor"
+            };
+            linearisation
+                .riccati(game)
+                .map_err(|e| {
+                    fail(
+                        field,
+                        format!(
+                            "the Riccati equation of the plant linearised at x_e = {:?}, u_e = {:?} has no usable solution ({e}); remove the anchor",
+                            point.state, point.control
+                        ),
+                    )
+                })?
+                .p
+        }
+    };
+    let r = crate::gare::dmatrix(&point.r);
+    let r_inverse = r.try_inverse().ok_or_else(|| {
+        fail(
+            "policy.anchor",
+            "the control cost R is singular".to_string(),
+        )
+    })?;
+    let signs = |outputs: &[f64]| mirror.map(|m| (m.states.clone(), outputs.to_vec()));
+    let values = |gain: DMatrix<f64>, control: Vec<f64>, signs: Option<(Vec<f64>, Vec<f64>)>| {
+        let (k, n) = gain.shape();
+        let gain = (0..k * n)
+            .map(|idx| {
+                let (j, i) = (idx / n, idx % n);
+                match &signs {
+                    Some((r, s)) => 0.5 * gain[(j, i)] * (1.0 + s[j] * r[i]),
+                    None => gain[(j, i)],
+                }
+            })
+            .collect();
+        AnchorValues {
+            gain,
+            state: point.state.clone(),
+            control,
+        }
+    };
+    let u = control.then(|| {
+        let gain = -(&r_inverse * linearisation.b.transpose() * &cp);
+        values(
+            gain,
+            point.control.clone(),
+            signs(mirror.map_or(&[][..], |m| &m.controls)),
+        )
+    });
+    let w = disturbance.then(|| {
+        let gain = linearisation.d.transpose() * &cp / point.gamma.powi(2);
+        values(
+            gain,
+            vec![0.0; linearisation.d.ncols()],
+            signs(mirror.map_or(&[][..], |m| &m.disturbances)),
+        )
+    });
+    Ok([u, w])
 }
 
 /// The prior's constants and its network's starting shift: `P` given, or

@@ -188,6 +188,25 @@ fn evaluate(file: &SafeTensors, meta: &serde_json::Value, x: &[f64]) -> Vec<f64>
             .map(|j| (z[j] + signs("outputs")[j] * z_mirrored[j]) / 2.0)
             .collect();
     }
+    let anchor = &policy["anchor"];
+    if !anchor.is_null() {
+        let state: Vec<f64> = serde_json::from_value(anchor["state"].clone()).unwrap();
+        let (linear, offset) = (
+            read_f32(file, &anchor["linear"]),
+            read_f32(file, &anchor["offset"]),
+        );
+        let k = offset.len();
+        z = (0..k)
+            .map(|j| {
+                let e = x.iter().zip(&state).map(|(a, b)| a - b);
+                z[j] + e
+                    .enumerate()
+                    .map(|(i, e)| e * linear[i * k + j])
+                    .sum::<f64>()
+                    + offset[j]
+            })
+            .collect();
+    }
     assert_eq!(policy["head"], "tanh");
     let scale: Vec<f64> = serde_json::from_value(policy["scale"].clone()).unwrap();
     z.iter().zip(scale).map(|(v, s)| s * v.tanh()).collect()
@@ -197,11 +216,39 @@ fn evaluate(file: &SafeTensors, meta: &serde_json::Value, x: &[f64]) -> Vec<f64>
 fn the_export_round_trips_and_can_be_evaluated_from_its_metadata_alone() {
     let dir = scratch("export");
     let (_, run) = train_small_vehicle(&dir, 60);
+    export_round_trip(&dir, &run);
+}
+
+#[test]
+fn an_anchored_export_round_trips_and_can_be_evaluated_from_its_metadata_alone() {
+    let dir = scratch("export-anchored");
+    let experiment = small(
+        &dir,
+        &crate::anchor::anchored_vehicle_network(),
+        "small-vehicle-anchored",
+    );
+    let run = dir.join("run");
+    ok(&[
+        "train",
+        "-e",
+        s(&experiment),
+        "--iterations",
+        "60",
+        "--quiet",
+        "--out",
+        s(&run),
+    ]);
+    export_round_trip(&dir, &run);
+}
+
+/// Export `run`'s policy, act with the export and the checkpoint, and
+/// evaluate it from the metadata alone.
+fn export_round_trip(dir: &Path, run: &Path) {
     let file = dir.join("policy.safetensors");
-    ok(&["export", "--checkpoint", s(&run), "--out", s(&file)]);
+    ok(&["export", "--checkpoint", s(run), "--out", s(&file)]);
     let state = "10,0.1,-0.05,0.05,0.5";
     let from_export = ok(&["act", "--policy", s(&file), "--state", state, "--json"]);
-    let from_checkpoint = ok(&["act", "--policy", s(&run), "--state", state, "--json"]);
+    let from_checkpoint = ok(&["act", "--policy", s(run), "--state", state, "--json"]);
     assert_eq!(
         from_export, from_checkpoint,
         "act differs between the export and the checkpoint"
@@ -240,9 +287,22 @@ fn the_export_round_trips_and_can_be_evaluated_from_its_metadata_alone() {
     let u = evaluate(&tensors, &meta, &x);
     let act: serde_json::Value = serde_json::from_str(&from_export).unwrap();
     let act: Vec<f64> = serde_json::from_value(act["control"].clone()).unwrap();
-    for (a, b) in act.iter().zip(&u) {
+    // `tpi act` runs in f32. An anchored network's head input sums the last
+    // layer, its value and slope at x_e and the law's term, terms of order
+    // one whose f32 rounding does not shrink with a small output (a_x of
+    // -0.0034 was 3.6e-8 off): there the bound is 1e-6 of the output's scale,
+    // as for the ONNX models.
+    let anchored = !meta["networks"]["policy"]["anchor"].is_null();
+    let scale: Vec<f64> =
+        serde_json::from_value(meta["networks"]["policy"]["scale"].clone()).unwrap();
+    for ((a, b), s) in act.iter().zip(&u).zip(scale) {
+        let tolerance = if anchored {
+            1e-6 * s
+        } else {
+            1e-5 * b.abs().max(1e-3)
+        };
         assert!(
-            (a - b).abs() <= 1e-5 * b.abs().max(1e-3),
+            (a - b).abs() <= tolerance,
             "tpi act {a} vs metadata-only {b}"
         );
     }

@@ -97,6 +97,7 @@ fn the_integral_residual_tends_to_minus_h_over_one_step() {
         scale: None,
         prior: None,
         integral: None,
+        anchor: None,
     };
     let value = Value::Mlp(common::network_of(&config, 2, 1, 3, &compute));
     let mut rng = rng(9);

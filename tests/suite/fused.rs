@@ -34,6 +34,7 @@ fn config(activation: Activation, head: Head) -> MlpConfig {
         scale: Some(vec![2.0, 0.5]),
         prior: None,
         integral: None,
+        anchor: None,
     }
 }
 

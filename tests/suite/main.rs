@@ -5,6 +5,7 @@
 
 mod common;
 
+mod anchor;
 mod approximators;
 mod audit;
 mod audit_step;

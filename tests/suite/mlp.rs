@@ -21,6 +21,7 @@ fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpCon
         scale,
         prior: None,
         integral: None,
+        anchor: None,
     }
 }
 

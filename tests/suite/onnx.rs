@@ -150,7 +150,9 @@ pub(crate) fn mlp_in(mlp: &Mlp, compute: &Compute) -> Mlp {
         let (r, s) = m.signs();
         Mirror::new(&r, &s, compute)
     });
-    Mlp::from_values(layers, scale, activation, head, compute).with_mirror(mirror)
+    Mlp::from_values(layers, scale, activation, head, compute)
+        .with_mirror(mirror)
+        .with_anchor(mlp.anchor().cloned(), compute)
 }
 
 pub(crate) fn policy_in(policy: &Policy, compute: &Compute) -> Policy {
@@ -335,6 +337,18 @@ fn check_run(dir: &Path, experiment: &Experiment, folder: &Path) {
             i % m
         );
     }
+}
+
+#[test]
+fn an_anchored_vehicle_network_run_exports_as_onnx_equal_to_tpi() {
+    let dir = scratch("onnx-vehicle-anchored");
+    let (experiment, run) = train(
+        &dir,
+        &crate::anchor::anchored_vehicle_network(),
+        "vehicle-anchored",
+        40,
+    );
+    check_run(&dir, &experiment, &run);
 }
 
 #[test]

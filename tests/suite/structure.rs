@@ -24,6 +24,7 @@ fn config(head: Head) -> MlpConfig {
         scale: None,
         prior: None,
         integral: None,
+        anchor: None,
     }
 }
 

@@ -27,6 +27,20 @@ pub struct MlpConfig {
     /// The value's integral Bellman residual (value networks only; default off).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub integral: Option<IntegralConfig>,
+    /// The linear law a policy network is anchored at (policies only;
+    /// default none, the paper's network).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub anchor: Option<AnchorKind>,
+}
+
+/// What a policy network is anchored at (docs/design.md section 21).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AnchorKind {
+    /// The greedy law of the value's Riccati prior linearised at `x_e`:
+    /// `u = sat(u_e - R^-1 B' c P e)`, `w = sat(gamma^-2 D' c P e)` (with no
+    /// prior, `c = 1` and the game's `P`: the saddle pair `theta*`, `eta*`).
+    Riccati,
 }
 
 pub(crate) fn validate(role: &str, mlp: &MlpConfig, outputs: usize, what: &str) -> Check {

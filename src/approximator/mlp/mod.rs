@@ -15,13 +15,16 @@
 //! exact in f64 on every backend.
 //!
 //! With a [`Mirror`] the head takes `(z(x) + S z(Rx)) / 2`, computed as one
-//! pass over the rows `[x; Rx]` (docs/design.md section 7).
+//! pass over the rows `[x; Rx]` (docs/design.md section 7); with an
+//! [`Anchor`] it takes that plus the linear law's term (`anchor.rs`).
 
+mod anchor;
 mod config;
 mod mirror;
 
-pub use config::MlpConfig;
+pub use anchor::{Anchor, AnchorValues};
 pub(crate) use config::validate;
+pub use config::{AnchorKind, MlpConfig};
 pub use mirror::Mirror;
 
 use burn::module::{Module, Param};
@@ -66,6 +69,9 @@ pub struct Mlp {
     /// The symmetry the network keeps, if any.
     #[module(skip)]
     mirror: Option<Mirror>,
+    /// The linear law the network is anchored at, if any.
+    #[module(skip)]
+    anchor: Option<Anchor>,
 }
 
 /// What a forward pass keeps for the reverse pass of [`Mlp::input_gradient`].
@@ -158,6 +164,7 @@ impl Mlp {
             head,
             fused: compute.fused_ops(),
             mirror: None,
+            anchor: None,
         }
     }
 
@@ -180,6 +187,48 @@ impl Mlp {
     /// The mirror it keeps, if any.
     pub fn mirror(&self) -> Option<&Mirror> {
         self.mirror.as_ref()
+    }
+
+    /// The same network, anchored at a linear law (its outputs scaled as
+    /// this network's).
+    pub fn with_anchor(mut self, anchor: Option<AnchorValues>, compute: &Compute) -> Self {
+        let scale = to_vec(self.scale.clone());
+        self.anchor = anchor.map(|values| Anchor::new(values, &scale, compute));
+        self
+    }
+
+    /// The linear law it is anchored at, if any.
+    pub fn anchor(&self) -> Option<&AnchorValues> {
+        self.anchor.as_ref().map(Anchor::values)
+    }
+
+    /// The anchor's `M` (row-major `[n, k]`) and `o` at the current weights:
+    /// the head's input is `rho(x) + (x - x_e) M + o` (for export).
+    pub fn anchor_terms(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        self.correction()
+            .map(|(m, o)| anchor::host_correction(m, o))
+    }
+
+    /// The anchor's `M` and `o` from one tangent pass at `x_e`.
+    fn correction(&self) -> Option<(Tensor<2>, Tensor<2>)> {
+        self.anchor.as_ref().map(|anchor| {
+            let (rows, identity) = anchor.at_state();
+            let (z, zdot) = self.symmetric_tangent(rows, identity);
+            anchor.correction(z, zdot)
+        })
+    }
+
+    /// `z + e M + o` where anchored (`correction` the anchor's `(M, o)`).
+    fn anchored(
+        &self,
+        x: Tensor<2>,
+        z: Tensor<2>,
+        correction: Option<&(Tensor<2>, Tensor<2>)>,
+    ) -> Tensor<2> {
+        match (&self.anchor, correction) {
+            (Some(anchor), Some((m, o))) => z + anchor.deviation(x).matmul(m.clone()) + o.clone(),
+            _ => z,
+        }
     }
 
     /// The layers' values, the scale, the activation and the head (for export).
@@ -291,8 +340,21 @@ impl Mlp {
         (outputs, self.fused_layer(last, h, None, tangent))
     }
 
-    /// The head's input `z` and its tangent `zdot` (symmetrised with a mirror).
+    /// The head's input `z` and its tangent `zdot` (symmetrised with a
+    /// mirror, with the anchor's term).
     fn tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let Some(correction) = self.correction() else {
+            return self.symmetric_tangent(x, xdot);
+        };
+        let (z, zdot) = self.symmetric_tangent(x.clone(), xdot.clone());
+        (
+            self.anchored(x, z, Some(&correction)),
+            zdot + xdot.matmul(correction.0),
+        )
+    }
+
+    /// The last layer's `z` and its tangent `zdot`, symmetrised with a mirror.
+    fn symmetric_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         match &self.mirror {
             Some(m) => {
                 let (z, zdot) = self.raw_tangent(m.rows(x), m.rows(xdot));
@@ -302,12 +364,14 @@ impl Mlp {
         }
     }
 
-    /// The head's input `z(x)` (symmetrised with a mirror).
+    /// The head's input `z(x)` (symmetrised with a mirror, with the
+    /// anchor's term).
     fn pre_head(&self, x: Tensor<2>) -> Tensor<2> {
-        match &self.mirror {
-            Some(m) => m.symmetrise(self.raw_pre_head(m.rows(x))),
-            None => self.raw_pre_head(x),
-        }
+        let z = match &self.mirror {
+            Some(m) => m.symmetrise(self.raw_pre_head(m.rows(x.clone()))),
+            None => self.raw_pre_head(x.clone()),
+        };
+        self.anchored(x, z, self.correction().as_ref())
     }
 
     /// The output layer's pre-activation, without the mirror.
@@ -390,23 +454,32 @@ impl Mlp {
 
     /// The reverse pass from the head: `head(z)` returns what the caller
     /// keeps and the seed `scale head'(z)` at the head's input `z`
-    /// (symmetrised with a mirror); gives that and `dy/dx` `[N, n]`.
+    /// (symmetrised with a mirror, with the anchor's term, whose slope `M`
+    /// adds `seed M'`); gives that and `dy/dx` `[N, n]`.
     fn through_head<T>(
         &self,
         x: Tensor<2>,
         head: impl FnOnce(Tensor<2>) -> (T, Tensor<2>),
     ) -> (T, Tensor<2>) {
-        match &self.mirror {
+        let correction = self.correction();
+        let (value, slope, gradient) = match &self.mirror {
             Some(m) => {
-                let (kept, z) = self.kept_forward(m.rows(x));
-                let (value, slope) = head(m.symmetrise(z.clone()));
-                (value, m.gather(self.reverse(kept, z, m.seed(slope))))
+                let (kept, z) = self.kept_forward(m.rows(x.clone()));
+                let z_head = self.anchored(x, m.symmetrise(z.clone()), correction.as_ref());
+                let (value, slope) = head(z_head);
+                let gradient = m.gather(self.reverse(kept, z, m.seed(slope.clone())));
+                (value, slope, gradient)
             }
             None => {
-                let (kept, z) = self.kept_forward(x);
-                let (value, slope) = head(z.clone());
-                (value, self.reverse(kept, z, slope))
+                let (kept, z) = self.kept_forward(x.clone());
+                let (value, slope) = head(self.anchored(x, z.clone(), correction.as_ref()));
+                let gradient = self.reverse(kept, z, slope.clone());
+                (value, slope, gradient)
             }
+        };
+        match correction {
+            Some((m, _)) => (value, gradient + slope.matmul(m.transpose())),
+            None => (value, gradient),
         }
     }
 

@@ -8,7 +8,9 @@ use safetensors::tensor::Dtype;
 use serde_json::Value as Json;
 
 use super::METADATA_KEY;
-use crate::approximator::{Activation, Head, LayerValues, LinearMap, Mirror, Mlp, Policy};
+use crate::approximator::{
+    Activation, AnchorValues, Head, LayerValues, LinearMap, Mirror, Mlp, Policy,
+};
 use crate::approximator::{GreedyConfig, PriorForm, PriorValue, PriorValues, Value};
 use crate::closed_loop::{GreedyLaw, Law};
 use crate::compute::{Compute, Precision};
@@ -158,9 +160,49 @@ impl<'a> ExportFile<'a> {
             ));
         }
         let mirror = self.mirror(&net["mirror"], n, k, compute)?;
+        let anchor = self.anchor(&net["anchor"], n, k)?;
         Ok(Policy::Mlp(
-            Mlp::from_values(values, scale, activation, head, compute).with_mirror(mirror),
+            Mlp::from_values(values, scale, activation, head, compute)
+                .with_mirror(mirror)
+                .with_anchor(anchor, compute),
         ))
+    }
+
+    /// A network's anchor (`null`: none): its gain, `x_e` and `u_e`; the
+    /// file's `linear` and `offset` follow from them and the weights.
+    fn anchor(&self, anchor: &Json, n: usize, k: usize) -> Result<Option<AnchorValues>> {
+        if anchor.is_null() {
+            return Ok(None);
+        }
+        let path = self.path;
+        fn read<T: serde::de::DeserializeOwned>(
+            path: &Path,
+            anchor: &Json,
+            key: &str,
+        ) -> Result<T> {
+            serde_json::from_value(anchor[key].clone())
+                .map_err(|e| bad(path, format!("metadata `anchor.{key}`: {e}")))
+        }
+        let gain: Vec<Vec<f64>> = read(path, anchor, "gain")?;
+        let state: Vec<f64> = read(path, anchor, "state")?;
+        let control: Vec<f64> = read(path, anchor, "control")?;
+        if state.len() != n
+            || control.len() != k
+            || gain.len() != k
+            || gain.iter().any(|r| r.len() != n)
+        {
+            return Err(bad(
+                self.path,
+                format!(
+                    "metadata `anchor`: expected a {k} x {n} gain, {n} states and {k} controls"
+                ),
+            ));
+        }
+        Ok(Some(AnchorValues {
+            gain: gain.concat(),
+            state,
+            control,
+        }))
     }
 
     /// The value network `networks.value` for `n` states, its prior included.

@@ -109,6 +109,19 @@ fn mlp_export(role: &str, mlp: &Mlp) -> (Json, Vec<NamedTensor>) {
             "evaluation": "z = (z(x) + outputs * z(inputs * x)) / 2, with z(.) the last layer's output as above, before the head; then y = scale * head(z)",
         });
     }
+    if let (Some(anchor), Some((linear, offset))) = (mlp.anchor(), mlp.anchor_terms()) {
+        let (n, k) = (anchor.state.len(), anchor.control.len());
+        tensors.push(tensor(format!("{role}.anchor.linear"), vec![n, k], linear));
+        tensors.push(tensor(format!("{role}.anchor.offset"), vec![k], offset));
+        description["anchor"] = json!({
+            "gain": anchor.gain.chunks(n).collect::<Vec<_>>(),
+            "state": anchor.state,
+            "control": anchor.control,
+            "linear": format!("{role}.anchor.linear"),
+            "offset": format!("{role}.anchor.offset"),
+            "evaluation": "z = z(x) + (x - state) @ linear + offset, with z(x) the last layer's output as above (after the mirror), before the head; then y = scale * head(z). linear and offset hold (u_e + gain (x - x_e)) / scale less the network's value and slope at x_e, so y = sat(control + gain (x - state)) in value and slope at state",
+        });
+    }
     (description, tensors)
 }
 

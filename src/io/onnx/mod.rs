@@ -121,6 +121,13 @@ fn mlp_description(mlp: &Mlp) -> Json {
             let (inputs, outputs) = m.signs();
             json!({ "inputs": inputs, "outputs": outputs })
         }),
+        "anchor": mlp.anchor().map(|a| {
+            json!({
+                "gain": a.gain.chunks(a.state.len()).collect::<Vec<_>>(),
+                "state": a.state,
+                "control": a.control,
+            })
+        }),
     })
 }
 

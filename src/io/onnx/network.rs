@@ -22,6 +22,9 @@ pub struct Network {
     scale: String,
     /// The mirror's `(R, S)`, `[n]` and `[k]`.
     mirror: Option<(String, String)>,
+    /// The anchor's `x_e` `[1, n]`, `M` `[n, k]` and `o` `[k]` at these
+    /// weights: the head's input is `z + (x - x_e) M + o` (policies only).
+    anchor: Option<(String, String, String)>,
 }
 
 /// A layer's pre-activation and output, what the reverse pass reads.
@@ -64,12 +67,21 @@ impl Network {
                 g.constant(&format!("{role}.mirror.outputs"), &s, &[s.len()]),
             )
         });
+        let anchor = mlp.anchor().zip(mlp.anchor_terms()).map(|(a, (m, o))| {
+            let (n, k) = (a.state.len(), o.len());
+            (
+                g.constant(&format!("{role}.anchor.state"), &a.state, &[1, n]),
+                g.constant(&format!("{role}.anchor.linear"), &m, &[n, k]),
+                g.constant(&format!("{role}.anchor.offset"), &o, &[k]),
+            )
+        });
         Self {
             scale: g.constant(&format!("{role}.scale"), &scale, &[scale.len()]),
             layers,
             activation,
             head,
             mirror,
+            anchor,
         }
     }
 
@@ -110,10 +122,19 @@ impl Network {
     /// same weights, `x` and `x R`, as the library's one pass over `[x; Rx]`).
     fn pre_head(&self, g: &mut Graph, x: &str) -> String {
         let (z, _) = self.raw_pre_head(g, x);
-        match self.mirrored(g, x) {
+        let z = match self.mirrored(g, x) {
             Some(rx) => {
                 let (zr, _) = self.raw_pre_head(g, &rx);
                 self.symmetrise(g, &z, &zr)
+            }
+            None => z,
+        };
+        match &self.anchor {
+            Some((state, linear, offset)) => {
+                let e = g.sub(x, state);
+                let term = g.matmul(&e, linear);
+                let sum = g.add(&z, &term);
+                g.add(&sum, offset)
             }
             None => z,
         }
@@ -200,7 +221,7 @@ impl Network {
     }
 
     /// `y(x)` and `dy/dx` `[batch, n]` of a scalar network (the library's
-    /// `value_and_input_gradient`): with a mirror the seed `scale head'(z) / 2`
+    /// `value_and_input_gradient`; a value, so never anchored): with a mirror the seed `scale head'(z) / 2`
     /// goes back through both passes, and `dy/dx = g(x) + g(Rx) R`.
     pub fn value_and_gradient(&self, g: &mut Graph, x: &str) -> (String, String) {
         let (z, kept) = self.raw_pre_head(g, x);

@@ -1,0 +1,104 @@
+//! A policy network anchored at a linear controller (docs/design.md
+//! section 21): the head takes
+//!
+//!     z(x) = (u_e + K e) / s + rho(x) - rho(x_e) - rho'(x_e) e,   e = x - x_e,
+//!
+//! with `rho` the network's last layer (after the mirror) and `s` its scale,
+//! so that `y = s head(z)` equals the saturated linear law `sat(u_e + K e)`
+//! (`closed_loop::LinearFeedback`) in value and slope at `x_e` whatever the
+//! weights, and everywhere while the last layer is zero (at the start).
+//! `rho(x_e)` and `rho'(x_e)` are one tangent pass over `n` rows of `x_e`
+//! with the identity as the tangent, so the weights' gradient flows through
+//! them as through `rho(x)`.
+
+use burn::tensor::Tensor;
+
+use crate::compute::{Compute, to_vec};
+
+/// The linear law an anchored network starts from, on the host.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnchorValues {
+    /// `K`, row-major `[k, n]`.
+    pub gain: Vec<f64>,
+    /// `x_e`.
+    pub state: Vec<f64>,
+    /// `u_e` (zero for a disturbance).
+    pub control: Vec<f64>,
+}
+
+/// The anchor on the device: `K' / s`, `x_e`, `u_e / s` and the identity
+/// tangent at `x_e`.
+#[derive(Debug, Clone)]
+pub struct Anchor {
+    values: AnchorValues,
+    /// `K' / s` `[n, k]`.
+    gain: Tensor<2>,
+    /// `x_e` `[1, n]`.
+    state: Tensor<2>,
+    /// `u_e / s` `[1, k]`.
+    offset: Tensor<2>,
+    /// `n` rows of `x_e` and the identity `[n, n]`, the tangent pass at `x_e`.
+    rows: Tensor<2>,
+    identity: Tensor<2>,
+}
+
+impl Anchor {
+    /// The anchor of a network whose outputs are scaled by `scale`.
+    pub fn new(values: AnchorValues, scale: &[f64], compute: &Compute) -> Self {
+        let (n, k) = (values.state.len(), values.control.len());
+        let gain: Vec<f64> = (0..n * k)
+            .map(|idx| {
+                let (i, j) = (idx / k, idx % k);
+                values.gain[j * n + i] / scale[j]
+            })
+            .collect();
+        let offset: Vec<f64> = values
+            .control
+            .iter()
+            .zip(scale)
+            .map(|(u, s)| u / s)
+            .collect();
+        let identity: Vec<f64> = (0..n * n)
+            .map(|idx| if idx / n == idx % n { 1.0 } else { 0.0 })
+            .collect();
+        Self {
+            gain: compute.tensor(gain, n, k),
+            state: compute.tensor(values.state.clone(), 1, n),
+            offset: compute.tensor(offset, 1, k),
+            rows: compute.tensor(values.state.repeat(n), n, n),
+            identity: compute.tensor(identity, n, n),
+            values,
+        }
+    }
+
+    /// The constants on the host (for export).
+    pub fn values(&self) -> &AnchorValues {
+        &self.values
+    }
+
+    /// The rows and tangent of the pass at `x_e`.
+    pub(super) fn at_state(&self) -> (Tensor<2>, Tensor<2>) {
+        (self.rows.clone(), self.identity.clone())
+    }
+
+    /// `M = K'/s - rho'(x_e)'` `[n, k]` and `o = u_e/s - rho(x_e)` `[1, k]`
+    /// from the pass at `x_e` (`z` its rows, every one `rho(x_e)`, and
+    /// `zdot` whose row `i` is `d rho / dx_i`): the head's input is then
+    /// `rho(x) + e M + o`.
+    pub(super) fn correction(&self, z: Tensor<2>, zdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        (
+            self.gain.clone() - zdot,
+            self.offset.clone() - z.narrow(0, 0, 1),
+        )
+    }
+
+    /// `e = x - x_e`.
+    pub(super) fn deviation(&self, x: Tensor<2>) -> Tensor<2> {
+        x - self.state.clone()
+    }
+}
+
+/// `M` and `o` on the host, for a reader outside tpi (export, ONNX).
+pub(super) fn host_correction(m: Tensor<2>, o: Tensor<2>) -> (Vec<f64>, Vec<f64>) {
+    (to_vec(m), to_vec(o))
+}
