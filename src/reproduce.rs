@@ -61,7 +61,8 @@ pub struct Options {
     pub iterations: Option<usize>,
     /// Slopes of the robustness sweep, degrees.
     pub slopes_deg: Vec<f64>,
-    /// The vehicle's audits, where not `tpi audit`'s defaults.
+    /// The vehicle's audits, where not `tpi audit`'s defaults (its `dt` is
+    /// every evaluation's step).
     pub audit: AuditChoices,
     /// The report folder.
     pub folder: PathBuf,
@@ -95,6 +96,9 @@ impl AuditChoices {
         }
         if let Some(t) = self.horizon {
             out += &format!(" --audit-horizon {t}");
+        }
+        if let Some(dt) = self.dt {
+            out += &format!(" --dt {dt}");
         }
         out
     }
@@ -202,7 +206,8 @@ fn run_seed(
             let (tpi, dgpi) = (folder.join("tpi"), folder.join("dgpi"));
             let (tpi_run, _, tpi_law) = vehicle_run(&tpi)?;
             let slope = [1f64.to_radians()];
-            let (mut one, _) = tracking::evaluate(&tpi_law, &tpi_run, &slope, None)?;
+            let dt = options.audit.dt;
+            let (mut one, _) = tracking::evaluate(&tpi_law, &tpi_run, &slope, dt)?;
             let trajectory = one.pop().expect("one slope, one trajectory");
             evaluation::write_tracking(folder, &tpi_run.name, 1.0, &trajectory)?;
             let (dgpi_run, _, dgpi_law) = vehicle_run(&dgpi)?;
@@ -211,6 +216,7 @@ fn run_seed(
                 (&tpi_run, &tpi_law),
                 (&dgpi_run, &dgpi_law),
                 &options.slopes_deg,
+                dt,
             )?
             .with_controllers(&tpi_run, &[riccati])?;
             evaluation::write_sweep(folder, &sweep)?;

@@ -41,6 +41,11 @@ pub struct ReproduceArgs {
     /// Horizon of each vehicle audit in seconds (`tpi audit`'s default 10).
     #[arg(long, value_parser = positive_seconds)]
     audit_horizon: Option<f64>,
+    /// Step (s) of every vehicle evaluation: the tracking run, the slope
+    /// sweep and the audit, each checked at half of it (default: each
+    /// controller's faithful step, as `tpi eval` and `tpi audit` pick it).
+    #[arg(long, value_parser = positive_seconds)]
+    dt: Option<f64>,
     /// Report folder (default `checkpoints/reproduce-<which>[-gamma<G>]-seed<seeds>`).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -73,6 +78,7 @@ pub fn run(args: ReproduceArgs) -> Result<()> {
             starts: args.audit_starts,
             steps: args.audit_steps,
             horizon: args.audit_horizon,
+            dt: args.dt,
         },
         folder,
         local: local_settings(args.jobs, args.threads)?,

@@ -27,6 +27,11 @@ pub struct RobustnessArgs {
     /// export file, on the TPI run's vehicle.
     #[arg(long = "controller", short, allow_hyphen_values = true)]
     controllers: Vec<String>,
+    /// Step (s) of every run (RK4 and the control's sample and hold),
+    /// checked at half of it. Default: each controller's faithful step, as
+    /// `tpi eval` picks it.
+    #[arg(long)]
+    dt: Option<f64>,
     /// Folder for robustness.csv and robustness.png (default: the TPI run folder).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -47,7 +52,7 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         .iter()
         .map(|spec| load_for_tracking(spec, &tpi))
         .collect::<Result<Vec<_>>>()?;
-    let sweep = robustness::sweep((&tpi, &tpi_law), (&dgpi, &dgpi_law), &slopes)?
+    let sweep = robustness::sweep((&tpi, &tpi_law), (&dgpi, &dgpi_law), &slopes, args.dt)?
         .with_controllers(&tpi, &controllers)?;
     println!("{}", sweep.table());
     let folder = match args.out {

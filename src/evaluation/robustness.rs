@@ -18,6 +18,8 @@ pub const PAPER_RANGES: [[f64; 2]; 2] = [[0.24, 1.20], [0.004, 0.233]];
 pub struct Sweep {
     /// Slopes in degrees.
     pub slopes_deg: Vec<f64>,
+    /// The step every controller is driven at (`None`: each its faithful one).
+    pub dt: Option<f64>,
     /// TPI's trajectory per slope.
     pub tpi: Vec<Trajectory>,
     /// DGPI's trajectory per slope.
@@ -45,13 +47,14 @@ pub struct Ranges {
 pub type Run<'a> = (&'a Experiment, &'a Law);
 
 /// The tracking evaluation of the TPI and the DGPI run's controllers at
-/// `slopes_deg`.
-pub fn sweep(tpi: Run, dgpi: Run, slopes_deg: &[f64]) -> Result<Sweep> {
+/// `slopes_deg`, at the step `dt` or each controller's faithful one.
+pub fn sweep(tpi: Run, dgpi: Run, slopes_deg: &[f64], dt: Option<f64>) -> Result<Sweep> {
     let radians: Vec<f64> = slopes_deg.iter().map(|s| s.to_radians()).collect();
     Ok(Sweep {
         slopes_deg: slopes_deg.to_vec(),
-        tpi: tracking::evaluate(tpi.1, tpi.0, &radians, None)?.0,
-        dgpi: tracking::evaluate(dgpi.1, dgpi.0, &radians, None)?.0,
+        dt,
+        tpi: tracking::evaluate(tpi.1, tpi.0, &radians, dt)?.0,
+        dgpi: tracking::evaluate(dgpi.1, dgpi.0, &radians, dt)?.0,
         others: Vec::new(),
     })
 }
@@ -66,7 +69,7 @@ impl Sweep {
     ) -> Result<Self> {
         let radians: Vec<f64> = self.slopes_deg.iter().map(|s| s.to_radians()).collect();
         for c in controllers {
-            let (runs, _) = tracking::evaluate(&c.law, experiment, &radians, None)?;
+            let (runs, _) = tracking::evaluate(&c.law, experiment, &radians, self.dt)?;
             self.others.push((c.label.clone(), runs));
         }
         Ok(self)

@@ -236,17 +236,7 @@ fn greedy_gains(experiment: &Experiment, trainer: &Trainer) -> (DMatrix<f64>, DM
 fn an_anchored_run_keeps_the_value_priors_greedy_pair_at_x_e() {
     let file = scratch("anchor-run").join("anchored.toml");
     std::fs::write(&file, anchored_vehicle_network()).unwrap();
-    let mut experiment = Experiment::load(file.to_str().unwrap()).unwrap();
-    experiment.state_set.agents = 32;
-    for c in [&mut experiment.policy, &mut experiment.disturbance] {
-        if let tpi::approximator::PolicyConfig::Mlp(m) = c {
-            m.hidden = vec![16, 16];
-        }
-    }
-    if let tpi::approximator::ValueConfig::Mlp(m) = &mut experiment.value {
-        m.hidden = vec![16, 16];
-    }
-    experiment.optimizer.lr_policy = 1e-2;
+    let mut experiment = common::small_experiment(file.to_str().unwrap());
     experiment.optimizer.lr_disturbance = 1e-2;
     let mut trainer = Trainer::new(&experiment).unwrap();
     let (theta, eta) = greedy_gains(&experiment, &trainer);

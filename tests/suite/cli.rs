@@ -330,9 +330,14 @@ fn reproduce_vehicle_over_seeds_reports_each_seed_and_their_spread() {
         "2",
         "--audit-steps",
         "2",
-        // Two slopes and a 2 s audit: the machinery, not its length, is what is tested.
+        // Two slopes, a 1 s audit and one step for every evaluation: the
+        // machinery, not its length, is what is tested. At the faithful
+        // steps (0.0011 s for the tracking of a 3-iteration greedy law,
+        // halved again by the check) this test took 425 s of the suite's 458.
         "--audit-horizon",
-        "2",
+        "1",
+        "--dt",
+        "0.005",
         "--slopes-deg",
         "0:1:1",
         "--out",
@@ -340,6 +345,7 @@ fn reproduce_vehicle_over_seeds_reports_each_seed_and_their_spread() {
     ]);
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     for needle in [
+        "--dt 0.005",
         "seed0/report.md",
         "seed1/report.md",
         "mean +- std",
@@ -350,6 +356,8 @@ fn reproduce_vehicle_over_seeds_reports_each_seed_and_their_spread() {
         assert!(report.contains(needle), "`{needle}` missing: {report}");
     }
     for seed in ["seed0", "seed1"] {
+        let audit = std::fs::read_to_string(out.join(seed).join("audit/audit.md")).unwrap();
+        assert!(audit.contains("dt = 0.005 s"), "the audit's step: {audit}");
         assert!(out.join(seed).join("robustness.csv").is_file());
         assert!(out.join(seed).join("tpi/summary.json").is_file());
         assert!(out.join(seed).join("audit/audit.json").is_file());

@@ -200,3 +200,20 @@ pub fn central_difference(
 /// The vehicle with networks for every player (`vehicle-network`), the
 /// base of the tests that vary its networks.
 pub const VEHICLE: &str = include_str!("../../experiments/vehicle-network.toml");
+
+/// The experiment `name` (a built-in or a path) made small for a trainer
+/// in a test: 32 agents, hidden layers of 16 and 16, the policy's rate 1e-2.
+pub fn small_experiment(name: &str) -> tpi::experiment::Experiment {
+    let mut experiment = tpi::experiment::Experiment::load(name).unwrap();
+    experiment.state_set.agents = 32;
+    for c in [&mut experiment.policy, &mut experiment.disturbance] {
+        if let tpi::approximator::PolicyConfig::Mlp(m) = c {
+            m.hidden = vec![16, 16];
+        }
+    }
+    if let tpi::approximator::ValueConfig::Mlp(m) = &mut experiment.value {
+        m.hidden = vec![16, 16];
+    }
+    experiment.optimizer.lr_policy = 1e-2;
+    experiment
+}

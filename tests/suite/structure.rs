@@ -225,17 +225,7 @@ fn the_trained_vehicle_keeps_zero_steering_at_the_operating_point() {
 /// `name`'s control (the greedy law, or the policy network) at `x_e` after
 /// 30 iterations of a small run.
 fn zero_steering_after_training(name: &str) {
-    let mut experiment = Experiment::load(name).unwrap();
-    experiment.state_set.agents = 32;
-    for c in [&mut experiment.policy, &mut experiment.disturbance] {
-        if let tpi::approximator::PolicyConfig::Mlp(m) = c {
-            m.hidden = vec![16, 16];
-        }
-    }
-    if let tpi::approximator::ValueConfig::Mlp(m) = &mut experiment.value {
-        m.hidden = vec![16, 16];
-    }
-    experiment.optimizer.lr_policy = 1e-2;
+    let experiment = common::small_experiment(name);
     let mut trainer = Trainer::new(&experiment).unwrap();
     for _ in 0..30 {
         trainer.iterate().unwrap();

@@ -13,6 +13,7 @@
 
 use burn::tensor::Tensor;
 
+use super::Mlp;
 use crate::compute::{Compute, to_vec};
 
 /// The linear law an anchored network starts from, on the host.
@@ -77,7 +78,7 @@ impl Anchor {
     }
 
     /// The rows and tangent of the pass at `x_e`.
-    pub(super) fn at_state(&self) -> (Tensor<2>, Tensor<2>) {
+    fn at_state(&self) -> (Tensor<2>, Tensor<2>) {
         (self.rows.clone(), self.identity.clone())
     }
 
@@ -85,7 +86,7 @@ impl Anchor {
     /// from the pass at `x_e` (`z` its rows, every one `rho(x_e)`, and
     /// `zdot` whose row `i` is `d rho / dx_i`): the head's input is then
     /// `rho(x) + e M + o`.
-    pub(super) fn correction(&self, z: Tensor<2>, zdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    fn correction(&self, z: Tensor<2>, zdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         (
             self.gain.clone() - zdot,
             self.offset.clone() - z.narrow(0, 0, 1),
@@ -93,12 +94,50 @@ impl Anchor {
     }
 
     /// `e = x - x_e`.
-    pub(super) fn deviation(&self, x: Tensor<2>) -> Tensor<2> {
+    fn deviation(&self, x: Tensor<2>) -> Tensor<2> {
         x - self.state.clone()
     }
 }
 
-/// `M` and `o` on the host, for a reader outside tpi (export, ONNX).
-pub(super) fn host_correction(m: Tensor<2>, o: Tensor<2>) -> (Vec<f64>, Vec<f64>) {
-    (to_vec(m), to_vec(o))
+impl Mlp {
+    /// The same network, anchored at a linear law (its outputs scaled as
+    /// this network's).
+    pub fn with_anchor(mut self, anchor: Option<AnchorValues>, compute: &Compute) -> Self {
+        let scale = to_vec(self.scale.clone());
+        self.anchor = anchor.map(|values| Anchor::new(values, &scale, compute));
+        self
+    }
+
+    /// The linear law it is anchored at, if any.
+    pub fn anchor(&self) -> Option<&AnchorValues> {
+        self.anchor.as_ref().map(Anchor::values)
+    }
+
+    /// The anchor's `M` (row-major `[n, k]`) and `o` at the current weights:
+    /// the head's input is `rho(x) + (x - x_e) M + o` (for export).
+    pub fn anchor_terms(&self) -> Option<(Vec<f64>, Vec<f64>)> {
+        self.correction().map(|(m, o)| (to_vec(m), to_vec(o)))
+    }
+
+    /// The anchor's `M` and `o` from one tangent pass at `x_e`.
+    pub(super) fn correction(&self) -> Option<(Tensor<2>, Tensor<2>)> {
+        self.anchor.as_ref().map(|anchor| {
+            let (rows, identity) = anchor.at_state();
+            let (z, zdot) = self.symmetric_tangent(rows, identity);
+            anchor.correction(z, zdot)
+        })
+    }
+
+    /// `z + e M + o` where anchored (`correction` the anchor's `(M, o)`).
+    pub(super) fn anchored(
+        &self,
+        x: Tensor<2>,
+        z: Tensor<2>,
+        correction: Option<&(Tensor<2>, Tensor<2>)>,
+    ) -> Tensor<2> {
+        match (&self.anchor, correction) {
+            (Some(anchor), Some((m, o))) => z + anchor.deviation(x).matmul(m.clone()) + o.clone(),
+            _ => z,
+        }
+    }
 }

@@ -189,48 +189,6 @@ impl Mlp {
         self.mirror.as_ref()
     }
 
-    /// The same network, anchored at a linear law (its outputs scaled as
-    /// this network's).
-    pub fn with_anchor(mut self, anchor: Option<AnchorValues>, compute: &Compute) -> Self {
-        let scale = to_vec(self.scale.clone());
-        self.anchor = anchor.map(|values| Anchor::new(values, &scale, compute));
-        self
-    }
-
-    /// The linear law it is anchored at, if any.
-    pub fn anchor(&self) -> Option<&AnchorValues> {
-        self.anchor.as_ref().map(Anchor::values)
-    }
-
-    /// The anchor's `M` (row-major `[n, k]`) and `o` at the current weights:
-    /// the head's input is `rho(x) + (x - x_e) M + o` (for export).
-    pub fn anchor_terms(&self) -> Option<(Vec<f64>, Vec<f64>)> {
-        self.correction()
-            .map(|(m, o)| anchor::host_correction(m, o))
-    }
-
-    /// The anchor's `M` and `o` from one tangent pass at `x_e`.
-    fn correction(&self) -> Option<(Tensor<2>, Tensor<2>)> {
-        self.anchor.as_ref().map(|anchor| {
-            let (rows, identity) = anchor.at_state();
-            let (z, zdot) = self.symmetric_tangent(rows, identity);
-            anchor.correction(z, zdot)
-        })
-    }
-
-    /// `z + e M + o` where anchored (`correction` the anchor's `(M, o)`).
-    fn anchored(
-        &self,
-        x: Tensor<2>,
-        z: Tensor<2>,
-        correction: Option<&(Tensor<2>, Tensor<2>)>,
-    ) -> Tensor<2> {
-        match (&self.anchor, correction) {
-            (Some(anchor), Some((m, o))) => z + anchor.deviation(x).matmul(m.clone()) + o.clone(),
-            _ => z,
-        }
-    }
-
     /// The layers' values, the scale, the activation and the head (for export).
     pub fn values(&self) -> (Vec<LayerValues>, Vec<f64>, Activation, Head) {
         let layers = self

@@ -17,6 +17,8 @@ pub struct AuditChoices {
     pub steps: Option<usize>,
     /// Horizon in seconds (10).
     pub horizon: Option<f64>,
+    /// The step (s) instead of the faithful one.
+    pub dt: Option<f64>,
 }
 
 /// Where the worst-case cost is searched from.
@@ -116,6 +118,10 @@ impl AuditSettings {
         }
         if let Some(steps) = choices.steps.filter(|s| *s > 0) {
             settings.ascent.steps = steps;
+        }
+        if let Some(dt) = choices.dt {
+            settings.dt = dt;
+            settings.step = StepRule::Given;
         }
         settings
     }
