@@ -28,6 +28,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../experiments/vehicle-network.toml"),
     ),
     (
+        "vehicle-anchored",
+        include_str!("../../experiments/vehicle-anchored.toml"),
+    ),
+    (
         "vehicle-expression",
         include_str!("../../experiments/vehicle-expression.toml"),
     ),

@@ -359,3 +359,18 @@ fn an_anchor_on_the_value_or_through_a_softplus_head_is_refused() {
         dir.join("run").to_str().unwrap(),
     ]);
 }
+
+#[test]
+fn the_built_in_vehicle_anchored_is_vehicle_network_with_both_anchors() {
+    let file = scratch("anchor-built-in").join("anchored.toml");
+    std::fs::write(
+        &file,
+        anchored_vehicle_network()
+            .replace("name = \"vehicle-network\"", "name = \"vehicle-anchored\""),
+    )
+    .unwrap();
+    assert_eq!(
+        Experiment::load("vehicle-anchored").unwrap(),
+        Experiment::load(file.to_str().unwrap()).unwrap()
+    );
+}
