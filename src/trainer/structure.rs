@@ -141,15 +141,15 @@ fn anchors(
             "the control cost R is singular".to_string(),
         )
     })?;
-    let signs = |outputs: &[f64]| mirror.map(|m| (m.states.clone(), outputs.to_vec()));
-    let values = |gain: DMatrix<f64>, control: Vec<f64>, signs: Option<(Vec<f64>, Vec<f64>)>| {
+    // K_ji (1 + S_j R_i) / 2: the part of K that the mirror keeps.
+    let anchor = |gain: DMatrix<f64>, control: Vec<f64>, outputs: Option<&[f64]>| {
         let (k, n) = gain.shape();
         let gain = (0..k * n)
             .map(|idx| {
                 let (j, i) = (idx / n, idx % n);
-                match &signs {
-                    Some((r, s)) => 0.5 * gain[(j, i)] * (1.0 + s[j] * r[i]),
-                    None => gain[(j, i)],
+                match (mirror, outputs) {
+                    (Some(m), Some(s)) => 0.5 * gain[(j, i)] * (1.0 + s[j] * m.states[i]),
+                    _ => gain[(j, i)],
                 }
             })
             .collect();
@@ -160,19 +160,17 @@ fn anchors(
         }
     };
     let u = control.then(|| {
-        let gain = -(&r_inverse * linearisation.b.transpose() * &cp);
-        values(
-            gain,
+        anchor(
+            -(&r_inverse * linearisation.b.transpose() * &cp),
             point.control.clone(),
-            signs(mirror.map_or(&[][..], |m| &m.controls)),
+            mirror.map(|m| &m.controls[..]),
         )
     });
     let w = disturbance.then(|| {
-        let gain = linearisation.d.transpose() * &cp / point.gamma.powi(2);
-        values(
-            gain,
+        anchor(
+            linearisation.d.transpose() * &cp / point.gamma.powi(2),
             vec![0.0; linearisation.d.ncols()],
-            signs(mirror.map_or(&[][..], |m| &m.disturbances)),
+            mirror.map(|m| &m.disturbances[..]),
         )
     });
     Ok([u, w])
