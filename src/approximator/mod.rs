@@ -286,6 +286,17 @@ impl Policy {
     }
 }
 
+impl Policy {
+    /// The same policy for fixed weights: an anchored network takes its
+    /// anchor's terms once ([`Mlp::with_fixed_anchor`]).
+    pub fn with_fixed_weights(self) -> Self {
+        match self {
+            Policy::Mlp(mlp) => Policy::Mlp(mlp.with_fixed_anchor()),
+            other => other,
+        }
+    }
+}
+
 impl PolicyConfig {
     /// The bound `s` of the outputs: a network's `s tanh(z)` head (1 where
     /// unscaled) or a greedy law's bound; none for a linear policy.

@@ -134,7 +134,7 @@ impl Law {
     /// backward through it).
     pub fn no_grad(self) -> Law {
         match self {
-            Law::Policy(p) => Law::Policy(p.no_grad()),
+            Law::Policy(p) => Law::Policy(p.no_grad().with_fixed_weights()),
             Law::Greedy(g) => Law::Greedy(GreedyLaw {
                 value: g.value.no_grad(),
                 ..g
@@ -147,7 +147,7 @@ impl Law {
     /// off the autodiff device).
     pub fn valid(&self) -> Law {
         match self {
-            Law::Policy(p) => Law::Policy(p.valid()),
+            Law::Policy(p) => Law::Policy(p.valid().with_fixed_weights()),
             Law::Greedy(g) => Law::Greedy(GreedyLaw {
                 value: g.value.valid(),
                 ..g.clone()

@@ -138,7 +138,7 @@ pub fn load(
             same_plant(path, run, experiment)?;
             let networks = loaded.networks;
             let law = match networks.policy {
-                Some(policy) => Law::Policy(policy.no_grad()),
+                Some(policy) => Law::Policy(policy).no_grad(),
                 None => greedy_law(run, networks.value.clone(), compute)?,
             };
             Ok(Controller {

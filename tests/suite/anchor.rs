@@ -118,6 +118,14 @@ fn an_anchored_network_is_its_linear_law_in_value_and_slope_at_x_e_for_any_weigh
         let net = |xs: Vec<f64>| at(&|x| mlp.forward(x), xs);
         let lin = |xs: Vec<f64>| at(&|x| linear.forward(x), xs);
         let what = format!("seed {seed}, mirror {mirror}");
+        // Fixed weights take the anchor's terms once, to the same numbers.
+        let fixed = mlp.clone().with_fixed_anchor();
+        let xs = compute.tensor(states(seed + 40, 8), 8, N);
+        assert_eq!(
+            host(fixed.forward(xs.clone())),
+            host(mlp.forward(xs)),
+            "{what}: fixed anchor"
+        );
         assert_close(
             &format!("u(x_e), {what}"),
             &net(X_E.to_vec()),

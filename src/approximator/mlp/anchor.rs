@@ -41,6 +41,9 @@ pub struct Anchor {
     /// `n` rows of `x_e` and the identity `[n, n]`, the tangent pass at `x_e`.
     rows: Tensor<2>,
     identity: Tensor<2>,
+    /// `(M, o)` taken once, for a network whose weights are fixed
+    /// ([`Mlp::with_fixed_anchor`]); `None` while it trains.
+    fixed: Option<(Tensor<2>, Tensor<2>)>,
 }
 
 impl Anchor {
@@ -68,6 +71,7 @@ impl Anchor {
             offset: compute.tensor(offset, 1, k),
             rows: compute.tensor(values.state.repeat(n), n, n),
             identity: compute.tensor(identity, n, n),
+            fixed: None,
             values,
         }
     }
@@ -119,13 +123,32 @@ impl Mlp {
         self.correction().map(|(m, o)| (to_vec(m), to_vec(o)))
     }
 
-    /// The anchor's `M` and `o` from one tangent pass at `x_e`.
+    /// The same network with its anchor's `M` and `o` taken once at these
+    /// weights, for a law whose weights are fixed (an evaluation's, an
+    /// audit's rollouts), which would otherwise take the pass at `x_e` at
+    /// every step. Call it after the weights last move (after `valid()`,
+    /// which moves them off the autodiff device).
+    pub fn with_fixed_anchor(mut self) -> Self {
+        if let Some(anchor) = &self.anchor {
+            let fixed = self.correction_pass(anchor);
+            self.anchor.as_mut().expect("anchored").fixed = Some(fixed);
+        }
+        self
+    }
+
+    /// The anchor's `M` and `o`: the fixed ones, or one tangent pass at `x_e`.
     pub(super) fn correction(&self) -> Option<(Tensor<2>, Tensor<2>)> {
-        self.anchor.as_ref().map(|anchor| {
-            let (rows, identity) = anchor.at_state();
-            let (z, zdot) = self.symmetric_tangent(rows, identity);
-            anchor.correction(z, zdot)
+        self.anchor.as_ref().map(|anchor| match &anchor.fixed {
+            Some(fixed) => fixed.clone(),
+            None => self.correction_pass(anchor),
         })
+    }
+
+    /// `M` and `o` from one tangent pass at `x_e`.
+    fn correction_pass(&self, anchor: &Anchor) -> (Tensor<2>, Tensor<2>) {
+        let (rows, identity) = anchor.at_state();
+        let (z, zdot) = self.symmetric_tangent(rows, identity);
+        anchor.correction(z, zdot)
     }
 
     /// `z + e M + o` where anchored (`correction` the anchor's `(M, o)`).

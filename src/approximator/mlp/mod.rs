@@ -22,7 +22,8 @@ mod anchor;
 mod config;
 mod mirror;
 
-pub use anchor::{Anchor, AnchorValues};
+use anchor::Anchor;
+pub use anchor::AnchorValues;
 pub(crate) use config::validate;
 pub use config::{AnchorKind, MlpConfig};
 pub use mirror::Mirror;
