@@ -7,6 +7,7 @@ mod common;
 
 mod anchor;
 mod approximators;
+mod ascent;
 mod audit;
 mod audit_step;
 mod checkpoint;

@@ -62,6 +62,20 @@ impl Problem<'_> {
         self.plant.dims().q
     }
 
+    /// The same problem on `rows` of this batch only (its rows are
+    /// independent problems).
+    pub fn on_rows(&self, rows: &[usize]) -> Problem<'_> {
+        let n = self.plant.dims().n;
+        Problem {
+            x0: rows
+                .iter()
+                .flat_map(|r| self.x0[r * n..(r + 1) * n].iter().copied())
+                .collect(),
+            rows: rows.len(),
+            ..*self
+        }
+    }
+
     /// The starts as a tensor on the autodiff device.
     fn starts(&self) -> Tensor<2> {
         let n = self.plant.dims().n;
@@ -340,22 +354,25 @@ pub fn ascend(
     };
     observe(evaluations, best(&value));
     while evaluations < settings.steps && end.iter().any(Option::is_none) {
-        let mut candidate = w.clone();
-        for row in (0..b).filter(|r| end[*r].is_none()) {
-            let span = row * per_row..(row + 1) * per_row;
-            for (c, g) in candidate[span.clone()]
-                .iter_mut()
-                .zip(&gradient[span.clone()])
-            {
-                *c += alpha[row] * g;
-            }
-            project(row, &mut candidate[span]);
-        }
-        let e = problem.evaluate(&candidate, objective);
-        evaluations += 1;
+        // Only the rows still searching are rolled out: rows are independent
+        // problems, and an ended row's search is over.
         let open: Vec<usize> = (0..b).filter(|r| end[*r].is_none()).collect();
-        for row in open {
-            let v = pick(&e, row);
+        let mut candidate: Vec<f64> = Vec::with_capacity(open.len() * per_row);
+        for &row in &open {
+            let span = row * per_row..(row + 1) * per_row;
+            let first = candidate.len();
+            candidate.extend(
+                w[span.clone()]
+                    .iter()
+                    .zip(&gradient[span])
+                    .map(|(w, g)| w + alpha[row] * g),
+            );
+            project(row, &mut candidate[first..]);
+        }
+        let e = problem.on_rows(&open).evaluate(&candidate, objective);
+        evaluations += 1;
+        for (i, &row) in open.iter().enumerate() {
+            let v = pick(&e, i);
             if v > UNBOUNDED && v.is_finite() {
                 end[row] = Some(RowEnd::Unbounded);
                 value[row] = f64::INFINITY;
@@ -365,9 +382,10 @@ pub fn ascend(
             if v >= value[row] {
                 let gain = v - value[row];
                 let span = row * per_row..(row + 1) * per_row;
-                w[span.clone()].copy_from_slice(&candidate[span.clone()]);
-                gradient[span.clone()].copy_from_slice(&e.gradient[span]);
-                (value[row], j[row], energy[row]) = (v, e.j[row], e.energy[row]);
+                let own = i * per_row..(i + 1) * per_row;
+                w[span.clone()].copy_from_slice(&candidate[own.clone()]);
+                gradient[span].copy_from_slice(&e.gradient[own]);
+                (value[row], j[row], energy[row]) = (v, e.j[i], e.energy[i]);
                 alpha[row] *= 2.0;
                 let small = gain <= settings.tolerance * v.abs().max(f64::MIN_POSITIVE);
                 quiet[row] = if small { quiet[row] + 1 } else { 0 };

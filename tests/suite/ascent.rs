@@ -1,0 +1,89 @@
+//! The audit's ascent on a batch: rows are independent problems, and once a
+//! row's search has ended only the rows still open are rolled out; each row
+//! must end where it ends when searched alone.
+
+use tpi::closed_loop::{Horizon, Integrator};
+use tpi::compute::{BackendKind, Compute, Precision};
+use tpi::evaluation::audit::AuditPlant;
+use tpi::evaluation::audit::search::{AscentSettings, Objective, Problem, ascend};
+use tpi::experiment::Experiment;
+use tpi::io::controller::{self, ControllerSpec};
+
+#[test]
+fn each_row_of_a_batched_ascent_ends_where_it_ends_alone() {
+    let mut experiment = Experiment::load("nonlinear-exact").unwrap();
+    experiment.precision = Precision::F64;
+    let compute = Compute::new(BackendKind::Flex, experiment.precision);
+    let target = AuditPlant::new(experiment, compute);
+    let spec = ControllerSpec::parse("formula:-(cos(2*x1) + 2)*x2 + 0.3*x1^2").unwrap();
+    let law = controller::load(&spec, &target.experiment, &target.compute)
+        .unwrap()
+        .law;
+    let horizon = Horizon {
+        dt: 0.05,
+        steps: 60,
+        integrator: Integrator::Rk4,
+    };
+    let starts = [[0.4, -0.3], [-0.9, 0.6], [0.05, 0.02], [1.2, 1.1]];
+    let problem = |x0: Vec<f64>, rows| Problem {
+        plant: target.plant.as_ref(),
+        law: &law,
+        compute: &target.compute,
+        x0,
+        rows,
+        horizon,
+        gamma_sq: 4.0,
+    };
+    let settings = AscentSettings {
+        steps: 40,
+        tolerance: 1e-4,
+    };
+    let per_row = horizon.steps;
+    let signal = |row: usize| -> Vec<f64> {
+        (0..per_row)
+            .map(|i| 0.2 * (0.3 * i as f64 + row as f64).sin())
+            .collect()
+    };
+    let clip = |_: usize, s: &mut [f64]| s.iter_mut().for_each(|v| *v = v.clamp(-1.0, 1.0));
+    let batch = ascend(
+        &problem(starts.concat(), starts.len()),
+        Objective::Cost,
+        (0..starts.len()).flat_map(signal).collect(),
+        &clip,
+        settings,
+        &mut |_, _| {},
+    );
+    let mut evaluations = Vec::new();
+    for (row, start) in starts.iter().enumerate() {
+        let alone = ascend(
+            &problem(start.to_vec(), 1),
+            Objective::Cost,
+            signal(row),
+            &clip,
+            settings,
+            &mut |_, _| {},
+        );
+        evaluations.push(alone.evaluations);
+        assert_eq!(batch.end[row], alone.end[0], "row {row}'s end");
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + b.abs());
+        assert!(
+            close(batch.value[row], alone.value[0]) && close(batch.j[row], alone.j[0]),
+            "row {row}: {} against {} alone",
+            batch.value[row],
+            alone.value[0]
+        );
+        let span = row * per_row..(row + 1) * per_row;
+        for (a, b) in batch.w[span].iter().zip(&alone.w) {
+            assert!(close(*a, *b), "row {row}'s signal: {a} against {b}");
+        }
+    }
+    // The rows end at different evaluations, so the batch dropped some
+    // before others (what the test is about).
+    evaluations.sort_unstable();
+    evaluations.dedup();
+    assert!(
+        evaluations.len() > 1,
+        "every row ended together: {evaluations:?}"
+    );
+    assert_eq!(batch.evaluations, *evaluations.last().unwrap());
+}
