@@ -46,7 +46,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::approximator::{Greedy, Networks, Policy, PolicyConfig, Value};
 use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
 use crate::compute::Compute;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::experiment::Experiment;
 use crate::integral;
 use crate::optimizer::{Averages, Network, NetworkOptimizer, lr_factor};
@@ -239,6 +239,15 @@ impl Trainer {
                 optimizer: NetworkOptimizer::new(o, o.lr_policy),
             },
             (None, PolicyConfig::Greedy(greedy)) => {
+                // The explicit law is the minimiser of H only for a plant
+                // affine in u with a quadratic control cost; elsewhere it
+                // would train against an approximation (docs/design.md
+                // section 20).
+                if !plant.input_affine() {
+                    return Err(Error::input(
+                        "field `policy.kind`: \"greedy\" needs a plant affine in its inputs with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this plant is not (the vehicle's `full` model: train `small-angle`, or a policy network)",
+                    ));
+                }
                 Control::Greedy(Greedy::new(greedy, plant.as_ref(), &compute))
             }
             (None, _) => unreachable!("only the greedy law has no approximator"),

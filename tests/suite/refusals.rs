@@ -429,3 +429,29 @@ fn an_experiment_extends_another_key_by_key() {
         assert_input_error(&tpi(&["train", "-e", path.to_str().unwrap()]), &needles);
     }
 }
+
+#[test]
+fn the_greedy_law_on_a_plant_not_affine_in_its_inputs_is_refused_before_a_run_folder() {
+    // The full vehicle is not affine in its steering: the explicit law is
+    // not the minimiser of H there, so it must not train silently.
+    let dir = scratch("greedy-full-model");
+    let file = dir.join("full.toml");
+    std::fs::write(
+        &file,
+        "extends = \"vehicle\"\n[plant]\nkind = \"vehicle\"\nmodel = \"full\"\n",
+    )
+    .unwrap();
+    let run = dir.join("run");
+    let out = tpi(&[
+        "train",
+        "-e",
+        file.to_str().unwrap(),
+        "--iterations",
+        "1",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_input_error(&out, &["policy.kind", "affine in its inputs", "full"]);
+    assert!(!run.exists(), "no run folder for a refused file");
+}
