@@ -1,6 +1,7 @@
 //! The fused dense layers (burn-flex) against the plain tensor-op path: the
 //! same network values built both ways give the same outputs, tangents,
-//! input gradients and parameter gradients, through every activation and
+//! input gradients, parameter gradients and the input gradient's own
+//! gradients, through every activation and
 //! head, on batches of several row blocks with a partial last one; and a few
 //! training iterations on burn-ndarray (plain) and burn-flex (fused) agree.
 //! The networks have few inputs and outputs (the kernels' row-by-row first
@@ -76,6 +77,23 @@ fn everything(mlp: &Mlp, x: &Tensor<2>, xdot: &Tensor<2>, weights: &[Tensor<2>; 
         out.extend(host(
             layer.weight.val().grad(&grads).expect("weight gradient"),
         ));
+    }
+    // The input gradient's own backward (the value phase's, through
+    // `dV/dx` in H; the audit's, through the greedy law): in the state and
+    // in every parameter.
+    let x_ad = x.clone().autodiff().require_grad();
+    let loss = (mlp.input_gradient(x_ad.clone()) * xdot.clone().autodiff()).sum();
+    let grads = loss.backward();
+    out.extend(host(x_ad.grad(&grads).expect("state gradient")));
+    for layer in &mlp.layers {
+        out.extend(host(
+            layer.weight.val().grad(&grads).expect("weight gradient"),
+        ));
+        // Absent where it does not reach the loss (the last layer's under a
+        // linear head): zero.
+        let bias = layer.bias.val();
+        let zeros = vec![0.0; bias.dims()[1]];
+        out.extend(bias.grad(&grads).map_or(zeros, host));
     }
     out
 }
