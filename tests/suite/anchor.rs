@@ -6,8 +6,8 @@
 use crate::common;
 
 use common::{
-    assert_close, assert_input_error, central_difference, f64_compute, host, network, ok, random,
-    rng, scratch, tpi,
+    assert_close, assert_training_refused, central_difference, f64_compute, host, network, ok,
+    random, rng, scratch,
 };
 use nalgebra::DMatrix;
 use tpi::approximator::{
@@ -332,21 +332,7 @@ fn an_anchor_on_the_value_or_through_a_softplus_head_is_refused() {
         assert_ne!(case, &text, "case {i} changed the file");
         let file = dir.join(format!("case-{i}.toml"));
         std::fs::write(&file, case).unwrap();
-        let out = tpi(&[
-            "train",
-            "-e",
-            file.to_str().unwrap(),
-            "--iterations",
-            "1",
-            "--quiet",
-            "--out",
-            dir.join(format!("run-{i}")).to_str().unwrap(),
-        ]);
-        assert_input_error(&out, needles);
-        assert!(
-            !dir.join(format!("run-{i}")).exists(),
-            "no run folder for a refused file"
-        );
+        assert_training_refused(&file, &dir.join(format!("run-{i}")), needles);
     }
     // A well-formed anchored file trains.
     let file = dir.join("anchored.toml");

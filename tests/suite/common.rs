@@ -1,6 +1,6 @@
 //! Shared helpers of the integration tests.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use burn::module::Param;
@@ -97,6 +97,23 @@ pub fn scratch(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// `tpi train -e file` (one iteration, into `run`) is refused with a
+/// one-line error naming each needle, and leaves no run folder.
+pub fn assert_training_refused(file: &Path, run: &Path, needles: &[&str]) {
+    let out = tpi(&[
+        "train",
+        "-e",
+        file.to_str().unwrap(),
+        "--iterations",
+        "1",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_input_error(&out, needles);
+    assert!(!run.exists(), "no run folder for a refused file");
 }
 
 /// One line on stderr starting `error: `, exit code 2, no panic, naming each needle.

@@ -441,17 +441,9 @@ fn the_greedy_law_on_a_plant_not_affine_in_its_inputs_is_refused_before_a_run_fo
         "extends = \"vehicle\"\n[plant]\nkind = \"vehicle\"\nmodel = \"full\"\n",
     )
     .unwrap();
-    let run = dir.join("run");
-    let out = tpi(&[
-        "train",
-        "-e",
-        file.to_str().unwrap(),
-        "--iterations",
-        "1",
-        "--quiet",
-        "--out",
-        run.to_str().unwrap(),
-    ]);
-    assert_input_error(&out, &["policy.kind", "affine in its inputs", "full"]);
-    assert!(!run.exists(), "no run folder for a refused file");
+    common::assert_training_refused(
+        &file,
+        &dir.join("run"),
+        &["policy.kind", "affine in its inputs", "full"],
+    );
 }
