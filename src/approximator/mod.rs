@@ -284,9 +284,7 @@ impl Policy {
             PolicyConfig::Greedy(_) => None,
         }
     }
-}
 
-impl Policy {
     /// The same policy for fixed weights: an anchored network takes its
     /// anchor's terms once ([`Mlp::with_fixed_anchor`]).
     pub fn with_fixed_weights(self) -> Self {
