@@ -117,9 +117,30 @@ pub struct Greedy {
     saturation: Saturation,
 }
 
+/// Why a plant has no greedy law: the explicit law is the minimiser of `H`
+/// only for a plant affine in `u` with a quadratic control cost (elsewhere it
+/// would be an approximation; docs/design.md section 20). Callers add what
+/// asked for the law (a field, a run, a file).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NotAffine;
+
+impl std::fmt::Display for NotAffine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("the greedy law needs a plant affine in its inputs with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this plant is not")
+    }
+}
+
 impl Greedy {
-    /// The law for `plant` (its operating point's `u_e` and `R`), in `compute`.
-    pub fn new(config: &GreedyConfig, plant: &dyn Plant, compute: &Compute) -> Self {
+    /// The law for `plant` (its operating point's `u_e` and `R`), in
+    /// `compute`; [`NotAffine`] where the plant is not affine in its inputs.
+    pub fn new(
+        config: &GreedyConfig,
+        plant: &dyn Plant,
+        compute: &Compute,
+    ) -> Result<Self, NotAffine> {
+        if !plant.input_affine() {
+            return Err(NotAffine);
+        }
         let point = plant.operating_point();
         let m = point.control.len();
         let r = nalgebra::DMatrix::from_fn(m, m, |i, j| point.r[i][j]);
@@ -155,7 +176,7 @@ impl Greedy {
             // Rows B_j(x_e), [m, n]: transposed, the map from dV/dx.
             greedy.fixed = Some(greedy.directions(plant, &x_e).transpose());
         }
-        greedy
+        Ok(greedy)
     }
 
     /// `B(x_e)'` `[n, m]`, where the law reads the operating point's input

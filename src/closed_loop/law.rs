@@ -9,7 +9,7 @@ use burn::module::Module;
 use burn::tensor::Tensor;
 use nalgebra::DMatrix;
 
-use crate::approximator::{Approximator, Greedy, GreedyConfig, Policy, Value};
+use crate::approximator::{Approximator, Greedy, GreedyConfig, NotAffine, Policy, Value};
 use crate::compute::Compute;
 use crate::plant::{FormulaLaw, Plant};
 
@@ -104,19 +104,15 @@ impl std::fmt::Debug for GreedyLaw {
 }
 
 impl GreedyLaw {
-    /// The greedy law of `value` (its weights fixed) against `model`; `None`
-    /// where the model is not affine in its inputs.
+    /// The greedy law of `value` (its weights fixed) against `model`.
     pub fn new(
         model: Arc<dyn Plant>,
         config: &GreedyConfig,
         value: Value,
         compute: &Compute,
-    ) -> Option<Self> {
-        if !model.input_affine() {
-            return None;
-        }
-        let greedy = Greedy::new(config, model.as_ref(), compute);
-        Some(Self {
+    ) -> Result<Self, NotAffine> {
+        let greedy = Greedy::new(config, model.as_ref(), compute)?;
+        Ok(Self {
             value: value.no_grad(),
             greedy,
             model,

@@ -156,7 +156,9 @@ pub fn load(
             let networks = loaded.networks;
             Ok(Controller {
                 label: format!("greedy {}", trained_label(run)),
-                law: greedy_law(run, networks.value.clone(), compute)?,
+                law: greedy_law(run, networks.value.clone(), compute).map_err(|e| {
+                    e.from_source(&format!("--controller `greedy:{}`", path.display()))
+                })?,
                 disturbance: networks.disturbance.map(Module::no_grad),
                 value: Some(networks.value.no_grad()),
                 trained_step: Some(run.state_set.dt),
@@ -222,12 +224,7 @@ pub fn greedy_law(run: &Experiment, value: Value, compute: &Compute) -> Result<L
     let model: Arc<dyn plant::Plant> = Arc::from(plant::build(&run.plant, compute));
     GreedyLaw::new(model, &run.greedy_config(), value, compute)
         .map(Law::Greedy)
-        .ok_or_else(|| {
-            Error::input(format!(
-                "`{}`: the greedy law needs a plant affine in u and w with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this one is not",
-                run.name
-            ))
-        })
+        .map_err(|e| Error::input(format!("`{}`: {e}", run.name)))
 }
 
 /// A run's controller is audited with `experiment`'s: one plant for all.

@@ -238,18 +238,13 @@ impl Trainer {
                 network,
                 optimizer: NetworkOptimizer::new(o, o.lr_policy),
             },
-            (None, PolicyConfig::Greedy(greedy)) => {
-                // The explicit law is the minimiser of H only for a plant
-                // affine in u with a quadratic control cost; elsewhere it
-                // would train against an approximation (docs/design.md
-                // section 20).
-                if !plant.input_affine() {
-                    return Err(Error::input(
-                        "field `policy.kind`: \"greedy\" needs a plant affine in its inputs with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this plant is not (the vehicle's `full` model: train `small-angle`, or a policy network)",
-                    ));
-                }
-                Control::Greedy(Greedy::new(greedy, plant.as_ref(), &compute))
-            }
+            (None, PolicyConfig::Greedy(greedy)) => Control::Greedy(
+                Greedy::new(greedy, plant.as_ref(), &compute).map_err(|e| {
+                    Error::input(format!(
+                        "field `policy.kind`: \"greedy\": {e} (the vehicle's `full` model: train `small-angle`, or a policy network)"
+                    ))
+                })?,
+            ),
             (None, _) => unreachable!("only the greedy law has no approximator"),
         };
         let targets = experiment

@@ -447,3 +447,39 @@ fn the_greedy_law_on_a_plant_not_affine_in_its_inputs_is_refused_before_a_run_fo
         &["policy.kind", "affine in its inputs", "full"],
     );
 }
+
+#[test]
+fn the_greedy_law_of_a_run_on_a_plant_not_affine_in_its_inputs_is_refused() {
+    // A policy network trains on the full vehicle; the greedy law of its
+    // value does not exist there, and asking the audit for it says why.
+    let dir = scratch("greedy-of-full-run");
+    let file = dir.join("full-network.toml");
+    let text = VEHICLE
+        .replace("model = \"small-angle\"", "model = \"full\"")
+        .replace("hidden = [256, 256, 256]", "hidden = [8]")
+        .replace("agents = 512 ", "agents = 16 ");
+    std::fs::write(&file, text).unwrap();
+    let run = dir.join("run");
+    let path = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    ok(&[
+        "train",
+        "-e",
+        &path(&file),
+        "--iterations",
+        "2",
+        "--quiet",
+        "--out",
+        &path(&run),
+    ]);
+    let out = dir.join("audit");
+    let controller = format!("greedy:{}", path(&run));
+    assert_input_error(
+        &tpi(&["audit", "-c", &controller, "--out", &path(&out)]),
+        &[
+            "--controller `greedy:",
+            "affine in its inputs",
+            "this plant is not",
+        ],
+    );
+    assert!(!out.exists(), "a refused audit made its folder");
+}

@@ -270,12 +270,7 @@ impl<'a> ExportFile<'a> {
         let value = self.value(n, compute)?;
         GreedyLaw::new(model, &config, value, compute)
             .map(Law::Greedy)
-            .ok_or_else(|| {
-                bad(
-                    self.path,
-                    "the plant is not affine in its inputs: no greedy law",
-                )
-            })
+            .map_err(|e| bad(self.path, e.to_string()))
     }
 
     /// The policy's mirror, if the metadata gives one.

@@ -68,7 +68,7 @@ pub fn greedy(
     let m = point.control.len();
     let directions = match config.input {
         InputMatrix::State => input_directions(g, plant, x)?,
-        InputMatrix::OperatingPoint => fixed_directions(config, plant, precision),
+        InputMatrix::OperatingPoint => fixed_directions(config, plant, precision)?,
     };
     let lambda = value_gradient(g, value, x, n);
     let costates: Vec<String> = (0..n).map(|i| g.column(&lambda, i)).collect();

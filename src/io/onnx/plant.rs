@@ -76,22 +76,23 @@ pub fn input_directions(g: &mut Graph, plant: &PlantConfig, x: &str) -> Result<V
 
 /// `B(x_e)`, entry `[j][i]` = `dF_i/du_j` at the operating point, as
 /// constants: what a greedy law with `input = "operating-point"` reads,
-/// computed as the library computes it (in `precision`), for any plant.
+/// computed as the library computes it (in `precision`).
 pub fn fixed_directions(
     config: &GreedyConfig,
     plant: &PlantConfig,
     precision: Precision,
-) -> Vec<Vec<Column>> {
+) -> Result<Vec<Vec<Column>>> {
     let compute = Compute::new(BackendKind::default(), precision);
     let built = plant::build(plant, &compute);
-    let greedy = Greedy::new(config, built.as_ref(), &compute);
+    let greedy = Greedy::new(config, built.as_ref(), &compute)
+        .map_err(|e| Error::input(format!("no greedy law to write as ONNX: {e}")))?;
     let b_t = to_vec(greedy.fixed_input().expect("the law reads B(x_e)"));
     let dims = plant.dims();
-    (0..dims.m)
+    Ok((0..dims.m)
         .map(|j| {
             (0..dims.n)
                 .map(|i| Column::Number(b_t[i * dims.m + j]))
                 .collect()
         })
-        .collect()
+        .collect())
 }
