@@ -1,11 +1,13 @@
 //! The audit's ascent on a batch: rows are independent problems, and once a
 //! row's search has ended only the rows still open are rolled out; each row
-//! must end where it ends when searched alone.
+//! must end where it ends when searched alone. A batch larger than a task
+//! is split over the threads; it must give what each row gives alone, and
+//! the same bits at any thread count.
 
 use tpi::closed_loop::{Horizon, Integrator};
 use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::audit::AuditPlant;
-use tpi::evaluation::audit::search::{AscentSettings, Objective, Problem, ascend};
+use tpi::evaluation::audit::search::{AscentSettings, Objective, Problem, ROWS_PER_TASK, ascend};
 use tpi::experiment::Experiment;
 use tpi::io::controller::{self, ControllerSpec};
 
@@ -86,4 +88,67 @@ fn each_row_of_a_batched_ascent_ends_where_it_ends_alone() {
         "every row ended together: {evaluations:?}"
     );
     assert_eq!(batch.evaluations, *evaluations.last().unwrap());
+}
+
+#[test]
+fn a_batch_split_over_threads_is_each_row_alone_at_any_thread_count() {
+    let mut experiment = Experiment::load("nonlinear-exact").unwrap();
+    experiment.precision = Precision::F64;
+    let compute = Compute::new(BackendKind::Flex, experiment.precision);
+    let target = AuditPlant::new(experiment, compute);
+    let spec = ControllerSpec::parse("formula:-(cos(2*x1) + 2)*x2 + 0.3*x1^2").unwrap();
+    let law = controller::load(&spec, &target.experiment, &target.compute)
+        .unwrap()
+        .law;
+    let rows = ROWS_PER_TASK + 5;
+    let x0: Vec<f64> = (0..2 * rows).map(|i| (0.7 * i as f64).sin()).collect();
+    // 60 steps: one graph; 420: segments.
+    for steps in [60, 420] {
+        let horizon = Horizon {
+            dt: 3.0 / steps as f64,
+            steps,
+            integrator: Integrator::Rk4,
+        };
+        let problem = |x0: Vec<f64>, rows| Problem {
+            plant: target.plant.as_ref(),
+            law: &law,
+            compute: &target.compute,
+            x0,
+            rows,
+            horizon,
+            gamma_sq: 4.0,
+        };
+        let w: Vec<f64> = (0..rows * steps)
+            .map(|i| 0.3 * (0.37 * i as f64).sin())
+            .collect();
+        let batch = problem(x0.clone(), rows);
+        let on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| batch.evaluate(&w, Objective::Cost))
+        };
+        let (one, two) = (on(1), on(2));
+        assert_eq!(one.j, two.j, "{steps} steps: J at one and two threads");
+        assert_eq!(one.gradient, two.gradient, "{steps} steps: the gradient");
+        for row in [0, ROWS_PER_TASK - 1, ROWS_PER_TASK, rows - 1] {
+            let span = row * steps..(row + 1) * steps;
+            let alone = problem(x0[2 * row..2 * row + 2].to_vec(), 1)
+                .evaluate(&w[span.clone()], Objective::Cost);
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + b.abs());
+            assert!(
+                close(two.j[row], alone.j[0]),
+                "{steps} steps, row {row}: J {} against {} alone",
+                two.j[row],
+                alone.j[0]
+            );
+            for (a, b) in two.gradient[span].iter().zip(&alone.gradient) {
+                assert!(
+                    close(*a, *b),
+                    "{steps} steps, row {row}'s gradient: {a} against {b}"
+                );
+            }
+        }
+    }
 }

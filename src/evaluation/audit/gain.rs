@@ -1,12 +1,15 @@
 //! The attained L2 gain from the operating point: `g_T(r)` per amplitude
 //! at `T` and `T / 2`, extrapolated in `T`.
 
+use std::sync::{Mutex, PoisonError};
+
 use super::plant::{AuditPlant, problem};
 use super::results::{GainAudit, end_name};
 use super::search::{Objective, RowEnd, ascend, clip, noise};
 use super::{AuditSettings, Controller, Progress};
 use crate::closed_loop::Horizon;
 use crate::error::Result;
+use crate::parallel::join;
 
 /// The signals a gain search starts from, for restart `k` of `restarts`: a
 /// constant, one period of a sine over the horizon, then noise.
@@ -94,28 +97,41 @@ pub fn gains(
     }
     let horizon = settings.horizon();
     let gamma = target.gamma();
-    let full = search_gain(
-        target,
-        controller,
-        settings,
-        horizon,
-        progress,
-        &format!("{}: gain", controller.label),
+    // The two horizons' searches are independent: side by side on the
+    // pool's threads (each batch is one task of 15 rows by default), both
+    // reporting to `progress`.
+    let progress = Mutex::new(progress);
+    let report = |what: &str, k: usize, best: f64| {
+        (*progress.lock().unwrap_or_else(PoisonError::into_inner))(what, k, best)
+    };
+    let (full, half) = join(
+        || {
+            search_gain(
+                target,
+                controller,
+                settings,
+                horizon,
+                &mut |w, k, b| report(w, k, b),
+                &format!("{}: gain", controller.label),
+            )
+        },
+        || {
+            (horizon.steps >= 2).then(|| {
+                let half = Horizon {
+                    steps: horizon.steps / 2,
+                    ..horizon
+                };
+                search_gain(
+                    target,
+                    controller,
+                    settings,
+                    half,
+                    &mut |w, k, b| report(w, k, b),
+                    &format!("{}: gain at T/2", controller.label),
+                )
+            })
+        },
     );
-    let half = (horizon.steps >= 2).then(|| {
-        let half = Horizon {
-            steps: horizon.steps / 2,
-            ..horizon
-        };
-        search_gain(
-            target,
-            controller,
-            settings,
-            half,
-            progress,
-            &format!("{}: gain at T/2", controller.label),
-        )
-    });
     let mut out = Vec::new();
     let mut signals = Vec::new();
     for (a, (gain, energy, end, signal)) in full.into_iter().enumerate() {

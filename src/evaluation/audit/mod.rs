@@ -36,12 +36,14 @@ pub use results::{ControllerAudit, GainAudit, LoopNorm, StartAudit, WorstCase};
 pub use settings::{AuditChoices, AuditSettings, DEFAULT_HORIZON, Starts, StepRule};
 pub use worst::worst_cost;
 
+use std::sync::{Mutex, PoisonError};
+
 use self::plant::problem;
 use crate::closed_loop::{Disturbance, StepChoice};
 use crate::compute::{BackendKind, Compute};
 use crate::error::Result;
 use crate::experiment::Experiment;
-use crate::parallel::in_pool;
+use crate::parallel::{in_pool, join};
 
 /// What [`audit_all`] gives: the plant, the starts, the controllers and
 /// their audits, in order.
@@ -119,19 +121,44 @@ fn audit_at(
     let start = std::time::Instant::now();
     let mut notes = Vec::new();
     let mut evaluations = 0;
-    let mut counted = |what: &str, k: usize, best: f64| {
+    // A loop that is not finite at w = 0 is an error before any search.
+    let j_zero = worst::cost_without_disturbance(target, controller, settings, starts)?;
+    // The worst-case cost and the gain are independent searches: side by
+    // side on the pool's threads (as the worst-case cost's rows end, its
+    // batch shrinks to one task and the gain's searches fill the other
+    // threads), both reporting to `progress`.
+    let counted = Mutex::new(|what: &str, k: usize, best: f64| {
         evaluations += 1;
         progress(what, k, best);
+    });
+    let report = |what: &str, k: usize, best: f64| {
+        (*counted.lock().unwrap_or_else(PoisonError::into_inner))(what, k, best)
     };
-    let (starts_audit, worst, worst_signals) = worst_cost(
-        target,
-        controller,
-        settings,
-        starts,
-        &mut notes,
-        &mut counted,
-    )?;
-    let (gains, gain_signals) = gains(target, controller, settings, &mut notes, &mut counted)?;
+    let ((worst_found, worst_notes), (gain_found, gain_notes)) = join(
+        || {
+            let mut notes = Vec::new();
+            let found = worst::worst_cost_from(
+                target,
+                controller,
+                settings,
+                (starts, &j_zero),
+                &mut notes,
+                &mut |w, k, b| report(w, k, b),
+            );
+            (found, notes)
+        },
+        || {
+            let mut notes = Vec::new();
+            let found = gains(target, controller, settings, &mut notes, &mut |w, k, b| {
+                report(w, k, b)
+            });
+            (found, notes)
+        },
+    );
+    let (starts_audit, worst, worst_signals) = worst_found?;
+    let (gains, gain_signals) = gain_found?;
+    notes.extend(worst_notes);
+    notes.extend(gain_notes);
     let x_e = target.plant.operating_point().state;
     let cost_at_rest = problem(target, controller, x_e, 1, settings.horizon())
         .rollout(&Disturbance::Zero)

@@ -14,6 +14,7 @@ use rand_distr::{Distribution, Normal};
 
 use crate::closed_loop::{Disturbance, Horizon, Law, rollout, step, zero_disturbance};
 use crate::compute::{Compute, to_vec};
+use crate::parallel::map_tasks;
 use crate::plant::Plant;
 
 /// What a search maximises per row.
@@ -87,8 +88,41 @@ impl Problem<'_> {
         )
     }
 
-    /// Roll out the signals `w` (row-major `[B][steps][q]`) and differentiate `objective`.
+    /// Roll out the signals `w` (row-major `[B][steps][q]`) and differentiate
+    /// `objective`; a batch of more than [`ROWS_PER_TASK`] rows in tasks of
+    /// at most that many, side by side on the pool's threads.
     pub fn evaluate(&self, w: &[f64], objective: Objective) -> Evaluation {
+        if self.rows <= ROWS_PER_TASK {
+            return self.evaluate_batch(w, objective);
+        }
+        let per_row = self.horizon.steps * self.q();
+        // As few tasks as hold the rows, as even as can be (40 rows: 20
+        // and 20, not 32 and 8).
+        let count = self.rows.div_ceil(ROWS_PER_TASK);
+        let tasks: Vec<Vec<usize>> = (0..count)
+            .map(|t| (t * self.rows / count..(t + 1) * self.rows / count).collect())
+            .collect();
+        let parts = map_tasks(tasks, |_, rows| {
+            let span = rows[0] * per_row..(rows[0] + rows.len()) * per_row;
+            self.on_rows(&rows).evaluate_batch(&w[span], objective)
+        });
+        let mut all = Evaluation {
+            j: Vec::with_capacity(self.rows),
+            cost: Vec::with_capacity(self.rows),
+            energy: Vec::with_capacity(self.rows),
+            gradient: Vec::with_capacity(w.len()),
+        };
+        for part in parts {
+            all.j.extend(part.j);
+            all.cost.extend(part.cost);
+            all.energy.extend(part.energy);
+            all.gradient.extend(part.gradient);
+        }
+        all
+    }
+
+    /// [`Problem::evaluate`] on the whole batch at once.
+    fn evaluate_batch(&self, w: &[f64], objective: Objective) -> Evaluation {
         let (b, k, q) = (self.rows, self.horizon.steps, self.q());
         let time_major = transpose_steps(w, b, k, q);
         let device = self.compute.autodiff_device();
@@ -130,38 +164,26 @@ impl Problem<'_> {
             };
         let (parts, j) = if k <= WHOLE {
             let (gradient, _, j) = differentiate(0, k, x0, None);
-            (vec![gradient], j)
+            (vec![gradient], to_vec(j))
         } else {
-            // Forward without a graph, keeping each segment's start; then
-            // segment by segment from the last, each run again with its
-            // graph, seeded with the costate the later segment's backward gave.
-            let mut starts = Vec::new();
-            let mut j_total: Option<Tensor<2>> = None;
-            let mut x = x0;
-            for first in (0..k).step_by(SEGMENT) {
-                let len = SEGMENT.min(k - first);
-                starts.push((first, len, x.clone()));
-                let steps = slices(&signal(first, len), len);
-                let w = Disturbance::Signal(&steps);
-                for i in 0..len {
-                    let (next, dj) = step(self.plant, self.law, x, &w, i, self.horizon, &zero_w);
-                    j_total = Some(accumulate(j_total, dj));
-                    x = next;
-                }
-            }
+            // A rollout without a graph (see `rollout`: a third cheaper)
+            // gives `J` and each segment's start; then segment by segment
+            // from the last, each is run again with its graph, seeded with
+            // the costate the later segment's backward gave.
+            let (j, states) = self.rollout(&Disturbance::Signal(&self.plain_signal(w)));
             let mut costate: Option<Tensor<2>> = None;
-            let mut parts = Vec::with_capacity(starts.len());
-            for (first, len, start) in starts.into_iter().rev() {
-                let start = start.detach().require_grad();
+            let mut parts = Vec::with_capacity(k.div_ceil(SEGMENT));
+            for first in (0..k).step_by(SEGMENT).rev() {
+                let start = states[first].clone().autodiff().require_grad();
+                let len = SEGMENT.min(k - first);
                 let (gradient, at_start, _) = differentiate(first, len, start, costate.take());
                 parts.push(gradient);
                 costate = at_start;
             }
             parts.reverse();
-            (parts, j_total.expect("a rollout has a step"))
+            (parts, j)
         };
         let mut gradient = transpose_steps_back(&to_vec(Tensor::cat(parts, 0)), b, k, q);
-        let j = to_vec(j);
         let dt = self.horizon.dt;
         let per_row = k * q;
         let energy: Vec<f64> = (0..b)
@@ -193,39 +215,32 @@ impl Problem<'_> {
 
     /// The states the signals `w` (row-major `[B][steps][q]`) drive, no gradient.
     pub fn states_under(&self, w: &[f64]) -> Vec<Tensor<2>> {
-        let (b, k, q) = (self.rows, self.horizon.steps, self.q());
-        let all = self.compute.tensor_on(
-            transpose_steps(w, b, k, q),
-            k * b,
-            q,
-            &self.compute.autodiff_device(),
-        );
-        let steps: Vec<Tensor<2>> = (0..k).map(|i| all.clone().narrow(0, i * b, b)).collect();
-        self.rollout(&Disturbance::Signal(&steps)).1
+        self.rollout(&Disturbance::Signal(&self.plain_signal(w))).1
     }
 
     /// `J` per row under the signals `w` (row-major `[B][steps][q]`), no gradient.
     pub fn cost_under(&self, w: &[f64]) -> Vec<f64> {
-        let (b, k, q) = (self.rows, self.horizon.steps, self.q());
-        let all = self.compute.tensor(transpose_steps(w, b, k, q), k * b, q);
-        let steps: Vec<Tensor<2>> = (0..k).map(|i| all.clone().narrow(0, i * b, b)).collect();
-        let x0 = self.compute.tensor(self.x0.clone(), b, self.plant.dims().n);
-        to_vec(
-            rollout(
-                self.plant,
-                &self.law.valid(),
-                x0,
-                &Disturbance::Signal(&steps),
-                self.horizon,
-            )
-            .j,
-        )
+        self.rollout(&Disturbance::Signal(&self.plain_signal(w))).0
     }
 
-    /// The rollout with `w = 0` or a trained disturbance, no gradient: `J`
-    /// per row and the states passed.
+    /// The signals `w` (row-major `[B][steps][q]`) as one `[B, q]` tensor
+    /// per step, on the plain device.
+    fn plain_signal(&self, w: &[f64]) -> Vec<Tensor<2>> {
+        let (b, k, q) = (self.rows, self.horizon.steps, self.q());
+        let all = self.compute.tensor(transpose_steps(w, b, k, q), k * b, q);
+        (0..k).map(|i| all.clone().narrow(0, i * b, b)).collect()
+    }
+
+    /// The rollout under `w` (on the plain device: a trained disturbance
+    /// as its `valid()` copy), no gradient: `J` per row and the states
+    /// passed, on the plain device. Without the autodiff backend's
+    /// bookkeeping a rollout of the vehicle's greedy law costs a third less
+    /// (64 starts, 1000 steps: 3.8 s against 5.7 s).
     pub fn rollout(&self, w: &Disturbance) -> (Vec<f64>, Vec<Tensor<2>>) {
-        let totals = rollout(self.plant, self.law, self.starts(), w, self.horizon);
+        let x0 = self
+            .compute
+            .tensor(self.x0.clone(), self.rows, self.plant.dims().n);
+        let totals = rollout(self.plant, &self.law.valid(), x0, w, self.horizon);
         (to_vec(totals.j), totals.states)
     }
 }
@@ -241,6 +256,14 @@ impl Problem<'_> {
 const WHOLE: usize = 400;
 /// Steps per separately differentiated segment of a long rollout.
 const SEGMENT: usize = 25;
+/// Most rows per task of an evaluation. Rows are independent problems, so
+/// a batch splits into tasks that run side by side. The split depends on
+/// the rows alone, not on the thread count, because a product's last bits
+/// depend on its rows: so the figures are the same at any thread count.
+/// Smaller tasks pay burn's per-operation overhead more often: on one
+/// thread, 16 starts of the vehicle's greedy law cost 14.1 s of CPU as one
+/// task and 18.4 s as two of 8 (docs/performance.md).
+pub const ROWS_PER_TASK: usize = 32;
 
 /// `total + term`, or the term alone for the first.
 fn accumulate(total: Option<Tensor<2>>, term: Tensor<2>) -> Tensor<2> {

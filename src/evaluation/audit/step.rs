@@ -8,6 +8,7 @@ use super::{AuditSettings, Controller, StepRule, controller};
 use crate::closed_loop::{
     Disturbance, Horizon, LinearFeedback, STEP_TOLERANCE, StepCheck, StepChoice, faithful_step,
 };
+use crate::parallel::join;
 
 impl AuditSettings {
     /// The settings for `controller`: its faithful step where the rule is
@@ -49,7 +50,11 @@ impl AuditSettings {
                 steps: 2 * horizon.steps,
                 ..horizon
             };
-            let [at, halved] = [horizon, half].map(|h| step_figures(target, controller, starts, h));
+            // Side by side on the pool's threads.
+            let (at, halved) = join(
+                || step_figures(target, controller, starts, horizon),
+                || step_figures(target, controller, starts, half),
+            );
             let check = StepCheck {
                 dt: horizon.dt,
                 figures: vec![

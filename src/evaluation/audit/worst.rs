@@ -1,6 +1,8 @@
 //! The worst-case cost: `sup_w J_T(x0; w)` from every start, by the
 //! ascent, its first restart from the linearisation's worst disturbance.
 
+use burn::module::Module;
+
 use super::controller::{self, Controller};
 use super::plant::{AuditPlant, problem};
 use super::results::{StartAudit, WorstCase, end_name};
@@ -122,27 +124,61 @@ pub fn worst_cost(
     notes: &mut Vec<String>,
     progress: &mut Progress,
 ) -> Result<(Vec<StartAudit>, Option<WorstCase>, Vec<f64>)> {
+    let j_zero = cost_without_disturbance(target, controller, settings, starts)?;
+    worst_cost_from(
+        target,
+        controller,
+        settings,
+        (starts, &j_zero),
+        notes,
+        progress,
+    )
+}
+
+/// `J` from every start with `w = 0`; an error naming the first start
+/// whose closed loop is not finite (nothing else is worth searching then).
+pub(super) fn cost_without_disturbance(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+) -> Result<Vec<f64>> {
+    let horizon = settings.horizon();
+    let count = starts.len();
+    let p = problem(target, controller, starts.concat(), count, horizon);
+    let (j, states) = p.rollout(&Disturbance::Zero);
+    if j.iter().all(|v| v.is_finite()) {
+        return Ok(j);
+    }
+    let states = host_states(states, count);
+    let (row, step) = first_failure(&states).unwrap_or((0, horizon.steps));
+    Err(Error::input(format!(
+        "`{}` under {}: the closed loop is not finite from start {} (x0 = {:?}) at t = {:.3} s with w = 0: the plant's formulas overflow there",
+        target.experiment.name,
+        controller.label,
+        row + 1,
+        starts[row],
+        step as f64 * horizon.dt
+    )))
+}
+
+/// [`worst_cost`] given `J` with `w = 0` from each start (finite).
+pub(super) fn worst_cost_from(
+    target: &AuditPlant,
+    controller: &Controller,
+    settings: &AuditSettings,
+    (starts, j_zero): (&[Vec<f64>], &[f64]),
+    notes: &mut Vec<String>,
+    progress: &mut Progress,
+) -> Result<(Vec<StartAudit>, Option<WorstCase>, Vec<f64>)> {
     let horizon = settings.horizon();
     let count = starts.len();
     let n = target.plant.dims().n;
     let p = problem(target, controller, starts.concat(), count, horizon);
-    let zero = p.rollout(&Disturbance::Zero);
-    if zero.0.iter().any(|v| !v.is_finite()) {
-        let states = host_states(zero.1, count);
-        let (row, step) = first_failure(&states).unwrap_or((0, horizon.steps));
-        return Err(Error::input(format!(
-            "`{}` under {}: the closed loop is not finite from start {} (x0 = {:?}) at t = {:.3} s with w = 0: the plant's formulas overflow there",
-            target.experiment.name,
-            controller.label,
-            row + 1,
-            starts[row],
-            step as f64 * horizon.dt
-        )));
-    }
     let trained = controller
         .disturbance
         .as_ref()
-        .map(|d| p.rollout(&Disturbance::Feedback(d)).0);
+        .map(|d| p.rollout(&Disturbance::Feedback(&d.valid())).0);
     let values = controller.value.as_ref().map(|v| {
         let x =
             target
@@ -196,7 +232,7 @@ pub fn worst_cost(
         budget += usize::from(end == RowEnd::Budget);
         audits.push(StartAudit {
             state: starts[s].clone(),
-            j_zero: zero.0[s],
+            j_zero: j_zero[s],
             j_trained_disturbance: trained.as_ref().map(|t| t[s]),
             j_worst,
             j_worst_half_horizon: j_half,
