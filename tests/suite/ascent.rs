@@ -4,15 +4,15 @@
 //! is split over the threads; it must give what each row gives alone, and
 //! the same bits at any thread count.
 
-use tpi::closed_loop::{Horizon, Integrator};
+use tpi::closed_loop::{Horizon, Integrator, Law};
 use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::audit::AuditPlant;
 use tpi::evaluation::audit::search::{AscentSettings, Objective, Problem, ROWS_PER_TASK, ascend};
 use tpi::experiment::Experiment;
 use tpi::io::controller::{self, ControllerSpec};
 
-#[test]
-fn each_row_of_a_batched_ascent_ends_where_it_ends_alone() {
+/// `nonlinear-exact` in f64 under a formula law.
+fn formula_loop() -> (AuditPlant, Law) {
     let mut experiment = Experiment::load("nonlinear-exact").unwrap();
     experiment.precision = Precision::F64;
     let compute = Compute::new(BackendKind::Flex, experiment.precision);
@@ -21,21 +21,38 @@ fn each_row_of_a_batched_ascent_ends_where_it_ends_alone() {
     let law = controller::load(&spec, &target.experiment, &target.compute)
         .unwrap()
         .law;
+    (target, law)
+}
+
+/// The search of `rows` starts `x0` on that loop over `horizon`, gamma 2.
+fn on_loop<'a>(
+    target: &'a AuditPlant,
+    law: &'a Law,
+    x0: Vec<f64>,
+    rows: usize,
+    horizon: Horizon,
+) -> Problem<'a> {
+    Problem {
+        plant: target.plant.as_ref(),
+        law,
+        compute: &target.compute,
+        x0,
+        rows,
+        horizon,
+        gamma_sq: 4.0,
+    }
+}
+
+#[test]
+fn each_row_of_a_batched_ascent_ends_where_it_ends_alone() {
+    let (target, law) = formula_loop();
     let horizon = Horizon {
         dt: 0.05,
         steps: 60,
         integrator: Integrator::Rk4,
     };
     let starts = [[0.4, -0.3], [-0.9, 0.6], [0.05, 0.02], [1.2, 1.1]];
-    let problem = |x0: Vec<f64>, rows| Problem {
-        plant: target.plant.as_ref(),
-        law: &law,
-        compute: &target.compute,
-        x0,
-        rows,
-        horizon,
-        gamma_sq: 4.0,
-    };
+    let problem = |x0: Vec<f64>, rows| on_loop(&target, &law, x0, rows, horizon);
     let settings = AscentSettings {
         steps: 40,
         tolerance: 1e-4,
@@ -92,14 +109,7 @@ fn each_row_of_a_batched_ascent_ends_where_it_ends_alone() {
 
 #[test]
 fn a_batch_split_over_threads_is_each_row_alone_at_any_thread_count() {
-    let mut experiment = Experiment::load("nonlinear-exact").unwrap();
-    experiment.precision = Precision::F64;
-    let compute = Compute::new(BackendKind::Flex, experiment.precision);
-    let target = AuditPlant::new(experiment, compute);
-    let spec = ControllerSpec::parse("formula:-(cos(2*x1) + 2)*x2 + 0.3*x1^2").unwrap();
-    let law = controller::load(&spec, &target.experiment, &target.compute)
-        .unwrap()
-        .law;
+    let (target, law) = formula_loop();
     let rows = ROWS_PER_TASK + 5;
     let x0: Vec<f64> = (0..2 * rows).map(|i| (0.7 * i as f64).sin()).collect();
     // 60 steps: one graph; 420: segments.
@@ -109,15 +119,7 @@ fn a_batch_split_over_threads_is_each_row_alone_at_any_thread_count() {
             steps,
             integrator: Integrator::Rk4,
         };
-        let problem = |x0: Vec<f64>, rows| Problem {
-            plant: target.plant.as_ref(),
-            law: &law,
-            compute: &target.compute,
-            x0,
-            rows,
-            horizon,
-            gamma_sq: 4.0,
-        };
+        let problem = |x0: Vec<f64>, rows| on_loop(&target, &law, x0, rows, horizon);
         let w: Vec<f64> = (0..rows * steps)
             .map(|i| 0.3 * (0.37 * i as f64).sin())
             .collect();

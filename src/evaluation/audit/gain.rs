@@ -104,33 +104,23 @@ pub fn gains(
     let report = |what: &str, k: usize, best: f64| {
         (*progress.lock().unwrap_or_else(PoisonError::into_inner))(what, k, best)
     };
+    let search = |horizon: Horizon, what: &str| {
+        search_gain(
+            target,
+            controller,
+            settings,
+            horizon,
+            &mut |w, k, b| report(w, k, b),
+            &format!("{}: {what}", controller.label),
+        )
+    };
+    let half = Horizon {
+        steps: horizon.steps / 2,
+        ..horizon
+    };
     let (full, half) = join(
-        || {
-            search_gain(
-                target,
-                controller,
-                settings,
-                horizon,
-                &mut |w, k, b| report(w, k, b),
-                &format!("{}: gain", controller.label),
-            )
-        },
-        || {
-            (horizon.steps >= 2).then(|| {
-                let half = Horizon {
-                    steps: horizon.steps / 2,
-                    ..horizon
-                };
-                search_gain(
-                    target,
-                    controller,
-                    settings,
-                    half,
-                    &mut |w, k, b| report(w, k, b),
-                    &format!("{}: gain at T/2", controller.label),
-                )
-            })
-        },
+        || search(horizon, "gain"),
+        || (horizon.steps >= 2).then(|| search(half, "gain at T/2")),
     );
     let mut out = Vec::new();
     let mut signals = Vec::new();
