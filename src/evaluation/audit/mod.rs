@@ -65,8 +65,9 @@ pub fn audit_all(
 ) -> Result<Audits> {
     let target = AuditPlant::new(experiment, compute);
     let starts = target.starts(&settings.starts)?;
-    // On a pool of the machine's threads, which the fused layers split
-    // their products over.
+    // On a pool of the machine's threads: the searches and the tasks of a
+    // batch run side by side on it, and the fused layers split their
+    // products over it.
     let audits = in_pool(BackendKind::Flex, || {
         // One step for all, the finest any of them needs: a finer step is
         // also a finer disturbance signal, which finds a larger sup J (the
