@@ -156,7 +156,7 @@ fn audit_at(
             (found, notes)
         },
     );
-    let (starts_audit, worst, worst_signals) = worst_found?;
+    let (starts_audit, worst, worst_signals) = worst_found;
     let (gains, gain_signals) = gain_found?;
     notes.extend(worst_notes);
     notes.extend(gain_notes);

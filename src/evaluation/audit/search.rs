@@ -260,9 +260,10 @@ const SEGMENT: usize = 25;
 /// a batch splits into tasks that run side by side. The split depends on
 /// the rows alone, not on the thread count, because a product's last bits
 /// depend on its rows: so the figures are the same at any thread count.
-/// Smaller tasks pay burn's per-operation overhead more often: on one
-/// thread, 16 starts of the vehicle's greedy law cost 14.1 s of CPU as one
-/// task and 18.4 s as two of 8 (docs/performance.md).
+/// Smaller tasks pay burn's per-operation overhead more often: the
+/// vehicle's default greedy audit took 6 min 11 s in tasks of at most 32
+/// and 7 min 36 s in tasks of at most 16, paired at two threads
+/// (docs/performance.md).
 pub const ROWS_PER_TASK: usize = 32;
 
 /// `total + term`, or the term alone for the first.

@@ -125,14 +125,14 @@ pub fn worst_cost(
     progress: &mut Progress,
 ) -> Result<(Vec<StartAudit>, Option<WorstCase>, Vec<f64>)> {
     let j_zero = cost_without_disturbance(target, controller, settings, starts)?;
-    worst_cost_from(
+    Ok(worst_cost_from(
         target,
         controller,
         settings,
         (starts, &j_zero),
         notes,
         progress,
-    )
+    ))
 }
 
 /// `J` from every start with `w = 0`; an error naming the first start
@@ -170,7 +170,7 @@ pub(super) fn worst_cost_from(
     (starts, j_zero): (&[Vec<f64>], &[f64]),
     notes: &mut Vec<String>,
     progress: &mut Progress,
-) -> Result<(Vec<StartAudit>, Option<WorstCase>, Vec<f64>)> {
+) -> (Vec<StartAudit>, Option<WorstCase>, Vec<f64>) {
     let horizon = settings.horizon();
     let count = starts.len();
     let n = target.plant.dims().n;
@@ -277,5 +277,5 @@ pub(super) fn worst_cost_from(
                 states: states[best].clone(),
             }
         });
-    Ok((audits, worst, signals))
+    (audits, worst, signals)
 }
