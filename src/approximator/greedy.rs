@@ -11,7 +11,9 @@
 //! affine plant, whatever its formulas) and `dV/dx` from the value's reverse
 //! pass, so the law runs wherever the plant and the value run: in training,
 //! in a rollout with autodiff (the audit's backward), and through a plant of
-//! formulas.
+//! formulas. A plant not affine in its inputs has no explicit minimiser; there
+//! the explicit law is a start, and a few projected Newton steps per control
+//! minimise `H` itself over the box.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
@@ -56,6 +58,18 @@ pub struct GreedyConfig {
     /// Where `B` is read: at the state (default) or at the operating point.
     #[serde(default)]
     pub input: InputMatrix,
+    /// Sweeps of projected Newton steps, one per control, that minimise `H`
+    /// from the explicit law where the plant is not affine in its inputs
+    /// (with `input = "state"`; unused elsewhere, where the law is exact).
+    #[serde(default = "default_newton_steps")]
+    pub newton_steps: usize,
+}
+
+/// Three sweeps: the full vehicle's `H` is near-quadratic in the steering
+/// over its bound, and the second sweep already moves the law by less than
+/// a thousandth of the bound (docs/design.md section 20).
+pub fn default_newton_steps() -> usize {
+    3
 }
 
 impl GreedyConfig {
@@ -105,9 +119,16 @@ pub struct Greedy {
     /// The map from `B' dV/dx` to the unsaturated law, `-R^-1 / 2`, `[m, m]`
     /// (symmetric).
     gain: Tensor<2>,
-    /// The probes of the differences: `u_e + p_j e_j` per control, `p_j`
-    /// the bound (1 where unbounded), `[1, m]` each.
+    /// The probes of the differences, per control `(u_e + p_j e_j, p_j)`:
+    /// `p_j` the bound (1 where unbounded) for an affine plant, whose
+    /// secant is exact; a thousandth of it for any other, differenced
+    /// centrally against `u_e - p_j e_j`.
     probes: Vec<(Tensor<2>, f64)>,
+    /// `u_e - p_j e_j` per control, where the differences are central.
+    minus: Option<Vec<Tensor<2>>>,
+    /// The Newton steps on `H`, where the plant is not affine in its inputs
+    /// and the law reads `B(x)`.
+    newton: Option<Newton>,
     /// `w = 0`, `[1, q]`.
     calm: Tensor<2>,
     /// `B(x_e)'` `[n, m]`, where the law reads the operating point's.
@@ -117,28 +138,48 @@ pub struct Greedy {
     saturation: Saturation,
 }
 
-/// Why a plant has no greedy law: the explicit law is the minimiser of `H`
-/// only for a plant affine in `u` with a quadratic control cost (elsewhere it
-/// would be an approximation; docs/design.md section 20). Callers add what
-/// asked for the law (a field, a run, a file).
+/// The projected Newton steps of a law on a plant not affine in its inputs.
+#[derive(Debug, Clone)]
+struct Newton {
+    /// Sweeps over the controls.
+    sweeps: usize,
+    /// The probe of `H`'s differences per control: a twentieth of its bound
+    /// (of 1 where unbounded), where the full vehicle's `H` in f32 keeps its
+    /// curvature's digits and its fourth derivative does not yet matter.
+    probes: Vec<f64>,
+}
+
+/// Why a plant has no greedy law of the form asked for: `s tanh(v / s)` is
+/// a form of the explicit law, which is the minimiser of `H` only for a plant
+/// affine in `u` with a quadratic control cost; on any other plant the law
+/// minimises `H` by Newton steps within a hard bound (docs/design.md section
+/// 20). Callers add what asked for the law (a field, a run, a file).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct NotAffine;
 
 impl std::fmt::Display for NotAffine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("the greedy law needs a plant affine in its inputs with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this plant is not")
+        f.write_str("the greedy law's tanh form needs a plant affine in its inputs with a quadratic control cost (F = f(x) + B(x) u + D(x) w); this plant is not, so its law minimises H by Newton steps within the bound: use `saturation = \"clip\"` (or `input = \"operating-point\"`)")
     }
 }
 
 impl Greedy {
     /// The law for `plant` (its operating point's `u_e` and `R`), in
-    /// `compute`; [`NotAffine`] where the plant is not affine in its inputs.
+    /// `compute`; [`NotAffine`] for the tanh form on a plant not affine in
+    /// its inputs, where the law is the Newton steps'.
     pub fn new(
         config: &GreedyConfig,
         plant: &dyn Plant,
         compute: &Compute,
     ) -> Result<Self, NotAffine> {
-        if !plant.input_affine() {
+        let affine = plant.input_affine();
+        let newton = (!affine && config.input == InputMatrix::State).then(|| Newton {
+            sweeps: config.newton_steps,
+            probes: (0..plant.dims().m)
+                .map(|j| 0.05 * config.bound.as_ref().map_or(1.0, |b| b[j]))
+                .collect(),
+        });
+        if newton.is_some() && config.saturation == Saturation::Tanh {
             return Err(NotAffine);
         }
         let point = plant.operating_point();
@@ -148,18 +189,18 @@ impl Greedy {
         let gain: Vec<f64> = (0..m * m)
             .map(|ij| -0.5 * inverse[(ij / m, ij % m)])
             .collect();
-        let probes = (0..m)
-            .map(|j| {
-                let p = config.bound.as_ref().map_or(1.0, |b| b[j]);
-                let mut row = point.control.clone();
-                row[j] += p;
-                (compute.tensor(row, 1, m), p)
-            })
-            .collect();
+        let probe = |j: usize, sign: f64| {
+            let p = config.bound.as_ref().map_or(1.0, |b| b[j]) * if affine { 1.0 } else { 1e-3 };
+            let mut row = point.control.clone();
+            row[j] += sign * p;
+            (compute.tensor(row, 1, m), p)
+        };
         let mut greedy = Self {
             centre: compute.tensor(point.control.clone(), 1, m),
             gain: compute.tensor(gain, m, m),
-            probes,
+            probes: (0..m).map(|j| probe(j, 1.0)).collect(),
+            minus: (!affine).then(|| (0..m).map(|j| probe(j, -1.0).0).collect()),
+            newton,
             calm: compute.zeros(1, plant.dims().q),
             fixed: None,
             bound: config.bound.as_ref().map(|b| {
@@ -185,28 +226,44 @@ impl Greedy {
         self.fixed.clone()
     }
 
+    /// Whether the law takes Newton steps on `H` (a plant not affine in its
+    /// inputs, `B(x)` at the state): it has no closed form to export.
+    pub fn newton(&self) -> bool {
+        self.newton.is_some()
+    }
+
     /// The input directions `B_j(x)`, `[m N, n]` stacked: `(F(x, u_e + p_j
-    /// e_j, 0) - F(x, u_e, 0)) / p_j`, one plant call on `(1 + m) N` rows.
+    /// e_j, 0) - F(x, u_e, 0)) / p_j` for an affine plant, one plant call on
+    /// `(1 + m) N` rows; the central difference against `u_e - p_j e_j`
+    /// (`2 m N` rows) for any other, the derivative at `u_e`.
     fn directions(&self, plant: &dyn Plant, x: &Tensor<2>) -> Tensor<2> {
         let rows = x.dims()[0];
         let m = self.probes.len();
         let expand = |t: &Tensor<2>| t.clone().expand([rows, t.dims()[1]]);
-        let controls: Vec<Tensor<2>> = std::iter::once(&self.centre)
+        let bases: Vec<&Tensor<2>> = match &self.minus {
+            Some(minus) => minus.iter().collect(),
+            None => vec![&self.centre],
+        };
+        let blocks = bases.len() + m;
+        let controls: Vec<Tensor<2>> = bases
+            .iter()
+            .copied()
             .chain(self.probes.iter().map(|(t, _)| t))
             .map(expand)
             .collect();
         let f = plant.dynamics(
-            Tensor::cat(vec![x.clone(); m + 1], 0),
+            Tensor::cat(vec![x.clone(); blocks], 0),
             Tensor::cat(controls, 0),
-            Tensor::cat(vec![expand(&self.calm); m + 1], 0),
+            Tensor::cat(vec![expand(&self.calm); blocks], 0),
         );
-        let base = f.clone().narrow(0, 0, rows);
+        let block = |b: usize| f.clone().narrow(0, b * rows, rows);
         let columns: Vec<Tensor<2>> = self
             .probes
             .iter()
             .enumerate()
-            .map(|(j, (_, p))| {
-                (f.clone().narrow(0, (j + 1) * rows, rows) - base.clone()) * (1.0 / p)
+            .map(|(j, (_, p))| match &self.minus {
+                Some(_) => (block(m + j) - block(j)) * (0.5 / p),
+                None => (block(1 + j) - block(0)) * (1.0 / p),
             })
             .collect();
         Tensor::cat(columns, 0)
@@ -216,7 +273,7 @@ impl Greedy {
     /// `B(x)' lambda` (or `D(x)' lambda`) from the input directions.
     pub fn law_of_gradient(&self, plant: &dyn Plant, x: Tensor<2>, lambda: Tensor<2>) -> Tensor<2> {
         let b = match &self.fixed {
-            Some(b_t) => lambda.matmul(b_t.clone()),
+            Some(b_t) => lambda.clone().matmul(b_t.clone()),
             None => {
                 let rows = x.dims()[0];
                 let directions = self.directions(plant, &x);
@@ -226,7 +283,118 @@ impl Greedy {
                 Tensor::cat((0..self.probes.len()).map(column).collect(), 1)
             }
         };
-        self.saturate(self.centre.clone() + b.matmul(self.gain.clone()))
+        let explicit = self.saturate(self.centre.clone() + b.matmul(self.gain.clone()));
+        match &self.newton {
+            Some(newton) => self.minimise(newton, plant, x, lambda, explicit),
+            None => explicit,
+        }
+    }
+
+    /// `H(x, u, 0) = lambda . F(x, u, 0) + l(x, u, 0)` on `k` stacked copies
+    /// of the rows of `x` and `lambda` (`x_k`, `lambda_k` already stacked),
+    /// `[k N, 1]`.
+    fn hamiltonian(
+        &self,
+        plant: &dyn Plant,
+        x_k: &Tensor<2>,
+        lambda_k: &Tensor<2>,
+        u: Tensor<2>,
+    ) -> Tensor<2> {
+        let rows = u.dims()[0];
+        let calm = self.calm.clone().expand([rows, self.calm.dims()[1]]);
+        let (f, l) = plant.terms(x_k.clone(), u, calm);
+        (f * lambda_k.clone()).sum_dim(1) + l
+    }
+
+    /// Projected Newton steps on `H(x, u, 0)` from `u` (a plant not affine
+    /// in its inputs): per sweep and control, `H`'s first and second
+    /// differences at `u_j +- p_j` (`p_j` a twentieth of the bound), the
+    /// Newton point clipped to the bound where `H` is
+    /// convex there, and of it, the bound's two ends and `u_j` itself, the
+    /// lowest `H`. So the law never has a higher `H` than the explicit one,
+    /// finds the end where `H` is concave in `u_j` (the full vehicle's, where
+    /// the steering's drag helps), and is the minimiser at convergence. The
+    /// choice is a mask, so a backward runs through the chosen point.
+    fn minimise(
+        &self,
+        newton: &Newton,
+        plant: &dyn Plant,
+        x: Tensor<2>,
+        lambda: Tensor<2>,
+        mut u: Tensor<2>,
+    ) -> Tensor<2> {
+        let m = self.probes.len();
+        let stack = |t: &Tensor<2>, k: usize| Tensor::cat(vec![t.clone(); k], 0);
+        let (x3, lambda3) = (stack(&x, 3), stack(&lambda, 3));
+        let ends = if self.bound.is_some() { 3 } else { 1 };
+        let (x_ends, lambda_ends) = (stack(&x, ends), stack(&lambda, ends));
+        let rows = x.dims()[0];
+        for _ in 0..newton.sweeps {
+            for j in 0..m {
+                let p = newton.probes[j];
+                let with = |t: Tensor<2>| -> Tensor<2> {
+                    let mut parts = Vec::with_capacity(3);
+                    if j > 0 {
+                        parts.push(u.clone().narrow(1, 0, j));
+                    }
+                    parts.push(t);
+                    if j + 1 < m {
+                        parts.push(u.clone().narrow(1, j + 1, m - j - 1));
+                    }
+                    Tensor::cat(parts, 1)
+                };
+                let u_j = u.clone().narrow(1, j, 1);
+                let probed = Tensor::cat(
+                    vec![
+                        with(u_j.clone() - p),
+                        with(u_j.clone()),
+                        with(u_j.clone() + p),
+                    ],
+                    0,
+                );
+                let h = self.hamiltonian(plant, &x3, &lambda3, probed);
+                let at = |b: usize| h.clone().narrow(0, b * rows, rows);
+                let (below, here, above) = (at(0), at(1), at(2));
+                let slope = (above.clone() - below.clone()) * (0.5 / p);
+                let curvature = (above + below - here.clone() * 2.0) * (1.0 / (p * p));
+                let convex = curvature.clone().greater_elem(0.0);
+                let step = slope / curvature.clamp_min(f64::MIN_POSITIVE);
+                let newton = (u_j.clone() - step).mask_where(convex.bool_not(), u_j.clone());
+                let mut candidates = vec![self.clip_column(newton, j)];
+                if let Some((upper, lower)) = &self.bound {
+                    candidates.push(lower.clone().narrow(1, j, 1).expand([rows, 1]));
+                    candidates.push(upper.clone().narrow(1, j, 1).expand([rows, 1]));
+                }
+                let tried = self.hamiltonian(
+                    plant,
+                    &x_ends,
+                    &lambda_ends,
+                    Tensor::cat(candidates.iter().cloned().map(&with).collect(), 0),
+                );
+                let (mut best, mut lowest) = (u_j, here);
+                for (c, candidate) in candidates.into_iter().enumerate() {
+                    let h_c = tried.clone().narrow(0, c * rows, rows);
+                    let better = h_c.clone().lower(lowest.clone());
+                    best = best.mask_where(better.clone(), candidate);
+                    lowest = lowest.mask_where(better, h_c);
+                }
+                u = with(best);
+            }
+        }
+        u
+    }
+
+    /// Control `j`'s column `[N, 1]` clipped to its bound (as it is where
+    /// unbounded).
+    fn clip_column(&self, v: Tensor<2>, j: usize) -> Tensor<2> {
+        match &self.bound {
+            Some((upper, lower)) => {
+                let shape = v.dims();
+                v.max_pair(lower.clone().narrow(1, j, 1).expand(shape))
+                    .min_pair(upper.clone().narrow(1, j, 1).expand(shape))
+            }
+            None => v,
+        }
     }
 
     /// The law of `value` at states `x` `[N, n]`, `dV/dx` from the value's

@@ -17,7 +17,7 @@ mod quadratic;
 
 pub use activation::{Activation, Head};
 pub(crate) use activation::{SELU_ALPHA, SELU_LAMBDA};
-pub use greedy::{Greedy, GreedyConfig, InputMatrix, NotAffine, Saturation};
+pub use greedy::{Greedy, GreedyConfig, InputMatrix, NotAffine, Saturation, default_newton_steps};
 pub use linear::LinearMap;
 pub use mlp::{AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;

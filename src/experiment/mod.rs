@@ -14,7 +14,7 @@ pub use file::{BUILTIN, builtin_names};
 
 use crate::approximator::{
     GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings,
-    Saturation, ValueConfig,
+    Saturation, ValueConfig, default_newton_steps,
 };
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};
@@ -245,6 +245,7 @@ impl Experiment {
                 bound: self.policy_bound(),
                 saturation: Saturation::Clip,
                 input: InputMatrix::State,
+                newton_steps: default_newton_steps(),
             },
         }
     }

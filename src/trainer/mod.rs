@@ -238,13 +238,11 @@ impl Trainer {
                 network,
                 optimizer: NetworkOptimizer::new(o, o.lr_policy),
             },
-            (None, PolicyConfig::Greedy(greedy)) => Control::Greedy(
-                Greedy::new(greedy, plant.as_ref(), &compute).map_err(|e| {
-                    Error::input(format!(
-                        "field `policy.kind`: \"greedy\": {e} (the vehicle's `full` model: train `small-angle`, or a policy network)"
-                    ))
-                })?,
-            ),
+            (None, PolicyConfig::Greedy(greedy)) => {
+                Control::Greedy(Greedy::new(greedy, plant.as_ref(), &compute).map_err(|e| {
+                    Error::input(format!("field `policy.saturation`: \"tanh\": {e}"))
+                })?)
+            }
             (None, _) => unreachable!("only the greedy law has no approximator"),
         };
         let targets = experiment

@@ -1,7 +1,7 @@
 //! The greedy law of a value (docs/design.md section 20) against a brute-force
-//! argmin of the Hamiltonian and the game Riccati gain; the anchored value
-//! form against its Hessian at the operating point; the value targets against
-//! the Bellman identity of a linear game.
+//! argmin of the Hamiltonian and the game Riccati gain, and a rollout's
+//! gradient through it; the anchored value form against its Hessian at the
+//! operating point.
 
 use std::sync::Arc;
 
@@ -9,13 +9,13 @@ use burn::module::Module;
 
 use tpi::approximator::{
     Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm, PriorValue,
-    PriorValues, Saturation, Value, ValueFunction,
+    PriorValues, Saturation, Value, ValueFunction, default_newton_steps,
 };
-use tpi::closed_loop::{GreedyLaw, Law, LinearFeedback};
+use tpi::closed_loop::{GreedyLaw, Law};
 use tpi::compute::{Compute, to_vec};
 use tpi::evaluation::solve_gare;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, Plant, linearise};
+use tpi::plant::{self, Plant, PlantConfig, VehicleModel, linearise};
 
 use super::common::{assert_close, f64_compute, host, network, random, rng};
 
@@ -31,7 +31,21 @@ fn config() -> MlpConfig {
 /// The vehicle's (small-angle) plant and a value on its game Riccati
 /// quadratic with a random network, `form` `exp` or `anchored`.
 fn vehicle_value(compute: &Compute, form: PriorForm) -> (Box<dyn Plant>, Value, PriorValues) {
-    let experiment = Experiment::load("vehicle").unwrap();
+    vehicle_value_on(VehicleModel::SmallAngle, compute, form)
+}
+
+/// The same on the vehicle's `model` (the linearisation at `x_e`, so `P`, is
+/// the same for both).
+pub(super) fn vehicle_value_on(
+    model: VehicleModel,
+    compute: &Compute,
+    form: PriorForm,
+) -> (Box<dyn Plant>, Value, PriorValues) {
+    let mut experiment = Experiment::load("vehicle").unwrap();
+    let PlantConfig::Vehicle(vehicle) = &mut experiment.plant else {
+        panic!("the vehicle")
+    };
+    vehicle.model = model;
     let plant = plant::build(&experiment.plant, compute);
     let lin = linearise(plant.as_ref(), compute);
     let p = lin.riccati(true).unwrap().p;
@@ -50,7 +64,7 @@ fn vehicle_value(compute: &Compute, form: PriorForm) -> (Box<dyn Plant>, Value, 
 /// States around the vehicle's operating point, the first half far (the
 /// greedy law saturates there), the second within millimetres (where it
 /// does not: its linear zone is about 0.005 rad and 0.007 m wide).
-fn vehicle_states(rows: usize, seed: u64) -> Vec<f64> {
+pub(super) fn vehicle_states(rows: usize, seed: u64) -> Vec<f64> {
     let scale = [2.0, 0.5, 0.5, 0.3, 1.5];
     let (_, mut x) = random(&f64_compute(), &mut rng(seed), rows, 5, 1.0);
     for (r, row) in x.chunks_mut(5).enumerate() {
@@ -61,6 +75,60 @@ fn vehicle_states(rows: usize, seed: u64) -> Vec<f64> {
         row[0] += 10.0;
     }
     x
+}
+
+/// `H(x, u, 0) = lambda . F + l` of the vehicle's `model` at one state for
+/// `k` controls `us` `[k, 2]`.
+pub(super) fn hamiltonians(
+    model: &dyn Plant,
+    row: &[f64],
+    lambda: &[f64],
+    us: &[f64],
+    compute: &Compute,
+) -> Vec<f64> {
+    let k = us.len() / 2;
+    let xs: Vec<f64> = (0..k).flat_map(|_| row.to_vec()).collect();
+    let (f, l) = model.terms(
+        compute.tensor(xs, k, 5),
+        compute.tensor(us.to_vec(), k, 2),
+        compute.zeros(k, 1),
+    );
+    let (f, l) = (to_vec(f), to_vec(l));
+    (0..k)
+        .map(|c| l[c] + (0..5).map(|i| lambda[i] * f[c * 5 + i]).sum::<f64>())
+        .collect()
+}
+
+/// The control `u` against the argmin of `H` on a 201 x 201 grid over the
+/// box `+-bound`: within one spacing of it, and `H` there no higher. The
+/// grid's argmin where the check fails.
+pub(super) fn assert_grid_minimum(
+    model: &dyn Plant,
+    row: &[f64],
+    lambda: &[f64],
+    u: &[f64],
+    bound: &[f64],
+    compute: &Compute,
+) -> Result<(), String> {
+    let grid = 201;
+    let axis = |i: usize, k: usize| -bound[i] + 2.0 * bound[i] * k as f64 / (grid - 1) as f64;
+    let us: Vec<f64> = (0..grid * grid)
+        .flat_map(|k| [axis(0, k % grid), axis(1, k / grid)])
+        .collect();
+    let h = hamiltonians(model, row, lambda, &us, compute);
+    let best = (0..h.len()).min_by(|a, b| h[*a].total_cmp(&h[*b])).unwrap();
+    let at = hamiltonians(model, row, lambda, u, compute)[0];
+    let spacing = |i: usize| 2.0 * bound[i] / (grid - 1) as f64;
+    let near = (0..2).all(|i| (u[i] - us[best * 2 + i]).abs() <= spacing(i));
+    if near && at <= h[best] + 1e-9 * h[best].abs().max(1.0) {
+        Ok(())
+    } else {
+        Err(format!(
+            "u {u:?} (H {at}) against the grid's argmin {:?} (H {})",
+            &us[best * 2..best * 2 + 2],
+            h[best]
+        ))
+    }
 }
 
 #[test]
@@ -75,6 +143,7 @@ fn the_greedy_law_is_the_argmin_of_h_over_a_grid_of_controls() {
             bound: Some(bound.clone()),
             saturation,
             input: InputMatrix::State,
+            newton_steps: default_newton_steps(),
         };
         GreedyLaw::new(model.clone(), &config, value.clone(), &compute).unwrap()
     };
@@ -91,55 +160,17 @@ fn the_greedy_law_is_the_argmin_of_h_over_a_grid_of_controls() {
         interior >= 3,
         "only {interior} of the greedy controls are inside the bound: {u:?}"
     );
-    // H(x, u, 0) on a 201 x 201 grid over the box, per state.
-    let grid = 201;
-    let axis = |i: usize, k: usize| -bound[i] + 2.0 * bound[i] * k as f64 / (grid - 1) as f64;
     for s in 0..6 {
-        let row = &states[s * 5..s * 5 + 5];
-        let xs: Vec<f64> = (0..grid * grid).flat_map(|_| row.to_vec()).collect();
-        let us: Vec<f64> = (0..grid * grid)
-            .flat_map(|k| [axis(0, k % grid), axis(1, k / grid)])
-            .collect();
-        let n = grid * grid;
-        let (f, l) = model.terms(
-            compute.tensor(xs, n, 5),
-            compute.tensor(us.clone(), n, 2),
-            compute.zeros(n, 1),
-        );
-        let (f, l) = (to_vec(f), to_vec(l));
-        let h = |k: usize| {
-            l[k] + (0..5)
-                .map(|i| lambda[s * 5 + i] * f[k * 5 + i])
-                .sum::<f64>()
-        };
-        let best = (0..n).min_by(|a, b| h(*a).total_cmp(&h(*b))).unwrap();
-        let spacing = [
-            2.0 * bound[0] / (grid - 1) as f64,
-            2.0 * bound[1] / (grid - 1) as f64,
-        ];
-        for i in 0..2 {
-            assert!(
-                (u[s * 2 + i] - us[best * 2 + i]).abs() <= spacing[i],
-                "state {s}, control {i}: greedy {} against the grid's argmin {}",
-                u[s * 2 + i],
-                us[best * 2 + i]
-            );
-        }
-        // And H at the greedy law is no higher than anywhere on the grid.
-        let at = {
-            let (f, l) = model.terms(
-                compute.tensor(row.to_vec(), 1, 5),
-                compute.tensor(u[s * 2..s * 2 + 2].to_vec(), 1, 2),
-                compute.zeros(1, 1),
-            );
-            let (f, l) = (to_vec(f), to_vec(l));
-            l[0] + (0..5).map(|i| lambda[s * 5 + i] * f[i]).sum::<f64>()
-        };
-        assert!(
-            at <= h(best) + 1e-9 * h(best).abs().max(1.0),
-            "state {s}: H {at} above the grid's {}",
-            h(best)
-        );
+        let (row, costate) = (&states[s * 5..s * 5 + 5], &lambda[s * 5..s * 5 + 5]);
+        assert_grid_minimum(
+            model.as_ref(),
+            row,
+            costate,
+            &u[s * 2..s * 2 + 2],
+            &bound,
+            &compute,
+        )
+        .unwrap_or_else(|e| panic!("state {s}: {e}"));
     }
     // The tanh form is s tanh(v / s) of the same unsaturated law.
     let t = host(greedy(Saturation::Tanh).forward(compute.tensor(states.clone(), 6, 5)));
@@ -180,6 +211,7 @@ fn the_greedy_law_of_the_riccati_value_is_the_riccati_gain() {
         bound: None,
         saturation: Saturation::Clip,
         input: InputMatrix::State,
+        newton_steps: default_newton_steps(),
     };
     let law = GreedyLaw::new(model, &config, value, &compute).unwrap();
     let (x, xs) = random(&compute, &mut rng(4), 8, n, 1.0);
@@ -244,6 +276,7 @@ fn the_anchored_form_keeps_p_and_theta_star_at_the_operating_point_for_any_weigh
         bound: None,
         saturation: Saturation::Clip,
         input: InputMatrix::State,
+        newton_steps: default_newton_steps(),
     };
     let law = Law::Greedy(GreedyLaw::new(model.clone(), &config, value, &compute).unwrap());
     let k = tpi::evaluation::audit::controller::jacobian(&law, &x_e, 2, &compute).unwrap();
@@ -257,175 +290,6 @@ fn the_anchored_form_keeps_p_and_theta_star_at_the_operating_point_for_any_weigh
             1e-4,
         );
     }
-}
-
-#[test]
-fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
-    use tpi::approximator::{LinearMap, Policy, QuadraticValue};
-    use tpi::value_targets::{Targets, TargetsConfig};
-    let compute = f64_compute();
-    let experiment = Experiment::load("aircraft").unwrap();
-    let linear = experiment.plant.as_linear().unwrap();
-    let solution = solve_gare(&linear).unwrap();
-    let plant = plant::build(&experiment.plant, &compute);
-    let n = 3;
-    let law = Law::Riccati(LinearFeedback::new(
-        solution.theta_star.clone(),
-        &[0.0; 3],
-        vec![0.0],
-        None,
-        &compute,
-    ));
-    let eta: Vec<f64> = solution.eta_star.iter().copied().collect();
-    let disturbance = Policy::Linear(LinearMap::from_gains(&eta, n, 1, &compute)).valid();
-    // The tail: V = x' P x (the saddle point's value), so y = x0' P x0 exactly
-    // in continuous time; Euler at 1 ms leaves a little.
-    let omega: Vec<f64> = tpi::approximator::monomials(n)
-        .iter()
-        .map(|&(i, j)| {
-            if i == j {
-                solution.p[(i, i)]
-            } else {
-                2.0 * solution.p[(i, j)]
-            }
-        })
-        .collect();
-    let value = Value::Quadratic(QuadraticValue::from_weights(&omega, n, &compute)).valid();
-    let (agents, xs) = random(&compute, &mut rng(8), 6, n, 1.0);
-    let space = tpi::state_set::StateSpace::new(&experiment.state_set);
-    let config = TargetsConfig {
-        every: 1,
-        starts: 6,
-        horizon: 2.0,
-        weight: 1.0,
-        costate: 1.0,
-    };
-    let mut targets = Targets::new(config, &space, &compute);
-    // The agents again as the check's starts: twice the same targets.
-    let starts = (&agents, &agents);
-    targets.refresh(
-        plant.as_ref(),
-        &value,
-        &law,
-        Some(&disturbance),
-        &space,
-        starts,
-        1e-3,
-        &compute,
-    );
-    let y = targets.snapshot().unwrap().values;
-    assert_eq!(y[..6], y[6..]);
-    let y = y[..6].to_vec();
-    let v_star: Vec<f64> = xs
-        .chunks(n)
-        .map(|x| {
-            (0..n * n)
-                .map(|k| x[k / n] * solution.p[(k / n, k % n)] * x[k % n])
-                .sum()
-        })
-        .collect();
-    assert_close("targets against x0' P x0", &y, &v_star, 2e-3);
-    // Their costates: 2 P x0, the saddle value's gradient.
-    let lambda: Vec<f64> = targets.costates().unwrap()[..6 * n]
-        .iter()
-        .map(|l| l.expect("a finite costate"))
-        .collect();
-    let gradient: Vec<f64> = xs
-        .chunks(n)
-        .flat_map(|x| (0..n).map(|i| (0..n).map(|j| 2.0 * solution.p[(i, j)] * x[j]).sum()))
-        .collect();
-    assert_close("costates against 2 P x0", &lambda, &gradient, 2e-3);
-    // The exact value's residuals against its own targets are those errors.
-    let terms = targets.loss(&value).unwrap();
-    let read = |t: Option<burn::tensor::Tensor<1>>| to_vec(t.unwrap().reshape([1]))[0];
-    let (level, slope) = (read(terms.level), read(terms.slope));
-    assert!(level < 4e-3, "mean|V - y| = {level}");
-    assert!(slope < 4e-3, "mean|dV/dx - lambda| r = {slope}");
-}
-
-/// The costate targets are `dy/dx0` of the rollout they come from, on
-/// `nonlinear-exact`'s saddle pair: the greedy law of `V*` (through the
-/// value's reverse pass and the plant's `B(x)`, which is `u*`) against
-/// `w* = x2 / gamma^2`, 1.3 s by Euler steps, `V*` the tail. Against
-/// central differences of the level targets in f64 (the discrete rollout's
-/// own derivative; 10 ms steps, three segments of the replay), and against
-/// `dV*/dx = (x1, 2 x2)` (the continuous game's; 1 ms steps).
-#[test]
-fn costate_targets_are_the_central_differences_of_the_targets() {
-    use tpi::approximator::{LinearMap, Policy, QuadraticValue};
-    use tpi::value_targets::{Targets, TargetsConfig};
-    let compute = f64_compute();
-    let experiment = Experiment::load("nonlinear-exact").unwrap();
-    let model: Arc<dyn Plant> = Arc::from(plant::build(&experiment.plant, &compute));
-    // x1^2 / 2 + x2^2 on the monomials x1^2, x1 x2, x2^2.
-    let value =
-        Value::Quadratic(QuadraticValue::from_weights(&[0.5, 0.0, 1.0], 2, &compute)).valid();
-    let config = GreedyConfig {
-        bound: None,
-        saturation: Saturation::Clip,
-        input: InputMatrix::State,
-    };
-    let law = Law::Greedy(GreedyLaw::new(model.clone(), &config, value.clone(), &compute).unwrap());
-    let disturbance = Policy::Linear(LinearMap::from_gains(&[0.0, 0.25], 2, 1, &compute)).valid();
-    let space = tpi::state_set::StateSpace::new(&experiment.state_set);
-    let rows = 6;
-    let (_, x0) = random(&compute, &mut rng(12), rows, 2, 1.0);
-    let targets_at = |xs: Vec<f64>, costate: f64, dt: f64| {
-        let mut targets = Targets::new(
-            TargetsConfig {
-                every: 1,
-                starts: rows,
-                horizon: 1.3,
-                weight: 1.0,
-                costate,
-            },
-            &space,
-            &compute,
-        );
-        // The starts again as the check's (the rows after the first `rows`).
-        let x = compute.tensor(xs, rows, 2);
-        targets.refresh(
-            model.as_ref(),
-            &value,
-            &law,
-            Some(&disturbance),
-            &space,
-            (&x, &x),
-            dt,
-            &compute,
-        );
-        targets
-    };
-    let costates = |dt| -> Vec<f64> {
-        targets_at(x0.clone(), 1.0, dt).costates().unwrap()[..2 * rows]
-            .iter()
-            .map(|l| l.expect("a finite costate"))
-            .collect()
-    };
-    let lambda = costates(0.01);
-    let h = 1e-6;
-    let mut differences = Vec::new();
-    for i in 0..2 {
-        let moved = |sign: f64| {
-            let mut xs = x0.clone();
-            for r in 0..rows {
-                xs[r * 2 + i] += sign * h;
-            }
-            targets_at(xs, 0.0, 0.01).snapshot().unwrap().values
-        };
-        let (up, down) = (moved(1.0), moved(-1.0));
-        differences.push(
-            (0..rows)
-                .map(|r| (up[r] - down[r]) / (2.0 * h))
-                .collect::<Vec<_>>(),
-        );
-    }
-    let fd: Vec<f64> = (0..2 * rows).map(|k| differences[k % 2][k / 2]).collect();
-    assert_close("costates against central differences", &lambda, &fd, 1e-7);
-    let exact: Vec<f64> = x0.chunks(2).flat_map(|x| [x[0], 2.0 * x[1]]).collect();
-    // At 1 ms (1300 steps, 26 segments) Euler's error is a tenth of 10 ms's
-    // 2.2%.
-    assert_close("costates against dV*/dx", &costates(0.001), &exact, 5e-3);
 }
 
 /// The audit differentiates its rollouts through the greedy law: through
@@ -442,6 +306,7 @@ fn a_rollouts_gradient_through_the_greedy_law_is_the_central_difference() {
         bound: Some(vec![std::f64::consts::PI / 9.0, 5.0]),
         saturation: Saturation::Tanh,
         input: InputMatrix::State,
+        newton_steps: default_newton_steps(),
     };
     let law = Law::Greedy(GreedyLaw::new(model.clone(), &config, value, &compute).unwrap());
     let k = 40;

@@ -13,7 +13,7 @@ use crate::onnx::{ROWS, assert_matches, assert_metadata, read_back, run, s, stat
 
 use tpi::approximator::{
     Activation, Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm,
-    PriorValue, PriorValues, Saturation, Value,
+    PriorValue, PriorValues, Saturation, Value, default_newton_steps,
 };
 use tpi::closed_loop::{GreedyLaw, Law};
 use tpi::compute::{Compute, Precision, to_vec};
@@ -171,6 +171,7 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
                 bound: Some(vec![0.35, 5.0]),
                 saturation,
                 input,
+                newton_steps: default_newton_steps(),
             };
             let law = GreedyLaw::new(model.clone(), &config, value.clone(), &compute).unwrap();
             let path = dir.join(format!(
@@ -220,6 +221,7 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
             bound: None,
             saturation: Saturation::Clip,
             input: InputMatrix::State,
+            newton_steps: default_newton_steps(),
         };
         let path = dir.join(format!("{name}-greedy.onnx"));
         export::greedy(

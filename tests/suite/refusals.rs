@@ -431,55 +431,25 @@ fn an_experiment_extends_another_key_by_key() {
 }
 
 #[test]
-fn the_greedy_law_on_a_plant_not_affine_in_its_inputs_is_refused_before_a_run_folder() {
-    // The full vehicle is not affine in its steering: the explicit law is
-    // not the minimiser of H there, so it must not train silently.
+fn the_tanh_greedy_law_on_a_plant_not_affine_in_its_inputs_is_refused_before_a_run_folder() {
+    // The full vehicle is not affine in its steering: its greedy law with
+    // B(x) minimises H by Newton steps within a hard bound, and the tanh form
+    // of the explicit law has no meaning there, so it must not train.
     let dir = scratch("greedy-full-model");
     let file = dir.join("full.toml");
     std::fs::write(
         &file,
-        "extends = \"vehicle\"\n[plant]\nkind = \"vehicle\"\nmodel = \"full\"\n",
+        "extends = \"vehicle\"\n[plant]\nkind = \"vehicle\"\nmodel = \"full\"\n\
+         [policy]\nkind = \"greedy\"\nbound = [0.35, 5.0]\nsaturation = \"tanh\"\ninput = \"state\"\n",
     )
     .unwrap();
     common::assert_training_refused(
         &file,
         &dir.join("run"),
-        &["policy.kind", "affine in its inputs", "full"],
-    );
-}
-
-#[test]
-fn the_greedy_law_of_a_run_on_a_plant_not_affine_in_its_inputs_is_refused() {
-    // A policy network trains on the full vehicle; the greedy law of its
-    // value does not exist there, and asking the audit for it says why.
-    let dir = scratch("greedy-of-full-run");
-    let file = dir.join("full-network.toml");
-    let text = VEHICLE
-        .replace("model = \"small-angle\"", "model = \"full\"")
-        .replace("hidden = [256, 256, 256]", "hidden = [8]")
-        .replace("agents = 512 ", "agents = 16 ");
-    std::fs::write(&file, text).unwrap();
-    let run = dir.join("run");
-    let path = |p: &std::path::Path| p.to_str().unwrap().to_string();
-    ok(&[
-        "train",
-        "-e",
-        &path(&file),
-        "--iterations",
-        "2",
-        "--quiet",
-        "--out",
-        &path(&run),
-    ]);
-    let out = dir.join("audit");
-    let controller = format!("greedy:{}", path(&run));
-    assert_input_error(
-        &tpi(&["audit", "-c", &controller, "--out", &path(&out)]),
         &[
-            "--controller `greedy:",
+            "policy.saturation",
             "affine in its inputs",
-            "this plant is not",
+            "saturation = \"clip\"",
         ],
     );
-    assert!(!out.exists(), "a refused audit made its folder");
 }

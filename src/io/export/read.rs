@@ -11,7 +11,9 @@ use super::METADATA_KEY;
 use crate::approximator::{
     Activation, AnchorValues, Head, LayerValues, LinearMap, Mirror, Mlp, Policy,
 };
-use crate::approximator::{GreedyConfig, PriorForm, PriorValue, PriorValues, Value};
+use crate::approximator::{
+    GreedyConfig, PriorForm, PriorValue, PriorValues, Value, default_newton_steps,
+};
 use crate::closed_loop::{GreedyLaw, Law};
 use crate::compute::{Compute, Precision};
 use crate::error::{Error, Result};
@@ -260,6 +262,12 @@ impl<'a> ExportFile<'a> {
                 .map_err(|e| bad(self.path, format!("metadata `saturation`: {e}")))?,
             input: serde_json::from_value(net["input"].clone())
                 .map_err(|e| bad(self.path, format!("metadata `input`: {e}")))?,
+            // Absent from the exports written before the Newton steps.
+            newton_steps: match &net["newton_steps"] {
+                Json::Null => default_newton_steps(),
+                steps => serde_json::from_value(steps.clone())
+                    .map_err(|e| bad(self.path, format!("metadata `newton_steps`: {e}")))?,
+            },
         };
         let plant: PlantConfig = serde_json::from_value(net["plant"].clone())
             .map_err(|e| bad(self.path, format!("metadata `plant`: {e}")))?;

@@ -163,8 +163,9 @@ pub fn greedy_export(
         "bound": config.bound,
         "saturation": config.saturation.name(),
         "input": config.input,
+        "newton_steps": config.newton_steps,
         "plant": plant,
-        "evaluation": "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of `plant` (constant in u) at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound)",
+        "evaluation": "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of `plant` (constant in u) at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound); for a plant not affine in u with `input` = state, B at `control` and then `newton_steps` sweeps of projected Newton steps on H per control (docs/export.md)",
     });
     description["outputs"] = named(outputs);
     NetworkExport {

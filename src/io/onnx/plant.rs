@@ -57,12 +57,12 @@ pub fn input_directions(g: &mut Graph, plant: &PlantConfig, x: &str) -> Result<V
             ])
         }
         PlantConfig::Vehicle(_) => Err(Error::input(
-            "the full vehicle is not affine in its steering: it has no greedy law to write as ONNX (train on `model = \"small-angle\"`)",
+            "the full vehicle is not affine in its steering: its greedy law with `input = \"state\"` takes Newton steps on H, which are not written as ONNX (`input = \"operating-point\"` is, or train on `model = \"small-angle\"`)",
         )),
         PlantConfig::Expression(p) => {
             let (tape, roots) = p.input_directions().ok_or_else(|| {
                 Error::input(
-                    "the formula plant is not affine in its inputs: it has no greedy law to write as ONNX",
+                    "the formula plant is not affine in its inputs: its greedy law with `input = \"state\"` takes Newton steps on H, which are not written as ONNX (`input = \"operating-point\"` is)",
                 )
             })?;
             let columns = lower(g, &tape, &roots, x);
