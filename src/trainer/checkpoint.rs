@@ -64,8 +64,24 @@ pub struct BestState {
     /// Its iteration.
     pub iteration: usize,
     /// The value check's worst-case estimate there (its mean cost with `w
-    /// = 0` where the plant's linearisation has no worst disturbance).
+    /// = 0` where the plant's linearisation has no worst disturbance);
+    /// infinite where a check's loop did not stay finite, written as `null`.
+    #[serde(with = "infinite_as_null")]
     pub cost: f64,
+}
+
+/// JSON has no infinity: an infinite cost is written as `null` and read
+/// back as infinite.
+mod infinite_as_null {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(cost: &f64, s: S) -> Result<S::Ok, S::Error> {
+        cost.is_finite().then_some(*cost).serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
+    }
 }
 
 /// How far an iterate average has got.
@@ -210,4 +226,24 @@ pub fn write_state(folder: &Path, state: &CheckpointState) -> Result<()> {
     let path = folder.join(STATE_FILE);
     let text = serde_json::to_string(state).expect("checkpoint state serialises");
     fs::write(&path, text).map_err(|e| Error::io(&path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BestState;
+
+    #[test]
+    fn an_infinite_best_cost_is_read_back() {
+        // A run whose start's check blew up keeps the start with an infinite
+        // cost; its checkpoint must still read.
+        for cost in [f64::INFINITY, 21.25] {
+            let best = BestState { iteration: 0, cost };
+            let text = serde_json::to_string(&best).unwrap();
+            assert_eq!(
+                serde_json::from_str::<BestState>(&text).unwrap(),
+                best,
+                "{text}"
+            );
+        }
+    }
 }

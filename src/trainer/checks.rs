@@ -38,9 +38,11 @@ impl Trainer {
         }
     }
 
-    /// Keep the networks as the best iterate if `cost` is the lowest so far
-    /// (NaN never is).
+    /// Keep the networks as the best iterate if `cost` is the lowest so far.
+    /// A cost that is not finite (a check's loop blew up) counts as
+    /// infinite: the start is kept with it until a finite one comes.
     pub(super) fn keep_if_best(&mut self, k: usize, cost: f64) {
+        let cost = if cost.is_nan() { f64::INFINITY } else { cost };
         if self.best.as_ref().is_none_or(|(_, b)| cost < b.cost) {
             let state = BestState { iteration: k, cost };
             self.best = Some((self.networks(), state));
