@@ -13,6 +13,7 @@ use tpi::approximator::{
 };
 use tpi::closed_loop::{GreedyLaw, Law};
 use tpi::compute::{Compute, to_vec};
+use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::evaluation::solve_gare;
 use tpi::experiment::Experiment;
 use tpi::plant::{self, Plant, PlantConfig, VehicleModel, linearise};
@@ -192,20 +193,7 @@ fn the_greedy_law_of_the_riccati_value_is_the_riccati_gain() {
     let linear = experiment.plant.as_linear().unwrap();
     let solution = solve_gare(&linear).unwrap();
     let n = 3;
-    // V = x' P x as the quadratic value's monomial weights.
-    let omega: Vec<f64> = tpi::approximator::monomials(n)
-        .iter()
-        .map(|&(i, j)| {
-            if i == j {
-                solution.p[(i, i)]
-            } else {
-                2.0 * solution.p[(i, j)]
-            }
-        })
-        .collect();
-    let value = Value::Quadratic(tpi::approximator::QuadraticValue::from_weights(
-        &omega, n, &compute,
-    ));
+    let value = riccati_value(&solution.p, &compute);
     let model: Arc<dyn Plant> = Arc::from(plant::build(&experiment.plant, &compute));
     let config = GreedyConfig {
         bound: None,
@@ -298,7 +286,6 @@ fn the_anchored_form_keeps_p_and_theta_star_at_the_operating_point_for_any_weigh
 #[test]
 fn a_rollouts_gradient_through_the_greedy_law_is_the_central_difference() {
     use tpi::closed_loop::{Horizon, Integrator};
-    use tpi::evaluation::audit::search::{Objective, Problem};
     let compute = f64_compute();
     let (plant, value, _) = vehicle_value(&compute, PriorForm::Exp);
     let model: Arc<dyn Plant> = Arc::from(plant);
@@ -324,17 +311,36 @@ fn a_rollouts_gradient_through_the_greedy_law_is_the_central_difference() {
         gamma_sq: 25.0,
     };
     let w: Vec<f64> = (0..2 * k).map(|i| 0.2 * (0.37 * i as f64).sin()).collect();
-    let e = problem.evaluate(&w, Objective::Cost);
+    assert_rollout_gradient(&problem, &w, k, 1e-6);
+}
+
+/// `V = x' P x` as a quadratic value (its monomial weights).
+pub(super) fn riccati_value(p: &nalgebra::DMatrix<f64>, compute: &Compute) -> Value {
+    let n = p.nrows();
+    let omega: Vec<f64> = tpi::approximator::monomials(n)
+        .iter()
+        .map(|&(i, j)| if i == j { p[(i, i)] } else { 2.0 * p[(i, j)] })
+        .collect();
+    Value::Quadratic(tpi::approximator::QuadraticValue::from_weights(
+        &omega, n, compute,
+    ))
+}
+
+/// A rollout's gradient in its disturbance signal `w` (`k` steps per row)
+/// against central differences of its cost, to `tolerance`, at a few steps
+/// of each of two rows.
+pub(super) fn assert_rollout_gradient(problem: &Problem, w: &[f64], k: usize, tolerance: f64) {
+    let e = problem.evaluate(w, Objective::Cost);
     for i in [0, 17, k - 1, k + 5, 2 * k - 1] {
         let h = 1e-6;
         let at = |sign: f64| {
-            let mut v = w.clone();
+            let mut v = w.to_vec();
             v[i] += sign * h;
             problem.evaluate(&v, Objective::Cost).j[i / k]
         };
         let fd = (at(1.0) - at(-1.0)) / (2.0 * h);
         assert!(
-            (e.gradient[i] - fd).abs() <= 1e-6 * (1.0 + fd.abs()),
+            (e.gradient[i] - fd).abs() <= tolerance * (1.0 + fd.abs()),
             "step {i}: {} against {fd}",
             e.gradient[i]
         );

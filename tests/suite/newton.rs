@@ -14,11 +14,13 @@ use tpi::approximator::{
 };
 use tpi::closed_loop::{GreedyLaw, Horizon, Integrator, Law};
 use tpi::compute::{BackendKind, Compute, Precision, to_vec};
-use tpi::evaluation::audit::search::{Objective, Problem};
+use tpi::evaluation::audit::search::Problem;
 use tpi::plant::{Plant, VehicleModel};
 
 use super::common::{assert_close, f64_compute, host, ok, scratch};
-use super::greedy::{assert_grid_minimum, hamiltonians, vehicle_states, vehicle_value_on};
+use super::greedy::{
+    assert_grid_minimum, assert_rollout_gradient, hamiltonians, vehicle_states, vehicle_value_on,
+};
 
 const BOUND: [f64; 2] = [std::f64::consts::PI / 9.0, 5.0];
 
@@ -173,22 +175,7 @@ fn a_rollouts_gradient_through_the_newton_steps_is_the_central_difference() {
         gamma_sq: 25.0,
     };
     let w: Vec<f64> = (0..2 * k).map(|i| 0.01 * (0.37 * i as f64).sin()).collect();
-    let e = problem.evaluate(&w, Objective::Cost);
-    for i in [0, 17, k - 1, k + 5, 2 * k - 1] {
-        let h = 1e-6;
-        let at = |sign: f64| {
-            let mut v = w.clone();
-            v[i] += sign * h;
-            problem.evaluate(&v, Objective::Cost).j[i / k]
-        };
-        let fd = (at(1.0) - at(-1.0)) / (2.0 * h);
-        assert!(
-            (e.gradient[i] - fd).abs() <= 1e-5 * (1.0 + fd.abs()),
-            "step {i}: {} against {fd}",
-            e.gradient[i]
-        );
-        assert!(fd.abs() > 1e-8, "step {i}: no sensitivity to test");
-    }
+    assert_rollout_gradient(&problem, &w, k, 1e-5);
 }
 
 /// Through the binary: the greedy law with `B(x)` trains on the full vehicle

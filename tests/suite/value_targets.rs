@@ -14,10 +14,11 @@ use tpi::experiment::Experiment;
 use tpi::plant::{self, Plant};
 
 use super::common::{assert_close, f64_compute, random, rng};
+use super::greedy::riccati_value;
 
 #[test]
 fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
-    use tpi::approximator::{LinearMap, Policy, QuadraticValue};
+    use tpi::approximator::{LinearMap, Policy};
     use tpi::value_targets::{Targets, TargetsConfig};
     let compute = f64_compute();
     let experiment = Experiment::load("aircraft").unwrap();
@@ -36,17 +37,7 @@ fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
     let disturbance = Policy::Linear(LinearMap::from_gains(&eta, n, 1, &compute)).valid();
     // The tail: V = x' P x (the saddle point's value), so y = x0' P x0 exactly
     // in continuous time; Euler at 1 ms leaves a little.
-    let omega: Vec<f64> = tpi::approximator::monomials(n)
-        .iter()
-        .map(|&(i, j)| {
-            if i == j {
-                solution.p[(i, i)]
-            } else {
-                2.0 * solution.p[(i, j)]
-            }
-        })
-        .collect();
-    let value = Value::Quadratic(QuadraticValue::from_weights(&omega, n, &compute)).valid();
+    let value = riccati_value(&solution.p, &compute).valid();
     let (agents, xs) = random(&compute, &mut rng(8), 6, n, 1.0);
     let space = tpi::state_set::StateSpace::new(&experiment.state_set);
     let config = TargetsConfig {
