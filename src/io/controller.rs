@@ -167,13 +167,28 @@ pub fn load(
     }
 }
 
-/// Every controller `specs` names, in order, for `experiment`'s plant.
+/// Every controller `specs` names, in order, for `experiment`'s plant. Two
+/// runs of one algorithm and seed would share a label (and a figure's
+/// file), so a label that repeats takes its folder's name too.
 pub fn load_all(
     specs: &[ControllerSpec],
     experiment: &Experiment,
     compute: &Compute,
 ) -> Result<Vec<Controller>> {
-    specs.iter().map(|s| load(s, experiment, compute)).collect()
+    let mut controllers = specs
+        .iter()
+        .map(|s| load(s, experiment, compute))
+        .collect::<Result<Vec<_>>>()?;
+    let labels: Vec<String> = controllers.iter().map(|c| c.label.clone()).collect();
+    for (controller, spec) in controllers.iter_mut().zip(specs) {
+        let repeated = labels.iter().filter(|l| **l == controller.label).count() > 1;
+        if let (true, ControllerSpec::Trained(path) | ControllerSpec::Greedy(path)) =
+            (repeated, spec)
+        {
+            controller.label = format!("{} ({})", controller.label, file_label(path));
+        }
+    }
+    Ok(controllers)
 }
 
 /// Audit the controllers `specs` names on `experiment`'s plant, each in

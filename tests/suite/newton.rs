@@ -203,10 +203,20 @@ fn a_greedy_run_on_the_full_vehicle_trains_and_is_audited() {
         "--out",
         &path(&run),
     ]);
+    // Beside a copy of itself: two runs of one algorithm and seed are told
+    // apart by their folders' names, in the tables and the figures' files.
+    let copy = dir.join("copy");
+    let copied = std::process::Command::new("cp")
+        .args(["-r", &path(&run), &path(&copy)])
+        .status()
+        .unwrap();
+    assert!(copied.success());
     let audit = ok(&[
         "audit",
         "-c",
         &path(&run),
+        "-c",
+        &path(&copy),
         "--starts",
         "2",
         "--horizon",
@@ -222,6 +232,14 @@ fn a_greedy_run_on_the_full_vehicle_trains_and_is_audited() {
         &path(&out),
     ]);
     let json: serde_json::Value = serde_json::from_str(&audit).unwrap();
+    let labels: Vec<&str> = (0..2)
+        .map(|c| json["controllers"][c]["label"].as_str().unwrap())
+        .collect();
+    assert_eq!(labels, ["TPI seed 0 (run)", "TPI seed 0 (copy)"]);
+    for name in ["run", "copy"] {
+        let figure = out.join(format!("audit-worst-tpi-seed-0-{name}.png"));
+        assert!(figure.is_file(), "no {}", figure.display());
+    }
     for start in json["controllers"][0]["starts"].as_array().unwrap() {
         let (zero, worst) = (start["j_zero"].as_f64(), start["j_worst"].as_f64());
         assert!(

@@ -13,18 +13,15 @@ use crate::io::figures::{self, Line, Panel};
 
 const COLORS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, RGBColor(200, 120, 0)];
 
-/// A file-name-safe form of a label.
+/// A file-name-safe form of a label: its letters and digits, lower case,
+/// each run of anything else one `-` ("TPI seed 0 (run)": `tpi-seed-0-run`).
 pub(super) fn slug(label: &str) -> String {
     label
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() {
-                c.to_ascii_lowercase()
-            } else {
-                '-'
-            }
-        })
-        .collect()
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .filter(|word| !word.is_empty())
+        .map(str::to_ascii_lowercase)
+        .collect::<Vec<_>>()
+        .join("-")
 }
 
 pub(super) fn gain_figure(
