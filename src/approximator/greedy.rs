@@ -226,12 +226,6 @@ impl Greedy {
         self.fixed.clone()
     }
 
-    /// Whether the law takes Newton steps on `H` (a plant not affine in its
-    /// inputs, `B(x)` at the state): it has no closed form to export.
-    pub fn newton(&self) -> bool {
-        self.newton.is_some()
-    }
-
     /// The input directions `B_j(x)`, `[m N, n]` stacked: `(F(x, u_e + p_j
     /// e_j, 0) - F(x, u_e, 0)) / p_j` for an affine plant, one plant call on
     /// `(1 + m) N` rows; the central difference against `u_e - p_j e_j`
@@ -309,9 +303,8 @@ impl Greedy {
     /// Projected Newton steps on `H(x, u, 0)` from `u` (a plant not affine
     /// in its inputs): per sweep and control, `H`'s first and second
     /// differences at `u_j +- p_j` (`p_j` a twentieth of the bound), the
-    /// Newton point clipped to the bound where `H` is
-    /// convex there, and of it, the bound's two ends and `u_j` itself, the
-    /// lowest `H`. So the law never has a higher `H` than the explicit one,
+    /// Newton point clipped to the bound where `H` is convex there, and of
+    /// it, the bound's two ends and `u_j` itself, the lowest `H`. So the law never has a higher `H` than the explicit one,
     /// finds the end where `H` is concave in `u_j` (the full vehicle's, where
     /// the steering's drag helps), and is the minimiser at convergence. The
     /// choice is a mask, so a backward runs through the chosen point.
