@@ -65,9 +65,10 @@ pub struct GreedyConfig {
     pub newton_steps: usize,
 }
 
-/// Three sweeps: the full vehicle's `H` is near-quadratic in the steering
-/// over its bound, and the second sweep already moves the law by less than
-/// a thousandth of the bound (docs/design.md section 20).
+/// Three sweeps: on the full vehicle (64 states around `x_e`, a random
+/// value on the Riccati prior) the second moves the law by up to 8% of the
+/// bound, the third by 6e-5 of it and a fourth by 1e-9 (docs/design.md
+/// section 20).
 pub fn default_newton_steps() -> usize {
     3
 }
@@ -144,8 +145,9 @@ struct Newton {
     /// Sweeps over the controls.
     sweeps: usize,
     /// The probe of `H`'s differences per control: a twentieth of its bound
-    /// (of 1 where unbounded), where the full vehicle's `H` in f32 keeps its
-    /// curvature's digits and its fourth derivative does not yet matter.
+    /// (of 1 where unbounded), wide enough that f32's rounding leaves the
+    /// curvature usable (the full vehicle's law in f32 is within 1e-3 of the
+    /// bound of f64's, tests/suite/newton.rs).
     probes: Vec<f64>,
 }
 
@@ -173,11 +175,11 @@ impl Greedy {
         compute: &Compute,
     ) -> Result<Self, NotAffine> {
         let affine = plant.input_affine();
+        // Each control's scale: its bound, 1 where unbounded.
+        let scale = |j: usize| config.bound.as_ref().map_or(1.0, |b| b[j]);
         let newton = (!affine && config.input == InputMatrix::State).then(|| Newton {
             sweeps: config.newton_steps,
-            probes: (0..plant.dims().m)
-                .map(|j| 0.05 * config.bound.as_ref().map_or(1.0, |b| b[j]))
-                .collect(),
+            probes: (0..plant.dims().m).map(|j| 0.05 * scale(j)).collect(),
         });
         if newton.is_some() && config.saturation == Saturation::Tanh {
             return Err(NotAffine);
@@ -190,7 +192,7 @@ impl Greedy {
             .map(|ij| -0.5 * inverse[(ij / m, ij % m)])
             .collect();
         let probe = |j: usize, sign: f64| {
-            let p = config.bound.as_ref().map_or(1.0, |b| b[j]) * if affine { 1.0 } else { 1e-3 };
+            let p = scale(j) * if affine { 1.0 } else { 1e-3 };
             let mut row = point.control.clone();
             row[j] += sign * p;
             (compute.tensor(row, 1, m), p)
@@ -264,7 +266,8 @@ impl Greedy {
     }
 
     /// The law at states `x` `[N, n]` for costates `lambda = dV/dx` `[N, n]`:
-    /// `B(x)' lambda` (or `D(x)' lambda`) from the input directions.
+    /// `B(x)' lambda` (or `D(x)' lambda`) from the input directions, and on
+    /// a plant not affine in its inputs the Newton steps from there.
     pub fn law_of_gradient(&self, plant: &dyn Plant, x: Tensor<2>, lambda: Tensor<2>) -> Tensor<2> {
         let b = match &self.fixed {
             Some(b_t) => lambda.clone().matmul(b_t.clone()),
@@ -304,10 +307,12 @@ impl Greedy {
     /// in its inputs): per sweep and control, `H`'s first and second
     /// differences at `u_j +- p_j` (`p_j` a twentieth of the bound), the
     /// Newton point clipped to the bound where `H` is convex there, and of
-    /// it, the bound's two ends and `u_j` itself, the lowest `H`. So the law never has a higher `H` than the explicit one,
-    /// finds the end where `H` is concave in `u_j` (the full vehicle's, where
-    /// the steering's drag helps), and is the minimiser at convergence. The
-    /// choice is a mask, so a backward runs through the chosen point.
+    /// it, the bound's two ends and `u_j` itself, the lowest `H` (which the
+    /// next control's differences start from). So the law never has a
+    /// higher `H` than the explicit one, finds the end where `H` is concave
+    /// in `u_j` (the full vehicle's, where the steering's drag helps), and
+    /// is the minimiser at convergence. The choice is a mask, so a backward
+    /// runs through the chosen point.
     fn minimise(
         &self,
         newton: &Newton,
@@ -318,10 +323,12 @@ impl Greedy {
     ) -> Tensor<2> {
         let m = self.probes.len();
         let stack = |t: &Tensor<2>, k: usize| Tensor::cat(vec![t.clone(); k], 0);
-        let (x3, lambda3) = (stack(&x, 3), stack(&lambda, 3));
+        let (x2, lambda2) = (stack(&x, 2), stack(&lambda, 2));
         let ends = if self.bound.is_some() { 3 } else { 1 };
         let (x_ends, lambda_ends) = (stack(&x, ends), stack(&lambda, ends));
         let rows = x.dims()[0];
+        // H at the current u: the explicit law's, then each choice's.
+        let mut here = self.hamiltonian(plant, &x, &lambda, u.clone());
         for _ in 0..newton.sweeps {
             for j in 0..m {
                 let p = newton.probes[j];
@@ -337,17 +344,9 @@ impl Greedy {
                     Tensor::cat(parts, 1)
                 };
                 let u_j = u.clone().narrow(1, j, 1);
-                let probed = Tensor::cat(
-                    vec![
-                        with(u_j.clone() - p),
-                        with(u_j.clone()),
-                        with(u_j.clone() + p),
-                    ],
-                    0,
-                );
-                let h = self.hamiltonian(plant, &x3, &lambda3, probed);
-                let at = |b: usize| h.clone().narrow(0, b * rows, rows);
-                let (below, here, above) = (at(0), at(1), at(2));
+                let probed = Tensor::cat(vec![with(u_j.clone() - p), with(u_j.clone() + p)], 0);
+                let h = self.hamiltonian(plant, &x2, &lambda2, probed);
+                let (below, above) = (h.clone().narrow(0, 0, rows), h.narrow(0, rows, rows));
                 let slope = (above.clone() - below.clone()) * (0.5 / p);
                 let curvature = (above + below - here.clone() * 2.0) * (1.0 / (p * p));
                 let convex = curvature.clone().greater_elem(0.0);
@@ -364,7 +363,7 @@ impl Greedy {
                     &lambda_ends,
                     Tensor::cat(candidates.iter().cloned().map(&with).collect(), 0),
                 );
-                let (mut best, mut lowest) = (u_j, here);
+                let (mut best, mut lowest) = (u_j, here.clone());
                 for (c, candidate) in candidates.into_iter().enumerate() {
                     let h_c = tried.clone().narrow(0, c * rows, rows);
                     let better = h_c.clone().lower(lowest.clone());
@@ -372,6 +371,7 @@ impl Greedy {
                     lowest = lowest.mask_where(better, h_c);
                 }
                 u = with(best);
+                here = lowest;
             }
         }
         u

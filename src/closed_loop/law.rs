@@ -105,7 +105,8 @@ impl std::fmt::Debug for GreedyLaw {
 
 impl GreedyLaw {
     /// The greedy law of `value` (its weights fixed) against `model`;
-    /// [`NotAffine`] where the model is not affine in its inputs.
+    /// [`NotAffine`] for the tanh form where the model is not affine in its
+    /// inputs.
     pub fn new(
         model: Arc<dyn Plant>,
         config: &GreedyConfig,

@@ -94,8 +94,8 @@ fn on_the_full_vehicle_the_newton_steps_find_the_argmin_of_h_over_a_grid() {
         "only {interior} steering angles inside the bound: {u:?}"
     );
 
-    // The training's f32, with the same costates: the differences keep their
-    // digits (the steering-free terms of F cancel exactly).
+    // The training's f32, with the same costates: the differences keep
+    // enough digits.
     let single = Compute::new(BackendKind::Flex, Precision::F32);
     let (plant32, _, _) = vehicle_value_on(VehicleModel::Full, &single, PriorForm::Exp);
     let c = config(InputMatrix::State, Saturation::Clip, default_newton_steps());
