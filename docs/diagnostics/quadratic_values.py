@@ -1,0 +1,113 @@
+"""What shape the cost-to-go of the vehicle's greedy law has, and what
+policy iteration over quadratic values does with it.
+
+    python3 quadratic_values.py VALUE.json STATE.json AGENTS [DT]
+
+STATE.json: the state.json of a checkpoint whose value targets were made
+under the greedy law of `V = c q` (experiments/study/greedy-targets-c.toml,
+trained for 2 iterations); VALUE.json: that checkpoint's value exported with
+`--format json` (for P and c). The first AGENTS of the targets' starts are
+the state set's agents (the fit), the rest the value check's (held out).
+Prints how much of log(J / (c q)) the distance q explains and how much the
+direction does, then runs policy iteration in the class V = e'Me: M fitted
+to the costs of the current law by least squares in relative error, the
+next law the greedy law of e'Me (B(x_e), clip), costs by Euler steps of
+DT (default 0.01 s, the training's) over 10 s with V as the tail at w = 0,
+a path stopped where it leaves the state set. Last, the greedy law of the
+last fit as a formula controller for `tpi audit -c` (docs/results.md, "What the mechanisms bought")."""
+import sys
+
+import numpy as np
+
+from vehicle import B_E, BOUND, LOWER, R, UPPER, X_E, dynamics, greedy, prior, targets, utility
+
+DT = float(sys.argv[4]) if len(sys.argv) > 4 else 0.01
+P, c = prior(sys.argv[1])
+starts, y = targets(sys.argv[2])
+agents = int(sys.argv[3])
+e = starts - X_E
+q = np.einsum("ni,ij,nj->n", e, P, e)
+log_ratio = np.log(y / (c * q))
+explained = lambda features: 1 - np.var(log_ratio - features @ np.linalg.lstsq(features, log_ratio, rcond=None)[0]) / np.var(log_ratio)
+d = e / np.sqrt(q)[:, None]
+pairs = [(i, j) for i in range(5) for j in range(i, 5)]
+ones = np.ones((len(q), 1))
+bins = np.clip(np.digitize(np.log(q), np.quantile(np.log(q), np.linspace(0, 1, 11))) - 1, 0, 9)
+by_q = np.array([[bins[n] == k for k in range(10)] for n in range(len(q))], dtype=float)
+by_direction = np.column_stack([ones, d, np.array([d[:, i] * d[:, j] for i, j in pairs]).T])
+print(f"median J / (c q) {np.median(y / (c * q)):.3f}; of the variance of log(J / (c q)):")
+print(f"  q in ten bins explains {explained(by_q):.1%}, a quadratic in the direction e / sqrt(q) {explained(by_direction):.1%}")
+
+
+def cost(M, x0):
+    x, J, alive = x0.copy(), np.zeros(len(x0)), np.ones(len(x0), bool)
+    for _ in range(round(10 / DT)):
+        u = greedy(2 * (x - X_E) @ M)
+        J += np.where(alive, utility(x, u) * DT, 0.0)
+        step = x + dynamics(x, u) * DT
+        alive &= ~((step < LOWER) | (step > UPPER)).any(1)
+        x = np.where(alive[:, None], step, x)
+    return J + np.einsum("ni,ij,nj->n", x - X_E, M, x - X_E)
+
+
+# The plant's mirror (v_y, omega_r, phi, y to minus themselves) keeps V even:
+# no product of v_x with a lateral state.
+even = [(i, j) for i, j in pairs if (i == 0) == (j == 0)]
+
+
+def fit(x0, J):
+    e = x0 - X_E
+    features = np.array([e[:, i] * e[:, j] * (1 if i == j else 2) for i, j in even]).T
+    weight = 1 / np.maximum(J, 1e-3)
+    coefficients = np.linalg.lstsq(features * weight[:, None], J * weight, rcond=None)[0]
+    M = np.zeros((5, 5))
+    for k, (i, j) in enumerate(even):
+        M[i, j] = M[j, i] = coefficients[k]
+    return M
+
+
+fitted, held_out = starts[:agents], starts[agents:]
+M = c * P
+for k in range(5):
+    J = cost(M, held_out)
+    gain = -(M @ B_E).T / R[:, None]
+    fit_to_law = fit(fitted, cost(M, fitted))
+    V = np.einsum("ni,ij,nj->n", held_out - X_E, fit_to_law, held_out - X_E)
+    name = "the greedy law of c q" if k == 0 else f"the greedy law of the fit to law {k - 1}"
+    print(
+        f"law {k}, {name}: held-out J mean {J.mean():.2f}; "
+        f"steering gain on phi {gain[0, 3]:.0f}, y {gain[0, 4]:.0f}, v_y {gain[0, 1]:.0f}, omega_r {gain[0, 2]:.0f}; "
+        f"the quadratic fitted to its costs: held-out median V/J {np.median(V / J):.3f} "
+        f"(quartiles {np.percentile(V / J, 25):.3f}-{np.percentile(V / J, 75):.3f})"
+    )
+    M = fit_to_law
+
+gain = -(M @ B_E).T / R[:, None]
+print("the greedy law of the last fit (law 5), for `tpi audit -c`:")
+errors = ["(v_x - 10)", "v_y", "omega_r", "phi", "y"]
+print(
+    "formula:"
+    + "; ".join(
+        f"min(max({' + '.join(f'{float(gain[j, i])!r}*{errors[i]}' for i in range(5) if gain[j, i] != 0)}, "
+        f"{-float(BOUND[j])!r}), {float(BOUND[j])!r})"
+        for j in range(2)
+    )
+)
+
+# The two-level class c_lon q_lon + c_lat q_lat (P is block-diagonal: v_x
+# alone, the four lateral states), iterated the same way from the check's
+# starts: the levels fitted to the current law's costs by least squares in
+# relative error.
+e = held_out - X_E
+q_lon = P[0, 0] * e[:, 0] ** 2
+levels = np.column_stack([q_lon, np.einsum("ni,ij,nj->n", e, P, e) - q_lon])
+c_lon, c_lat = c, c
+for k in range(8):
+    M = P.copy()
+    M[0, :] *= c_lon
+    M[1:, :] *= c_lat
+    J = cost(M, held_out)
+    V = levels @ np.array([c_lon, c_lat])
+    print(f"two levels, round {k}: c_lon {c_lon / c:.3f} c, c_lat {c_lat / c:.3f} c; J mean {J.mean():.2f}, median V/J {np.median(V / J):.3f}")
+    weight = 1 / np.maximum(J, 1e-3)
+    c_lon, c_lat = np.linalg.lstsq(levels * weight[:, None], J * weight, rcond=None)[0]
