@@ -31,7 +31,7 @@ mirror_in = np.array(net["mirror"]["inputs"])
 mirror_out = np.array(net["mirror"]["outputs"])
 p = net["prior"]
 P, c, floor = np.array(p["P"]), p["scale"], p["floor"]
-assert p["form"] == "unit", "the reader here is the unit prior's: V = q (floor + c softplus(z))"
+assert p["form"] == "unit" and net["head"] == "softplus", "this reader is the unit prior's: V = q (floor + c s)"
 
 
 def last(x):
@@ -45,7 +45,8 @@ def last(x):
 def value_of(x):
     z = (last(x) + mirror_out * last(x * mirror_in)) / 2
     e = x - X_E
-    return np.einsum("ni,ij,nj->n", e, P, e) * (floor + c * np.logaddexp(0, z)[:, 0])
+    s = np.array(net["scale"]) * np.logaddexp(0, z)  # the network's output
+    return np.einsum("ni,ij,nj->n", e, P, e) * (floor + c * s[:, 0])
 
 
 def gradient(x, h=1e-4):
