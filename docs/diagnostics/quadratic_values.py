@@ -94,13 +94,22 @@ print(
     )
 )
 
+# The one-level class k q, iterated as the calibration makes its level: k
+# the sum of the current law's costs over the sum of q.
+e = held_out - X_E
+q_held_out = np.einsum("ni,ij,nj->n", e, P, e)
+k = c
+for r in range(5):
+    J = cost(k * P, held_out)
+    print(f"one level, round {r}: k {k / c:.3f} c; J mean {J.mean():.2f}, median V/J {np.median(k * q_held_out / J):.3f}")
+    k = J.sum() / q_held_out.sum()
+
 # The two-level class c_lon q_lon + c_lat q_lat (P is block-diagonal: v_x
 # alone, the four lateral states), iterated the same way from the check's
 # starts: the levels fitted to the current law's costs by least squares in
 # relative error.
-e = held_out - X_E
 q_lon = P[0, 0] * e[:, 0] ** 2
-levels = np.column_stack([q_lon, np.einsum("ni,ij,nj->n", e, P, e) - q_lon])
+levels = np.column_stack([q_lon, q_held_out - q_lon])
 c_lon, c_lat = c, c
 for k in range(8):
     M = P.copy()
