@@ -13,8 +13,9 @@ direction does, then runs policy iteration in the class V = e'Me: M fitted
 to the costs of the current law by least squares in relative error, the
 next law the greedy law of e'Me (B(x_e), clip), costs by Euler steps of
 DT (default 0.01 s, the training's) over 10 s with V as the tail at w = 0,
-a path stopped where it leaves the state set. Last, the greedy law of the
-last fit as a formula controller for `tpi audit -c` (docs/results.md, "What the mechanisms bought")."""
+a path stopped where it leaves the state set. Then the greedy law of the
+last fit, and a blend of it with the greedy law of `c q`, as formula
+controllers for `tpi audit -c "$(cat law.formula)"` (docs/results.md, "What the mechanisms bought")."""
 import sys
 
 import numpy as np
@@ -83,16 +84,38 @@ for k in range(5):
     M = fit_to_law
 
 gain = -(M @ B_E).T / R[:, None]
-print("the greedy law of the last fit (law 5), for `tpi audit -c`:")
 errors = ["(v_x - 10)", "v_y", "omega_r", "phi", "y"]
-print(
-    "formula:"
-    + "; ".join(
-        f"min(max({' + '.join(f'{float(gain[j, i])!r}*{errors[i]}' for i in range(5) if gain[j, i] != 0)}, "
-        f"{-float(BOUND[j])!r}), {float(BOUND[j])!r})"
-        for j in range(2)
+
+
+def formula(rows):
+    """`tpi audit -c` text of the law clip(row_j) per control, each row a
+    list of (coefficient text, error) terms."""
+    return "formula:" + "; ".join(
+        f"min(max({' + '.join(f'{k}*{x}' for k, x in row)}, {-float(BOUND[j])!r}), {float(BOUND[j])!r})"
+        for j, row in enumerate(rows)
     )
-)
+
+
+# The greedy law of the last fit (law 5), and a blend: the greedy law of c q
+# near x_e and the last fit's away from it, gains (1 - s) K_cq + s K_fit with
+# s = q / (q + 1) (the greedy law of e'((1 - s) c P + s M)e without the terms
+# from the slope of s). Written as formula controllers to law.formula and
+# blend.formula in the working folder.
+cq_gain = -(c * P @ B_E).T / R[:, None]
+q_text = " + ".join(f"{float(P[i, j])!r}*{errors[i]}*{errors[j]}" for i in range(5) for j in range(5) if P[i, j] != 0)
+s = f"(({q_text})/(({q_text}) + 1))"
+with open("law.formula", "w") as f:
+    f.write(formula([[(repr(float(gain[j, i])), errors[i]) for i in range(5) if gain[j, i] != 0] for j in range(2)]))
+with open("blend.formula", "w") as f:
+    f.write(
+        formula(
+            [
+                [(f"((1 - {s})*{float(cq_gain[j, i])!r} + {s}*{float(gain[j, i])!r})", errors[i]) for i in range(5) if gain[j, i] != 0]
+                for j in range(2)
+            ]
+        )
+    )
+print("wrote law.formula and blend.formula")
 
 # The one-level class k q, iterated as the calibration makes its level: k
 # the sum of the current law's costs over the sum of q.
