@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from vehicle import B_E, LOWER, NAMES, UPPER, X_E, greedy, targets, utility, dynamics
+from vehicle import B_E, LOWER, NAMES, UPPER, dynamics, greedy, quadratic, targets, utility
 
 value = json.load(open(sys.argv[1]))
 net, tensors = value["networks"]["value"], value["tensors"]
@@ -44,9 +44,8 @@ def last(x):
 
 def value_of(x):
     z = (last(x) + mirror_out * last(x * mirror_in)) / 2
-    e = x - X_E
     s = np.array(net["scale"]) * np.logaddexp(0, z)  # the network's output
-    return np.einsum("ni,ij,nj->n", e, P, e) * (floor + c * s[:, 0])
+    return quadratic(P, x) * (floor + c * s[:, 0])
 
 
 def gradient(x, h=1e-4):
@@ -67,7 +66,8 @@ for k in range(1000):
     x = x + dynamics(x, u) * 0.01
     left = ((x < LOWER) | (x > UPPER)).any(1) & np.isnan(exit_time)
     exit_time[left] = (k + 1) * 0.01
-u, g = greedy(gradient(x)), gradient(x)
+g = gradient(x)
+u = greedy(g)
 np.set_printoptions(precision=3, suppress=True, linewidth=150)
 print(f"starts {len(x)}: cost over 10 s median {np.median(cost):.2f}, more than 100 from {np.sum(cost > 100)}")
 print(f"left the state set: {np.sum(~np.isnan(exit_time))}, median time {np.nanmedian(exit_time):.2f} s")

@@ -15,19 +15,21 @@ next law the greedy law of e'Me (B(x_e), clip), costs by Euler steps of
 DT (default 0.01 s, the training's) over 10 s with V as the tail at w = 0,
 a path stopped where it leaves the state set. Then the greedy law of the
 last fit, and a blend of it with the greedy law of `c q`, as formula
-controllers for `tpi audit -c "$(cat law.formula)"` (docs/results.md, "What the mechanisms bought")."""
+controllers for `tpi audit -c "$(cat law.formula)"`; last, the same
+iteration in the classes `k q` (one level) and `c_lon q_lon + c_lat q_lat`
+(two levels) (docs/results.md, "What the mechanisms bought")."""
 import sys
 
 import numpy as np
 
-from vehicle import B_E, BOUND, LOWER, R, UPPER, X_E, dynamics, greedy, prior, targets, utility
+from vehicle import BOUND, LOWER, UPPER, X_E, dynamics, gain, greedy, prior, quadratic, targets, utility
 
 DT = float(sys.argv[4]) if len(sys.argv) > 4 else 0.01
 P, c = prior(sys.argv[1])
 starts, y = targets(sys.argv[2])
 agents = int(sys.argv[3])
 e = starts - X_E
-q = np.einsum("ni,ij,nj->n", e, P, e)
+q = quadratic(P, starts)
 log_ratio = np.log(y / (c * q))
 explained = lambda features: 1 - np.var(log_ratio - features @ np.linalg.lstsq(features, log_ratio, rcond=None)[0]) / np.var(log_ratio)
 d = e / np.sqrt(q)[:, None]
@@ -48,7 +50,7 @@ def cost(M, x0):
         step = x + dynamics(x, u) * DT
         alive &= ~((step < LOWER) | (step > UPPER)).any(1)
         x = np.where(alive[:, None], step, x)
-    return J + np.einsum("ni,ij,nj->n", x - X_E, M, x - X_E)
+    return J + quadratic(M, x)
 
 
 # The plant's mirror (v_y, omega_r, phi, y to minus themselves) keeps V even:
@@ -68,22 +70,23 @@ def fit(x0, J):
 
 
 fitted, held_out = starts[:agents], starts[agents:]
+q_held_out = q[agents:]
 M = c * P
 for k in range(5):
     J = cost(M, held_out)
-    gain = -(M @ B_E).T / R[:, None]
+    K = gain(M)
     fit_to_law = fit(fitted, cost(M, fitted))
-    V = np.einsum("ni,ij,nj->n", held_out - X_E, fit_to_law, held_out - X_E)
+    V = quadratic(fit_to_law, held_out)
     name = "the greedy law of c q" if k == 0 else f"the greedy law of the fit to law {k - 1}"
     print(
         f"law {k}, {name}: held-out J mean {J.mean():.2f}; "
-        f"steering gain on phi {gain[0, 3]:.0f}, y {gain[0, 4]:.0f}, v_y {gain[0, 1]:.0f}, omega_r {gain[0, 2]:.0f}; "
+        f"steering gain on phi {K[0, 3]:.0f}, y {K[0, 4]:.0f}, v_y {K[0, 1]:.0f}, omega_r {K[0, 2]:.0f}; "
         f"the quadratic fitted to its costs: held-out median V/J {np.median(V / J):.3f} "
         f"(quartiles {np.percentile(V / J, 25):.3f}-{np.percentile(V / J, 75):.3f})"
     )
     M = fit_to_law
 
-gain = -(M @ B_E).T / R[:, None]
+K = gain(M)
 errors = ["(v_x - 10)", "v_y", "omega_r", "phi", "y"]
 
 
@@ -101,16 +104,16 @@ def formula(rows):
 # s = q / (q + 1) (the greedy law of e'((1 - s) c P + s M)e without the terms
 # from the slope of s). Written as formula controllers to law.formula and
 # blend.formula in the working folder.
-cq_gain = -(c * P @ B_E).T / R[:, None]
+K_cq = gain(c * P)
 q_text = " + ".join(f"{float(P[i, j])!r}*{errors[i]}*{errors[j]}" for i in range(5) for j in range(5) if P[i, j] != 0)
 s = f"(({q_text})/(({q_text}) + 1))"
 with open("law.formula", "w") as f:
-    f.write(formula([[(repr(float(gain[j, i])), errors[i]) for i in range(5) if gain[j, i] != 0] for j in range(2)]))
+    f.write(formula([[(repr(float(K[j, i])), errors[i]) for i in range(5) if K[j, i] != 0] for j in range(2)]))
 with open("blend.formula", "w") as f:
     f.write(
         formula(
             [
-                [(f"((1 - {s})*{float(cq_gain[j, i])!r} + {s}*{float(gain[j, i])!r})", errors[i]) for i in range(5) if gain[j, i] != 0]
+                [(f"((1 - {s})*{float(K_cq[j, i])!r} + {s}*{float(K[j, i])!r})", errors[i]) for i in range(5) if K[j, i] != 0]
                 for j in range(2)
             ]
         )
@@ -119,8 +122,6 @@ print("wrote law.formula and blend.formula")
 
 # The one-level class k q, iterated as the calibration makes its level: k
 # the sum of the current law's costs over the sum of q.
-e = held_out - X_E
-q_held_out = np.einsum("ni,ij,nj->n", e, P, e)
 k = c
 for r in range(5):
     J = cost(k * P, held_out)
@@ -131,7 +132,7 @@ for r in range(5):
 # alone, the four lateral states), iterated the same way from the check's
 # starts: the levels fitted to the current law's costs by least squares in
 # relative error.
-q_lon = P[0, 0] * e[:, 0] ** 2
+q_lon = P[0, 0] * (held_out[:, 0] - X_E[0]) ** 2
 levels = np.column_stack([q_lon, q_held_out - q_lon])
 c_lon, c_lat = c, c
 for k in range(8):

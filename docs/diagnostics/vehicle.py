@@ -57,6 +57,17 @@ def greedy(gradient):
     return np.clip(-(gradient @ B_E) / R / 2, -BOUND, BOUND)
 
 
+def quadratic(M, x):
+    """e'Me per row, e = x - x_e."""
+    e = x - X_E
+    return np.einsum("ni,ij,nj->n", e, M, e)
+
+
+def gain(M):
+    """K of the greedy law of V = e'Me before the clip, u = K e: -R^-1 B(x_e)' M."""
+    return -(M @ B_E).T / R[:, None]
+
+
 def targets(state_json):
     """The value targets a checkpoint holds: starts [S, 5] and costs y [S]."""
     t = json.load(open(state_json))["targets"]
