@@ -147,7 +147,7 @@ pub fn has_networks(experiment: &Experiment) -> bool {
 fn widest_hidden(experiment: &Experiment) -> usize {
     match &experiment.value {
         ValueConfig::Mlp(m) => m.hidden.iter().copied().max().unwrap_or(1),
-        ValueConfig::Quadratic => 1,
+        ValueConfig::Quadratic | ValueConfig::Blend(_) => 1,
     }
 }
 

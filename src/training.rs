@@ -10,7 +10,7 @@ use std::time::Instant;
 use burn::module::Module;
 use serde_json::json;
 
-use crate::approximator::{Approximator, Networks, PriorValues, Value, monomials};
+use crate::approximator::{Approximator, BlendValues, Networks, PriorValues, Value, monomials};
 use crate::closed_loop::{Law, StepCheck};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
@@ -172,6 +172,14 @@ impl Run {
     pub fn prior(&self) -> Option<PriorValues> {
         match self.trainer.value() {
             Value::Prior(p) => Some(p.values()),
+            _ => None,
+        }
+    }
+
+    /// The blended value's constants and learnt `M`, where the value is one.
+    pub fn blend(&self) -> Option<BlendValues> {
+        match self.trainer.value() {
+            Value::Blend(b) => Some(b.values()),
             _ => None,
         }
     }

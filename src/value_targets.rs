@@ -50,6 +50,11 @@ pub struct TargetsConfig {
     /// The costate term's weight beside `mean|H|`; 0 leaves it out (and
     /// the rollouts undifferentiated).
     pub costate: f64,
+    /// The rollouts' Euler step (s); default the state set's. A stiff
+    /// greedy law pays a different cost at the training's step than the
+    /// continuous loop does (docs/results.md, "The blended value").
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
 }
 
 impl Default for TargetsConfig {
@@ -60,6 +65,7 @@ impl Default for TargetsConfig {
             horizon: 10.0,
             weight: 1.0,
             costate: 0.0,
+            dt: None,
         }
     }
 }
@@ -80,6 +86,9 @@ impl TargetsConfig {
             );
         }
         positive("value_targets.horizon", self.horizon)?;
+        if let Some(dt) = self.dt {
+            positive("value_targets.dt", dt)?;
+        }
         for (field, weight) in [
             ("value_targets.weight", self.weight),
             ("value_targets.costate", self.costate),

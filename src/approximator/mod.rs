@@ -7,6 +7,7 @@
 //! `dV/dx` itself, used as a constant in the policy phase where omega is fixed.
 
 mod activation;
+mod blend;
 pub mod fused;
 mod greedy;
 mod linear;
@@ -17,6 +18,7 @@ mod quadratic;
 
 pub use activation::{Activation, Head};
 pub(crate) use activation::{SELU_ALPHA, SELU_LAMBDA};
+pub use blend::{BlendConfig, BlendValue, BlendValues, cholesky};
 pub use greedy::{Greedy, GreedyConfig, InputMatrix, NotAffine, Saturation, default_newton_steps};
 pub use linear::LinearMap;
 pub use mlp::{AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig};
@@ -45,6 +47,8 @@ pub enum ValueConfig {
     Quadratic,
     /// A fully connected network.
     Mlp(MlpConfig),
+    /// `c q` near the operating point, a learnt quadratic away from it.
+    Blend(BlendConfig),
 }
 
 /// Policy (control or disturbance) approximator kinds.
@@ -63,6 +67,9 @@ pub enum PolicyConfig {
 impl ValueConfig {
     /// Check the settings for a plant of `n` states.
     pub fn validate(&self, n: usize) -> Check {
+        if let ValueConfig::Blend(blend) = self {
+            blend.validate(n)?;
+        }
         if let ValueConfig::Mlp(mlp) = self {
             mlp::validate("value", mlp, 1, "the value")?;
             if mlp.anchor.is_some() {
@@ -100,23 +107,7 @@ impl ValueConfig {
                     matrix("value.prior.P", p, n, Some(n), "n x n")?;
                 }
 
-                match scale {
-                    Some(PriorScale::Given(c)) if !(c.is_finite() && *c > 0.0) => {
-                        return invalid(
-                            "value.prior.scale",
-                            format!("expected a positive number or \"{CALIBRATED}\", got {c}"),
-                        );
-                    }
-                    Some(PriorScale::Named(word)) if word != CALIBRATED => {
-                        return invalid(
-                            "value.prior.scale",
-                            format!(
-                                "expected a positive number or \"{CALIBRATED}\", got \"{word}\""
-                            ),
-                        );
-                    }
-                    _ => {}
-                }
+                prior::validate_scale("value.prior.scale", scale.as_ref())?;
                 if *form == PriorForm::Anchored {
                     return invalid(
                         "value.prior.form",
@@ -218,6 +209,8 @@ pub enum Value {
     Mlp(Mlp),
     /// A network on the Riccati quadratic, `V = q (offset + s)`.
     Prior(PriorValue),
+    /// `c q` near `x_e`, a learnt quadratic away from it.
+    Blend(BlendValue),
 }
 
 /// A policy approximator (control or disturbance) chosen by the experiment.
@@ -244,6 +237,13 @@ impl Value {
     ) -> Self {
         match config {
             ValueConfig::Quadratic => Value::Quadratic(QuadraticValue::zeros(n, compute)),
+            ValueConfig::Blend(blend) => {
+                let (values, _) = prior.expect("a blend's prior is resolved with its structure");
+                Value::Blend(
+                    BlendValue::new(&values, blend.width, None, mirror, compute)
+                        .expect("the structure checks that c P is positive definite"),
+                )
+            }
             ValueConfig::Mlp(mlp) => {
                 let network = Mlp::new(mlp, n, 1, compute, rng)
                     .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)));
@@ -315,6 +315,7 @@ impl Approximator for Value {
             Value::Quadratic(v) => v.forward(x),
             Value::Mlp(v) => v.forward(x),
             Value::Prior(v) => v.forward(x),
+            Value::Blend(v) => v.forward(x),
         }
     }
 
@@ -323,6 +324,7 @@ impl Approximator for Value {
             Value::Quadratic(v) => v.forward_tangent(x, xdot),
             Value::Mlp(v) => v.forward_tangent(x, xdot),
             Value::Prior(v) => v.forward_tangent(x, xdot),
+            Value::Blend(v) => v.forward_tangent(x, xdot),
         }
     }
 
@@ -331,6 +333,7 @@ impl Approximator for Value {
             Value::Quadratic(v) => v.linear_weights(),
             Value::Mlp(v) => v.linear_weights(),
             Value::Prior(v) => v.linear_weights(),
+            Value::Blend(v) => v.linear_weights(),
         }
     }
 }
@@ -341,6 +344,7 @@ impl ValueFunction for Value {
             Value::Quadratic(v) => v.input_gradient(x),
             Value::Mlp(v) => v.input_gradient(x),
             Value::Prior(v) => v.input_gradient(x),
+            Value::Blend(v) => v.input_gradient(x),
         }
     }
 
@@ -349,6 +353,7 @@ impl ValueFunction for Value {
             Value::Quadratic(v) => v.time_derivative(x, xdot),
             Value::Mlp(v) => v.time_derivative(x, xdot),
             Value::Prior(v) => v.time_derivative(x, xdot),
+            Value::Blend(v) => v.time_derivative(x, xdot),
         }
     }
 }
@@ -359,6 +364,10 @@ impl Value {
     pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, Option<[Tensor<1>; 2]>) {
         match self {
             Value::Prior(v) => {
+                let (gradient, levels) = v.gradient_and_levels(x);
+                (gradient, Some(levels))
+            }
+            Value::Blend(v) => {
                 let (gradient, levels) = v.gradient_and_levels(x);
                 (gradient, Some(levels))
             }

@@ -190,6 +190,12 @@ pub fn run(args: TrainArgs) -> Result<()> {
             prior.scale
         );
     }
+    if let Some(blend) = run.blend() {
+        eprintln!(
+            "value: V = c q + s (m - c q), s = q / (q + q0), m = (x - x_e)' M (x - x_e) learnt from M = c P, c = {:.4}, q0 = {}",
+            blend.scale, blend.width
+        );
+    }
     let stop = super::stop_on_ctrl_c();
     let folder = run.folder().to_path_buf();
     let mut progress = Progress {

@@ -32,6 +32,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../experiments/vehicle-anchored.toml"),
     ),
     (
+        "vehicle-blend",
+        include_str!("../../experiments/vehicle-blend.toml"),
+    ),
+    (
         "vehicle-expression",
         include_str!("../../experiments/vehicle-expression.toml"),
     ),

@@ -179,6 +179,12 @@ impl Experiment {
                     floor: 0.0,
                 }),
             },
+            ValueConfig::Blend(blend) => Some(PriorSettings {
+                form: Default::default(),
+                p: blend.p.as_ref(),
+                scale: PriorScale::resolve(blend.scale.as_ref()),
+                floor: 0.0,
+            }),
             ValueConfig::Quadratic => None,
         }
     }
@@ -187,7 +193,7 @@ impl Experiment {
     pub fn value_integral(&self) -> Option<IntegralConfig> {
         match &self.value {
             ValueConfig::Mlp(mlp) => mlp.integral,
-            ValueConfig::Quadratic => None,
+            ValueConfig::Quadratic | ValueConfig::Blend(_) => None,
         }
     }
 
@@ -222,7 +228,7 @@ impl Experiment {
     /// The mirror the networks keep: [`mirror`](Self::mirror) where any
     /// approximator is a network (linear ones and the quadratic value ignore it).
     pub fn network_mirror(&self) -> Option<MirrorSigns> {
-        let has_networks = matches!(self.value, ValueConfig::Mlp(_))
+        let has_networks = matches!(self.value, ValueConfig::Mlp(_) | ValueConfig::Blend(_))
             || [&self.policy, &self.disturbance]
                 .iter()
                 .any(|p| matches!(p, PolicyConfig::Mlp(_)));

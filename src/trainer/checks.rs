@@ -21,7 +21,7 @@ impl Trainer {
         let (value, law) = (self.value.valid(), self.law().valid());
         let disturbance = self.disturbance.as_ref().map(|d| d.network.valid());
         let (agents, starts) = (self.state_set.states(), self.check_starts.clone());
-        let dt = self.experiment.state_set.dt;
+        let dt = targets.config().dt.unwrap_or(self.experiment.state_set.dt);
         let (plant, space, compute) = (self.plant.as_ref(), self.state_set.space(), &self.compute);
         if let Some(targets) = &mut self.targets {
             let starts = (&agents, &starts);

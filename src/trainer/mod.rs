@@ -94,7 +94,8 @@ pub struct Diagnostics {
     pub positive_share: f64,
     /// Mean utility `l` over the agents.
     pub mean_utility: f64,
-    /// Mean of the value network's own output `s` (a prior's network).
+    /// Mean of the value network's own output `s` (a prior's network);
+    /// on the blended value, `sum (m - c q) / sum c q`.
     pub network_level: Option<f64>,
     /// `sum c q / sum V`: the prior's scaled quadratic's share of `V`.
     pub prior_share: Option<f64>,

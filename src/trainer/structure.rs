@@ -8,7 +8,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::approximator::{
-    AnchorValues, PolicyConfig, PriorSettings, PriorValues, Scale, symmetrised,
+    AnchorValues, PolicyConfig, PriorSettings, PriorValues, Scale, ValueConfig, cholesky,
+    symmetrised,
 };
 use crate::closed_loop::{Disturbance, Law, LinearFeedback};
 use crate::compute::Compute;
@@ -73,6 +74,18 @@ pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<St
             mirror.as_ref(),
         )?),
     };
+    if let (ValueConfig::Blend(_), Some((values, _))) = (&experiment.value, &prior) {
+        let n = values.state.len();
+        if cholesky(&values.p, n).is_none() {
+            return Err(fail(
+                "value.P",
+                format!(
+                    "P = {:?} is not positive definite: the blend's learnt quadratic starts at its Cholesky factor",
+                    values.p
+                ),
+            ));
+        }
+    }
     let linearisation = linearise(plant.as_ref(), &exact);
     let worst_case = linearisation
         .riccati(true)

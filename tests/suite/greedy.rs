@@ -212,7 +212,7 @@ fn the_greedy_law_of_the_riccati_value_is_the_riccati_gain() {
 }
 
 /// `d^2 V / dx^2` at `x` by central differences of `V` (f64).
-fn hessian(value: &Value, x: &[f64], compute: &Compute) -> Vec<f64> {
+pub(super) fn hessian(value: &Value, x: &[f64], compute: &Compute) -> Vec<f64> {
     let n = x.len();
     let h = 1e-4;
     let at = |d: &[(usize, f64)]| {

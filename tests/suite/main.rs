@@ -10,6 +10,7 @@ mod approximators;
 mod ascent;
 mod audit;
 mod audit_step;
+mod blend;
 mod checkpoint;
 mod cli;
 mod diagnostics;

@@ -19,7 +19,8 @@ use rand::Rng;
 use tract_onnx::prelude::*;
 
 use tpi::approximator::{
-    Approximator, LinearMap, Mirror, Mlp, Policy, PriorValue, QuadraticValue, Value,
+    Approximator, BlendValue, LinearMap, Mirror, Mlp, Policy, PriorForm, PriorValue, PriorValues,
+    QuadraticValue, Value,
 };
 use tpi::closed_loop::Law;
 use tpi::compute::{Compute, to_vec};
@@ -178,6 +179,19 @@ pub(crate) fn value_in(value: &Value, n: usize, compute: &Compute) -> Value {
             compute,
         )),
         Value::Mlp(mlp) => Value::Mlp(mlp_in(mlp, compute)),
+        Value::Blend(b) => {
+            let values = b.values();
+            let prior = PriorValues {
+                p: values.p,
+                state: values.state,
+                scale: values.scale,
+                form: PriorForm::OnePlus,
+                floor: 0.0,
+            };
+            Value::Blend(
+                BlendValue::new(&prior, values.width, Some(&values.m), None, compute).unwrap(),
+            )
+        }
         Value::Prior(p) => Value::Prior(PriorValue::new(
             mlp_in(&p.network, compute),
             p.values(),
@@ -397,6 +411,17 @@ fn a_pendulum_run_exports_as_onnx_equal_to_tpi() {
         "pendulum",
         60,
     );
+    check_run(&dir, &experiment, &run);
+}
+
+/// The blended value's export: `M` moved from `c P` by a value rate of
+/// 0.05, so a graph that read `c P` in its place would not match.
+#[test]
+fn a_blended_vehicle_run_exports_as_onnx_equal_to_tpi() {
+    let dir = scratch("onnx-vehicle-blend");
+    let text = crate::blend::vehicle_with_value(crate::blend::BLEND)
+        .replace("lr_value = 1e-4", "lr_value = 5e-2");
+    let (experiment, run) = train(&dir, &text, "vehicle-blend", 30);
     check_run(&dir, &experiment, &run);
 }
 

@@ -110,6 +110,19 @@ fn a_resumed_run_with_value_checks_an_integral_residual_and_targets_is_bit_ident
     );
 }
 
+/// The blended value with its targets rolled out at their own step
+/// (refreshed every 7): the resumed run is the straight one.
+#[test]
+fn a_resumed_blend_run_with_targets_at_their_own_step_is_bit_identical() {
+    let dir = scratch("vehicle-blend");
+    let text = format!(
+        "{}\n[value_targets]\nevery = 7\nstarts = 8\nhorizon = 0.6\nweight = 10.0\ndt = 0.005\n",
+        crate::blend::vehicle_with_value(crate::blend::BLEND)
+    );
+    let experiment = small(&dir, &text, "small-vehicle-blend");
+    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
+}
+
 /// The safety net at a hair trigger (a 2% rise over 3 iterations is a
 /// blow-up, every checkpoint healthy): the rollbacks happen, each goes back
 /// to a checkpoint and halves the policy and disturbance rates, metrics.csv

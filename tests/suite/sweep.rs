@@ -396,8 +396,9 @@ fn the_shipped_sweep_files_load() {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         let sweep = Sweep::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        // The smallest shipped study is two configurations at three seeds.
-        assert!(sweep.points.len() >= 6, "{}", path.display());
+        // The smallest shipped study is one configuration at three seeds
+        // (blend-study-h.toml, a row beside blend-study.toml's).
+        assert!(sweep.points.len() >= 3, "{}", path.display());
         count += 1;
     }
     assert!(count >= 2);

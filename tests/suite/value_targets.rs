@@ -46,6 +46,7 @@ fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
         horizon: 2.0,
         weight: 1.0,
         costate: 1.0,
+        dt: None,
     };
     let mut targets = Targets::new(config, &space, &compute);
     // The agents again as the check's starts: twice the same targets.
@@ -126,6 +127,7 @@ fn costate_targets_are_the_central_differences_of_the_targets() {
                 horizon: 1.3,
                 weight: 1.0,
                 costate,
+                dt: None,
             },
             &space,
             &compute,

@@ -14,7 +14,9 @@
 
 mod settings;
 
-pub use settings::{CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, Scale};
+pub use settings::{
+    CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, Scale, validate_scale,
+};
 
 use burn::module::Module;
 use burn::tensor::Tensor;

@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::approximator::Head;
+use crate::validate::{Check, invalid};
 
 /// A value network's prior: `V = q(x) g(s(x))` with
 /// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
@@ -80,6 +81,21 @@ impl<'de> Deserialize<'de> for PriorScale {
 
 /// The word that asks for a calibrated scale.
 pub const CALIBRATED: &str = "calibrated";
+
+/// Check a scale as written at `field`: positive, or the word.
+pub fn validate_scale(field: &str, scale: Option<&PriorScale>) -> Check {
+    match scale {
+        Some(PriorScale::Given(c)) if !(c.is_finite() && *c > 0.0) => invalid(
+            field,
+            format!("expected a positive number or \"{CALIBRATED}\", got {c}"),
+        ),
+        Some(PriorScale::Named(word)) if word != CALIBRATED => invalid(
+            field,
+            format!("expected a positive number or \"{CALIBRATED}\", got \"{word}\""),
+        ),
+        _ => Ok(()),
+    }
+}
 
 /// `c` as a run resolves it.
 #[derive(Debug, Clone, Copy, PartialEq)]

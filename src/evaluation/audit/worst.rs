@@ -1,5 +1,6 @@
 //! The worst-case cost: `sup_w J_T(x0; w)` from every start, by the
-//! ascent, its first restart from the linearisation's worst disturbance.
+//! ascent, its first restart from the linearisation's worst disturbance or
+//! a run's trained one, whichever pays more.
 
 use burn::module::Module;
 
@@ -50,7 +51,8 @@ fn search_cost(
         .map_or(0.1, |b| 0.1 * b.iter().copied().fold(0.0, f64::max));
     let mut w = noise(rows, per_row, sigma, 1);
     let first = problem(target, controller, starts.concat(), starts.len(), horizon);
-    w[..starts.len() * per_row].copy_from_slice(&linear_worst_case(target, &first, settings));
+    w[..starts.len() * per_row]
+        .copy_from_slice(&first_signals(target, controller, &first, settings));
     let ascent = ascend(
         &p,
         Objective::Cost,
@@ -63,35 +65,75 @@ fn search_cost(
     (ascent, states)
 }
 
-/// The first restart's signals: the linearisation's worst disturbance `w* =
-/// L (x - x_e)` along the closed loop it drives, within the bound (a start
-/// near the answer for a controller near the linearisation's); zero where
-/// the linearisation has no game Riccati solution.
-fn linear_worst_case(target: &AuditPlant, p: &Problem, settings: &AuditSettings) -> Vec<f64> {
+/// The first restart's signals, per start the costlier of two: the
+/// linearisation's worst disturbance `w* = L (x - x_e)` along the closed
+/// loop it drives (a start near the answer for a controller near the
+/// linearisation's; zero where the linearisation has no game Riccati
+/// solution), and a run's trained disturbance along its own loop. A
+/// saturated law gives the ascent little slope, so from `w*` alone it can
+/// stop below what the trained disturbance already pays: on the blended
+/// value's greedy law it did at 54 of 64 starts (docs/results.md, "The
+/// blended value").
+fn first_signals(
+    target: &AuditPlant,
+    controller: &Controller,
+    p: &Problem,
+    settings: &AuditSettings,
+) -> Vec<f64> {
     let (b, k, q) = (p.rows, p.horizon.steps, p.q());
-    let Ok(parts) = controller::riccati_gain(&target.experiment) else {
-        return vec![0.0; b * k * q];
+    let linear = controller::riccati_gain(&target.experiment)
+        .ok()
+        .map(|parts| {
+            LinearFeedback::new(
+                parts.disturbance_gain,
+                &parts.state,
+                vec![0.0; q],
+                None,
+                &target.compute,
+            )
+        });
+    let mut w = linear
+        .as_ref()
+        .and_then(|f| feedback_signal(p, &Disturbance::Linear(f), |x| f.forward(x), settings))
+        .unwrap_or_else(|| vec![0.0; b * k * q]);
+    let trained = controller.disturbance.as_ref().map(|d| d.valid());
+    let Some(trained) = trained
+        .as_ref()
+        .and_then(|d| feedback_signal(p, &Disturbance::Feedback(d), |x| d.forward(x), settings))
+    else {
+        return w;
     };
-    let zero = vec![0.0; q];
-    let feedback = LinearFeedback::new(
-        parts.disturbance_gain,
-        &parts.state,
-        zero,
-        None,
-        &target.compute,
-    );
-    let states = p.rollout(&Disturbance::Linear(&feedback)).1;
+    let (j_linear, j_trained) = (p.cost_under(&w), p.cost_under(&trained));
+    for r in 0..b {
+        if j_trained[r] > j_linear[r] {
+            let row = r * k * q..(r + 1) * k * q;
+            w[row.clone()].copy_from_slice(&trained[row]);
+        }
+    }
+    w
+}
+
+/// The signal a feedback disturbance `w(x)` plays along the closed loop it
+/// drives, within the bound, row-major `[B][steps][q]`; `None` where it is
+/// not finite.
+fn feedback_signal(
+    p: &Problem,
+    disturbance: &Disturbance,
+    forward: impl Fn(burn::tensor::Tensor<2>) -> burn::tensor::Tensor<2>,
+    settings: &AuditSettings,
+) -> Option<Vec<f64>> {
+    let states = p.rollout(disturbance).1;
     // The feedback at every step but the last, `[B, steps * q]`: the signal's layout.
-    let per_step: Vec<_> = states[..k]
+    let per_step: Vec<_> = states[..p.horizon.steps]
         .iter()
-        .map(|x| feedback.forward(x.clone()))
+        .map(|x| forward(x.clone()))
         .collect();
     let mut w = to_vec(burn::tensor::Tensor::cat(per_step, 1));
     if w.iter().any(|v| !v.is_finite()) {
-        return vec![0.0; b * k * q];
+        return None;
     }
     clip(&settings.w_max, &mut w);
-    w
+    Some(w)
 }
 
 /// The best restart of start `s` among `starts` rows per restart.

@@ -12,7 +12,7 @@ use crate::approximator::{
     Activation, AnchorValues, Head, LayerValues, LinearMap, Mirror, Mlp, Policy,
 };
 use crate::approximator::{
-    GreedyConfig, PriorForm, PriorValue, PriorValues, Value, default_newton_steps,
+    BlendValue, GreedyConfig, PriorForm, PriorValue, PriorValues, Value, default_newton_steps,
 };
 use crate::closed_loop::{GreedyLaw, Law};
 use crate::compute::{Compute, Precision};
@@ -210,10 +210,13 @@ impl<'a> ExportFile<'a> {
     /// The value network `networks.value` for `n` states, its prior included.
     fn value(&self, n: usize, compute: &Compute) -> Result<Value> {
         let net = &self.meta["networks"]["value"];
+        if net["kind"].as_str() == Some("blend") {
+            return self.blend(net, n, compute);
+        }
         if net["kind"].as_str() != Some("mlp") {
             return Err(bad(
                 self.path,
-                "the greedy law needs the value network (`networks.value`, an MLP)",
+                "the greedy law needs the value (`networks.value`, an MLP or a blend)",
             ));
         }
         let Policy::Mlp(network) = self.mlp(net, n, 1, compute)? else {
@@ -251,6 +254,36 @@ impl<'a> ExportFile<'a> {
             floor: number("floor")?,
         };
         Ok(Value::Prior(PriorValue::new(network, values, compute)))
+    }
+
+    /// The blended value `net` for `n` states: `P`, `x_e`, `c`, `q0` and `M`.
+    fn blend(&self, net: &Json, n: usize, compute: &Compute) -> Result<Value> {
+        let number = |key: &str| {
+            net[key]
+                .as_f64()
+                .ok_or_else(|| bad(self.path, format!("metadata `value.{key}` malformed")))
+        };
+        let p: Vec<Vec<f64>> = serde_json::from_value(net["P"].clone())
+            .map_err(|e| bad(self.path, format!("metadata `value.P`: {e}")))?;
+        let state: Vec<f64> = serde_json::from_value(net["state"].clone())
+            .map_err(|e| bad(self.path, format!("metadata `value.state`: {e}")))?;
+        if state.len() != n || p.len() != n || p.iter().any(|r| r.len() != n) {
+            return Err(bad(
+                self.path,
+                "metadata `value`: P and state do not fit the inputs",
+            ));
+        }
+        let m = self.tensor(&net["M"], &[n, n])?;
+        let prior = PriorValues {
+            p: p.concat(),
+            state,
+            scale: number("scale")?,
+            form: PriorForm::OnePlus,
+            floor: 0.0,
+        };
+        BlendValue::new(&prior, number("width")?, Some(&m), None, compute)
+            .map(Value::Blend)
+            .ok_or_else(|| bad(self.path, "tensor `value.M` is not positive definite"))
     }
 
     /// The greedy law `net` of the file's value on its plant, `n` states.

@@ -192,6 +192,22 @@ pub fn value_export(value: &Value) -> NetworkExport {
             )
         }
         Value::Mlp(mlp) => mlp_export("value", mlp),
+        Value::Blend(blend) => {
+            let values = blend.values();
+            let n = values.state.len();
+            (
+                json!({
+                    "kind": "blend",
+                    "P": values.p.chunks(n).collect::<Vec<_>>(),
+                    "state": values.state,
+                    "scale": values.scale,
+                    "width": values.width,
+                    "M": "value.M",
+                    "evaluation": "V = scale * q + s * (m - scale * q), q = (x - state) @ P @ (x - state), m = (x - state) @ M @ (x - state), s = q / (q + width)",
+                }),
+                vec![tensor("value.M".into(), vec![n, n], values.m)],
+            )
+        }
         Value::Prior(prior) => {
             let (mut description, tensors) = mlp_export("value", &prior.network);
             let values = prior.values();

@@ -142,6 +142,18 @@ fn value_description(value: &Value) -> Json {
     match value {
         Value::Quadratic(_) => json!({ "kind": "quadratic" }),
         Value::Mlp(mlp) => mlp_description(mlp),
+        Value::Blend(blend) => {
+            let values = blend.values();
+            let n = values.state.len();
+            json!({
+                "kind": "blend",
+                "P": values.p.chunks(n).collect::<Vec<_>>(),
+                "M": values.m.chunks(n).collect::<Vec<_>>(),
+                "state": values.state,
+                "scale": values.scale,
+                "width": values.width,
+            })
+        }
         Value::Prior(prior) => {
             let values = prior.values();
             let n = values.state.len();

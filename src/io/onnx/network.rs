@@ -350,6 +350,35 @@ fn prior_parts(g: &mut Graph, value: &crate::approximator::PriorValue) -> (Prior
     (prior, Network::new(g, "value", &value.network))
 }
 
+/// The blended value's parts on the graph, as the library computes them
+/// (`approximator/blend.rs`): `2 c P e`, `2 M e`, `c q`, `m - c q`, `s` and
+/// the slope of `s`.
+fn blend_parts(g: &mut Graph, value: &crate::approximator::BlendValue, x: &str) -> [String; 6] {
+    let values = value.values();
+    let n = values.state.len();
+    let p = g.constant("value.P", &values.p, &[n, n]);
+    let m = g.constant("value.M", &values.m, &[n, n]);
+    let state = g.constant("value.state", &values.state, &[1, n]);
+    let e = g.sub(x, &state);
+    let pe = g.matmul(&e, &p);
+    let me = g.matmul(&e, &m);
+    let epe = g.mul(&e, &pe);
+    let q = g.row_sum(&epe);
+    let cq = g.mul_scalar(&q, values.scale);
+    let eme = g.mul(&e, &me);
+    let m = g.row_sum(&eme);
+    let difference = g.sub(&m, &cq);
+    let cq0 = values.width * values.scale;
+    let denominator = g.add_scalar(&cq, cq0);
+    let s = g.div(&cq, &denominator);
+    let squared = g.mul(&denominator, &denominator);
+    let inverse = g.unary("Reciprocal", &squared);
+    let slope = g.mul_scalar(&inverse, cq0);
+    let cpe = g.mul_scalar(&pe, 2.0 * values.scale);
+    let me = g.mul_scalar(&me, 2.0);
+    [cpe, me, cq, difference, s, slope]
+}
+
 /// The quadratic value's symmetric matrix `P` (`V = x'Px`) from its
 /// monomial weights, as the library assembles it.
 fn quadratic_matrix(omega: &[f64], n: usize) -> Vec<f64> {
@@ -372,6 +401,11 @@ pub fn value(g: &mut Graph, value: &Value, x: &str, n: usize) -> String {
             g.row_sum(&product)
         }
         Value::Mlp(mlp) => Network::new(g, "value", mlp).forward(g, x),
+        Value::Blend(v) => {
+            let [_, _, cq, difference, s, _] = blend_parts(g, v, x);
+            let moved = g.mul(&s, &difference);
+            g.add(&cq, &moved)
+        }
         Value::Prior(v) => {
             let (prior, network) = prior_parts(g, v);
             let (q, _) = prior.quadratic(g, x);
@@ -394,6 +428,17 @@ pub fn value_gradient(g: &mut Graph, value: &Value, x: &str, n: usize) -> String
             g.mul_scalar(&xp, 2.0)
         }
         Value::Mlp(mlp) => Network::new(g, "value", mlp).value_and_gradient(g, x).1,
+        Value::Blend(v) => {
+            // 2 c P e (1 - s) + 2 M e s + (m - c q) slope 2 c P e.
+            let [cpe, me, _, difference, s, slope] = blend_parts(g, v, x);
+            let from_me = g.mul(&me, &s);
+            let from_cpe = g.mul(&cpe, &s);
+            let kept = g.sub(&cpe, &from_cpe);
+            let ds = g.mul(&difference, &slope);
+            let from_slope = g.mul(&cpe, &ds);
+            let blend = g.add(&kept, &from_me);
+            g.add(&blend, &from_slope)
+        }
         Value::Prior(v) => {
             let (prior, network) = prior_parts(g, v);
             let (q, pe) = prior.quadratic(g, x);
