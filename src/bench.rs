@@ -139,16 +139,35 @@ impl Observer for Reports {
     }
 }
 
-/// Whether an experiment's networks are MLPs (what the GFLOP/s accounting covers).
+/// Whether an experiment trains a network (what the GFLOP/s accounting
+/// covers): its value, its policy, or TPI's disturbance (the blended value
+/// beside a disturbance network counts).
 pub fn has_networks(experiment: &Experiment) -> bool {
-    matches!(experiment.value, ValueConfig::Mlp(_))
+    !networks(experiment).is_empty()
+}
+
+/// The MLPs an iteration trains.
+fn networks(experiment: &Experiment) -> Vec<&MlpConfig> {
+    let mut networks = Vec::new();
+    if let ValueConfig::Mlp(m) = &experiment.value {
+        networks.push(m);
+    }
+    if let PolicyConfig::Mlp(m) = &experiment.policy {
+        networks.push(m);
+    }
+    if let (PolicyConfig::Mlp(m), Algorithm::Tpi) = (&experiment.disturbance, experiment.algorithm)
+    {
+        networks.push(m);
+    }
+    networks
 }
 
 fn widest_hidden(experiment: &Experiment) -> usize {
-    match &experiment.value {
-        ValueConfig::Mlp(m) => m.hidden.iter().copied().max().unwrap_or(1),
-        ValueConfig::Quadratic | ValueConfig::Blend(_) => 1,
-    }
+    networks(experiment)
+        .iter()
+        .flat_map(|m| m.hidden.iter().copied())
+        .max()
+        .unwrap_or(1)
 }
 
 /// FLOPs of one pass of an MLP over the batch: `sum 2 N w_i w_{i+1}`.

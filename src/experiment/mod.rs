@@ -226,7 +226,8 @@ impl Experiment {
     }
 
     /// The mirror the networks keep: [`mirror`](Self::mirror) where any
-    /// approximator is a network (linear ones and the quadratic value ignore it).
+    /// approximator is a network or the blended value (which keeps `M`
+    /// even); linear ones and the quadratic value ignore it.
     pub fn network_mirror(&self) -> Option<MirrorSigns> {
         let has_networks = matches!(self.value, ValueConfig::Mlp(_) | ValueConfig::Blend(_))
             || [&self.policy, &self.disturbance]

@@ -14,30 +14,24 @@ use tpi::approximator::{
 };
 use tpi::closed_loop::{GreedyLaw, Law};
 use tpi::compute::Compute;
-use tpi::experiment::Experiment;
-use tpi::plant::{self, Plant, linearise};
+use tpi::plant::{Plant, VehicleModel, linearise};
 
 use super::common::{
-    assert_close, assert_input_error, central_difference, f64_compute, host, ok, random, rng,
-    scratch, tpi,
+    assert_close, assert_training_refused, central_difference, f64_compute, host, ok, random, rng,
+    scratch,
 };
-use super::greedy::{hessian, vehicle_states};
+use super::greedy::{hessian, vehicle_states, vehicle_value_on};
 
 const MIRROR: [f64; 5] = [1.0, -1.0, -1.0, -1.0, -1.0];
 const SCALE: f64 = 2.5;
 
 /// The vehicle's plant and its game Riccati `P` as a prior at scale `c = 2.5`.
 fn vehicle(compute: &Compute) -> (Box<dyn Plant>, PriorValues) {
-    let experiment = Experiment::load("vehicle").unwrap();
-    let plant = plant::build(&experiment.plant, compute);
-    let lin = linearise(plant.as_ref(), compute);
-    let p = lin.riccati(true).unwrap().p;
+    let (plant, _, values) =
+        vehicle_value_on(VehicleModel::SmallAngle, compute, PriorForm::OnePlus);
     let values = PriorValues {
-        p: p.transpose().iter().copied().collect(),
-        state: lin.point.state.clone(),
         scale: SCALE,
-        form: PriorForm::OnePlus,
-        floor: 0.0,
+        ..values
     };
     (plant, values)
 }
@@ -242,27 +236,16 @@ fn a_blend_with_a_bad_width_or_p_is_refused_naming_the_field() {
     for (name, value, needles) in cases {
         let file = dir.join(format!("{name}.toml"));
         std::fs::write(&file, with(value)).unwrap();
-        let run = dir.join(name);
-        let output = tpi(&[
-            "train",
-            "-e",
-            file.to_str().unwrap(),
-            "--iterations",
-            "1",
-            "--out",
-            run.to_str().unwrap(),
-        ]);
-        assert_input_error(&output, &needles);
-        assert!(!run.exists(), "{name}: a run folder was left behind");
+        assert_training_refused(&file, &dir.join(name), &needles);
     }
 }
 
 /// The audit's worst case is never below what the run's own disturbance
-/// pays: the blend's greedy law is saturated almost everywhere, and an
+/// pays (and the run's export acts as its checkpoint does): the blend's greedy law is saturated almost everywhere, and an
 /// ascent from the linearisation's worst disturbance alone stopped below
 /// the trained one's cost (here at the third start, by 0.3%).
 #[test]
-fn the_audits_sup_j_is_at_least_the_trained_disturbances_cost() {
+fn the_audits_sup_j_is_at_least_the_trained_disturbances_cost_and_the_export_acts_alike() {
     let dir = scratch("blend-audit");
     let text = format!(
         "{}\n[value_targets]\nevery = 10\nstarts = 16\nhorizon = 2.0\nweight = 10.0\n",
@@ -303,6 +286,21 @@ fn the_audits_sup_j_is_at_least_the_trained_disturbances_cost() {
         &s(&out),
         "--json",
     ]);
+    // The export of its greedy law reads back as the checkpoint's law.
+    let export = dir.join("policy.safetensors");
+    ok(&["export", "--checkpoint", &s(&run), "--out", &s(&export)]);
+    let act = |policy: &str| {
+        let text = ok(&[
+            "act",
+            "--policy",
+            policy,
+            "--state",
+            "10.5,0.1,-0.2,0.05,0.5",
+            "--json",
+        ]);
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()["control"].clone()
+    };
+    assert_eq!(act(&s(&export)), act(&s(&run)), "the export's law differs");
     let audit: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("audit.json")).unwrap()).unwrap();
     for (k, start) in audit["controllers"][0]["starts"]

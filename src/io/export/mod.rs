@@ -12,8 +12,8 @@ mod write;
 pub use read::{ImportedPolicy, read_experiment_name, read_policy};
 pub(crate) use write::named;
 pub use write::{
-    ExportContext, NamedTensor, NetworkExport, greedy_export, metadata, policy_export,
-    value_export, write,
+    ExportContext, NamedTensor, NetworkExport, blend_description, greedy_export, metadata,
+    policy_export, value_export, write,
 };
 
 /// Key of the metadata entry in the safetensors header.

@@ -236,24 +236,31 @@ impl<'a> ExportFile<'a> {
                 .as_f64()
                 .ok_or_else(|| bad(self.path, format!("metadata `prior.{key}` malformed")))
         };
-        let p: Vec<Vec<f64>> = serde_json::from_value(prior["P"].clone())
-            .map_err(|e| bad(self.path, format!("metadata `prior.P`: {e}")))?;
-        let state: Vec<f64> = serde_json::from_value(prior["state"].clone())
-            .map_err(|e| bad(self.path, format!("metadata `prior.state`: {e}")))?;
-        if state.len() != n || p.len() != n || p.iter().any(|r| r.len() != n) {
-            return Err(bad(
-                self.path,
-                "metadata `prior`: P and state do not fit the inputs",
-            ));
-        }
+        let (p, state) = self.quadratic(prior, "prior", n)?;
         let values = PriorValues {
-            p: p.concat(),
+            p,
             state,
             scale: number("scale")?,
             form,
             floor: number("floor")?,
         };
         Ok(Value::Prior(PriorValue::new(network, values, compute)))
+    }
+
+    /// `P` (row-major) and `x_e` of the metadata entry `entry` (named `what`
+    /// in errors), checked to fit `n` states.
+    fn quadratic(&self, entry: &Json, what: &str, n: usize) -> Result<(Vec<f64>, Vec<f64>)> {
+        let p: Vec<Vec<f64>> = serde_json::from_value(entry["P"].clone())
+            .map_err(|e| bad(self.path, format!("metadata `{what}.P`: {e}")))?;
+        let state: Vec<f64> = serde_json::from_value(entry["state"].clone())
+            .map_err(|e| bad(self.path, format!("metadata `{what}.state`: {e}")))?;
+        if state.len() != n || p.len() != n || p.iter().any(|r| r.len() != n) {
+            return Err(bad(
+                self.path,
+                format!("metadata `{what}`: P and state do not fit the inputs"),
+            ));
+        }
+        Ok((p.concat(), state))
     }
 
     /// The blended value `net` for `n` states: `P`, `x_e`, `c`, `q0` and `M`.
@@ -263,19 +270,10 @@ impl<'a> ExportFile<'a> {
                 .as_f64()
                 .ok_or_else(|| bad(self.path, format!("metadata `value.{key}` malformed")))
         };
-        let p: Vec<Vec<f64>> = serde_json::from_value(net["P"].clone())
-            .map_err(|e| bad(self.path, format!("metadata `value.P`: {e}")))?;
-        let state: Vec<f64> = serde_json::from_value(net["state"].clone())
-            .map_err(|e| bad(self.path, format!("metadata `value.state`: {e}")))?;
-        if state.len() != n || p.len() != n || p.iter().any(|r| r.len() != n) {
-            return Err(bad(
-                self.path,
-                "metadata `value`: P and state do not fit the inputs",
-            ));
-        }
+        let (p, state) = self.quadratic(net, "value", n)?;
         let m = self.tensor(&net["M"], &[n, n])?;
         let prior = PriorValues {
-            p: p.concat(),
+            p,
             state,
             scale: number("scale")?,
             form: PriorForm::OnePlus,

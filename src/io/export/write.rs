@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value as Json, json};
 
 use super::METADATA_KEY;
-use crate::approximator::{GreedyConfig, Mlp, Policy, PriorForm, Value, monomials};
+use crate::approximator::{BlendValues, GreedyConfig, Mlp, Policy, PriorForm, Value, monomials};
 use crate::compute::{Precision, to_vec};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
@@ -175,6 +175,19 @@ pub fn greedy_export(
     }
 }
 
+/// A blended value's constants: its kind, `P`, `x_e`, `c` and `q0` (`M`
+/// is the caller's: a tensor's name, or inline).
+pub fn blend_description(values: &BlendValues) -> Json {
+    let n = values.state.len();
+    json!({
+        "kind": "blend",
+        "P": values.p.chunks(n).collect::<Vec<_>>(),
+        "state": values.state,
+        "scale": values.scale,
+        "width": values.width,
+    })
+}
+
 /// Describe the value approximator.
 pub fn value_export(value: &Value) -> NetworkExport {
     let (mut description, tensors) = match value {
@@ -195,16 +208,13 @@ pub fn value_export(value: &Value) -> NetworkExport {
         Value::Blend(blend) => {
             let values = blend.values();
             let n = values.state.len();
+            let mut description = blend_description(&values);
+            description["M"] = json!("value.M");
+            description["evaluation"] = json!(
+                "V = scale * q + s * (m - scale * q), q = (x - state) @ P @ (x - state), m = (x - state) @ M @ (x - state), s = q / (q + width)"
+            );
             (
-                json!({
-                    "kind": "blend",
-                    "P": values.p.chunks(n).collect::<Vec<_>>(),
-                    "state": values.state,
-                    "scale": values.scale,
-                    "width": values.width,
-                    "M": "value.M",
-                    "evaluation": "V = scale * q + s * (m - scale * q), q = (x - state) @ P @ (x - state), m = (x - state) @ M @ (x - state), s = q / (q + width)",
-                }),
+                description,
                 vec![tensor("value.M".into(), vec![n, n], values.m)],
             )
         }

@@ -144,15 +144,9 @@ fn value_description(value: &Value) -> Json {
         Value::Mlp(mlp) => mlp_description(mlp),
         Value::Blend(blend) => {
             let values = blend.values();
-            let n = values.state.len();
-            json!({
-                "kind": "blend",
-                "P": values.p.chunks(n).collect::<Vec<_>>(),
-                "M": values.m.chunks(n).collect::<Vec<_>>(),
-                "state": values.state,
-                "scale": values.scale,
-                "width": values.width,
-            })
+            let mut description = crate::io::export::blend_description(&values);
+            description["M"] = json!(values.m.chunks(values.state.len()).collect::<Vec<_>>());
+            description
         }
         Value::Prior(prior) => {
             let values = prior.values();
