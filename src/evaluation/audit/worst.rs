@@ -1,6 +1,6 @@
 //! The worst-case cost: `sup_w J_T(x0; w)` from every start, by the
-//! ascent, its first restart from the linearisation's worst disturbance or
-//! a run's trained one, whichever pays more.
+//! ascent, its first restart from the linearisation's worst disturbance,
+//! and no less than what a run's trained disturbance pays.
 
 use burn::module::Module;
 
@@ -51,9 +51,8 @@ fn search_cost(
         .map_or(0.1, |b| 0.1 * b.iter().copied().fold(0.0, f64::max));
     let mut w = noise(rows, per_row, sigma, 1);
     let first = problem(target, controller, starts.concat(), starts.len(), horizon);
-    w[..starts.len() * per_row]
-        .copy_from_slice(&first_signals(target, controller, &first, settings));
-    let ascent = ascend(
+    w[..starts.len() * per_row].copy_from_slice(&linear_worst_case(target, &first, settings));
+    let mut ascent = ascend(
         &p,
         Objective::Cost,
         w,
@@ -61,56 +60,68 @@ fn search_cost(
         settings.ascent,
         &mut |k, best| progress(what, k, best),
     );
+    keep_trained(&mut ascent, controller, &first, settings);
     let states = host_states(p.states_under(&ascent.w), rows);
     (ascent, states)
 }
 
-/// The first restart's signals, per start the costlier of two: the
-/// linearisation's worst disturbance `w* = L (x - x_e)` along the closed
-/// loop it drives (a start near the answer for a controller near the
-/// linearisation's; zero where the linearisation has no game Riccati
-/// solution), and a run's trained disturbance along its own loop. A
-/// saturated law gives the ascent little slope, so from `w*` alone it can
-/// stop below what the trained disturbance already pays: on the blended
-/// value's greedy law it did at 54 of 64 starts (docs/results.md, "The
-/// blended value").
-fn first_signals(
-    target: &AuditPlant,
+/// Where a run's trained disturbance, played along its own loop, pays more
+/// than every restart's search found from a start, that signal takes the
+/// first restart's place: `sup J` is at least the largest cost a bounded
+/// signal is known to reach. A saturated law gives the ascent little
+/// slope: on the blended value's greedy law the search alone stopped below
+/// the trained disturbance's cost at 54 of 64 starts (docs/results.md,
+/// "The blended value"). Searching from the trained signal instead found
+/// less than the search from `w*` at other starts of the default's law.
+fn keep_trained(
+    ascent: &mut Ascent,
     controller: &Controller,
-    p: &Problem,
+    first: &Problem,
     settings: &AuditSettings,
-) -> Vec<f64> {
-    let (b, k, q) = (p.rows, p.horizon.steps, p.q());
-    let linear = controller::riccati_gain(&target.experiment)
-        .ok()
-        .map(|parts| {
-            LinearFeedback::new(
-                parts.disturbance_gain,
-                &parts.state,
-                vec![0.0; q],
-                None,
-                &target.compute,
-            )
-        });
-    let mut w = linear
-        .as_ref()
-        .and_then(|f| feedback_signal(p, &Disturbance::Linear(f), |x| f.forward(x), settings))
-        .unwrap_or_else(|| vec![0.0; b * k * q]);
-    let trained = controller.disturbance.as_ref().map(|d| d.valid());
-    let Some(trained) = trained
-        .as_ref()
-        .and_then(|d| feedback_signal(p, &Disturbance::Feedback(d), |x| d.forward(x), settings))
-    else {
-        return w;
+) {
+    let Some(trained) = controller.disturbance.as_ref().map(|d| d.valid()) else {
+        return;
     };
-    let (j_linear, j_trained) = (p.cost_under(&w), p.cost_under(&trained));
-    for r in 0..b {
-        if j_trained[r] > j_linear[r] {
-            let row = r * k * q..(r + 1) * k * q;
-            w[row.clone()].copy_from_slice(&trained[row]);
+    let feedback = Disturbance::Feedback(&trained);
+    let Some(signal) = feedback_signal(first, &feedback, |x| trained.forward(x), settings) else {
+        return;
+    };
+    let (count, per_row) = (first.rows, first.horizon.steps * first.q());
+    for (s, j) in first.cost_under(&signal).into_iter().enumerate() {
+        let best = best_restart(&ascent.value, count, s);
+        if j.is_finite() && j > ascent.j[best] {
+            let row = s * per_row..(s + 1) * per_row;
+            let energy = first.horizon.dt * signal[row.clone()].iter().map(|v| v * v).sum::<f64>();
+            ascent.w[row.clone()].copy_from_slice(&signal[row]);
+            (ascent.value[s], ascent.j[s], ascent.energy[s]) = (j, j, energy);
+            ascent.end[s] = ascent.end[best];
         }
     }
-    w
+}
+
+/// The first restart's signals: the linearisation's worst disturbance `w* =
+/// L (x - x_e)` along the closed loop it drives, within the bound (a start
+/// near the answer for a controller near the linearisation's); zero where
+/// the linearisation has no game Riccati solution.
+fn linear_worst_case(target: &AuditPlant, p: &Problem, settings: &AuditSettings) -> Vec<f64> {
+    let (b, k, q) = (p.rows, p.horizon.steps, p.q());
+    let Ok(parts) = controller::riccati_gain(&target.experiment) else {
+        return vec![0.0; b * k * q];
+    };
+    let feedback = LinearFeedback::new(
+        parts.disturbance_gain,
+        &parts.state,
+        vec![0.0; q],
+        None,
+        &target.compute,
+    );
+    feedback_signal(
+        p,
+        &Disturbance::Linear(&feedback),
+        |x| feedback.forward(x),
+        settings,
+    )
+    .unwrap_or_else(|| vec![0.0; b * k * q])
 }
 
 /// The signal a feedback disturbance `w(x)` plays along the closed loop it
