@@ -243,7 +243,10 @@ fn a_blend_with_a_bad_width_or_p_is_refused_naming_the_field() {
 /// The audit's worst case is never below what the run's own disturbance
 /// pays (and the run's export acts as its checkpoint does): the blend's greedy law is saturated almost everywhere, and an
 /// ascent from the linearisation's worst disturbance alone stopped below
-/// the trained one's cost (here at the third start, by 0.3%).
+/// the trained one's cost (here at the third start, by 0.3%). The audit's
+/// signals are held over each step and the trained feedback is not, so
+/// its signal may pay a little less than the feedback (up to 0.3% on the
+/// five-seed audits); here the two agree to 1e-4.
 #[test]
 fn the_audits_sup_j_is_at_least_the_trained_disturbances_cost_and_the_export_acts_alike() {
     let dir = scratch("blend-audit");
