@@ -146,18 +146,20 @@ pub fn has_networks(experiment: &Experiment) -> bool {
     !networks(experiment).is_empty()
 }
 
-/// The MLPs an iteration trains.
-fn networks(experiment: &Experiment) -> Vec<&MlpConfig> {
+/// The MLPs an iteration trains, each with its outputs and its passes per
+/// iteration ([`iteration_flops`]).
+fn networks(experiment: &Experiment) -> Vec<(&MlpConfig, usize, f64)> {
+    let dims = experiment.plant.dims();
     let mut networks = Vec::new();
     if let ValueConfig::Mlp(m) = &experiment.value {
-        networks.push(m);
+        networks.push((m, 1, 8.0));
     }
     if let PolicyConfig::Mlp(m) = &experiment.policy {
-        networks.push(m);
+        networks.push((m, dims.m, 4.0));
     }
     if let (PolicyConfig::Mlp(m), Algorithm::Tpi) = (&experiment.disturbance, experiment.algorithm)
     {
-        networks.push(m);
+        networks.push((m, dims.q, 4.0));
     }
     networks
 }
@@ -165,7 +167,7 @@ fn networks(experiment: &Experiment) -> Vec<&MlpConfig> {
 fn widest_hidden(experiment: &Experiment) -> usize {
     networks(experiment)
         .iter()
-        .flat_map(|m| m.hidden.iter().copied())
+        .flat_map(|(m, _, _)| m.hidden.iter().copied())
         .max()
         .unwrap_or(1)
 }
@@ -188,20 +190,11 @@ fn pass_flops(mlp: &MlpConfig, inputs: usize, outputs: usize, batch: usize) -> f
 /// for the policy phase, two). A mirror doubles the rows. Element-wise work
 /// is not counted.
 pub fn iteration_flops(experiment: &Experiment) -> f64 {
-    let dims = experiment.plant.dims();
-    let n = experiment.rows();
-    let mut flops = 0.0;
-    if let ValueConfig::Mlp(m) = &experiment.value {
-        flops += 8.0 * pass_flops(m, dims.n, 1, n);
-    }
-    if let PolicyConfig::Mlp(m) = &experiment.policy {
-        flops += 4.0 * pass_flops(m, dims.n, dims.m, n);
-    }
-    if let (PolicyConfig::Mlp(m), Algorithm::Tpi) = (&experiment.disturbance, experiment.algorithm)
-    {
-        flops += 4.0 * pass_flops(m, dims.n, dims.q, n);
-    }
-    flops
+    let (n, inputs) = (experiment.rows(), experiment.plant.dims().n);
+    networks(experiment)
+        .iter()
+        .map(|(m, outputs, passes)| passes * pass_flops(m, inputs, *outputs, n))
+        .sum()
 }
 
 /// Milliseconds of one forward and backward of the plant's `F` and `l` on

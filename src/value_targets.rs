@@ -52,7 +52,8 @@ pub struct TargetsConfig {
     pub costate: f64,
     /// The rollouts' Euler step (s); default the state set's. A stiff
     /// greedy law pays a different cost at the training's step than the
-    /// continuous loop does (docs/results.md, "The blended value").
+    /// continuous loop does, though the blended value's study found no
+    /// gain from a finer one (docs/results.md, "The blended value").
     #[serde(skip_serializing_if = "Option::is_none")]
     pub dt: Option<f64>,
 }

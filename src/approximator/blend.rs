@@ -63,6 +63,19 @@ pub struct BlendValues {
     pub m: Vec<f64>,
 }
 
+impl BlendValues {
+    /// The start, `V = c q`: the prior's `P`, `x_e` and `c`, and `M = c P`.
+    pub fn start(prior: &PriorValues, width: f64) -> Self {
+        Self {
+            p: prior.p.clone(),
+            state: prior.state.clone(),
+            scale: prior.scale,
+            width,
+            m: prior.p.iter().map(|p| p * prior.scale).collect(),
+        }
+    }
+}
+
 /// The lower Cholesky factor of the symmetric positive definite `a`
 /// (row-major `[n, n]`), `None` where it is not positive definite.
 pub fn cholesky(a: &[f64], n: usize) -> Option<Vec<f64>> {
@@ -85,20 +98,13 @@ pub fn cholesky(a: &[f64], n: usize) -> Option<Vec<f64>> {
 }
 
 impl BlendValue {
-    /// `V = c q` at the start: `F` the Cholesky factor of `M`, given
-    /// (row-major, symmetric positive definite), else of `c P`. `mirror`:
-    /// the states' signs under the plant's mirror. `None` where `M` is not
-    /// positive definite.
-    pub fn new(
-        prior: &PriorValues,
-        width: f64,
-        m: Option<&[f64]>,
-        mirror: Option<&[f64]>,
-        compute: &Compute,
-    ) -> Option<Self> {
-        let n = prior.state.len();
-        let cp: Vec<f64> = prior.p.iter().map(|p| p * prior.scale).collect();
-        let factor = cholesky(m.unwrap_or(&cp), n)?;
+    /// The value of `values`: `F` the Cholesky factor of their `M`
+    /// (row-major, symmetric positive definite; [`BlendValues::start`]'s is
+    /// `c P`). `mirror`: the states' signs under the plant's mirror. `None`
+    /// where `M` is not positive definite.
+    pub fn new(values: &BlendValues, mirror: Option<&[f64]>, compute: &Compute) -> Option<Self> {
+        let n = values.state.len();
+        let factor = cholesky(&values.m, n)?;
         let even = (0..n * n)
             .map(|k| match mirror {
                 Some(r) => 0.5 * (1.0 + r[k / n] * r[k % n]),
@@ -107,11 +113,11 @@ impl BlendValue {
             .collect();
         Some(Self {
             factor: Param::from_tensor(compute.tensor_on(factor, n, n, &compute.autodiff_device())),
-            p: compute.tensor(prior.p.clone(), n, n),
-            state: compute.tensor(prior.state.clone(), 1, n),
+            p: compute.tensor(values.p.clone(), n, n),
+            state: compute.tensor(values.state.clone(), 1, n),
             even: compute.tensor(even, n, n),
-            scale: prior.scale,
-            width,
+            scale: values.scale,
+            width: values.width,
         })
     }
 

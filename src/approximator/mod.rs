@@ -240,7 +240,7 @@ impl Value {
             ValueConfig::Blend(blend) => {
                 let (values, _) = prior.expect("a blend's prior is resolved with its structure");
                 Value::Blend(
-                    BlendValue::new(&values, blend.width, None, mirror, compute)
+                    BlendValue::new(&BlendValues::start(&values, blend.width), mirror, compute)
                         .expect("the structure checks that c P is positive definite"),
                 )
             }

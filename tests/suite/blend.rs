@@ -9,8 +9,8 @@ use std::sync::Arc;
 use burn::module::Module;
 
 use tpi::approximator::{
-    Approximator, BlendValue, GreedyConfig, InputMatrix, PriorForm, PriorValues, Saturation, Value,
-    ValueFunction, default_newton_steps,
+    Approximator, BlendValue, BlendValues, GreedyConfig, InputMatrix, PriorForm, PriorValues,
+    Saturation, Value, ValueFunction, default_newton_steps,
 };
 use tpi::closed_loop::{GreedyLaw, Law};
 use tpi::compute::Compute;
@@ -48,9 +48,14 @@ fn random_m(seed: u64) -> Vec<f64> {
         .collect()
 }
 
+/// The blend on `values` (`q0 = 0.1`) with `M`, or at its start (`M = c P`).
 fn blend(values: &PriorValues, m: Option<&[f64]>, mirror: bool, compute: &Compute) -> Value {
+    let mut blend = BlendValues::start(values, 0.1);
+    if let Some(m) = m {
+        blend.m = m.to_vec();
+    }
     let mirror = mirror.then_some(&MIRROR[..]);
-    Value::Blend(BlendValue::new(values, 0.1, m, mirror, compute).unwrap()).valid()
+    Value::Blend(BlendValue::new(&blend, mirror, compute).unwrap()).valid()
 }
 
 /// `e'Ae` per row of `x`, `e = x - x_e`.

@@ -19,8 +19,7 @@ use rand::Rng;
 use tract_onnx::prelude::*;
 
 use tpi::approximator::{
-    Approximator, BlendValue, LinearMap, Mirror, Mlp, Policy, PriorForm, PriorValue, PriorValues,
-    QuadraticValue, Value,
+    Approximator, BlendValue, LinearMap, Mirror, Mlp, Policy, PriorValue, QuadraticValue, Value,
 };
 use tpi::closed_loop::Law;
 use tpi::compute::{Compute, to_vec};
@@ -179,19 +178,7 @@ pub(crate) fn value_in(value: &Value, n: usize, compute: &Compute) -> Value {
             compute,
         )),
         Value::Mlp(mlp) => Value::Mlp(mlp_in(mlp, compute)),
-        Value::Blend(b) => {
-            let values = b.values();
-            let prior = PriorValues {
-                p: values.p,
-                state: values.state,
-                scale: values.scale,
-                form: PriorForm::OnePlus,
-                floor: 0.0,
-            };
-            Value::Blend(
-                BlendValue::new(&prior, values.width, Some(&values.m), None, compute).unwrap(),
-            )
-        }
+        Value::Blend(b) => Value::Blend(BlendValue::new(&b.values(), None, compute).unwrap()),
         Value::Prior(p) => Value::Prior(PriorValue::new(
             mlp_in(&p.network, compute),
             p.values(),

@@ -30,12 +30,14 @@ fn host_states(states: Vec<burn::tensor::Tensor<2>>, rows: usize) -> Vec<Vec<Vec
         .collect()
 }
 
-/// `sup J` from every start (restart-major rows), its ascent.
+/// `sup J` from every start (restart-major rows), its ascent; `trained`:
+/// the signal a run's trained disturbance plays from each start over
+/// `horizon` ([`keep_trained`]).
 fn search_cost(
     target: &AuditPlant,
     controller: &Controller,
     settings: &AuditSettings,
-    starts: &[Vec<f64>],
+    (starts, trained): (&[Vec<f64>], Option<&[f64]>),
     horizon: Horizon,
     progress: &mut Progress,
     what: &str,
@@ -60,7 +62,9 @@ fn search_cost(
         settings.ascent,
         &mut |k, best| progress(what, k, best),
     );
-    keep_trained(&mut ascent, controller, &first, settings);
+    if let Some(signal) = trained {
+        keep_trained(&mut ascent, signal, &first);
+    }
     let states = host_states(p.states_under(&ascent.w), rows);
     (ascent, states)
 }
@@ -73,21 +77,9 @@ fn search_cost(
 /// the trained disturbance's cost at 54 of 64 starts (docs/results.md,
 /// "The blended value"). Searching from the trained signal instead found
 /// less than the search from `w*` at other starts of the default's law.
-fn keep_trained(
-    ascent: &mut Ascent,
-    controller: &Controller,
-    first: &Problem,
-    settings: &AuditSettings,
-) {
-    let Some(trained) = controller.disturbance.as_ref().map(|d| d.valid()) else {
-        return;
-    };
-    let feedback = Disturbance::Feedback(&trained);
-    let Some(signal) = feedback_signal(first, &feedback, |x| trained.forward(x), settings) else {
-        return;
-    };
+fn keep_trained(ascent: &mut Ascent, signal: &[f64], first: &Problem) {
     let (count, per_row) = (first.rows, first.horizon.steps * first.q());
-    for (s, j) in first.cost_under(&signal).into_iter().enumerate() {
+    for (s, j) in first.cost_under(signal).into_iter().enumerate() {
         let best = best_restart(&ascent.value, count, s);
         if j.is_finite() && j > ascent.j[best] {
             let row = s * per_row..(s + 1) * per_row;
@@ -115,36 +107,38 @@ fn linear_worst_case(target: &AuditPlant, p: &Problem, settings: &AuditSettings)
         None,
         &target.compute,
     );
-    feedback_signal(
-        p,
-        &Disturbance::Linear(&feedback),
-        |x| feedback.forward(x),
-        settings,
-    )
-    .unwrap_or_else(|| vec![0.0; b * k * q])
+    let states = p.rollout(&Disturbance::Linear(&feedback)).1;
+    signal_along(&states, k, |x| feedback.forward(x), settings)
+        .unwrap_or_else(|| vec![0.0; b * k * q])
 }
 
-/// The signal a feedback disturbance `w(x)` plays along the closed loop it
-/// drives, within the bound, row-major `[B][steps][q]`; `None` where it is
-/// not finite.
-fn feedback_signal(
-    p: &Problem,
-    disturbance: &Disturbance,
+/// The signal a feedback disturbance `w(x)` plays along the `states` of
+/// the closed loop it drove (`steps + 1` of them), within the bound,
+/// row-major `[B][steps][q]`; `None` where it is not finite.
+fn signal_along(
+    states: &[burn::tensor::Tensor<2>],
+    steps: usize,
     forward: impl Fn(burn::tensor::Tensor<2>) -> burn::tensor::Tensor<2>,
     settings: &AuditSettings,
 ) -> Option<Vec<f64>> {
-    let states = p.rollout(disturbance).1;
     // The feedback at every step but the last, `[B, steps * q]`: the signal's layout.
-    let per_step: Vec<_> = states[..p.horizon.steps]
-        .iter()
-        .map(|x| forward(x.clone()))
-        .collect();
+    let per_step: Vec<_> = states[..steps].iter().map(|x| forward(x.clone())).collect();
     let mut w = to_vec(burn::tensor::Tensor::cat(per_step, 1));
     if w.iter().any(|v| !v.is_finite()) {
         return None;
     }
     clip(&settings.w_max, &mut w);
     Some(w)
+}
+
+/// The first `steps` steps of each of the `rows` rows of `signal`
+/// (`[rows][..][q]`).
+fn first_steps(signal: &[f64], rows: usize, steps: usize, q: usize) -> Vec<f64> {
+    let per_row = signal.len() / rows.max(1);
+    signal
+        .chunks(per_row)
+        .flat_map(|row| row[..steps * q].iter().copied())
+        .collect()
 }
 
 /// The best restart of start `s` among `starts` rows per restart.
@@ -228,10 +222,16 @@ pub(super) fn worst_cost_from(
     let count = starts.len();
     let n = target.plant.dims().n;
     let p = problem(target, controller, starts.concat(), count, horizon);
-    let trained = controller
-        .disturbance
-        .as_ref()
-        .map(|d| p.rollout(&Disturbance::Feedback(&d.valid())).0);
+    // One rollout of the trained disturbance: its J, and the signal it plays.
+    let disturbance = controller.disturbance.as_ref().map(|d| d.valid());
+    let (trained, signal) = match &disturbance {
+        Some(d) => {
+            let (j, states) = p.rollout(&Disturbance::Feedback(d));
+            let signal = signal_along(&states, horizon.steps, |x| d.forward(x), settings);
+            (Some(j), signal)
+        }
+        None => (None, None),
+    };
     let values = controller.value.as_ref().map(|v| {
         let x =
             target
@@ -243,7 +243,7 @@ pub(super) fn worst_cost_from(
         target,
         controller,
         settings,
-        starts,
+        (starts, signal.as_deref()),
         horizon,
         progress,
         &format!("{}: sup J", controller.label),
@@ -253,11 +253,14 @@ pub(super) fn worst_cost_from(
             steps: (horizon.steps / 2).max(1),
             ..horizon
         };
+        let signal = signal
+            .as_ref()
+            .map(|w| first_steps(w, count, half.steps, target.plant.dims().q));
         search_cost(
             target,
             controller,
             settings,
-            starts,
+            (starts, signal.as_deref()),
             half,
             progress,
             &format!("{}: sup J at T/2", controller.label),

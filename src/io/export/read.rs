@@ -12,7 +12,8 @@ use crate::approximator::{
     Activation, AnchorValues, Head, LayerValues, LinearMap, Mirror, Mlp, Policy,
 };
 use crate::approximator::{
-    BlendValue, GreedyConfig, PriorForm, PriorValue, PriorValues, Value, default_newton_steps,
+    BlendValue, BlendValues, GreedyConfig, PriorForm, PriorValue, PriorValues, Value,
+    default_newton_steps,
 };
 use crate::closed_loop::{GreedyLaw, Law};
 use crate::compute::{Compute, Precision};
@@ -271,15 +272,14 @@ impl<'a> ExportFile<'a> {
                 .ok_or_else(|| bad(self.path, format!("metadata `value.{key}` malformed")))
         };
         let (p, state) = self.quadratic(net, "value", n)?;
-        let m = self.tensor(&net["M"], &[n, n])?;
-        let prior = PriorValues {
+        let values = BlendValues {
             p,
             state,
             scale: number("scale")?,
-            form: PriorForm::OnePlus,
-            floor: 0.0,
+            width: number("width")?,
+            m: self.tensor(&net["M"], &[n, n])?,
         };
-        BlendValue::new(&prior, number("width")?, Some(&m), None, compute)
+        BlendValue::new(&values, None, compute)
             .map(Value::Blend)
             .ok_or_else(|| bad(self.path, "tensor `value.M` is not positive definite"))
     }
