@@ -232,20 +232,22 @@ impl<'a> ExportFile<'a> {
             _ => serde_json::from_value(prior["form"].clone())
                 .map_err(|e| bad(self.path, format!("metadata `prior.form`: {e}")))?,
         };
-        let number = |key: &str| {
-            prior[key]
-                .as_f64()
-                .ok_or_else(|| bad(self.path, format!("metadata `prior.{key}` malformed")))
-        };
         let (p, state) = self.quadratic(prior, "prior", n)?;
         let values = PriorValues {
             p,
             state,
-            scale: number("scale")?,
+            scale: self.number(prior, "prior", "scale")?,
             form,
-            floor: number("floor")?,
+            floor: self.number(prior, "prior", "floor")?,
         };
         Ok(Value::Prior(PriorValue::new(network, values, compute)))
+    }
+
+    /// The number `key` of the metadata entry `entry` (named `what` in errors).
+    fn number(&self, entry: &Json, what: &str, key: &str) -> Result<f64> {
+        entry[key]
+            .as_f64()
+            .ok_or_else(|| bad(self.path, format!("metadata `{what}.{key}` malformed")))
     }
 
     /// `P` (row-major) and `x_e` of the metadata entry `entry` (named `what`
@@ -266,17 +268,12 @@ impl<'a> ExportFile<'a> {
 
     /// The blended value `net` for `n` states: `P`, `x_e`, `c`, `q0` and `M`.
     fn blend(&self, net: &Json, n: usize, compute: &Compute) -> Result<Value> {
-        let number = |key: &str| {
-            net[key]
-                .as_f64()
-                .ok_or_else(|| bad(self.path, format!("metadata `value.{key}` malformed")))
-        };
         let (p, state) = self.quadratic(net, "value", n)?;
         let values = BlendValues {
             p,
             state,
-            scale: number("scale")?,
-            width: number("width")?,
+            scale: self.number(net, "value", "scale")?,
+            width: self.number(net, "value", "width")?,
             m: self.tensor(&net["M"], &[n, n])?,
         };
         BlendValue::new(&values, None, compute)
