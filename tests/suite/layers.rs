@@ -1,7 +1,7 @@
 //! The house's layers (docs/design.md, "The layers"): every `crate::` path
 //! in `src/` names a module of its own layer or below, so the import graph
 //! has no circle, and no source file (the library's, the tests', the
-//! benches' and examples') outside the fused kernels passes 500 lines.
+//! benches' and examples') passes 500 lines.
 
 use std::path::{Path, PathBuf};
 
@@ -41,8 +41,6 @@ const LAYERS: &[&[&str]] = &[
     &["cli"],
 ];
 
-/// The file allowed past [`MAX_LINES`]: a list of kernels.
-const LONG_FILE: &str = "approximator/fused/kernels.rs";
 const MAX_LINES: usize = 500;
 
 fn src() -> PathBuf {
@@ -150,7 +148,7 @@ fn no_module_imports_from_a_layer_above_it() {
 }
 
 #[test]
-fn no_file_but_the_kernels_passes_500_lines() {
+fn no_file_passes_500_lines() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut all = Vec::new();
     for dir in ["src", "tests", "benches", "examples"] {
@@ -158,7 +156,6 @@ fn no_file_but_the_kernels_passes_500_lines() {
     }
     let long: Vec<String> = all
         .iter()
-        .filter(|f| f.as_path() != Path::new("src").join(LONG_FILE))
         .filter_map(|f| {
             let lines = std::fs::read_to_string(root.join(f))
                 .unwrap()
