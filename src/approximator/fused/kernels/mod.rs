@@ -1,7 +1,9 @@
 //! The fused dense layer on host slices: the products of a block of rows,
 //! then one pass over them that adds the bias, applies the activation and, for
 //! the tangent rows, multiplies by the activation's slope; and the matching
-//! backward. Matrices are row-major.
+//! backward. Matrices are row-major. The two passes are `forward.rs` and
+//! `backward.rs`; this file holds what they share: the activations, the
+//! products and the split of the rows into tasks.
 //!
 //! A *stacked* input holds `R` rows: the `N` batch rows `h`, then, for a
 //! tangent layer, the `N` tangent rows `hdot` (`R = 2N`); both halves go
