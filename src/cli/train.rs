@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::gare::fmt_vec;
 use crate::approximator::PriorForm;
 use crate::compute::{BackendKind, Precision};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
 use crate::rollback::Event;
 use crate::trainer::checkpoint;
@@ -72,7 +72,7 @@ pub struct TrainArgs {
     /// solved again for it).
     #[arg(long)]
     gamma: Option<f64>,
-    /// Train the value network without the Riccati prior (`V = s(x)`, the paper's).
+    /// Train the value network without the Riccati prior (`V = s(x)`, the paper's; an MLP value only).
     #[arg(long)]
     no_prior: bool,
     /// Use the networks as they are, without the experiment's mirror symmetry.
@@ -113,7 +113,9 @@ impl TrainArgs {
             e.plant.set_gamma(gamma);
         }
         if self.no_prior {
-            e.drop_prior();
+            e.drop_prior().map_err(|(field, what)| {
+                Error::input(format!("{source} with --no-prior: field `{field}`: {what}"))
+            })?;
         }
         if self.no_symmetry {
             e.drop_symmetry();

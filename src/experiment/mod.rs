@@ -131,11 +131,23 @@ impl Experiment {
     }
 
     /// `--no-prior` (a sweep's `prior = false`): an MLP value without its
-    /// Riccati prior.
-    pub fn drop_prior(&mut self) {
-        if let ValueConfig::Mlp(mlp) = &mut self.value {
-            mlp.prior = Some(PriorConfig::None);
-        }
+    /// Riccati prior. Any other value has no prior to drop (the blend is
+    /// built on `P`), so it is refused rather than run unchanged.
+    pub fn drop_prior(&mut self) -> Check {
+        let kind = match &mut self.value {
+            ValueConfig::Mlp(mlp) => {
+                mlp.prior = Some(PriorConfig::None);
+                return Ok(());
+            }
+            ValueConfig::Quadratic => "quadratic",
+            ValueConfig::Blend(_) => "blend",
+        };
+        invalid(
+            "value.kind",
+            format!(
+                "`{kind}` has no prior to drop (only an MLP value has one): leave out `--no-prior` (a sweep's `prior = false`)"
+            ),
+        )
     }
 
     /// `--no-symmetry` (a sweep's `symmetry = false`): networks without the

@@ -42,7 +42,9 @@ pub(super) fn apply(
             }
             ("prior", toml::Value::Boolean(keep)) => {
                 if !keep {
-                    e.drop_prior();
+                    e.drop_prior().map_err(|(field, what)| {
+                        format!("`prior` = false: field `{field}`: {what}")
+                    })?;
                 }
             }
             (key, v) => {

@@ -17,8 +17,8 @@ use tpi::compute::Compute;
 use tpi::plant::{Plant, VehicleModel, linearise};
 
 use super::common::{
-    assert_close, assert_training_refused, central_difference, f64_compute, host, ok, random, rng,
-    scratch,
+    assert_close, assert_input_error, assert_training_refused, central_difference, f64_compute,
+    host, ok, random, rng, scratch, tpi,
 };
 use super::greedy::{hessian, vehicle_states, vehicle_value_on};
 
@@ -218,7 +218,7 @@ pub(super) fn vehicle_with_value(value: &str) -> String {
 pub(super) const BLEND: &str = "[value]\nkind = \"blend\"\nwidth = 0.1\nscale = \"calibrated\"\n";
 
 #[test]
-fn a_blend_with_a_bad_width_or_p_is_refused_naming_the_field() {
+fn a_blend_with_a_bad_width_or_p_or_no_prior_is_refused_naming_the_field() {
     let dir = scratch("blend-refusals");
     let with = vehicle_with_value;
     let cases = [
@@ -243,6 +243,19 @@ fn a_blend_with_a_bad_width_or_p_is_refused_naming_the_field() {
         std::fs::write(&file, with(value)).unwrap();
         assert_training_refused(&file, &dir.join(name), &needles);
     }
+    // `--no-prior` would leave a blend as it is: refused, no run folder.
+    let run = dir.join("no-prior");
+    let args = [
+        "train",
+        "-e",
+        "vehicle-blend",
+        "--no-prior",
+        "--quiet",
+        "--out",
+    ];
+    let out = tpi(&[&args[..], &[run.to_str().unwrap()]].concat());
+    assert_input_error(&out, &["--no-prior", "value.kind", "blend"]);
+    assert!(!run.exists(), "no run folder for a refused run");
 }
 
 /// The audit's worst case is never below what the run's own disturbance
