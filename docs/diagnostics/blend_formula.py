@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 
-from vehicle import B_E, BOUND, R
+from vehicle import B_E, ERRORS, R, clipped_law
 
 FLOOR = float(sys.argv[2]) if len(sys.argv) > 2 else 0.0
 CEILING = float(sys.argv[3]) if len(sys.argv) > 3 else np.inf
@@ -35,12 +35,10 @@ print("levels of M relative to c P:", np.round(levels, 3), file=sys.stderr)
 bounded = np.clip(levels, FLOOR, CEILING)
 M = L @ ((directions * bounded) @ directions.T) @ L.T
 
-E = ["(v_x - 10)", "v_y", "omega_r", "phi", "y"]
-
 
 def quadratic(A):
     terms = [
-        f"{float(A[i, j] * (1 if i == j else 2))!r}*{E[i]}*{E[j]}"
+        f"{float(A[i, j] * (1 if i == j else 2))!r}*{ERRORS[i]}*{ERRORS[j]}"
         for i in range(5)
         for j in range(i, 5)
         if A[i, j] != 0
@@ -49,18 +47,17 @@ def quadratic(A):
 
 
 def linear(v):
-    return "(" + " + ".join(f"{float(v[i])!r}*{E[i]}" for i in range(5) if v[i] != 0) + ")"
+    return "(" + " + ".join(f"{float(v[i])!r}*{ERRORS[i]}" for i in range(5) if v[i] != 0) + ")"
 
 
 # dV/dx . b = (1 - s) c b'Pe 2 + s b'Me 2 + (m - c q) ds/dx . b, with
 # ds/dx = 2 q0 P e / (q + q0)^2; the factor 2 cancels R's 1/2.
 q, m = quadratic(P), quadratic(M)
 s = f"({q}/({q} + {q0!r}))"
+slope = f"{q0!r}/(({q} + {q0!r})*({q} + {q0!r}))"
 rows = []
 for j in range(B_E.shape[1]):
     cp, mp, pb = linear(c * P @ B_E[:, j]), linear(M @ B_E[:, j]), linear(P @ B_E[:, j])
-    slope = f"{q0!r}/(({q} + {q0!r})*({q} + {q0!r}))"
     derivative = f"((1 - {s})*{cp} + {s}*{mp} + ({m} - {c!r}*{q})*{slope}*{pb})"
-    bound = float(BOUND[j])
-    rows.append(f"min(max(-{derivative}/{float(R[j])!r}, {-bound!r}), {bound!r})")
-print("formula:" + "; ".join(rows))
+    rows.append(f"-{derivative}/{float(R[j])!r}")
+print(clipped_law(rows))

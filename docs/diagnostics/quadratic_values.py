@@ -22,7 +22,7 @@ import sys
 
 import numpy as np
 
-from vehicle import BOUND, LOWER, UPPER, X_E, dynamics, gain, greedy, prior, quadratic, targets, utility
+from vehicle import ERRORS, LOWER, UPPER, X_E, clipped_law, dynamics, gain, greedy, prior, quadratic, targets, utility
 
 DT = float(sys.argv[4]) if len(sys.argv) > 4 else 0.01
 P, c = prior(sys.argv[1])
@@ -87,16 +87,12 @@ for k in range(5):
     M = fit_to_law
 
 K = gain(M)
-errors = ["(v_x - 10)", "v_y", "omega_r", "phi", "y"]
 
 
 def formula(rows):
     """`tpi audit -c` text of the law clip(row_j) per control, each row a
     list of (coefficient text, error) terms."""
-    return "formula:" + "; ".join(
-        f"min(max({' + '.join(f'{k}*{x}' for k, x in row)}, {-float(BOUND[j])!r}), {float(BOUND[j])!r})"
-        for j, row in enumerate(rows)
-    )
+    return clipped_law(" + ".join(f"{k}*{x}" for k, x in row) for row in rows)
 
 
 # The greedy law of the last fit (law 5), and a blend: the greedy law of c q
@@ -105,15 +101,15 @@ def formula(rows):
 # from the slope of s). Written as formula controllers to law.formula and
 # blend.formula in the working folder.
 K_cq = gain(c * P)
-q_text = " + ".join(f"{float(P[i, j])!r}*{errors[i]}*{errors[j]}" for i in range(5) for j in range(5) if P[i, j] != 0)
+q_text = " + ".join(f"{float(P[i, j])!r}*{ERRORS[i]}*{ERRORS[j]}" for i in range(5) for j in range(5) if P[i, j] != 0)
 s = f"(({q_text})/(({q_text}) + 1))"
 with open("law.formula", "w") as f:
-    f.write(formula([[(repr(float(K[j, i])), errors[i]) for i in range(5) if K[j, i] != 0] for j in range(2)]))
+    f.write(formula([[(repr(float(K[j, i])), ERRORS[i]) for i in range(5) if K[j, i] != 0] for j in range(2)]))
 with open("blend.formula", "w") as f:
     f.write(
         formula(
             [
-                [(f"((1 - {s})*{float(K_cq[j, i])!r} + {s}*{float(K[j, i])!r})", errors[i]) for i in range(5) if K[j, i] != 0]
+                [(f"((1 - {s})*{float(K_cq[j, i])!r} + {s}*{float(K[j, i])!r})", ERRORS[i]) for i in range(5) if K[j, i] != 0]
                 for j in range(2)
             ]
         )

@@ -13,6 +13,8 @@ UPPER = np.array([15.0, 3.0, 2.0, 1.0471975511965976, 4.0])
 R = np.array([0.1, 0.3])
 BOUND = np.array([0.3490658503988659, 5.0])
 NAMES = ["v_x", "v_y", "omega_r", "phi", "y"]
+# e = x - x_e in the state names, as a formula controller writes it.
+ERRORS = ["(v_x - 10)", "v_y", "omega_r", "phi", "y"]
 
 # dF/du at (x_e, u_e): the steering acts on v_y and omega_r, the acceleration on v_x.
 B_E = np.zeros((5, 2))
@@ -55,6 +57,13 @@ def utility(x, u):
 def greedy(gradient):
     """The greedy law with B(x_e), clipped: u = clip(-R^-1 B(x_e)' dV/dx / 2)."""
     return np.clip(-(gradient @ B_E) / R / 2, -BOUND, BOUND)
+
+
+def clipped_law(expressions):
+    """`tpi audit -c` text of the law clip(expression_j) per control."""
+    return "formula:" + "; ".join(
+        f"min(max({e}, {-float(BOUND[j])!r}), {float(BOUND[j])!r})" for j, e in enumerate(expressions)
+    )
 
 
 def quadratic(M, x):
