@@ -48,7 +48,8 @@ pub struct AuditArgs {
     /// controllers' faithful steps (each from its loop's linearisations and the
     /// integrator's stability region, at most T/200 and, for a trained controller, its
     /// training step), one for all so that they compare (a finer step is a finer
-    /// disturbance), checked at half of it.
+    /// disturbance), checked at half of it and halved (up to twice) where the figures
+    /// move by more than 1% there.
     #[arg(long)]
     dt: Option<f64>,
     /// Integrator of the closed loop (`euler` is the training's).
@@ -56,7 +57,7 @@ pub struct AuditArgs {
     integrator: Option<Integrator>,
     /// Signals searched per start (the first from the linearisation's worst disturbance,
     /// the others random; default 1) and per amplitude (at least three: a constant, a
-    /// sine, noise).
+    /// sine, the linearised loop's worst input where it is stable, then noise).
     #[arg(long)]
     restarts: Option<usize>,
     /// Bound |w_i| <= W (one value, or one per disturbance, comma-separated; `none` for

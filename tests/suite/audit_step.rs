@@ -2,7 +2,7 @@
 //! and the faithful step the audit picks itself passes.
 
 use tpi::compute::{BackendKind, Compute};
-use tpi::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule, audit};
+use tpi::evaluation::audit::{AuditPlant, AuditSettings, ControllerAudit, Starts, StepRule, audit};
 use tpi::experiment::Experiment;
 use tpi::io::controller::{self, ControllerSpec};
 
@@ -13,6 +13,17 @@ fn target(experiment: Experiment) -> AuditPlant {
 
 fn spec(text: &str) -> ControllerSpec {
     ControllerSpec::parse(text).unwrap()
+}
+
+/// Halving `audit`'s step moves none of its figures by more than 1%.
+fn assert_stands_behind(audit: &ControllerAudit) {
+    assert!(
+        audit.step_check.change() <= 0.01,
+        "the step {} still moves the figures by {}: {:?}",
+        audit.dt,
+        audit.step_check.change(),
+        audit.step_check.figures
+    );
 }
 
 /// The greedy law of `V = 2 q` (the Riccati gain doubled, clipped to the
@@ -60,11 +71,30 @@ fn the_step_check_flags_a_step_too_coarse_for_a_stiff_law() {
         faithful.dt,
         choice.stiffest
     );
+    assert_stands_behind(&faithful);
+}
+
+/// Where the step chosen before the search still moves the figures the
+/// search found (the stiff law over 6 s from 8 starts: `sup J` max moves by
+/// 2.4% at the pre-check's 0.0121 s, under worst signals the pre-check's
+/// rollouts do not play), the audit halves it and runs again: the step it
+/// reports is one its own check stands behind.
+#[test]
+fn the_audit_halves_a_step_its_check_does_not_stand_behind() {
+    let target = target(Experiment::load("vehicle").unwrap());
+    let stiff = controller::load(&spec(STIFF), &target.experiment, &target.compute).unwrap();
+    let mut settings = AuditSettings::defaults(&target.experiment, 6.0);
+    settings.starts = Starts::Drawn { count: 8, seed: 0 };
+    settings.ascent.steps = 10;
+    settings.amplitudes = vec![0.3];
+    let starts = target.starts(&settings.starts).unwrap();
+    let audited = audit(&target, &stiff, &settings, &starts, &mut |_, _, _| {}).unwrap();
+    let halving = format!("so the audit ran again at {} s", audited.dt);
     assert!(
-        faithful.step_check.change() <= 0.01,
-        "the faithful step {} still moves the figures by {}: {:?}",
-        faithful.dt,
-        faithful.step_check.change(),
-        faithful.step_check.figures
+        audited.notes.iter().any(|n| n.ends_with(&halving)),
+        "no note of the halving to {} s: {:?}",
+        audited.dt,
+        audited.notes
     );
+    assert_stands_behind(&audited);
 }

@@ -9,6 +9,7 @@ mod anchor;
 mod approximators;
 mod ascent;
 mod audit;
+mod audit_gain;
 mod audit_step;
 mod blend;
 mod checkpoint;

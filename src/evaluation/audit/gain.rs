@@ -12,14 +12,23 @@ use crate::error::Result;
 use crate::parallel::join;
 
 /// The signals a gain search starts from, for restart `k` of `restarts`: a
-/// constant, one period of a sine over the horizon, then noise.
-fn gain_start(k: usize, steps: usize, q: usize, dt: f64, seed: u64) -> Vec<f64> {
+/// constant, one period of a sine over the horizon, the linearised loop's
+/// worst input where there is one, then noise.
+fn gain_start(
+    k: usize,
+    steps: usize,
+    q: usize,
+    dt: f64,
+    linear: Option<&[f64]>,
+    seed: u64,
+) -> Vec<f64> {
     let period = steps as f64 * dt;
-    match k {
-        0 => vec![1.0; steps * q],
-        1 => (0..steps * q)
+    match (k, linear) {
+        (0, _) => vec![1.0; steps * q],
+        (1, _) => (0..steps * q)
             .map(|i| (2.0 * std::f64::consts::PI * (i / q) as f64 * dt / period).sin() + 0.5)
             .collect(),
+        (2, Some(linear)) => linear.to_vec(),
         _ => noise(1, steps * q, 1.0, seed + k as u64),
     }
 }
@@ -42,8 +51,9 @@ fn search_gain(
     let p = problem(target, controller, x0, rows, horizon);
     let q = p.q();
     let dt = horizon.dt;
+    let linear = target.linear_worst_input(&controller.law, horizon);
     let w: Vec<f64> = (0..rows)
-        .flat_map(|row| gain_start(row % restarts, horizon.steps, q, dt, 7))
+        .flat_map(|row| gain_start(row % restarts, horizon.steps, q, dt, linear.as_deref(), 7))
         .collect();
     let project = |row: usize, s: &mut [f64]| {
         let r = amplitudes[row / restarts];

@@ -39,7 +39,7 @@ pub use worst::worst_cost;
 use std::sync::{Mutex, PoisonError};
 
 use self::plant::problem;
-use crate::closed_loop::{Disturbance, StepChoice};
+use crate::closed_loop::{Disturbance, STEP_TOLERANCE, StepChoice};
 use crate::compute::{BackendKind, Compute};
 use crate::error::Result;
 use crate::experiment::Experiment;
@@ -77,7 +77,7 @@ pub fn audit_all(
             .iter()
             .map(|c| settings.for_controller(&target, c, &starts))
             .collect();
-        let common = AuditSettings {
+        let mut common = AuditSettings {
             dt: chosen
                 .iter()
                 .map(|(s, _)| s.dt)
@@ -85,19 +85,65 @@ pub fn audit_all(
             step: StepRule::Given,
             ..settings.clone()
         };
-        controllers
-            .iter()
-            .zip(chosen)
-            .map(|(c, (_, choice))| audit_at(&target, c, &common, choice, &starts, progress))
-            .collect::<Result<Vec<_>>>()
+        let mut refinement = Refinement::default();
+        loop {
+            let mut audits = controllers
+                .iter()
+                .zip(&chosen)
+                .map(|(c, (_, choice))| audit_at(&target, c, &common, *choice, &starts, progress))
+                .collect::<Result<Vec<_>>>()?;
+            if settings.step == StepRule::Given || !refinement.halve(&mut common, &mut audits) {
+                return Ok(audits);
+            }
+        }
     })?;
     Ok((target, starts, controllers, audits))
+}
+
+/// Halvings of the chosen step after the search, where the check at half
+/// of it moved a figure by more than its tolerance.
+const MAX_REFINEMENTS: usize = 2;
+
+/// The halvings of the chosen step made after a search, and what made them.
+#[derive(Default)]
+struct Refinement {
+    notes: Vec<String>,
+}
+
+impl Refinement {
+    /// Whether the audits at `settings.dt` must run again at half of it:
+    /// their step check moved a figure by more than [`STEP_TOLERANCE`]
+    /// and fewer than [`MAX_REFINEMENTS`] halvings were made. Where so,
+    /// `settings.dt` is halved; where not, the audits get the notes of the
+    /// halvings made.
+    fn halve(&mut self, settings: &mut AuditSettings, audits: &mut [ControllerAudit]) -> bool {
+        let worst = audits
+            .iter()
+            .max_by(|a, b| a.step_check.change().total_cmp(&b.step_check.change()));
+        let change = worst.map_or(0.0, |a| a.step_check.change());
+        if change > STEP_TOLERANCE && self.notes.len() < MAX_REFINEMENTS {
+            self.notes.push(format!(
+                "step: at dt = {} s halving it moved {}'s figures by {:.1}%, so the audit ran again at {} s",
+                settings.dt,
+                worst.map_or("", |a| a.label.as_str()),
+                100.0 * change,
+                settings.dt / 2.0
+            ));
+            settings.dt /= 2.0;
+            return true;
+        }
+        for audit in audits.iter_mut() {
+            audit.notes.splice(0..0, self.notes.iter().cloned());
+        }
+        false
+    }
 }
 
 /// A progress callback: `(what, evaluations done, best value so far)`.
 pub type Progress<'a> = dyn FnMut(&str, usize, f64) + Send + 'a;
 
-/// Audit one controller, at its own step where the step is faithful.
+/// Audit one controller, at its own step where the step is faithful
+/// (halved after the search where its check asks).
 pub fn audit(
     target: &AuditPlant,
     controller: &Controller,
@@ -105,8 +151,23 @@ pub fn audit(
     starts: &[Vec<f64>],
     progress: &mut Progress,
 ) -> Result<ControllerAudit> {
-    let (settings, step_choice) = settings.for_controller(target, controller, starts);
-    audit_at(target, controller, &settings, step_choice, starts, progress)
+    let (mut settings, step_choice) = settings.for_controller(target, controller, starts);
+    let faithful = settings.step == StepRule::Faithful;
+    let mut refinement = Refinement::default();
+    loop {
+        let mut audits = [audit_at(
+            target,
+            controller,
+            &settings,
+            step_choice,
+            starts,
+            progress,
+        )?];
+        if !faithful || !refinement.halve(&mut settings, &mut audits) {
+            let [audit] = audits;
+            return Ok(audit);
+        }
+    }
 }
 
 /// Audit one controller at the step `settings` gives; `step_choice`: what

@@ -57,10 +57,11 @@ impl AuditSettings {
             );
             let check = StepCheck {
                 dt: horizon.dt,
-                figures: vec![
-                    ("J(w=0) mean".into(), at[0], halved[0]),
-                    ("J(linear worst w) mean".into(), at[1], halved[1]),
-                ],
+                figures: at
+                    .into_iter()
+                    .zip(halved)
+                    .map(|((what, a), (_, b))| (what, a, b))
+                    .collect(),
             };
             if check.change() <= STEP_TOLERANCE / 2.0 {
                 break;
@@ -74,33 +75,52 @@ impl AuditSettings {
 /// Halvings of the step the audit's pre-check may make.
 const MAX_HALVINGS: usize = 3;
 
-/// The mean `J` from `starts` with `w = 0` and under the linearisation's
-/// worst disturbance `L (x - x_e)` (zero where it has none), forward only.
+/// What the step's choice compares at a step and at half of it: the mean
+/// `J` from `starts` with `w = 0` and under the linearisation's worst
+/// disturbance `L (x - x_e)` (zero where it has none), and, where `w` is
+/// bounded, the largest `J` under that disturbance driven into its bound,
+/// `w_max tanh(SHARP L (x - x_e) / w_max)`: the bang-bang signal that a
+/// worst case against a saturated law tends to be, which excites the loop's
+/// fast modes as the mean under the linear one does not (docs/performance.md,
+/// "At a step it can defend"). Forward rollouts only.
 fn step_figures(
     target: &AuditPlant,
     controller: &Controller,
     starts: &[Vec<f64>],
     horizon: Horizon,
-) -> [f64; 2] {
+) -> Vec<(String, f64)> {
     let p = problem(target, controller, starts.concat(), starts.len(), horizon);
-    let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let zero = mean(p.rollout(&Disturbance::Zero).0);
-    let worst = match controller::riccati_gain(&target.experiment) {
-        Ok(parts) => {
-            let q = target.plant.dims().q;
-            let feedback = LinearFeedback::new(
-                parts.disturbance_gain,
-                &parts.state,
-                vec![0.0; q],
-                target.experiment.disturbance_bound(),
-                &target.compute,
-            );
-            mean(p.rollout(&Disturbance::Linear(&feedback)).0)
-        }
-        Err(_) => zero,
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    let zero = mean(&p.rollout(&Disturbance::Zero).0);
+    let mut figures = vec![("J(w=0) mean".to_string(), zero)];
+    let Ok(parts) = controller::riccati_gain(&target.experiment) else {
+        figures.push(("J(linear worst w) mean".into(), zero));
+        return figures;
     };
-    [zero, worst]
+    let q = target.plant.dims().q;
+    let bound = target.experiment.disturbance_bound();
+    let feedback = |scale: f64| {
+        LinearFeedback::new(
+            &parts.disturbance_gain * scale,
+            &parts.state,
+            vec![0.0; q],
+            bound.clone(),
+            &target.compute,
+        )
+    };
+    let linear = p.rollout(&Disturbance::Linear(&feedback(1.0))).0;
+    figures.push(("J(linear worst w) mean".into(), mean(&linear)));
+    if bound.is_some() {
+        let sharp = p.rollout(&Disturbance::Linear(&feedback(SHARP))).0;
+        let max = sharp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        figures.push(("J(bang-bang linear worst w) max".into(), max));
+    }
+    figures
 }
+
+/// The gain that drives the linearisation's worst disturbance into its
+/// bound for the step's choice.
+const SHARP: f64 = 100.0;
 
 /// Starts (beside `x_e`) whose loop linearisations choose the step.
 const STEP_STATES: usize = 8;
