@@ -87,20 +87,28 @@ impl AuditPlant {
         }
     }
 
-    /// The loop's H-infinity norm at the operating point under `law`.
-    pub fn loop_norm(&self, law: &Law) -> Option<LoopNorm> {
+    /// The loop under `law` linearised at the operating point, `edot = A e
+    /// + D w` with the cost `e' M e`: `(A, D, M)`, `A = A_x + B K` with `K`
+    /// the law's Jacobian there; `None` where the law has none.
+    fn linear_loop(&self, law: &Law) -> Option<[DMatrix<f64>; 3]> {
         let exact_compute = Compute::exact();
         let exact_plant = plant::build(&self.experiment.plant, &exact_compute);
         let lin = linearise(exact_plant.as_ref(), &exact_compute);
         let k = jacobian(law, &lin.point.state, lin.b.ncols(), &self.compute)?;
         let a = &lin.a + &lin.b * &k;
         let m = output_weight(&dmatrix(&lin.point.q), &dmatrix(&lin.point.r), &k);
+        Some([a, lin.d, m])
+    }
+
+    /// The loop's H-infinity norm at the operating point under `law`.
+    pub fn loop_norm(&self, law: &Law) -> Option<LoopNorm> {
+        let [a, d, m] = self.linear_loop(law)?;
         let linear_law = match law {
             Law::Policy(crate::approximator::Policy::Linear(_)) => true,
             Law::Riccati(f) => f.saturation.is_none(),
             _ => false,
         };
-        let value = hinf_norm(&a, &lin.d, &m);
+        let value = hinf_norm(&a, &d, &m);
         value.is_finite().then_some(LoopNorm {
             value,
             exact: linear_law && self.experiment.plant.as_linear().is_some(),
@@ -119,21 +127,16 @@ impl AuditPlant {
     /// stable (its worst input over a finite horizon is the growth of the
     /// unstable mode, no start for a loop that holds) or not finite.
     pub fn linear_worst_input(&self, law: &Law, horizon: Horizon) -> Option<Vec<f64>> {
-        let exact_compute = Compute::exact();
-        let exact_plant = plant::build(&self.experiment.plant, &exact_compute);
-        let lin = linearise(exact_plant.as_ref(), &exact_compute);
-        let k = jacobian(law, &lin.point.state, lin.b.ncols(), &self.compute)?;
-        let a = &lin.a + &lin.b * &k;
+        let [a, d, m] = self.linear_loop(law)?;
         let abscissa = spectral_abscissa(&a);
         if abscissa.is_nan() || abscissa >= 0.0 {
             return None;
         }
-        let m = output_weight(&dmatrix(&lin.point.q), &dmatrix(&lin.point.r), &k);
-        let (n, q, dt, steps) = (a.nrows(), lin.d.ncols(), horizon.dt, horizon.steps);
+        let (n, q, dt, steps) = (a.nrows(), d.ncols(), horizon.dt, horizon.steps);
         // The zero-order hold: exp([[A, D], [0, 0]] dt) = [[Phi, Gamma], [0, I]].
         let mut augmented = DMatrix::zeros(n + q, n + q);
         augmented.view_mut((0, 0), (n, n)).copy_from(&(&a * dt));
-        augmented.view_mut((0, n), (n, q)).copy_from(&(&lin.d * dt));
+        augmented.view_mut((0, n), (n, q)).copy_from(&(&d * dt));
         let hold = augmented.exp();
         let phi = hold.view((0, 0), (n, n)).into_owned();
         let gamma = hold.view((0, n), (n, q)).into_owned();
