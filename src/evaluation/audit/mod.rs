@@ -85,17 +85,14 @@ pub fn audit_all(
             step: StepRule::Given,
             ..settings.clone()
         };
-        let mut refinement = Refinement::default();
-        loop {
-            let mut audits = controllers
+        let faithful = settings.step == StepRule::Faithful;
+        at_a_step_it_stands_behind(&mut common, faithful, |common| {
+            controllers
                 .iter()
                 .zip(&chosen)
-                .map(|(c, (_, choice))| audit_at(&target, c, &common, *choice, &starts, progress))
-                .collect::<Result<Vec<_>>>()?;
-            if settings.step == StepRule::Given || !refinement.halve(&mut common, &mut audits) {
-                return Ok(audits);
-            }
-        }
+                .map(|(c, (_, choice))| audit_at(&target, c, common, *choice, &starts, progress))
+                .collect()
+        })
     })?;
     Ok((target, starts, controllers, audits))
 }
@@ -104,25 +101,24 @@ pub fn audit_all(
 /// of it moved a figure by more than its tolerance.
 const MAX_REFINEMENTS: usize = 2;
 
-/// The halvings of the chosen step made after a search, and what made them.
-#[derive(Default)]
-struct Refinement {
-    notes: Vec<String>,
-}
-
-impl Refinement {
-    /// Whether the audits at `settings.dt` must run again at half of it:
-    /// their step check moved a figure by more than [`STEP_TOLERANCE`]
-    /// and fewer than [`MAX_REFINEMENTS`] halvings were made. Where so,
-    /// `settings.dt` is halved; where not, the audits get the notes of the
-    /// halvings made.
-    fn halve(&mut self, settings: &mut AuditSettings, audits: &mut [ControllerAudit]) -> bool {
+/// The audits `run` makes at `settings.dt`, where `faithful` made again at
+/// half the step while their step check moves a figure by more than
+/// [`STEP_TOLERANCE`], at most [`MAX_REFINEMENTS`] times; each halving is
+/// a note of every audit.
+fn at_a_step_it_stands_behind(
+    settings: &mut AuditSettings,
+    faithful: bool,
+    mut run: impl FnMut(&AuditSettings) -> Result<Vec<ControllerAudit>>,
+) -> Result<Vec<ControllerAudit>> {
+    let mut halvings: Vec<String> = Vec::new();
+    loop {
+        let mut audits = run(settings)?;
         let worst = audits
             .iter()
             .max_by(|a, b| a.step_check.change().total_cmp(&b.step_check.change()));
         let change = worst.map_or(0.0, |a| a.step_check.change());
-        if change > STEP_TOLERANCE && self.notes.len() < MAX_REFINEMENTS {
-            self.notes.push(format!(
+        if faithful && change > STEP_TOLERANCE && halvings.len() < MAX_REFINEMENTS {
+            halvings.push(format!(
                 "step: at dt = {} s halving it moved {}'s figures by {:.1}%, so the audit ran again at {} s",
                 settings.dt,
                 worst.map_or("", |a| a.label.as_str()),
@@ -130,12 +126,12 @@ impl Refinement {
                 settings.dt / 2.0
             ));
             settings.dt /= 2.0;
-            return true;
+            continue;
         }
-        for audit in audits.iter_mut() {
-            audit.notes.splice(0..0, self.notes.iter().cloned());
+        for audit in &mut audits {
+            audit.notes.splice(0..0, halvings.iter().cloned());
         }
-        false
+        return Ok(audits);
     }
 }
 
@@ -153,21 +149,20 @@ pub fn audit(
 ) -> Result<ControllerAudit> {
     let (mut settings, step_choice) = settings.for_controller(target, controller, starts);
     let faithful = settings.step == StepRule::Faithful;
-    let mut refinement = Refinement::default();
-    loop {
-        let mut audits = [audit_at(
+    let audits = at_a_step_it_stands_behind(&mut settings, faithful, |settings| {
+        Ok(vec![audit_at(
             target,
             controller,
-            &settings,
+            settings,
             step_choice,
             starts,
             progress,
-        )?];
-        if !faithful || !refinement.halve(&mut settings, &mut audits) {
-            let [audit] = audits;
-            return Ok(audit);
-        }
-    }
+        )?])
+    })?;
+    Ok(audits
+        .into_iter()
+        .next()
+        .expect("one controller, one audit"))
 }
 
 /// Audit one controller at the step `settings` gives; `step_choice`: what
