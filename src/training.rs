@@ -81,7 +81,9 @@ impl Run {
         source: &str,
         out: Option<&Path>,
         check: bool,
+        force: bool,
     ) -> Result<Self> {
+        RunDir::check_fresh(out, force)?;
         if let Some(plant) = experiment.plant.as_linear()
             && check
         {
@@ -92,7 +94,7 @@ impl Run {
             })?;
         }
         let trainer = Trainer::new(&experiment).map_err(|e| e.from_source(source))?;
-        let folder = RunDir::create(out, &experiment.name)?;
+        let folder = RunDir::create(out, &experiment.name, force)?;
         folder.write("experiment.toml", experiment.to_toml().as_bytes())?;
         let metrics = MetricsWriter::create(
             &folder.file("metrics.csv"),
@@ -117,11 +119,13 @@ impl Run {
         experiment: Experiment,
         out: Option<&Path>,
         check: bool,
+        force: bool,
     ) -> Result<Self> {
         let source = folder.display().to_string();
-        if let Some(field) = saved.experiment.problem_difference(&experiment) {
+        if let Some(d) = saved.experiment.problem_difference(&experiment) {
             return Err(Error::input(format!(
-                "cannot resume {source}: `{field}` differs from the checkpoint's (its networks and agents belong to its own `{field}`)"
+                "cannot resume {source}: `{}` is {} here and {} in the checkpoint; a resumed run continues its checkpoint's problem, networks and random streams, so resume without that change, or start a new run",
+                d.field, d.now, d.was
             )));
         }
         if experiment.iterations <= saved.iteration {
@@ -130,12 +134,11 @@ impl Run {
                 saved.iteration
             )));
         }
-        let run_path = match out {
-            Some(out) => out.to_path_buf(),
-            None => checkpoint::run_folder(folder)?,
-        };
+        let home = checkpoint::run_folder(folder)?;
+        let run_path = out.unwrap_or(&home);
+        RunDir::check_continued(run_path, &home, force)?;
         let trainer = Trainer::resume(folder, saved.clone(), &experiment)?;
-        let run = RunDir::create(Some(&run_path), &experiment.name)?;
+        let run = RunDir::continued(run_path, &home, force)?;
         let columns = weight_columns(&trainer);
         let metrics = MetricsWriter::resume(
             &run.file("metrics.csv"),

@@ -40,9 +40,13 @@ pub struct TrainArgs {
     /// Number of newest checkpoints kept in the run folder (default 3).
     #[arg(long)]
     keep_checkpoints: Option<usize>,
-    /// Run folder (default: a new folder under `checkpoints/`, named after the experiment and the start time).
+    /// Run folder (default: a new folder under `checkpoints/`, named after the experiment and
+    /// the start time). A folder that holds a run is refused: continue it with `--resume`.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Start the run afresh in an `--out` folder that holds a run: the old run is deleted.
+    #[arg(long, requires = "out")]
+    force: bool,
     /// `tpi` (value, policy, disturbance) or `dgpi` (the paper's baseline: no disturbance, w = 0).
     #[arg(long, value_enum)]
     algorithm: Option<Algorithm>,
@@ -131,7 +135,13 @@ impl TrainArgs {
     /// A fresh run of the experiment `name` with the overrides.
     fn start(&self, name: &str) -> Result<Run> {
         let experiment = self.apply_overrides(Experiment::load(name)?, name)?;
-        Run::start(experiment, name, self.out.as_deref(), !self.no_check)
+        Run::start(
+            experiment,
+            name,
+            self.out.as_deref(),
+            !self.no_check,
+            self.force,
+        )
     }
 
     /// A resumed run: the checkpoint's experiment (or `--experiment`'s) with
@@ -151,6 +161,7 @@ impl TrainArgs {
             experiment,
             self.out.as_deref(),
             !self.no_check,
+            self.force,
         )
     }
 }

@@ -109,25 +109,30 @@ impl Experiment {
             .map_err(|(field, what)| Error::input(format!("{source}: field `{field}`: {what}")))
     }
 
-    /// The first setting that defines the problem (what a checkpoint's networks
-    /// and agents mean) and differs from `other`'s, or `None`.
-    pub fn problem_difference(&self, other: &Experiment) -> Option<&'static str> {
-        [
-            ("plant", self.plant != other.plant),
-            ("state_set", self.state_set != other.state_set),
-            ("value", self.value != other.value),
-            ("policy", self.policy != other.policy),
-            ("disturbance", self.disturbance != other.disturbance),
-            ("algorithm", self.algorithm != other.algorithm),
-            ("precision", self.precision != other.precision),
-            ("symmetry", self.symmetry != other.symmetry),
-            (
-                "optimizer.average",
-                self.optimizer.average != other.optimizer.average,
-            ),
-        ]
-        .into_iter()
-        .find_map(|(field, differs)| differs.then_some(field))
+    /// The first setting that defines the problem (what a checkpoint's networks,
+    /// agents and random streams mean) and differs from `other`'s, as its dotted
+    /// path and the two values, or `None`.
+    pub fn problem_difference(&self, other: &Experiment) -> Option<Difference> {
+        use serde_json::to_value as json;
+        let sections = |e: &Experiment| {
+            [
+                ("plant", json(&e.plant)),
+                ("state_set", json(&e.state_set)),
+                ("value", json(&e.value)),
+                ("policy", json(&e.policy)),
+                ("disturbance", json(&e.disturbance)),
+                ("algorithm", json(e.algorithm)),
+                ("precision", json(e.precision)),
+                ("symmetry", json(&e.symmetry)),
+                ("optimizer.average", json(&e.optimizer.average)),
+                ("seed", json(e.seed)),
+            ]
+            .map(|(name, value)| (name, value.expect("an experiment serialises")))
+        };
+        sections(self)
+            .iter()
+            .zip(sections(other).iter())
+            .find_map(|((name, a), (_, b))| first_difference(a, b, name))
     }
 
     /// `--no-prior` (a sweep's `prior = false`): an MLP value without its
@@ -331,5 +336,60 @@ impl Experiment {
         }
         self.rollback.validate()?;
         self.optimizer.validate()
+    }
+}
+
+/// A setting that differs between two experiments.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Difference {
+    /// Its dotted path, e.g. `plant.gamma`.
+    pub field: String,
+    /// The first experiment's value, as JSON.
+    pub was: String,
+    /// The second's.
+    pub now: String,
+}
+
+/// The first field where `a` and `b` differ (`plant.gamma`,
+/// `state_set.agents`), `None` where they are equal.
+fn first_difference(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    path: &str,
+) -> Option<Difference> {
+    use serde_json::Value as Json;
+    let join = |key: &str| match path {
+        "" => key.to_string(),
+        _ => format!("{path}.{key}"),
+    };
+    match (a, b) {
+        (Json::Object(a), Json::Object(b)) => {
+            let keys = a.keys().chain(b.keys().filter(|k| !a.contains_key(*k)));
+            keys.into_iter().find_map(|k| match (a.get(k), b.get(k)) {
+                (Some(x), Some(y)) => first_difference(x, y, &join(k)),
+                (x, y) => Some(Difference {
+                    field: join(k),
+                    was: shown(x),
+                    now: shown(y),
+                }),
+            })
+        }
+        _ => (a != b).then(|| Difference {
+            field: match path {
+                "" => "experiment".to_string(),
+                _ => path.to_string(),
+            },
+            was: shown(Some(a)),
+            now: shown(Some(b)),
+        }),
+    }
+}
+
+/// A value for a message: its JSON, cut at 60 characters.
+fn shown(value: Option<&serde_json::Value>) -> String {
+    let text = value.map_or_else(|| "absent".to_string(), |v| v.to_string());
+    match text.char_indices().nth(60) {
+        Some((cut, _)) => format!("{}...", &text[..cut]),
+        None => text,
     }
 }

@@ -1,7 +1,9 @@
 //! The run folder: one per training run, by default a new folder under
 //! `checkpoints/` named after the experiment and the start time (UTC). Every
 //! file is written to a temporary name and renamed into place, so a crash
-//! never leaves a half-written file under the final name.
+//! never leaves a half-written file under the final name. A folder that
+//! holds a run is never written into by another run: it is continued with
+//! `--resume`, or replaced whole with `--force`.
 
 use std::fs;
 use std::io::Write;
@@ -20,8 +22,31 @@ pub struct RunDir {
 }
 
 impl RunDir {
-    /// Create `out`, or a fresh `checkpoints/<name>-<YYYYMMDD-HHMMSS>` folder.
-    pub fn create(out: Option<&Path>, name: &str) -> Result<Self> {
+    /// Refuse `out` where a new run would mix with what it holds: a run
+    /// (continued with `--resume`, or replaced with `force`) or files that
+    /// are not a run (never replaced). Checked before anything is built.
+    pub fn check_fresh(out: Option<&Path>, force: bool) -> Result<()> {
+        let Some(out) = out else { return Ok(()) };
+        match Holds::of(out)? {
+            Holds::Nothing => Ok(()),
+            Holds::Run if force => Ok(()),
+            Holds::Run => Err(Error::input(format!(
+                "--out {0}: the folder holds a run already; continue it with `--resume {0}`, name a new folder, or pass --force to start it afresh (its files are deleted)",
+                out.display()
+            ))),
+            Holds::Other => Err(Error::input(format!(
+                "--out {}: the folder holds files that are not a tpi run (no experiment.toml); name a new or empty folder",
+                out.display()
+            ))),
+        }
+    }
+
+    /// Create `out`, or a fresh `checkpoints/<name>-<YYYYMMDD-HHMMSS>`
+    /// folder. A run already in `out` (allowed by [`RunDir::check_fresh`]
+    /// with `force`) is swapped for an empty folder in one rename, then
+    /// deleted: `out` is never seen holding both.
+    pub fn create(out: Option<&Path>, name: &str, force: bool) -> Result<Self> {
+        Self::check_fresh(out, force)?;
         let path = match out {
             Some(out) => out.to_path_buf(),
             None => unique(
@@ -29,9 +54,32 @@ impl RunDir {
                 &format!("{name}-{}", utc_stamp(SystemTime::now())),
             ),
         };
+        if Holds::of(&path)? == Holds::Run {
+            replace_with_empty(&path)?;
+        }
         fs::create_dir_all(&path)
             .map_err(|e| Error::io(&path, format!("cannot create run folder: {e}")))?;
         Ok(Self { path })
+    }
+
+    /// Refuse `path` as a resumed run's folder where it is not the
+    /// checkpoint's own `home` and [`RunDir::check_fresh`] refuses it.
+    pub fn check_continued(path: &Path, home: &Path, force: bool) -> Result<()> {
+        match same_folder(path, home) {
+            true => Ok(()),
+            false => Self::check_fresh(Some(path), force),
+        }
+    }
+
+    /// The run folder `path` of a resumed run: the checkpoint's own `home`,
+    /// or a new one (as [`RunDir::create`]).
+    pub fn continued(path: &Path, home: &Path, force: bool) -> Result<Self> {
+        match same_folder(path, home) {
+            true => Ok(Self {
+                path: path.to_path_buf(),
+            }),
+            false => Self::create(Some(path), "", force),
+        }
     }
 
     /// The folder.
@@ -73,6 +121,92 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> Result<()> {
         let _ = fs::remove_file(&tmp);
         Error::io(path, e)
     })
+}
+
+fn same_folder(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
+}
+
+/// What a folder named by `--out` holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Holds {
+    /// Nothing (or it does not exist).
+    Nothing,
+    /// A run: its `experiment.toml`.
+    Run,
+    /// Files that are not a run's.
+    Other,
+}
+
+impl Holds {
+    fn of(path: &Path) -> Result<Self> {
+        if !path.exists() {
+            return Ok(Self::Nothing);
+        }
+        if !path.is_dir() {
+            return Err(Error::input(format!(
+                "--out {}: a file, not a folder; name a folder for the run",
+                path.display()
+            )));
+        }
+        if path.join("experiment.toml").is_file() {
+            return Ok(Self::Run);
+        }
+        let mut entries = fs::read_dir(path).map_err(|e| Error::io(path, e))?;
+        Ok(match entries.next() {
+            None => Self::Nothing,
+            Some(_) => Self::Other,
+        })
+    }
+}
+
+/// Put an empty folder where the run folder `path` is, in one atomic
+/// exchange (Linux's `renameat2`; two renames where the file system has no
+/// exchange), then delete the old run.
+fn replace_with_empty(path: &Path) -> Result<()> {
+    let name = path
+        .file_name()
+        .map_or_else(|| "run".into(), |n| n.to_string_lossy().into_owned());
+    let aside = path.with_file_name(format!(".{name}.replaced-{}", std::process::id()));
+    fs::create_dir(&aside).map_err(|e| Error::io(&aside, e))?;
+    if !exchange(&aside, path) {
+        fs::remove_dir(&aside).map_err(|e| Error::io(&aside, e))?;
+        fs::rename(path, &aside).map_err(|e| Error::io(path, e))?;
+        fs::create_dir(path).map_err(|e| Error::io(path, e))?;
+    }
+    fs::remove_dir_all(&aside).map_err(|e| Error::io(&aside, e))
+}
+
+/// Swap `a` and `b` atomically; `false` where the system cannot.
+#[cfg(target_os = "linux")]
+fn exchange(a: &Path, b: &Path) -> bool {
+    use std::ffi::CString;
+    use std::os::unix::ffi::OsStrExt;
+    let (Ok(a), Ok(b)) = (
+        CString::new(a.as_os_str().as_bytes()),
+        CString::new(b.as_os_str().as_bytes()),
+    ) else {
+        return false;
+    };
+    // SAFETY: both are NUL-terminated paths that outlive the call.
+    let rc = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            a.as_ptr(),
+            libc::AT_FDCWD,
+            b.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
+    rc == 0
+}
+
+#[cfg(not(target_os = "linux"))]
+fn exchange(_: &Path, _: &Path) -> bool {
+    false
 }
 
 /// `parent/stem`, or `parent/stem-2`, `-3`, ... if that exists already.

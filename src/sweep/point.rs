@@ -160,14 +160,14 @@ fn train(
     let run = match newest {
         Some((_, checkpoint)) => {
             let saved = checkpoint::read_state(&checkpoint)?;
-            Run::resume(&checkpoint, &saved, experiment, Some(folder), true)?
+            Run::resume(&checkpoint, &saved, experiment, Some(folder), true, false)?
         }
         None => {
             if folder.exists() {
                 std::fs::remove_dir_all(folder).map_err(|e| Error::io(folder, e))?;
             }
             let source = format!("point {} ({})", point.index, point.name());
-            Run::start(experiment, &source, Some(folder), true)?
+            Run::start(experiment, &source, Some(folder), true, false)?
         }
     };
     run.train(stop, observer).map(|_| ())

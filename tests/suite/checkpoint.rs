@@ -309,7 +309,7 @@ fn export_round_trip(dir: &Path, run: &Path) {
 }
 
 /// Every file under `dir` with its bytes.
-fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+pub(crate) fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     let mut files = BTreeMap::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -362,7 +362,7 @@ fn bad_checkpoints_and_states_are_one_line_errors_that_touch_nothing() {
             "--iterations",
             "20",
         ]),
-        &["plant", "differs"],
+        &["`plant", "in the checkpoint"],
     );
     assert_input_error(
         &tpi(&[
@@ -374,7 +374,7 @@ fn bad_checkpoints_and_states_are_one_line_errors_that_touch_nothing() {
             "--iterations",
             "20",
         ]),
-        &["differs"],
+        &["in the checkpoint"],
     );
     let other_architecture = dir.join("wider.toml");
     std::fs::write(
@@ -396,7 +396,7 @@ fn bad_checkpoints_and_states_are_one_line_errors_that_touch_nothing() {
             "--iterations",
             "20",
         ]),
-        &["`value` differs"],
+        &["`value.hidden` is [8,16] here and [8,8] in the checkpoint"],
     );
     assert_input_error(
         &tpi(&[
@@ -408,12 +408,30 @@ fn bad_checkpoints_and_states_are_one_line_errors_that_touch_nothing() {
             "--iterations",
             "20",
         ]),
-        &["state_set", "differs"],
+        &["`state_set.agents` is 32 here"],
     );
     assert_input_error(
         &tpi(&["train", "--resume", s(&run), "--iterations", "5"]),
         &["iteration 10"],
     );
+    // Overrides a resumed run would ignore, named by their field.
+    for (flag, value, needle) in [
+        ("--seed", "5", "`seed` is 5 here and 0 in the checkpoint"),
+        ("--gamma", "3", "`plant.utility.gamma` is 3.0 here and 5.0"),
+    ] {
+        assert_input_error(
+            &tpi(&[
+                "train",
+                "--resume",
+                s(&run),
+                flag,
+                value,
+                "--iterations",
+                "20",
+            ]),
+            &[needle],
+        );
+    }
     // States of the wrong length or not numbers.
     assert_input_error(
         &tpi(&["act", "--policy", s(&run), "--state", "10,0,0"]),

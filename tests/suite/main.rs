@@ -29,6 +29,7 @@ mod onnx;
 mod onnx_laws;
 mod refusals;
 mod resume;
+mod run_folder;
 mod structure;
 mod sweep;
 mod tracking;
