@@ -11,6 +11,7 @@ use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
 use crate::io::controller::greedy_law;
 use crate::io::export::read_policy;
+use crate::io::significant;
 use crate::plant;
 use crate::trainer::networks::{self, Weights};
 
@@ -60,7 +61,7 @@ pub fn run(args: ActArgs) -> Result<()> {
         );
     } else {
         for ((name, unit), value) in outputs.iter().zip(&u) {
-            println!("{name} = {value:e} {unit}");
+            println!("{name} = {} {unit}", significant(*value, 7));
         }
     }
     Ok(())

@@ -70,9 +70,10 @@ pub struct ExportArgs {
     /// Which networks.
     #[arg(long, value_enum, default_value = "policy")]
     what: What,
-    /// File format.
-    #[arg(long, value_enum, default_value = "safetensors")]
-    format: Format,
+    /// File format (default: by the extension of --out: `.safetensors`, `.onnx`, `.json`
+    /// (the safetensors file and its JSON); refused where the two disagree).
+    #[arg(long, value_enum)]
+    format: Option<Format>,
     /// Which weights: the last iterate, the iterate average of a run
     /// that keeps one (`[optimizer.average]`), or the best iterate by the
     /// value check (lowest mean cost from its starts, `w = 0`)
@@ -80,17 +81,61 @@ pub struct ExportArgs {
     weights: Weights,
 }
 
+impl Format {
+    /// The format an extension names.
+    fn of_extension(path: &std::path::Path) -> Option<Format> {
+        match path.extension()?.to_str()? {
+            "safetensors" => Some(Format::Safetensors),
+            "onnx" => Some(Format::Onnx),
+            "json" => Some(Format::Json),
+            _ => None,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Format::Safetensors => "safetensors",
+            Format::Json => "json",
+            Format::Onnx => "onnx",
+        }
+    }
+}
+
+impl ExportArgs {
+    /// The format `--format` gives, or the extension of `--out`; refused
+    /// where both are given and disagree, or neither is.
+    fn format(&self) -> Result<Format> {
+        let by_name = Format::of_extension(&self.out);
+        match (self.format, by_name) {
+            // `json` writes the safetensors file too: either may be named.
+            (Some(Format::Json), Some(Format::Safetensors)) => Ok(Format::Json),
+            (Some(given), Some(named)) if given != named => Err(Error::input(format!(
+                "--out {}: the extension says {}, --format says {}; make them agree",
+                self.out.display(),
+                named.name(),
+                given.name()
+            ))),
+            (Some(format), _) | (None, Some(format)) => Ok(format),
+            (None, None) => Err(Error::input(format!(
+                "--out {}: name the format by the extension (.safetensors, .onnx or .json) or by --format",
+                self.out.display()
+            ))),
+        }
+    }
+}
+
 /// Export and say what was written.
 pub fn run(args: ExportArgs) -> Result<()> {
+    let format = args.format()?;
     if let Some(text) = &args.controller {
-        return export_controller(&args, text);
+        return export_controller(&args, format, text);
     }
     let checkpoint = args
         .checkpoint
         .as_ref()
         .expect("clap asks for --checkpoint without --controller");
     let loaded = networks::load_checkpoint(checkpoint, args.weights)?;
-    if args.format == Format::Onnx {
+    if format == Format::Onnx {
         return export_onnx(&args, loaded);
     }
     let Loaded {
@@ -140,7 +185,14 @@ pub fn run(args: ExportArgs) -> Result<()> {
         inputs: plant.labels().states.clone(),
         weights,
     };
-    export::write(&args.out, &context, &networks, args.format == Format::Json)?;
+    // JSON goes beside the safetensors file: `--out x.json` names the JSON.
+    let tensors = match format {
+        Format::Json if Format::of_extension(&args.out) == Some(Format::Json) => {
+            args.out.with_extension("safetensors")
+        }
+        _ => args.out.clone(),
+    };
+    export::write(&tensors, &context, &networks, format == Format::Json)?;
     let roles: Vec<&str> = networks.iter().map(|n| n.role.as_str()).collect();
     println!(
         "exported {} of `{}` at iteration {} (weights: {}) to {}",
@@ -148,12 +200,12 @@ pub fn run(args: ExportArgs) -> Result<()> {
         context.experiment,
         context.iteration,
         context.weights,
-        args.out.display()
+        tensors.display()
     );
-    if args.format == Format::Json {
+    if format == Format::Json {
         println!(
             "and as JSON to {}",
-            args.out.with_extension("json").display()
+            tensors.with_extension("json").display()
         );
     }
     Ok(())
@@ -236,10 +288,10 @@ fn export_onnx(args: &ExportArgs, loaded: Loaded) -> Result<()> {
 }
 
 /// `--controller riccati` or `formula:...` of `--experiment` as one ONNX model.
-fn export_controller(args: &ExportArgs, text: &str) -> Result<()> {
-    if args.format != Format::Onnx {
+fn export_controller(args: &ExportArgs, format: Format, text: &str) -> Result<()> {
+    if format != Format::Onnx {
         return Err(Error::input(format!(
-            "--controller `{text}`: a law that is not a network exports as `--format onnx` only"
+            "--controller `{text}`: a law that is not a network exports as ONNX only (`--out FILE.onnx`)"
         )));
     }
     if args.what != What::Policy {
@@ -274,7 +326,11 @@ fn export_controller(args: &ExportArgs, text: &str) -> Result<()> {
     let model = match (&built.law, &spec) {
         (Law::Riccati(feedback), _) => onnx::riccati(&source, feedback, &controls),
         (Law::Formula(law), ControllerSpec::Formula(formulas)) => {
-            onnx::formula(&source, law, formulas, &controls)
+            let parameters = match &experiment.plant {
+                plant::PlantConfig::Expression(p) => p.parameters.clone(),
+                _ => Default::default(),
+            };
+            onnx::formula(&source, law, (formulas, &parameters), &controls)
         }
         _ => unreachable!("only `riccati` and `formula:` pass the check above"),
     };

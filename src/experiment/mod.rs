@@ -124,7 +124,7 @@ impl Experiment {
                 ("algorithm", json(e.algorithm)),
                 ("precision", json(e.precision)),
                 ("symmetry", json(&e.symmetry)),
-                ("optimizer.average", json(&e.optimizer.average)),
+                ("optimizer.average", json(e.optimizer.average)),
                 ("seed", json(e.seed)),
             ]
             .map(|(name, value)| (name, value.expect("an experiment serialises")))

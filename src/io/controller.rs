@@ -185,7 +185,7 @@ pub fn load_all(
         if let (true, ControllerSpec::Trained(path) | ControllerSpec::Greedy(path)) =
             (repeated, spec)
         {
-            controller.label = format!("{} ({})", controller.label, file_label(path));
+            controller.label = format!("{} ({})", controller.label, path.display());
         }
     }
     Ok(controllers)
@@ -264,7 +264,7 @@ pub fn trained_label(run: &Experiment) -> String {
 }
 
 fn file_label(path: &Path) -> String {
-    path.file_stem().map_or_else(
+    path.file_name().map_or_else(
         || path.display().to_string(),
         |s| s.to_string_lossy().into_owned(),
     )

@@ -10,11 +10,13 @@ pub mod export;
 pub mod figures;
 mod learning;
 mod metrics;
+mod number;
 pub mod onnx;
 mod run_dir;
 mod verdict;
 
 pub use learning::learning_curves;
 pub use metrics::MetricsWriter;
+pub use number::significant;
 pub use run_dir::{CHECKPOINTS, RunDir, read_json, write_atomic};
 pub use verdict::Verdict;

@@ -25,6 +25,7 @@ use tpi::closed_loop::Law;
 use tpi::compute::{Compute, to_vec};
 use tpi::experiment::Experiment;
 use tpi::io::controller::greedy_law;
+use tpi::io::export::read_policy;
 use tpi::plant;
 use tpi::trainer::networks::{self, Weights};
 
@@ -102,6 +103,20 @@ pub(crate) fn read_back(path: &Path, n: usize, output: &str, k: usize) -> BTreeM
             })
             .collect()
     };
+    // Every constant is read by a node: runtimes warn of each that is not.
+    let read: std::collections::HashSet<&str> = graph
+        .node
+        .iter()
+        .flat_map(|n| n.input.iter().map(String::as_str))
+        .collect();
+    for t in &graph.initializer {
+        assert!(
+            read.contains(t.name.as_str()),
+            "{}: initializer `{}` is read by no node",
+            path.display(),
+            t.name
+        );
+    }
     assert_eq!(graph.input.len(), 1);
     assert_eq!(graph.input[0].name, "x");
     assert_eq!(shape(&graph.input[0]), ["batch".to_string(), n.to_string()]);
@@ -311,6 +326,17 @@ fn check_run(dir: &Path, experiment: &Experiment, folder: &Path) {
         let (onnx, columns) = run(&path, &xs, dims.n);
         assert_eq!(columns, k);
         assert_matches(&format!("{} {role}", experiment.name), &onnx, reference, k);
+        if *role == "policy" {
+            // tpi reads its own model back as the law it is.
+            let law = read_policy(&path, |_| compute.clone()).unwrap().law;
+            let again = to_vec(law.valid().control(x()));
+            assert_matches(
+                &format!("{} {role} read back", experiment.name),
+                &again,
+                reference,
+                k,
+            );
+        }
     }
     // The policy as `tpi act` prints it (the run's precision), at three states.
     let policy = dir.join("model.policy.onnx");
@@ -329,6 +355,27 @@ fn check_run(dir: &Path, experiment: &Experiment, folder: &Path) {
         let act: serde_json::Value = serde_json::from_str(&act).unwrap();
         acted.extend(serde_json::from_value::<Vec<f64>>(act["control"].clone()).unwrap());
     }
+    // `tpi act` on the ONNX model gives the control it gives from the run.
+    let mut acted_onnx = Vec::new();
+    for row in xs.chunks(dims.n).take(3) {
+        let state: Vec<String> = row.iter().map(|v| format!("{:e}", *v as f32)).collect();
+        let act = ok(&[
+            "act",
+            "--policy",
+            s(&policy),
+            "--state",
+            &state.join(","),
+            "--json",
+        ]);
+        let act: serde_json::Value = serde_json::from_str(&act).unwrap();
+        acted_onnx.extend(serde_json::from_value::<Vec<f64>>(act["control"].clone()).unwrap());
+    }
+    assert_matches(
+        &format!("{} act on the ONNX model", experiment.name),
+        &acted_onnx,
+        &acted,
+        m,
+    );
     for (i, (a, b)) in onnx.iter().zip(&acted).enumerate() {
         assert!(
             (a - b).abs() <= 1e-5 * b.abs().max(1e-3),

@@ -66,6 +66,17 @@ fn check_controller(dir: &Path, experiment: &str, spec: &str, file: &str) {
             &reference,
             dims.m,
         );
+        // tpi reads the model back as the same law.
+        let read = tpi::io::export::read_policy(&out, |_| compute.clone())
+            .unwrap()
+            .law;
+        let again = to_vec(read.control(compute.tensor(xs.clone(), ROWS, dims.n)));
+        assert_matches(
+            &format!("{} {file} read back ({label})", experiment.name),
+            &again,
+            &reference,
+            dims.m,
+        );
     }
 }
 
@@ -284,9 +295,31 @@ fn a_greedy_law_whose_plant_cannot_be_written_is_a_one_line_error() {
         all.extend(args);
         tpi(&all)
     };
+    let safetensors = dir.join("u.safetensors");
     assert_input_error(
-        &export(&["--controller", "riccati", "-e", "aircraft"]),
-        &["--controller `riccati`", "--format onnx"],
+        &tpi(&[
+            "export",
+            "--out",
+            s(&safetensors),
+            "--controller",
+            "riccati",
+            "-e",
+            "aircraft",
+        ]),
+        &["--controller `riccati`", "ONNX only"],
+    );
+    assert!(!safetensors.exists(), "a refused export writes nothing");
+    // The extension and --format must agree.
+    assert_input_error(
+        &export(&[
+            "--controller",
+            "riccati",
+            "-e",
+            "aircraft",
+            "--format",
+            "safetensors",
+        ]),
+        &["u.onnx", "extension says onnx", "--format says safetensors"],
     );
     assert_input_error(
         &export(&[
@@ -330,4 +363,79 @@ fn a_greedy_law_whose_plant_cannot_be_written_is_a_one_line_error() {
     assert!(!out.exists(), "a refused export writes nothing");
     // Without --experiment, clap refuses (exit code 2).
     assert_eq!(export(&["--controller", "riccati"]).status.code(), Some(2));
+}
+
+/// Formats are named by the extension (or `--format`, which must agree),
+/// and a model tpi did not write is refused in one line that names what
+/// it reads.
+#[test]
+fn formats_follow_the_extension_and_a_foreign_model_is_refused() {
+    let dir = scratch("formats");
+    let controller = ["--controller", "riccati", "-e", "pendulum"];
+    let export = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["export", "--out", s(out)];
+        args.extend(controller);
+        args.extend(extra);
+        tpi(&args)
+    };
+    // `.onnx` alone writes ONNX: the model reads back with tract.
+    let model = dir.join("r.onnx");
+    assert!(export(&model, &[]).status.success());
+    let (_, m) = run(&model, &[0.5, 0.0], 2);
+    assert_eq!(m, 1);
+    // No extension and no --format: refused, nothing written.
+    let bare = dir.join("r");
+    assert_input_error(
+        &export(&bare, &[]),
+        &["--out", ".safetensors, .onnx or .json"],
+    );
+    assert!(!bare.exists());
+    // `--format json --out j.json`: the JSON there, the tensors beside it.
+    let run_dir = dir.join("run");
+    ok(&[
+        "train",
+        "-e",
+        "pendulum",
+        "--agents",
+        "16",
+        "--iterations",
+        "5",
+        "--quiet",
+        "--out",
+        s(&run_dir),
+    ]);
+    let json = dir.join("j.json");
+    let said = ok(&[
+        "export",
+        "--checkpoint",
+        s(&run_dir),
+        "--format",
+        "json",
+        "--out",
+        s(&json),
+    ]);
+    assert!(
+        said.contains("j.safetensors") && said.contains("j.json"),
+        "{said}"
+    );
+    assert!(json.is_file() && dir.join("j.safetensors").is_file());
+    let text = std::fs::read_to_string(&json).unwrap();
+    assert!(text.trim_start().starts_with('{'), "j.json holds JSON");
+    // An ONNX model of someone else's.
+    let foreign = dir.join("foreign.onnx");
+    let bytes = onnx_protobuf::Message::write_to_bytes(&onnx_protobuf::ModelProto {
+        ir_version: 7,
+        producer_name: "elsewhere".into(),
+        ..Default::default()
+    })
+    .unwrap();
+    std::fs::write(&foreign, bytes).unwrap();
+    assert_input_error(
+        &tpi(&["act", "--policy", s(&foreign), "--state", "0.5,0"]),
+        &["foreign.onnx", "tpi did not write", ".safetensors", ".onnx"],
+    );
+    assert_input_error(
+        &tpi(&["audit", "-e", "pendulum", "-c", s(&foreign)]),
+        &["foreign.onnx", "tpi did not write"],
+    );
 }

@@ -1,8 +1,13 @@
-//! Reading an export back (`tpi act`, `--controller FILE`): the policy as
-//! the law it was, from the file alone.
+//! Reading an export back (`tpi act`, `tpi simulate`, `--controller FILE`):
+//! the policy as the law it was, from the file alone: a safetensors export,
+//! or an ONNX model tpi wrote (its export document and initializers, or the
+//! Riccati controller's and a formula's own description).
 
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
+
+use nalgebra::DMatrix;
 
 use safetensors::tensor::Dtype;
 use serde_json::Value as Json;
@@ -15,10 +20,11 @@ use crate::approximator::{
     BlendValue, BlendValues, GreedyConfig, PriorForm, PriorValue, PriorValues, Value,
     default_newton_steps,
 };
-use crate::closed_loop::{GreedyLaw, Law};
+use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
 use crate::compute::{Compute, Precision};
 use crate::error::{Error, Result};
-use crate::plant::{Plant, PlantConfig};
+use crate::io::onnx::{self, OnnxFile, looks_like_onnx};
+use crate::plant::{FormulaLaw, Plant, PlantConfig};
 
 /// A policy read back from an export: the network, input and output names.
 pub struct ImportedPolicy {
@@ -48,17 +54,73 @@ fn pairs(list: &Json) -> Option<Vec<(String, String)>> {
         .collect()
 }
 
+/// Where an export's tensors are.
+enum Tensors<'a> {
+    /// A safetensors file.
+    Safetensors(safetensors::SafeTensors<'a>),
+    /// An ONNX model's initializers.
+    Onnx(OnnxFile),
+}
+
 /// An export file, read: its tensors and its metadata.
 struct ExportFile<'a> {
     path: &'a Path,
-    file: safetensors::SafeTensors<'a>,
+    file: Tensors<'a>,
     meta: Json,
+}
+
+/// A file `tpi export` wrote, of either format.
+enum Read<'a> {
+    /// A trained law's export (safetensors, or an ONNX model with its document).
+    Export(ExportFile<'a>),
+    /// An ONNX model of a law that is not a network: its metadata.
+    Law(OnnxFile),
+}
+
+impl<'a> Read<'a> {
+    fn of(path: &'a Path, bytes: &'a [u8]) -> Result<Self> {
+        let onnx = path.extension().is_some_and(|e| e == "onnx") || looks_like_onnx(bytes);
+        if !onnx {
+            return ExportFile::read(path, bytes).map(Read::Export);
+        }
+        let model = onnx::read(bytes).map_err(|e| bad(path, e))?;
+        if model.metadata.get("format").map(String::as_str) != Some("tpi-onnx-1") {
+            return Err(bad(
+                path,
+                "an ONNX model tpi did not write (no `format = tpi-onnx-1` in its metadata); tpi reads its own exports: .safetensors, or .onnx from `tpi export`",
+            ));
+        }
+        match model.metadata.get(METADATA_KEY) {
+            Some(text) => {
+                let meta = serde_json::from_str(text)
+                    .map_err(|e| bad(path, format!("metadata `{METADATA_KEY}`: {e}")))?;
+                Ok(Read::Export(ExportFile {
+                    path,
+                    file: Tensors::Onnx(model),
+                    meta,
+                }))
+            }
+            None => Ok(Read::Law(model)),
+        }
+    }
+
+    /// The experiment the file names.
+    fn experiment(&self) -> String {
+        match self {
+            Read::Export(e) => e.meta["experiment"].as_str().unwrap_or_default().into(),
+            Read::Law(m) => m.metadata.get("experiment").cloned().unwrap_or_default(),
+        }
+    }
 }
 
 impl<'a> ExportFile<'a> {
     fn read(path: &'a Path, bytes: &'a [u8]) -> Result<Self> {
-        let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
-            .map_err(|e| bad(path, format!("not a safetensors file: {e}")))?;
+        let (_, header) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| {
+            bad(
+                path,
+                format!("not a safetensors file ({e}); tpi reads .safetensors and .onnx exports"),
+            )
+        })?;
         let file = safetensors::SafeTensors::deserialize(bytes)
             .map_err(|e| bad(path, format!("corrupt safetensors file: {e}")))?;
         let meta: Json = header
@@ -72,7 +134,11 @@ impl<'a> ExportFile<'a> {
                     "no tpi metadata in the header (not a `tpi export` file)",
                 )
             })?;
-        Ok(Self { path, file, meta })
+        Ok(Self {
+            path,
+            file: Tensors::Safetensors(file),
+            meta,
+        })
     }
 
     /// The tensor the metadata entry `name` names, checked to be `shape`.
@@ -81,36 +147,26 @@ impl<'a> ExportFile<'a> {
         let name = name
             .as_str()
             .ok_or_else(|| bad(path, "a tensor name is missing"))?;
-        let view = self
-            .file
-            .tensor(name)
-            .map_err(|e| bad(path, format!("tensor `{name}`: {e}")))?;
-        if view.shape() != shape {
+        let (found, values) = match &self.file {
+            Tensors::Safetensors(file) => {
+                let view = file
+                    .tensor(name)
+                    .map_err(|e| bad(path, format!("tensor `{name}`: {e}")))?;
+                (view.shape().to_vec(), values_of(path, name, &view)?)
+            }
+            Tensors::Onnx(model) => model
+                .initializers
+                .get(name)
+                .cloned()
+                .ok_or_else(|| bad(path, format!("tensor `{name}` is not in the model")))?,
+        };
+        if found != shape {
             return Err(bad(
                 path,
-                format!(
-                    "tensor `{name}` has shape {:?}, the metadata says {shape:?}",
-                    view.shape()
-                ),
+                format!("tensor `{name}` has shape {found:?}, the metadata says {shape:?}"),
             ));
         }
-        let data = view.data();
-        Ok(match view.dtype() {
-            Dtype::F32 => data
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")) as f64)
-                .collect(),
-            Dtype::F64 => data
-                .chunks_exact(8)
-                .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
-                .collect(),
-            other => {
-                return Err(bad(
-                    path,
-                    format!("tensor `{name}` is {other:?}, expected F32 or F64"),
-                ));
-            }
-        })
+        Ok(values)
     }
 
     /// A linear policy `net` with `n` inputs and `k` outputs.
@@ -339,14 +395,31 @@ impl<'a> ExportFile<'a> {
     }
 }
 
+/// A safetensors view's values as f64.
+fn values_of(path: &Path, name: &str, view: &safetensors::tensor::TensorView) -> Result<Vec<f64>> {
+    let data = view.data();
+    Ok(match view.dtype() {
+        Dtype::F32 => data
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")) as f64)
+            .collect(),
+        Dtype::F64 => data
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")))
+            .collect(),
+        other => {
+            return Err(bad(
+                path,
+                format!("tensor `{name}` is {other:?}, expected F32 or F64"),
+            ));
+        }
+    })
+}
+
 /// The name of the experiment an export file records.
 pub fn read_experiment_name(path: &Path) -> Result<String> {
     let bytes = std::fs::read(path).map_err(|e| bad(path, e))?;
-    let export = ExportFile::read(path, &bytes)?;
-    Ok(export.meta["experiment"]
-        .as_str()
-        .unwrap_or_default()
-        .to_string())
+    Ok(Read::of(path, &bytes)?.experiment())
 }
 
 /// Read the control policy of an export file.
@@ -355,7 +428,10 @@ pub fn read_policy(
     compute_for: impl Fn(Precision) -> Compute,
 ) -> Result<ImportedPolicy> {
     let bytes = std::fs::read(path).map_err(|e| bad(path, e))?;
-    let export = ExportFile::read(path, &bytes)?;
+    let export = match Read::of(path, &bytes)? {
+        Read::Export(export) => export,
+        Read::Law(model) => return law_of(path, &model, compute_for),
+    };
     let (meta, net) = (&export.meta, &export.meta["networks"]["policy"]);
     if net.is_null() {
         return Err(bad(
@@ -375,6 +451,87 @@ pub fn read_policy(
         Some("mlp") => Law::Policy(export.mlp(net, n, k, &compute)?),
         Some("greedy") => export.greedy(net, n, &compute)?,
         other => return Err(bad(path, format!("unknown policy kind {other:?}"))),
+    };
+    Ok(ImportedPolicy {
+        law,
+        inputs,
+        outputs,
+        precision,
+    })
+}
+
+/// The Riccati controller or formula law an ONNX model describes (its
+/// `law` metadata), in the precision it was built in.
+fn law_of(
+    path: &Path,
+    model: &OnnxFile,
+    compute_for: impl Fn(Precision) -> Compute,
+) -> Result<ImportedPolicy> {
+    let entry = |key: &str| -> Result<Json> {
+        let text = model
+            .metadata
+            .get(key)
+            .ok_or_else(|| bad(path, format!("metadata `{key}` missing")))?;
+        serde_json::from_str(text).map_err(|e| bad(path, format!("metadata `{key}`: {e}")))
+    };
+    let field = |json: &Json, key: &str| -> Result<Json> {
+        match &json[key] {
+            Json::Null if key != "saturation" => {
+                Err(bad(path, format!("metadata `law.{key}` missing")))
+            }
+            value => Ok(value.clone()),
+        }
+    };
+    fn parse<T: serde::de::DeserializeOwned>(path: &Path, key: &str, json: Json) -> Result<T> {
+        serde_json::from_value(json).map_err(|e| bad(path, format!("metadata `{key}`: {e}")))
+    }
+    let inputs =
+        pairs(&entry("inputs")?).ok_or_else(|| bad(path, "metadata `inputs` malformed"))?;
+    let outputs =
+        pairs(&entry("outputs")?).ok_or_else(|| bad(path, "metadata `outputs` malformed"))?;
+    let precision = match model.metadata.get("trained_precision").map(String::as_str) {
+        Some("f32") => Precision::F32,
+        _ => Precision::F64,
+    };
+    let compute = compute_for(precision);
+    let law = entry("law")?;
+    let (n, m) = (inputs.len(), outputs.len());
+    let law = match law["kind"].as_str() {
+        Some("riccati") => {
+            let rows: Vec<Vec<f64>> = parse(path, "law.K", field(&law, "K")?)?;
+            if rows.len() != m || rows.iter().any(|r| r.len() != n) {
+                return Err(bad(path, format!("metadata `law.K`: expected {m} x {n}")));
+            }
+            let gain = DMatrix::from_row_iterator(m, n, rows.concat());
+            let state: Vec<f64> = parse(path, "law.state", field(&law, "state")?)?;
+            let control: Vec<f64> = parse(path, "law.control", field(&law, "control")?)?;
+            let saturation: Option<Vec<f64>> =
+                parse(path, "law.saturation", field(&law, "saturation")?)?;
+            Law::Riccati(LinearFeedback::new(
+                gain, &state, control, saturation, &compute,
+            ))
+        }
+        Some("formula") => {
+            let text: String = parse(path, "law.formulas", field(&law, "formulas")?)?;
+            let parameters: BTreeMap<String, f64> = match &law["parameters"] {
+                Json::Null => BTreeMap::new(),
+                p => parse(path, "law.parameters", p.clone())?,
+            };
+            let names = |list: &[(String, String)]| list.iter().map(|(n, _)| n.clone()).collect();
+            let (states, controls): (Vec<String>, Vec<String>) = (names(&inputs), names(&outputs));
+            Law::Formula(
+                FormulaLaw::compile(&text, &states, &parameters, &controls)
+                    .map_err(|e| bad(path, format!("metadata `law.formulas`: {e}")))?,
+            )
+        }
+        other => {
+            return Err(bad(
+                path,
+                format!(
+                    "metadata `law.kind` {other:?}: expected a trained law, `riccati` or `formula`"
+                ),
+            ));
+        }
     };
     Ok(ImportedPolicy {
         law,

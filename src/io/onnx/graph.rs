@@ -64,6 +64,10 @@ pub struct Graph {
     initializers: Vec<TensorProto>,
     count: usize,
     arithmetic: Arithmetic,
+    /// The dotted names given to constants as they are (a network's
+    /// `policy.layers.0.weight`), so a reader finds them by the export's
+    /// names.
+    named: std::collections::HashSet<String>,
 }
 
 /// An attribute of a node.
@@ -107,10 +111,14 @@ impl Graph {
     }
 
     /// A float constant of `shape` (row-major `values`), stored in the
-    /// graph's arithmetic.
+    /// graph's arithmetic. A dotted `stem` (`value.layers.0.bias`) is its
+    /// name where it is the first of that name; any other gets a number.
     pub fn constant(&mut self, stem: &str, values: &[f64], shape: &[usize]) -> String {
         debug_assert_eq!(values.len(), shape.iter().product::<usize>());
-        let name = self.fresh(stem);
+        let name = match stem.contains('.') && self.named.insert(stem.to_string()) {
+            true => stem.to_string(),
+            false => self.fresh(stem),
+        };
         let (float_data, double_data) = match self.arithmetic {
             Arithmetic::Single => (values.iter().map(|&v| v as f32).collect(), vec![]),
             Arithmetic::Double => (vec![], values.to_vec()),
@@ -262,10 +270,22 @@ impl Graph {
             output: vec![output_name.to_string()],
             ..Default::default()
         });
+        // Constants no node reads (a network's `W'` where no reverse pass
+        // is written) are left out: runtimes warn of each.
+        let read: std::collections::HashSet<&str> = self
+            .nodes
+            .iter()
+            .flat_map(|n| n.input.iter().map(String::as_str))
+            .collect();
+        let initializer = self
+            .initializers
+            .into_iter()
+            .filter(|t| read.contains(t.name.as_str()))
+            .collect();
         let graph = GraphProto {
             name: "tpi".into(),
             node: self.nodes,
-            initializer: self.initializers,
+            initializer,
             input: vec![value_info(input.0, input.1)],
             output: vec![value_info(output_name, k)],
             doc_string: doc.clone(),

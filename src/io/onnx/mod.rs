@@ -7,17 +7,23 @@
 //! Opset 13, float32 in and out; every graph computes in float32 (an f64
 //! run's weights are rounded, and the metadata says so) but the greedy
 //! law's, in float64 inside; the names and units, the experiment, the
-//! iteration and the operating point are in the model's metadata_props. The protobuf is
-//! written by the `onnx-protobuf` crate (docs/export.md).
+//! iteration and the operating point are in the model's metadata_props,
+//! with a trained law's export document (`tpi`, as in the safetensors
+//! header, its tensors the model's initializers) so that tpi reads the model
+//! back. The protobuf is written by the `onnx-protobuf` crate
+//! (docs/export.md).
 
 mod formula;
 mod graph;
 mod law;
 mod network;
 mod plant;
+mod read;
 
 pub use graph::{BATCH, IR_VERSION, OPSET};
+pub use read::{OnnxFile, looks_like_onnx, read};
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use onnx_protobuf::{Message, ModelProto};
@@ -27,7 +33,10 @@ use crate::approximator::{GreedyConfig, Mlp, Policy, Value};
 use crate::closed_loop::LinearFeedback;
 use crate::compute::Precision;
 use crate::error::{Error, Result};
-use crate::io::export::named;
+use crate::io::export::{
+    ExportContext, METADATA_KEY, NetworkExport, greedy_export, metadata as export_metadata, named,
+    policy_export, value_export,
+};
 use crate::io::write_atomic;
 use crate::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
@@ -170,7 +179,7 @@ fn finish(
     g: Graph,
     source: &Source,
     role: &'static str,
-    law: Json,
+    (law, networks): (Json, &[NetworkExport]),
     (output, output_name, outputs): (&str, &str, &[(String, String)]),
 ) -> Model {
     let n = source.states.len();
@@ -210,6 +219,18 @@ fn finish(
     if let Some((iteration, weights)) = &source.trained {
         metadata.push(("iteration", iteration.to_string()));
         metadata.push(("weights", weights.clone()));
+        let context = ExportContext {
+            experiment: source.experiment.clone(),
+            iteration: *iteration,
+            tpi_version: env!("CARGO_PKG_VERSION").to_string(),
+            precision: source.precision,
+            inputs: source.states.clone(),
+            weights: weights.clone(),
+        };
+        metadata.push((
+            METADATA_KEY,
+            export_metadata(&context, networks).to_string(),
+        ));
     }
     let metadata = metadata
         .into_iter()
@@ -237,11 +258,12 @@ pub fn policy(
     let mut g = Graph::new(Arithmetic::Single);
     let y = network::policy(&mut g, role, policy, INPUT);
     let name = if role == "disturbance" { "w" } else { "u" };
+    let networks = [policy_export(role, policy, outputs)];
     finish(
         g,
         source,
         role,
-        policy_description(policy),
+        (policy_description(policy), &networks),
         (&y, name, outputs),
     )
 }
@@ -255,7 +277,7 @@ pub fn value(source: &Source, value: &Value) -> Model {
         g,
         source,
         "value",
-        value_description(value),
+        (value_description(value), &[value_export(value)]),
         (&v, "V", &outputs),
     )
 }
@@ -291,7 +313,17 @@ pub fn greedy(
         "plant": plant_kind(plant),
         "value": value_description(value),
     });
-    Ok(finish(g, source, "policy", description, (&u, "u", outputs)))
+    let networks = [
+        greedy_export(config, plant, &source.point, outputs),
+        value_export(value),
+    ];
+    Ok(finish(
+        g,
+        source,
+        "policy",
+        (description, &networks),
+        (&u, "u", outputs),
+    ))
 }
 
 /// The plant's kind as written in `[plant]`.
@@ -322,18 +354,18 @@ pub fn riccati(source: &Source, feedback: &LinearFeedback, outputs: &[(String, S
         "control": feedback.control,
         "saturation": feedback.saturation,
     });
-    finish(g, source, "policy", description, (&u, "u", outputs))
+    finish(g, source, "policy", (description, &[]), (&u, "u", outputs))
 }
 
 /// A control law written as formulas (`text`, as given to `--controller`).
 pub fn formula(
     source: &Source,
     law: &FormulaLaw,
-    text: &str,
+    (text, parameters): (&str, &BTreeMap<String, f64>),
     outputs: &[(String, String)],
 ) -> Model {
     let mut g = Graph::new(Arithmetic::Single);
     let u = law::formula(&mut g, law, INPUT);
-    let description = json!({ "kind": "formula", "formulas": text });
-    finish(g, source, "policy", description, (&u, "u", outputs))
+    let description = json!({ "kind": "formula", "formulas": text, "parameters": parameters });
+    finish(g, source, "policy", (description, &[]), (&u, "u", outputs))
 }
