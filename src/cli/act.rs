@@ -68,7 +68,7 @@ pub fn run(args: ActArgs) -> Result<()> {
 }
 
 /// Parse `--state` against the policy's inputs.
-fn parse_state(text: &str, inputs: &[(String, String)]) -> Result<Vec<f64>> {
+pub(super) fn parse_state(text: &str, inputs: &[(String, String)]) -> Result<Vec<f64>> {
     let values = text
         .split(',')
         .map(|v| {
@@ -82,7 +82,7 @@ fn parse_state(text: &str, inputs: &[(String, String)]) -> Result<Vec<f64>> {
     if values.len() != inputs.len() {
         let names: Vec<&str> = inputs.iter().map(|(n, _)| n.as_str()).collect();
         return Err(Error::input(format!(
-            "--state: got {} values, the policy takes {} ({})",
+            "--state: got {} values, the plant has {} states ({})",
             values.len(),
             inputs.len(),
             names.join(", ")

@@ -88,7 +88,7 @@ pub struct AuditArgs {
     json: bool,
 }
 
-fn positive(name: &str, v: f64) -> Result<f64> {
+pub(super) fn positive(name: &str, v: f64) -> Result<f64> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
@@ -175,9 +175,9 @@ fn parse_w_max(
     }
 }
 
-/// The experiment: `--experiment`, else the first trained controller's.
-fn experiment(args: &AuditArgs, specs: &[ControllerSpec]) -> Result<Experiment> {
-    if let Some(name) = &args.experiment {
+/// The experiment: `--experiment`'s `name`, else the first trained controller's.
+pub(super) fn experiment_of(name: Option<&str>, specs: &[ControllerSpec]) -> Result<Experiment> {
+    if let Some(name) = name {
         return Experiment::load(name);
     }
     for spec in specs {
@@ -198,7 +198,7 @@ pub fn run(args: AuditArgs) -> Result<()> {
         .map(|c| ControllerSpec::parse(c))
         .collect::<Result<Vec<_>>>()?;
     let horizon = positive("horizon", args.horizon)?;
-    let experiment = experiment(&args, &specs)?;
+    let experiment = experiment_of(args.experiment.as_deref(), &specs)?;
     let settings = settings(&args, &experiment, horizon)?;
     let bar = ProgressBar::new(settings.ascent.steps as u64);
     bar.set_style(
@@ -214,7 +214,7 @@ pub fn run(args: AuditArgs) -> Result<()> {
     bar.finish_and_clear();
     let folder = match &args.out {
         Some(out) => out.clone(),
-        None => default_folder(&specs, &target.experiment.name)?,
+        None => default_folder(&specs, &target.experiment.name, "audit")?,
     };
     let header = AuditHeader::new(&target, &settings, starts.len());
     let maps = state_maps(&target, &controllers);
@@ -286,13 +286,19 @@ fn settings(args: &AuditArgs, experiment: &Experiment, horizon: f64) -> Result<A
     Ok(settings)
 }
 
-fn default_folder(specs: &[ControllerSpec], experiment: &str) -> Result<PathBuf> {
+/// `kind/` in the first trained controller's run folder, else
+/// `checkpoints/<kind>-<experiment>`.
+pub(super) fn default_folder(
+    specs: &[ControllerSpec],
+    experiment: &str,
+    kind: &str,
+) -> Result<PathBuf> {
     for spec in specs {
         if let ControllerSpec::Trained(path) = spec
             && !path.is_file()
         {
-            return Ok(checkpoint::run_folder(path)?.join("audit"));
+            return Ok(checkpoint::run_folder(path)?.join(kind));
         }
     }
-    Ok(PathBuf::from(format!("checkpoints/audit-{experiment}")))
+    Ok(PathBuf::from(format!("checkpoints/{kind}-{experiment}")))
 }

@@ -9,6 +9,7 @@ mod gare;
 mod plot;
 mod reproduce;
 mod robustness;
+mod simulate;
 mod sweep;
 mod train;
 
@@ -47,6 +48,8 @@ enum Command {
     Robustness(robustness::RobustnessArgs),
     /// Audit controllers against the worst disturbance: worst-case cost from starts, attained L2 gain.
     Audit(audit::AuditArgs),
+    /// Simulate closed loops from given states, side by side: a CSV each, a figure, the cost paid.
+    Simulate(simulate::SimulateArgs),
     /// Draw a run's learning curves (learning.png in the run folder).
     Plot(plot::PlotArgs),
     /// Reproduce the paper's comparison (`vehicle`: TPI vs DGPI over road slopes; `aircraft`).
@@ -82,6 +85,7 @@ fn dispatch(command: Command) -> Result<()> {
         Command::Eval(args) => eval::run(args),
         Command::Robustness(args) => robustness::run(args),
         Command::Audit(args) => audit::run(args),
+        Command::Simulate(args) => simulate::run(args),
         Command::Plot(args) => plot::run(args),
         Command::Reproduce(args) => reproduce::run(args),
         Command::Sweep(args) => sweep::run(args),

@@ -5,6 +5,7 @@ pub mod exact;
 pub mod hinf;
 mod riccati;
 pub mod robustness;
+pub mod simulation;
 pub mod tracking;
 
 pub use riccati::{RiccatiComparison, compare_with_gare, relative_error, row_major, solve_gare};

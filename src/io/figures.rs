@@ -93,7 +93,11 @@ fn bounds(values: impl Iterator<Item = f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (0.0, 1.0);
     }
-    let pad = ((hi - lo) * 0.05).max(1e-9);
+    // A flat line (a zero disturbance) gets a span of its own.
+    let pad = match hi > lo {
+        true => (hi - lo) * 0.05,
+        false => (lo.abs() * 0.1).max(1.0),
+    };
     (lo - pad, hi + pad)
 }
 
@@ -152,6 +156,12 @@ fn draw_panel(area: &Canvas<'_>, panel: &Panel, path: &Path) -> Result<()> {
         } else {
             chart.draw_series(LineSeries::new(line.points.iter().copied(), style))
         };
+        // A line without a label (a controller's second start) has no
+        // legend entry.
+        if line.label.is_empty() {
+            series.map_err(|e| err(e.to_string()))?;
+            continue;
+        }
         // The legend draws a dashed line dashed: two short strokes.
         let [first, second] = if line.dashed {
             [(0, 9), (15, 24)]
@@ -187,6 +197,33 @@ pub fn panels(path: &Path, panels: &[Panel]) -> Result<()> {
         }
         Ok(())
     })
+}
+
+/// Panels in a grid of `columns`, row by row, each row 300 pixels high.
+pub fn grid(path: &Path, panels: &[Panel], columns: usize) -> Result<()> {
+    let columns = columns.clamp(1, panels.len().max(1));
+    let rows = panels.len().div_ceil(columns).max(1);
+    png(path, (SIZE.0, 300 * rows as u32), |root| {
+        let areas = root.split_evenly((rows, columns));
+        for (area, panel) in areas.iter().zip(panels) {
+            draw_panel(area, panel, path)?;
+        }
+        Ok(())
+    })
+}
+
+/// Line colours, one per controller.
+pub const COLORS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, RGBColor(200, 120, 0)];
+
+/// A file-name-safe form of a label: its letters and digits, lower case,
+/// each run of anything else one `-` ("TPI seed 0 (run)": `tpi-seed-0-run`).
+pub fn slug(label: &str) -> String {
+    label
+        .split(|c: char| !c.is_ascii_alphanumeric())
+        .filter(|word| !word.is_empty())
+        .map(str::to_ascii_lowercase)
+        .collect::<Vec<_>>()
+        .join("-")
 }
 
 /// Paper Fig. 4: the path against the reference, and the yaw and lateral errors.

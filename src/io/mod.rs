@@ -13,6 +13,7 @@ mod metrics;
 mod number;
 pub mod onnx;
 mod run_dir;
+pub mod simulation;
 mod verdict;
 
 pub use learning::learning_curves;

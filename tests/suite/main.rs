@@ -30,6 +30,7 @@ mod onnx_laws;
 mod refusals;
 mod resume;
 mod run_folder;
+mod simulate;
 mod structure;
 mod sweep;
 mod tracking;

@@ -69,32 +69,42 @@ pub fn audit_all(
     // batch run side by side on it, and the fused layers split their
     // products over it.
     let audits = in_pool(BackendKind::Flex, || {
-        // One step for all, the finest any of them needs: a finer step is
-        // also a finer disturbance signal, which finds a larger sup J (the
-        // Riccati controller's: 20.1, 21.9, 24.6 at 0.025, 0.0125 and
-        // 0.00625 s), so controllers compare only at a common step.
-        let chosen: Vec<_> = controllers
-            .iter()
-            .map(|c| settings.for_controller(&target, c, &starts))
-            .collect();
-        let mut common = AuditSettings {
-            dt: chosen
-                .iter()
-                .map(|(s, _)| s.dt)
-                .fold(f64::INFINITY, f64::min),
-            step: StepRule::Given,
-            ..settings.clone()
-        };
+        let (mut common, chosen) = common_step(&target, &controllers, settings, &starts);
         let faithful = settings.step == StepRule::Faithful;
         at_a_step_it_stands_behind(&mut common, faithful, |common| {
             controllers
                 .iter()
                 .zip(&chosen)
-                .map(|(c, (_, choice))| audit_at(&target, c, common, *choice, &starts, progress))
+                .map(|(c, choice)| audit_at(&target, c, common, *choice, &starts, progress))
                 .collect()
         })
     })?;
     Ok((target, starts, controllers, audits))
+}
+
+/// `settings` at one step for all `controllers`, the finest any of them
+/// needs (the given step where it is given), with what each one's choice
+/// saw. A finer step is also a finer disturbance signal, which finds a
+/// larger sup J, so controllers compare only at a common step.
+pub fn common_step(
+    target: &AuditPlant,
+    controllers: &[Controller],
+    settings: &AuditSettings,
+    starts: &[Vec<f64>],
+) -> (AuditSettings, Vec<Option<StepChoice>>) {
+    let chosen: Vec<_> = controllers
+        .iter()
+        .map(|c| settings.for_controller(target, c, starts))
+        .collect();
+    let common = AuditSettings {
+        dt: chosen
+            .iter()
+            .map(|(s, _)| s.dt)
+            .fold(f64::INFINITY, f64::min),
+        step: StepRule::Given,
+        ..settings.clone()
+    };
+    (common, chosen.into_iter().map(|(_, c)| c).collect())
 }
 
 /// Halvings of the chosen step after the search, where the check at half

@@ -4,25 +4,13 @@
 
 use std::path::Path;
 
-use plotters::style::{BLACK, BLUE, CYAN, GREEN, MAGENTA, RED, RGBColor};
+use plotters::style::{BLACK, RGBColor};
 
 use super::header::AuditHeader;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::{ControllerAudit, StateMap};
-use crate::io::figures::{self, Line, Panel};
-
-const COLORS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, RGBColor(200, 120, 0)];
-
-/// A file-name-safe form of a label: its letters and digits, lower case,
-/// each run of anything else one `-` ("TPI seed 0 (run)": `tpi-seed-0-run`).
-pub(super) fn slug(label: &str) -> String {
-    label
-        .split(|c: char| !c.is_ascii_alphanumeric())
-        .filter(|word| !word.is_empty())
-        .map(str::to_ascii_lowercase)
-        .collect::<Vec<_>>()
-        .join("-")
-}
+pub(super) use crate::io::figures::slug;
+use crate::io::figures::{self, COLORS, Line, Panel};
 
 pub(super) fn gain_figure(
     path: &Path,
