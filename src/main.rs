@@ -10,6 +10,13 @@ use std::process::ExitCode;
 static ALLOCATOR: tpi::allocator::MiMalloc = tpi::allocator::MiMalloc;
 
 fn main() -> ExitCode {
+    // Output piped into `head` ends quietly, as other command-line tools do,
+    // instead of a panic on the closed pipe.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of one signal, before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     tpi::allocator::keep_freed_memory();
     match tpi::cli::run() {
         Ok(()) => ExitCode::SUCCESS,

@@ -25,12 +25,75 @@ pub struct StateSetConfig {
     pub dt: f64,
     /// Episode lengths are drawn uniformly from `[min, max]` steps (inclusive).
     pub episode_length: [u64; 2],
-    /// An agent is reset when any state leaves `[lower, upper]`.
+    /// An agent is reset when any state leaves `[lower, upper]`. Left out
+    /// (empty): `x_e - 3` per state, from the plant (docs/plants.md).
+    #[serde(default)]
     pub lower: Vec<f64>,
-    /// Upper state bounds.
+    /// Upper state bounds; left out: `x_e + 3`.
+    #[serde(default)]
     pub upper: Vec<f64>,
-    /// Distribution of initial (and re-sampled) states.
+    /// Distribution of initial (and re-sampled) states; left out: uniform
+    /// in `x_e +- 1`.
+    #[serde(default = "InitialStates::from_plant")]
     pub initial: InitialStates,
+}
+
+/// The reach of the default bounds and initial box about `x_e`, per state
+/// in its own unit: where a file leaves them out, tpi knows no scale of the
+/// plant's but its operating point.
+const DEFAULT_BOUND: f64 = 3.0;
+const DEFAULT_INITIAL: f64 = 1.0;
+
+impl StateSetConfig {
+    /// The bounds and initial box a file left out, about the operating
+    /// state `x_e`.
+    pub fn fill_from_plant(&mut self, x_e: &[f64]) {
+        let about = |r: f64| -> Vec<f64> { x_e.iter().map(|x| x + r).collect() };
+        if self.lower.is_empty() {
+            self.lower = about(-DEFAULT_BOUND);
+        }
+        if self.upper.is_empty() {
+            self.upper = about(DEFAULT_BOUND);
+        }
+        if let InitialStates::Uniform { low, high } = &mut self.initial
+            && low.is_empty()
+            && high.is_empty()
+        {
+            *low = about(-DEFAULT_INITIAL);
+            *high = about(DEFAULT_INITIAL);
+        }
+    }
+
+    /// The per-state fields and their lengths, for the check that names
+    /// every one sized for another plant at once.
+    pub fn sized(&self) -> Vec<(&'static str, usize)> {
+        let mut fields = vec![
+            ("state_set.lower", self.lower.len()),
+            ("state_set.upper", self.upper.len()),
+        ];
+        match &self.initial {
+            InitialStates::Normal { mean, std } => {
+                fields.push(("state_set.initial.mean", mean.len()));
+                fields.push(("state_set.initial.std", std.len()));
+            }
+            InitialStates::Uniform { low, high } => {
+                fields.push(("state_set.initial.low", low.len()));
+                fields.push(("state_set.initial.high", high.len()));
+            }
+        }
+        fields
+    }
+}
+
+impl InitialStates {
+    /// What a file without `[state_set.initial]` gets: uniform, its box
+    /// filled in from the plant ([`StateSetConfig::fill_from_plant`]).
+    fn from_plant() -> Self {
+        InitialStates::Uniform {
+            low: Vec::new(),
+            high: Vec::new(),
+        }
+    }
 }
 
 /// Distribution of initial states, drawn independently per state.

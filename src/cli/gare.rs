@@ -8,7 +8,7 @@ use serde_json::json;
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::evaluation::hinf::{hinf_norm, output_weight};
-use crate::evaluation::row_major;
+use crate::evaluation::{raise_gamma, row_major};
 use crate::experiment::Experiment;
 use crate::gare::GareSolution;
 use crate::gare::dmatrix;
@@ -53,28 +53,46 @@ fn print_matrix(name: &str, m: &DMatrix<f64>) {
 
 /// Solve and print.
 pub fn run(args: GareArgs) -> Result<()> {
-    let mut experiment = Experiment::load(&args.experiment)?;
+    // Only the plant: the rest of the file (sized for another plant, say)
+    // does not matter here.
+    let mut config = Experiment::load_plant(&args.experiment)?;
     if let Some(gamma) = args.gamma {
-        experiment.plant.set_gamma(gamma);
-        experiment.check(&format!("{} with --gamma", args.experiment))?;
+        config.set_gamma(gamma);
+        config.validate().map_err(|(field, what)| {
+            Error::input(format!(
+                "{} with --gamma: field `{field}`: {what}",
+                args.experiment
+            ))
+        })?;
     }
     let compute = Compute::exact();
-    let plant = plant::build(&experiment.plant, &compute);
+    let plant = plant::build(&config, &compute);
     let linearisation = linearise(plant.as_ref(), &compute);
-    let linear = experiment.plant.as_linear().is_some();
-    let solution = linearisation
-        .riccati(true)
-        .map_err(|e| Error::input(format!("{}: game Riccati equation: {e}", args.experiment)))?;
+    let linear = config.as_linear().is_some();
+    let solution = linearisation.riccati(true).map_err(|e| {
+        let (q, r) = (
+            dmatrix(&linearisation.point.q),
+            dmatrix(&linearisation.point.r),
+        );
+        let hint = raise_gamma(
+            [&linearisation.a, &linearisation.b, &linearisation.d, &q, &r],
+            linearisation.point.gamma,
+        );
+        Error::input(format!(
+            "{}: game Riccati equation: {e}{hint}",
+            args.experiment
+        ))
+    })?;
     let norm = loop_norm(&linearisation, &solution);
     if args.json {
         print_json(&linearisation, &solution, linear, norm);
     } else {
-        print_text(&experiment.name, &linearisation, &solution, linear);
+        print_text(&args.experiment, &linearisation, &solution, linear);
         println!(
             "closed loop under theta*: |G|_inf from w to z (z'z = e'Qe + v'Rv) = {norm:.6} (gamma = {}; tpi audit measures the attained gain)",
             linearisation.point.gamma
         );
-        if linear && matches!(experiment.plant, PlantConfig::Expression(_)) {
+        if linear && matches!(config, PlantConfig::Expression(_)) {
             println!(
                 "(the formulas are linear in x, u, w and the cost is quadratic: this is the plant's exact answer)"
             );

@@ -181,7 +181,7 @@ impl StepCheck {
         let change = relative_change(*a, *b);
         (change > STEP_TOLERANCE).then(|| {
             format!(
-                "step: halving dt = {} s moves {what} from {a:.4} to {b:.4} ({:.1}%, more than {:.0}%): the step is too coarse for this loop",
+                "step: halving dt = {} s moves {what} from {a:.4} to {b:.4} ({:.1}%, more than {:.0}%): the step is too coarse for this loop (lower `[state_set] dt` for the training's check, `--dt` for the audit's)",
                 self.dt,
                 100.0 * change,
                 100.0 * STEP_TOLERANCE

@@ -8,4 +8,6 @@ pub mod robustness;
 pub mod simulation;
 pub mod tracking;
 
-pub use riccati::{RiccatiComparison, compare_with_gare, relative_error, row_major, solve_gare};
+pub use riccati::{
+    RiccatiComparison, compare_with_gare, raise_gamma, relative_error, row_major, solve_gare,
+};

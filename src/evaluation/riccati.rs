@@ -28,15 +28,22 @@ pub struct RiccatiComparison {
 
 /// Solve the GARE of a linear plant; no stabilising solution is an input error.
 pub fn solve_gare(plant: &LinearPlantConfig) -> Result<GareSolution> {
-    gare::solve(
-        &dmatrix(&plant.a),
-        &dmatrix(&plant.b),
-        &dmatrix(&plant.d),
-        &dmatrix(&plant.q),
-        &dmatrix(&plant.r),
-        plant.gamma,
-    )
-    .map_err(|e| Error::input(format!("game Riccati equation: {e}")))
+    let [a, b, d, q, r] = [&plant.a, &plant.b, &plant.d, &plant.q, &plant.r].map(|m| dmatrix(m));
+    gare::solve(&a, &b, &d, &q, &r, plant.gamma).map_err(|e| {
+        let hint = raise_gamma([&a, &b, &d, &q, &r], plant.gamma);
+        Error::input(format!("game Riccati equation: {e}{hint}"))
+    })
+}
+
+/// `"; raise gamma ... above G"` where a larger `gamma` than `gamma` has
+/// a stabilising solution (a failure for another reason gets nothing).
+pub fn raise_gamma(matrices: [&DMatrix<f64>; 5], gamma: f64) -> String {
+    match gare::smallest_gamma(matrices, gamma) {
+        Some(bound) if bound > gamma => format!(
+            "; raise gamma (the plant's `gamma`, or --gamma) above {bound:.4} (the smallest that has one, to 0.1%)"
+        ),
+        _ => String::new(),
+    }
 }
 
 /// Row-major entries of a matrix.

@@ -87,8 +87,39 @@ impl Experiment {
                 })?
             }
         };
+        let mut experiment = experiment;
+        experiment.fill_from_plant();
         experiment.check(source)?;
         Ok(experiment)
+    }
+
+    /// Load only what `[plant]` says, checked alone (`tpi gare`, which
+    /// needs nothing else).
+    pub fn load_plant(name_or_path: &str) -> Result<crate::plant::PlantConfig> {
+        let (source, text) = read_source(name_or_path)?;
+        #[derive(serde::Deserialize)]
+        struct PlantOnly {
+            plant: crate::plant::PlantConfig,
+        }
+        let table: toml::Table = toml::from_str(&text)
+            .map_err(|e| Error::input(format!("{source}: {}", toml_message(&e, &text))))?;
+        let table = match table.get("extends") {
+            None => table,
+            Some(_) => resolve_extends(table, &source, 0)?,
+        };
+        let plant = table
+            .get("plant")
+            .cloned()
+            .ok_or_else(|| Error::input(format!("{source}: no `[plant]` table")))?;
+        let only: PlantOnly = toml::Table::from_iter([("plant".to_string(), plant)])
+            .try_into()
+            .map_err(|e: toml::de::Error| {
+                Error::input(format!("{source}: field `plant`: {}", e.message()))
+            })?;
+        only.plant
+            .validate()
+            .map_err(|(field, what)| Error::input(format!("{source}: field `{field}`: {what}")))?;
+        Ok(only.plant)
     }
 
     /// Deserialize experiment text, naming the field (and the line) of an error.

@@ -106,7 +106,11 @@ impl Experiment {
     /// Check every field (again, after command-line overrides); `source` names it in errors.
     pub fn check(&self, source: &str) -> Result<()> {
         self.validate()
-            .map_err(|(field, what)| Error::input(format!("{source}: field `{field}`: {what}")))
+            .map_err(|(field, what)| match field.as_str() {
+                // A check of several fields names them in its message.
+                "" => Error::input(format!("{source}: {what}")),
+                _ => Error::input(format!("{source}: field `{field}`: {what}")),
+            })
     }
 
     /// The first setting that defines the problem (what a checkpoint's networks,
@@ -135,6 +139,83 @@ impl Experiment {
             .find_map(|((name, a), (_, b))| first_difference(a, b, name))
     }
 
+    /// Every per-state, per-control and per-disturbance field of another
+    /// length than the plant's, named in one error (a file copied from
+    /// another plant has them all wrong at once).
+    fn check_sizes(&self, dims: crate::plant::Dims) -> Check {
+        let (n, m, q) = (dims.n, dims.m, dims.q);
+        let mut fields: Vec<(String, usize, usize)> = self
+            .state_set
+            .sized()
+            .into_iter()
+            .map(|(f, len)| (f.to_string(), len, n))
+            .collect();
+        if let Some(crate::plant::SymmetryConfig::Mirror {
+            states,
+            controls,
+            disturbances,
+        }) = &self.symmetry
+        {
+            fields.push(("symmetry.states".into(), states.len(), n));
+            fields.push(("symmetry.controls".into(), controls.len(), m));
+            fields.push(("symmetry.disturbances".into(), disturbances.len(), q));
+        }
+        for (role, config, outputs) in [
+            ("policy", &self.policy, m),
+            ("disturbance", &self.disturbance, q),
+        ] {
+            match config {
+                PolicyConfig::Mlp(mlp) => {
+                    if let Some(scale) = &mlp.scale {
+                        fields.push((format!("{role}.scale"), scale.len(), outputs));
+                    }
+                }
+                PolicyConfig::Greedy(greedy) => {
+                    if let Some(bound) = &greedy.bound {
+                        fields.push((format!("{role}.bound"), bound.len(), outputs));
+                    }
+                }
+                PolicyConfig::Linear => {}
+            }
+        }
+        let wrong: Vec<String> = fields
+            .iter()
+            .filter(|(_, len, expected)| len != expected)
+            .map(|(field, len, expected)| format!("`{field}` ({len} values, expected {expected})"))
+            .collect();
+        let count = |k: usize, what: &str| match k {
+            1 => format!("1 {what}"),
+            k => format!("{k} {what}s"),
+        };
+        let shape = format!(
+            "{}, {}, {}",
+            count(n, "state"),
+            count(m, "control"),
+            count(q, "disturbance")
+        );
+        match wrong.len() {
+            0 => Ok(()),
+            1 => {
+                let (field, len, expected) = fields
+                    .iter()
+                    .find(|(_, len, expected)| len != expected)
+                    .expect("one wrong");
+                invalid(
+                    field,
+                    format!("expected {expected} values (the plant has {shape}), got {len}"),
+                )
+            }
+            _ => invalid(
+                "",
+                format!(
+                    "{} fields are sized for another plant (this one has {shape}): {}; give each one value per state, control or disturbance, or leave out `lower`, `upper` and `[state_set.initial]` to take them from the plant",
+                    wrong.len(),
+                    wrong.join(", ")
+                ),
+            ),
+        }
+    }
+
     /// `--no-prior` (a sweep's `prior = false`): an MLP value without its
     /// Riccati prior. Any other value has no prior to drop (the blend is
     /// built on `P`), so it is refused rather than run unchanged.
@@ -153,6 +234,18 @@ impl Experiment {
                 "`{kind}` has no prior to drop (only an MLP value has one): leave out `--no-prior` (a sweep's `prior = false`)"
             ),
         )
+    }
+
+    /// The state set's bounds and initial box that the file left out, from
+    /// the plant's operating point (where the plant itself is valid: its
+    /// errors come first).
+    pub fn fill_from_plant(&mut self) {
+        if self.plant.validate().is_err() {
+            return;
+        }
+        let plant = crate::plant::build(&self.plant, &crate::compute::Compute::exact());
+        self.state_set
+            .fill_from_plant(&plant.operating_point().state);
     }
 
     /// `--no-symmetry` (a sweep's `symmetry = false`): networks without the
@@ -316,6 +409,7 @@ impl Experiment {
             }
         }
         let dims = self.plant.validate()?;
+        self.check_sizes(dims)?;
         self.state_set.validate(dims.n)?;
         self.value.validate(dims.n)?;
         self.policy.validate("policy", dims.m, "one per control")?;

@@ -27,6 +27,7 @@ mod mlp;
 mod newton;
 mod onnx;
 mod onnx_laws;
+mod own_plant;
 mod refusals;
 mod resume;
 mod run_folder;

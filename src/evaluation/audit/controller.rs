@@ -13,6 +13,7 @@ use crate::closed_loop::{Law, LinearFeedback};
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
+use crate::gare::dmatrix;
 use crate::plant::{self, linearise};
 
 /// A controller to audit, with what its training left beside it.
@@ -37,8 +38,16 @@ pub fn riccati_gain(experiment: &Experiment) -> Result<LinearFeedbackParts> {
     let plant = plant::build(&experiment.plant, &exact);
     let linearisation = linearise(plant.as_ref(), &exact);
     let solution = linearisation.riccati(true).map_err(|e| {
+        let (q, r) = (
+            dmatrix(&linearisation.point.q),
+            dmatrix(&linearisation.point.r),
+        );
+        let hint = crate::evaluation::raise_gamma(
+            [&linearisation.a, &linearisation.b, &linearisation.d, &q, &r],
+            linearisation.point.gamma,
+        );
         Error::input(format!(
-            "`{}`: the linearisation has no game Riccati controller: {e}",
+            "`{}`: the linearisation has no game Riccati controller: {e}{hint}",
             experiment.name
         ))
     })?;
