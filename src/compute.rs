@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum BackendKind {
-    /// burn-ndarray, the user's original choice (deprecated upstream in burn 0.22).
+    /// burn-ndarray (deprecated upstream in burn 0.22; slower, kept selectable).
     Ndarray,
     /// burn-flex, burn-ndarray's maintained successor, with tpi's fused MLP layers: the fast one.
     #[default]

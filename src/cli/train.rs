@@ -172,6 +172,13 @@ fn set<T>(field: &mut T, value: Option<T>) {
     }
 }
 
+/// A setting as it is typed on the command line (`tpi`, `flex`, `f32`).
+pub(super) fn typed(value: impl clap::ValueEnum) -> String {
+    value
+        .to_possible_value()
+        .map_or_else(String::new, |v| v.get_name().to_string())
+}
+
 /// Train (or resume) and write the run folder.
 pub fn run(args: TrainArgs) -> Result<()> {
     let run = match (&args.resume, &args.experiment) {
@@ -181,15 +188,15 @@ pub fn run(args: TrainArgs) -> Result<()> {
     };
     let (experiment, first) = (run.experiment().clone(), run.iteration());
     eprintln!(
-        "training `{}` ({:?}): iterations {}..{}, {} agents, seed {}, {:?}/{:?}; run folder {}",
+        "training `{}` ({}): iterations {}..{}, {} agents, seed {}, {} {}; run folder {}",
         experiment.name,
-        experiment.algorithm,
+        typed(experiment.algorithm),
         first + 1,
         experiment.iterations,
         experiment.state_set.agents,
         experiment.seed,
-        experiment.backend,
-        experiment.precision,
+        typed(experiment.backend),
+        typed(experiment.precision),
         run.folder().display()
     );
     if let Some(prior) = run.prior() {
@@ -221,9 +228,17 @@ pub fn run(args: TrainArgs) -> Result<()> {
     progress.bar.finish_and_clear();
     let summary = summary?;
     let last = summary.last;
+    let done = match first {
+        0 => format!("{} iterations", last.iteration),
+        _ => format!(
+            "iterations {}..{} (resumed at {first})",
+            first + 1,
+            last.iteration
+        ),
+    };
     println!(
-        "done: {} iterations in {:.2} s (median {:.3} ms/iteration); final mean|H| {:.4e}, mean H {:+.4e}",
-        last.iteration, summary.wall_seconds, summary.median_ms, last.mean_abs_h, last.mean_h
+        "done: {done} in {:.2} s (median {:.3} ms/iteration); final mean|H| {:.4e}, mean H {:+.4e}",
+        summary.wall_seconds, summary.median_ms, last.mean_abs_h, last.mean_h
     );
     summary.answers.iter().for_each(print_answer);
     println!("{}", summary.verdict.line());
@@ -326,10 +341,14 @@ fn progress_bar(len: u64, quiet: bool) -> ProgressBar {
     }
     let bar = ProgressBar::new(len);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} iterations  {per_sec}  ETA {eta}  {msg}",
-        )
-        .expect("valid template"),
+        ProgressStyle::with_template("{bar:30} {pos}/{len} iterations  {rate}  ETA {eta}  {msg}")
+            .expect("valid template")
+            .with_key(
+                "rate",
+                |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                    let _ = write!(w, "{:.0}/s", state.per_sec());
+                },
+            ),
     );
     bar.enable_steady_tick(Duration::from_millis(200));
     bar

@@ -9,6 +9,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::learning::Metrics;
+use super::significant;
 use crate::error::Result;
 use crate::value_check::ValueCheck;
 
@@ -122,7 +123,9 @@ impl Verdict {
         let worst = self.worst_estimate.map_or(String::new(), |[end, start]| {
             // A NaN end is a closed loop that diverged from some start.
             format!(
-                "; worst-case estimate {end:.4} against {start:.4} at the start{}",
+                "; worst-case estimate {} against {} at the start{}",
+                significant(end, 5),
+                significant(start, 5),
                 if end.is_nan() {
                     ": the trained controller's loop DIVERGES from the check's starts and LOSES TO ITS START"
                 } else if end > start {
@@ -132,14 +135,55 @@ impl Verdict {
                 }
             )
         });
-        format!(
+        let line = format!(
             "{settled}; value {}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end{worst}",
             if self.calibrated {
                 "calibrated"
             } else {
                 "not calibrated"
             }
-        )
+        );
+        match self.advice() {
+            Some(advice) => format!(
+                "{line}
+next: {advice}"
+            ),
+            None => line,
+        }
+    }
+
+    /// What to change, where a part of the verdict fails, most pressing first.
+    pub fn advice(&self) -> Option<String> {
+        let loses = self
+            .worst_estimate
+            .is_some_and(|[end, start]| end.is_nan() || end > start);
+        let mut advice = Vec::new();
+        if loses {
+            advice.push(
+                "the start's controller is better than the trained one; audit both (`tpi audit -c RUN -c riccati`) and see docs/usage.md, \"When a run fails\"".to_string(),
+            );
+        }
+        if self.worst_rise > 2.0 {
+            advice.push(format!(
+                "the value loss rose to {}x its best after the first fifth (learning.png shows where): lower `[optimizer] lr_value` (`--lr-value`), or keep the best iterate (`tpi export --weights best`)",
+                significant(self.worst_rise, 3)
+            ));
+        } else if !self.settled && self.mean_h_share < 0.0 {
+            advice.push(
+                "H stays below zero over the last fifth: the value cannot come down to the cost it is fitted to; the default prior's form `one-plus` keeps V >= c q, and `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower (docs/usage.md, \"When a run fails\")".to_string(),
+            );
+        } else if !self.settled {
+            advice.push(
+                "H stays above zero over the last fifth: the policies have not met at the saddle point; train longer (`--resume RUN --iterations N`) or lower the rates (`--lr-policy`, `--lr-disturbance`)".to_string(),
+            );
+        }
+        if !self.calibrated && self.check[0].is_finite() {
+            advice.push(format!(
+                "V is not the cost the controller pays (median J/V {} outside 0.8-1.25): judge the controller by the cost (`tpi simulate`, `tpi audit`), not by V (docs/usage.md, \"When a run fails\")",
+                significant(self.check[0], 3)
+            ));
+        }
+        (!advice.is_empty()).then(|| advice.join("; "))
     }
 }
 
@@ -162,6 +206,60 @@ mod tests {
             worst_estimate: Some([end, start]),
         }
         .line()
+    }
+
+    /// Each failing part of the verdict says what to change; a run that
+    /// passes says nothing more.
+    #[test]
+    fn a_failing_verdict_says_what_to_change() {
+        let base = Verdict {
+            block: 100,
+            window: 400,
+            mean_abs_h: 1.0,
+            mean_h_share: 0.0,
+            abs_h_over_l: 0.1,
+            best_block: 1.0,
+            worst_rise: 1.0,
+            settled: true,
+            check: [1.0, 0.9, 1.1],
+            calibrated: true,
+            worst_estimate: Some([1.0, 2.0]),
+        };
+        assert_eq!(base.advice(), None);
+        assert!(!base.line().contains("next:"));
+        let below = Verdict {
+            settled: false,
+            mean_h_share: -0.84,
+            ..base.clone()
+        };
+        assert!(below.advice().unwrap().contains("form = \"unit\""));
+        let above = Verdict {
+            settled: false,
+            mean_h_share: 0.9,
+            ..base.clone()
+        };
+        assert!(above.advice().unwrap().contains("--iterations N"));
+        let rose = Verdict {
+            settled: false,
+            worst_rise: 3.9,
+            ..base.clone()
+        };
+        assert!(rose.advice().unwrap().contains("lr_value"));
+        let off = Verdict {
+            calibrated: false,
+            check: [2.0, 1.5, 2.5],
+            ..base.clone()
+        };
+        assert!(off.advice().unwrap().contains("not the cost"));
+        let loses = Verdict {
+            worst_estimate: Some([3.0, 2.0]),
+            ..base
+        };
+        assert!(
+            loses
+                .line()
+                .contains("next: the start's controller is better")
+        );
     }
 
     /// A trained controller worse than its start, or whose loop diverged
