@@ -175,31 +175,6 @@ pub fn dmatrix(rows: &[Vec<f64>]) -> DMatrix<f64> {
 /// `a`: `n x n`, `b`: `n x m`, `d`: `n x q`, `q`: `n x n` symmetric PSD, `r`: `m x m` SPD,
 /// `gamma > 0`; `1 <= n <=` [`MAX_STATES`]. `m` or `q` may be 0 (`q = 0` gives the LQR
 /// Riccati equation). Never panics; every failure is a [`GareError`].
-/// The smallest `gamma` (to 0.1%) above `from` at which the GARE has a
-/// stabilising solution, for an error that says how far to raise it;
-/// `None` where there is none below `from * 2^40` (the pair is not
-/// stabilisable, say).
-pub fn smallest_gamma([a, b, d, q, r]: [&DMatrix<f64>; 5], from: f64) -> Option<f64> {
-    let solves = |gamma: f64| solve(a, b, d, q, r, gamma).is_ok();
-    let mut low = from.max(f64::MIN_POSITIVE);
-    let mut high = 2.0 * low;
-    for _ in 0..40 {
-        if solves(high) {
-            while high - low > 1e-3 * high {
-                let mid = 0.5 * (low + high);
-                match solves(mid) {
-                    true => high = mid,
-                    false => low = mid,
-                }
-            }
-            return Some(high);
-        }
-        low = high;
-        high *= 2.0;
-    }
-    None
-}
-
 pub fn solve(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,

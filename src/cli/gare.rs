@@ -140,13 +140,14 @@ fn print_text(name: &str, linearisation: &Linearisation, solution: &GareSolution
         "Game algebraic Riccati equation of `{}` (gamma = {}):",
         name, point.gamma
     );
+    // The deviations are written δx, δu: symbols no plant's names can take.
     if !linear {
         println!(
-            "  the plant linearised at x_e = {}, u_e = {}, w = 0 (e = x - x_e, v = u - u_e):",
+            "  the plant linearised at x_e = {}, u_e = {}, w = 0 (δx = x - x_e, δu = u - u_e):",
             fmt_vec(&point.state),
             fmt_vec(&point.control)
         );
-        println!("  edot = A e + B v + D w, utility e'Qe + v'Rv - gamma^2 |w|^2\n");
+        println!("  d(δx)/dt = A δx + B δu + D w, utility δx'Q δx + δu'R δu - gamma^2 |w|^2\n");
         print_matrix("A", &linearisation.a);
         print_matrix("B", &linearisation.b);
         print_matrix("D", &linearisation.d);
@@ -157,16 +158,18 @@ fn print_text(name: &str, linearisation: &Linearisation, solution: &GareSolution
     let (u, w) = if linear {
         ("u = theta* x", "w = eta* x")
     } else {
-        ("u = u_e + theta* e", "w = eta* e")
+        ("u = u_e + theta* δx", "w = eta* δx")
     };
-    println!(
-        "\ntheta* = -R^-1 B'P = {}   ({u})",
-        fmt_vec(&row_major(&solution.theta_star))
-    );
-    println!(
-        "eta*   = gamma^-2 D'P = {}   ({w})",
-        fmt_vec(&row_major(&solution.eta_star))
-    );
+    // A gain of one row on one line; of several, as rows.
+    let gain = |name: &str, m: &DMatrix<f64>, law: &str| match m.nrows() {
+        1 => println!("\n{name} = {}   ({law})", fmt_vec(&row_major(m))),
+        _ => {
+            println!("\n({law})");
+            print_matrix(name, m);
+        }
+    };
+    gain("theta* = -R^-1 B'P", &solution.theta_star, u);
+    gain("eta*   = gamma^-2 D'P", &solution.eta_star, w);
     println!(
         "residual |A'P + PA + Q - PSP|_F = {:.3e} (relative {:.3e})",
         solution.residual, solution.relative_residual

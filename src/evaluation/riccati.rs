@@ -38,12 +38,37 @@ pub fn solve_gare(plant: &LinearPlantConfig) -> Result<GareSolution> {
 /// `"; raise gamma ... above G"` where a larger `gamma` than `gamma` has
 /// a stabilising solution (a failure for another reason gets nothing).
 pub fn raise_gamma(matrices: [&DMatrix<f64>; 5], gamma: f64) -> String {
-    match gare::smallest_gamma(matrices, gamma) {
+    match smallest_gamma(matrices, gamma) {
         Some(bound) if bound > gamma => format!(
             "; raise gamma (the plant's `gamma`, or --gamma) above {bound:.4} (the smallest that has one, to 0.1%)"
         ),
         _ => String::new(),
     }
+}
+
+/// The smallest `gamma` (to 0.1%) above `from` at which the GARE has a
+/// stabilising solution, for an error that says how far to raise it;
+/// `None` where there is none below `from * 2^40` (the pair is not
+/// stabilisable, say).
+fn smallest_gamma([a, b, d, q, r]: [&DMatrix<f64>; 5], from: f64) -> Option<f64> {
+    let solves = |gamma: f64| gare::solve(a, b, d, q, r, gamma).is_ok();
+    let mut low = from.max(f64::MIN_POSITIVE);
+    let mut high = 2.0 * low;
+    for _ in 0..40 {
+        if solves(high) {
+            while high - low > 1e-3 * high {
+                let mid = 0.5 * (low + high);
+                match solves(mid) {
+                    true => high = mid,
+                    false => low = mid,
+                }
+            }
+            return Some(high);
+        }
+        low = high;
+        high *= 2.0;
+    }
+    None
 }
 
 /// Row-major entries of a matrix.

@@ -185,7 +185,7 @@ pub fn load_all(
         if let (true, ControllerSpec::Trained(path) | ControllerSpec::Greedy(path)) =
             (repeated, spec)
         {
-            controller.label = format!("{} ({})", controller.label, path.display());
+            controller.label = format!("{} ({})", controller.label, file_label(path));
         }
     }
     Ok(controllers)

@@ -147,11 +147,53 @@ fn losses(out: &Path, name: &str, metrics: &Metrics) -> Result<()> {
         y_label,
         lines,
     };
+    // On a log axis (the loss spans decades), with the verdict's blocks and
+    // the rise it flags: a block above twice the lowest before it, after the
+    // first fifth, crosses the dashed line.
+    let log = |points: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+        points
+            .into_iter()
+            .filter(|(_, v)| *v > 0.0 && v.is_finite())
+            .map(|(k, v)| (k, v.log10()))
+            .collect()
+    };
+    let series = metrics.series(abs);
+    let block = (series.len() / 20).max(1);
+    let (mut blocks, mut limit) = (Vec::new(), Vec::new());
+    let mut lowest = f64::INFINITY;
+    for (k, chunk) in series.chunks(block).enumerate() {
+        let mean = chunk.iter().map(|(_, v)| v).sum::<f64>() / chunk.len() as f64;
+        let (from, to) = (chunk[0].0, chunk[chunk.len() - 1].0);
+        blocks.extend([(from, mean), (to, mean)]);
+        if k >= (series.len().div_ceil(block) / 5).max(1) && lowest.is_finite() {
+            limit.extend([(from, 2.0 * lowest), (to, 2.0 * lowest)]);
+        }
+        lowest = lowest.min(mean);
+    }
     let mut panels = vec![
         panel(
-            format!("{name}: value loss mean|H|"),
-            "mean |H|",
-            vec![line(abs, BLUE, "mean|H|")],
+            format!("{name}: value loss mean|H| (log10)"),
+            "log10 mean |H|",
+            vec![
+                Line {
+                    points: log(series),
+                    color: BLUE,
+                    label: "mean|H|",
+                    dashed: false,
+                },
+                Line {
+                    points: log(blocks),
+                    color: BLACK,
+                    label: "block means (a twentieth of the run)",
+                    dashed: false,
+                },
+                Line {
+                    points: log(limit),
+                    color: RED,
+                    label: "twice the lowest block before: a rise above it is flagged",
+                    dashed: true,
+                },
+            ],
         ),
         panel(
             "policy loss mean H".into(),

@@ -117,9 +117,13 @@ pub fn check_mirror(
     if let Some(k) = (0..expected.len()).find(|&k| !close(expected[k], f_mirrored[k])) {
         let (row, state) = (k / dims.n, k % dims.n);
         return Err(format!(
-            "the dynamics are not invariant: at x = {:?}, F_{} of the mirrored point is {:.6e}, expected {:.6e}",
+            "the dynamics are not invariant: at x = {:?}, d({})/dt of the mirrored point is {:.6e}, expected {:.6e}",
             &x[row * dims.n..(row + 1) * dims.n],
-            state + 1,
+            plant
+                .labels()
+                .states
+                .get(state)
+                .map_or_else(|| format!("x{}", state + 1), |(name, _)| name.clone()),
             f_mirrored[k],
             expected[k]
         ));

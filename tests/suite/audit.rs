@@ -447,7 +447,7 @@ fn audit_writes_its_files_and_refuses_bad_input() {
         start["j_worst"].is_null(),
         "an infinite sup J is null in JSON: {start}"
     );
-    assert_eq!(json["controllers"][0]["gains"][0]["attains_gamma"], false);
+    assert_eq!(json["controllers"][0]["gains"][0]["below_gamma"], false);
     // An export without a policy.
     let run = dir.join("run");
     ok(&[

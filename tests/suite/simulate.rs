@@ -260,3 +260,19 @@ fn simulate_refuses_in_one_line_and_writes_nothing() {
     refused(&["-c", "riccati", "--starts", "0"], &["--starts 0"]);
     refused(&["-c", "riccati", "--dt", "0"], &["--dt 0", "positive"]);
 }
+
+/// The audit's figures name the plant's states and disturbances with their
+/// units, as the simulation's do.
+#[test]
+fn the_audits_figures_carry_the_plants_names_and_units() {
+    let experiment = tpi::experiment::Experiment::load("pendulum").unwrap();
+    let target = tpi::evaluation::audit::AuditPlant::new(
+        experiment.clone(),
+        tpi::evaluation::audit::controller::compute_for(&experiment),
+    );
+    let settings = tpi::evaluation::audit::AuditSettings::defaults(&experiment, 10.0);
+    let header = tpi::io::audit::AuditHeader::new(&target, &settings, 1);
+    assert_eq!(header.states, ["theta [rad]", "omega [rad/s]"]);
+    assert_eq!(header.disturbances, ["w [N m]"]);
+    assert!(header.summary.contains(", rk4,"), "{}", header.summary);
+}

@@ -134,6 +134,8 @@ pub fn gains(
     );
     let mut out = Vec::new();
     let mut signals = Vec::new();
+    // One note per kind, listing its amplitudes.
+    let (mut horizon_sensitive, mut budget) = (Vec::new(), Vec::new());
     for (a, (gain, energy, end, signal)) in full.into_iter().enumerate() {
         signals.extend(signal);
         let gain_half = half.as_ref().map(|h| h[a].0);
@@ -141,21 +143,15 @@ pub fn gains(
             let g2 = (4.0 * gain * gain - gh * gh) / 3.0;
             g2.max(gain * gain).sqrt()
         });
+        let r = format!("{:.4}", settings.amplitudes[a]);
         if let Some(gh) = gain_half
             && gain.is_finite()
             && (gain - gh).abs() > 0.01 * gain
         {
-            notes.push(format!(
-                    "gain at r = {:.4}: {gain:.4} at T = {} s against {gh:.4} at T/2 (more than 1%): the extrapolation in T is the better estimate",
-                    settings.amplitudes[a],
-                    horizon.time()
-                ));
+            horizon_sensitive.push(format!("{r} ({gain:.4} against {gh:.4})"));
         }
         if end == RowEnd::Budget {
-            notes.push(format!(
-                "gain at r = {:.4}: the ascent had not converged in {} evaluations (raise --steps)",
-                settings.amplitudes[a], settings.ascent.steps
-            ));
+            budget.push(r);
         }
         let best = extrapolated.unwrap_or(gain);
         out.push(GainAudit {
@@ -165,8 +161,22 @@ pub fn gains(
             gain_extrapolated: extrapolated,
             energy,
             search: end_name(end),
-            attains_gamma: best < gamma,
+            below_gamma: best < gamma,
         });
+    }
+    if !horizon_sensitive.is_empty() {
+        notes.push(format!(
+            "gain: at r = {} the gain at T = {} s differs from T/2's by more than 1%, so the extrapolation in T is the better estimate",
+            horizon_sensitive.join(", "),
+            horizon.time()
+        ));
+    }
+    if !budget.is_empty() {
+        notes.push(format!(
+            "gain: the ascent had not converged in {} evaluations at r = {} (raise --steps)",
+            settings.ascent.steps,
+            budget.join(", ")
+        ));
     }
     Ok((out, signals))
 }

@@ -72,7 +72,9 @@ pub fn state_maps(target: &AuditPlant, controllers: &[Controller]) -> Vec<StateM
             "exact: u*(x)".into(),
             (0..GRID * GRID).map(|k| plant.solution(at(k)).1).collect(),
         );
-    } else if let Ok(riccati) = controller::riccati(&target.experiment, compute) {
+    } else if !controllers.iter().any(|c| c.label == "riccati")
+        && let Ok(riccati) = controller::riccati(&target.experiment, compute)
+    {
         add("riccati: u(x)".into(), control(&riccati.law));
     }
     if let Some(v) = exact {

@@ -44,8 +44,8 @@ pub struct GainAudit {
     pub energy: f64,
     /// How the best restart's search ended.
     pub search: &'static str,
-    /// `g < gamma`: the controller attains the level at this amplitude.
-    pub attains_gamma: bool,
+    /// `g < gamma`: the attenuation level holds at this amplitude.
+    pub below_gamma: bool,
 }
 
 /// The closed loop's H-infinity norm at the operating point.

@@ -332,7 +332,7 @@ const UNBOUNDED: f64 = 1e12;
 
 /// Maximise `objective` from the signals `w`, each row projected by
 /// `project(row, signal)` after every step; `observe(step, best)` sees the
-/// largest value so far. Rows whose evaluation is not finite are stopped and
+/// largest cost so far (of [`Objective::Gain`], the largest gain). Rows whose evaluation is not finite are stopped and
 /// marked unbounded.
 pub fn ascend(
     problem: &Problem,
@@ -369,14 +369,21 @@ pub fn ascend(
         }
     }
     let mut evaluations = 1;
-    let best = |value: &[f64]| {
+    // What a person watches: the largest cost, or the largest gain
+    // `sqrt(int c dt / int |w|^2 dt)` (not the largest `int c dt`, which
+    // is the largest amplitude's).
+    let best = |value: &[f64], energy: &[f64]| {
         value
             .iter()
-            .copied()
+            .zip(energy)
+            .map(|(v, e)| match objective {
+                Objective::Cost => *v,
+                Objective::Gain => (v / e).max(0.0).sqrt(),
+            })
             .filter(|v| v.is_finite())
             .fold(f64::NEG_INFINITY, f64::max)
     };
-    observe(evaluations, best(&value));
+    observe(evaluations, best(&value, &energy));
     while evaluations < settings.steps && end.iter().any(Option::is_none) {
         // Only the rows still searching are rolled out: rows are independent
         // problems, and an ended row's search is over.
@@ -423,7 +430,7 @@ pub fn ascend(
                 end[row] = Some(RowEnd::Converged);
             }
         }
-        observe(evaluations, best(&value));
+        observe(evaluations, best(&value, &energy));
     }
     Ascent {
         w,

@@ -82,7 +82,7 @@ pub(super) fn worst_figure(
         return Ok(());
     };
     let q = worst.disturbance.first().map_or(0, Vec::len);
-    let names: Vec<String> = (1..=q).map(|i| format!("w{i}")).collect();
+    let names = &header.disturbances;
     let mut panels = vec![Panel {
         title: format!(
             "{}: the worst disturbance found from start {}",
@@ -90,7 +90,7 @@ pub(super) fn worst_figure(
             worst.start + 1
         ),
         x_label: "t [s]",
-        y_label: "w",
+        y_label: "disturbance",
         lines: (0..q)
             .map(|j| Line {
                 points: worst
@@ -108,7 +108,7 @@ pub(super) fn worst_figure(
     panels.push(Panel {
         title: "the states it drives".into(),
         x_label: "t [s]",
-        y_label: "x",
+        y_label: "state",
         lines: header
             .states
             .iter()
@@ -150,37 +150,48 @@ fn heat(t: f64) -> RGBColor {
     }
 }
 
-/// `audit-maps.png`: each map as a heat map, three to a row; the `u` maps
-/// share one colour scale and the `V` maps another, so they compare at a
-/// glance.
+/// The 2nd and 98th percentiles of `values`: colour limits that one far
+/// corner's value does not flatten.
+fn robust_range(mut values: Vec<f64>) -> (f64, f64) {
+    values.retain(|v| v.is_finite());
+    if values.is_empty() {
+        return (0.0, 1.0);
+    }
+    values.sort_by(f64::total_cmp);
+    let at = |p: f64| values[((values.len() - 1) as f64 * p).round() as usize];
+    (at(0.02), at(0.98))
+}
+
+/// `audit-maps.png`: each map as a heat map with its colour bar, three to
+/// a row; the `u` maps share one colour scale and the `V` maps another
+/// (their 2nd to 98th percentiles, values beyond drawn at the ends), so
+/// they compare at a glance.
 pub(super) fn maps_figure(path: &Path, header: &AuditHeader, maps: &[StateMap]) -> Result<()> {
     use plotters::prelude::*;
     let err = |e: String| Error::io(path, format!("cannot draw the figure: {e}"));
     let cols = 3.min(maps.len());
     let rows = maps.len().div_ceil(cols);
-    let size = (420 * cols as u32, 380 * rows as u32);
+    let size = (480 * cols as u32, 380 * rows as u32);
     let range = |value: bool| {
-        maps.iter()
-            .filter(|m| m.value == value)
-            .flat_map(|m| m.values.iter().flatten().copied())
-            .filter(|v| v.is_finite())
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
-                (a.min(v), b.max(v))
-            })
+        robust_range(
+            maps.iter()
+                .filter(|m| m.value == value)
+                .flat_map(|m| m.values.iter().flatten().copied())
+                .collect(),
+        )
     };
     let ranges = [range(false), range(true)];
     figures::png(path, size, |root| {
         for (area, map) in root.split_evenly((rows, cols)).iter().zip(maps) {
             let [x, y] = &map.axes;
             let (lo, hi) = ranges[usize::from(map.value)];
-            let mut chart = ChartBuilder::on(area)
-                .caption(
-                    format!("{} [{lo:.3}, {hi:.3}]", map.title),
-                    ("sans-serif", 16),
-                )
+            let (width, _) = area.dim_in_pixel();
+            let (left, bar) = area.split_horizontally(width.saturating_sub(90));
+            let mut chart = ChartBuilder::on(&left)
+                .caption(&map.title, ("sans-serif", 16))
                 .margin(8)
-                .x_label_area_size(30)
-                .y_label_area_size(40)
+                .x_label_area_size(35)
+                .y_label_area_size(50)
                 .build_cartesian_2d(x[0]..x[x.len() - 1], y[0]..y[y.len() - 1])
                 .map_err(|e| err(e.to_string()))?;
             chart
@@ -191,15 +202,41 @@ pub(super) fn maps_figure(path: &Path, header: &AuditHeader, maps: &[StateMap]) 
                 .draw()
                 .map_err(|e| err(e.to_string()))?;
             let (dx, dy) = ((x[1] - x[0]) / 2.0, (y[1] - y[0]) / 2.0);
+            let shade = |v: f64| heat(if hi > lo { (v - lo) / (hi - lo) } else { 0.5 });
             chart
                 .draw_series(map.values.iter().enumerate().flat_map(|(j, row)| {
                     row.iter().enumerate().map(move |(i, v)| {
-                        let t = if hi > lo { (v - lo) / (hi - lo) } else { 0.5 };
                         Rectangle::new(
                             [(x[i] - dx, y[j] - dy), (x[i] + dx, y[j] + dy)],
-                            heat(t).filled(),
+                            shade(*v).filled(),
                         )
                     })
+                }))
+                .map_err(|e| err(e.to_string()))?;
+            // The colour bar: the scale from lo to hi, its ticks in the map's values.
+            let top = if hi > lo { hi } else { lo + 1.0 };
+            let mut scale = ChartBuilder::on(&bar)
+                .margin_top(30)
+                .margin_bottom(43)
+                .margin_left(4)
+                .set_label_area_size(LabelAreaPosition::Right, 60)
+                .build_cartesian_2d(0.0..1.0, lo..top)
+                .map_err(|e| err(e.to_string()))?;
+            scale
+                .configure_mesh()
+                .disable_mesh()
+                .disable_x_axis()
+                .y_labels(5)
+                .y_label_style(("sans-serif", 13))
+                .y_label_formatter(&|v| crate::io::significant(*v, 3))
+                .draw()
+                .map_err(|e| err(e.to_string()))?;
+            const STRIPS: usize = 60;
+            let step = (top - lo) / STRIPS as f64;
+            scale
+                .draw_series((0..STRIPS).map(|k| {
+                    let v = lo + step * k as f64;
+                    Rectangle::new([(0.0, v), (1.0, v + step)], shade(v + step / 2.0).filled())
                 }))
                 .map_err(|e| err(e.to_string()))?;
         }

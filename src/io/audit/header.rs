@@ -15,8 +15,10 @@ pub struct AuditHeader {
     pub settings: Json,
     /// One line saying the same.
     pub summary: String,
-    /// The states' names.
+    /// The states' names with their units (`theta [rad]`).
     pub states: Vec<String>,
+    /// The disturbances' names with their units.
+    pub disturbances: Vec<String>,
 }
 
 impl AuditHeader {
@@ -39,11 +41,14 @@ impl AuditHeader {
             ),
         };
         let summary = format!(
-            "Audit of `{}` (gamma {}): {starts} starts {drawn}, T = {} s, {step}, {:?}, {bound}, {} evaluations per ascent, {} restart(s).",
+            "Audit of `{}` (gamma {}): {starts} starts {drawn}, T = {} s, {step}, {}, {bound}, {} evaluations per ascent, {} restart(s).",
             target.experiment.name,
             target.gamma(),
             horizon.time(),
-            settings.integrator,
+            match settings.integrator {
+                crate::closed_loop::Integrator::Euler => "euler",
+                crate::closed_loop::Integrator::Rk4 => "rk4",
+            },
             settings.ascent.steps,
             settings.restarts
         );
@@ -67,13 +72,19 @@ impl AuditHeader {
                 "horizon_check": settings.horizon_check,
             }),
             summary,
-            states: target
-                .plant
-                .labels()
-                .states
-                .iter()
-                .map(|(n, _)| n.clone())
-                .collect(),
+            states: with_units(&target.plant.labels().states),
+            disturbances: with_units(&target.plant.labels().disturbances(target.plant.dims().q)),
         }
     }
+}
+
+/// `name [unit]` per entry, `name` where the unit is empty.
+fn with_units(names: &[(String, String)]) -> Vec<String> {
+    names
+        .iter()
+        .map(|(n, u)| match u.is_empty() {
+            true => n.clone(),
+            false => format!("{n} [{u}]"),
+        })
+        .collect()
 }

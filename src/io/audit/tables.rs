@@ -72,7 +72,7 @@ pub fn table(header: &AuditHeader, audits: &[ControllerAudit]) -> String {
         for a in audits {
             let _ = write!(out, "| {} |", a.label);
             for g in &a.gains {
-                let mark = if g.attains_gamma { "" } else { " *" };
+                let mark = if g.below_gamma { "" } else { " *" };
                 let ext = g
                     .gain_extrapolated
                     .map_or(String::new(), |e| format!(" ({})", number(e)));
@@ -106,10 +106,13 @@ pub fn table(header: &AuditHeader, audits: &[ControllerAudit]) -> String {
             100.0 * a.step_check.change()
         );
     }
-    for a in audits {
-        for note in &a.notes {
-            let _ = writeln!(out, "\nnote, {}: {note}", a.label);
-        }
+    // One line per note, each of them one kind of finding.
+    let notes: Vec<String> = audits
+        .iter()
+        .flat_map(|a| a.notes.iter().map(move |n| format!("- {}: {n}", a.label)))
+        .collect();
+    if !notes.is_empty() {
+        let _ = writeln!(out, "\nNotes:\n{}", notes.join("\n"));
     }
     out
 }
@@ -152,8 +155,8 @@ pub fn csv(audits: &[ControllerAudit]) -> String {
                 opt(g.gain_extrapolated),
                 number(g.energy),
                 g.search,
-                if g.attains_gamma {
-                    "attains_gamma"
+                if g.below_gamma {
+                    "below_gamma"
                 } else {
                     "exceeds_gamma"
                 }
@@ -192,7 +195,7 @@ pub fn seeds_table(seeds: &[u64], audits: &[Vec<ControllerAudit>]) -> String {
                 number(max)
             );
             for g in &a.gains {
-                let mark = if g.attains_gamma { "" } else { " *" };
+                let mark = if g.below_gamma { "" } else { " *" };
                 let _ = write!(
                     out,
                     " {}{mark} |",

@@ -6,6 +6,7 @@
 //!
 //! Writing is `write.rs`, reading back `read.rs`.
 
+mod onnx_law;
 mod read;
 mod write;
 

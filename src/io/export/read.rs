@@ -3,11 +3,8 @@
 //! or an ONNX model tpi wrote (its export document and initializers, or the
 //! Riccati controller's and a formula's own description).
 
-use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
-
-use nalgebra::DMatrix;
 
 use safetensors::tensor::Dtype;
 use serde_json::Value as Json;
@@ -20,11 +17,11 @@ use crate::approximator::{
     BlendValue, BlendValues, GreedyConfig, PriorForm, PriorValue, PriorValues, Value,
     default_newton_steps,
 };
-use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
+use crate::closed_loop::{GreedyLaw, Law};
 use crate::compute::{Compute, Precision};
 use crate::error::{Error, Result};
 use crate::io::onnx::{self, OnnxFile, looks_like_onnx};
-use crate::plant::{FormulaLaw, Plant, PlantConfig};
+use crate::plant::{Plant, PlantConfig};
 
 /// A policy read back from an export: the network, input and output names.
 pub struct ImportedPolicy {
@@ -38,11 +35,11 @@ pub struct ImportedPolicy {
     pub precision: Precision,
 }
 
-fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
+pub(super) fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
     Error::input(format!("{}: {what}", path.display()))
 }
 
-fn pairs(list: &Json) -> Option<Vec<(String, String)>> {
+pub(super) fn pairs(list: &Json) -> Option<Vec<(String, String)>> {
     list.as_array()?
         .iter()
         .map(|e| {
@@ -430,7 +427,7 @@ pub fn read_policy(
     let bytes = std::fs::read(path).map_err(|e| bad(path, e))?;
     let export = match Read::of(path, &bytes)? {
         Read::Export(export) => export,
-        Read::Law(model) => return law_of(path, &model, compute_for),
+        Read::Law(model) => return super::onnx_law::law_of(path, &model, compute_for),
     };
     let (meta, net) = (&export.meta, &export.meta["networks"]["policy"]);
     if net.is_null() {
@@ -451,87 +448,6 @@ pub fn read_policy(
         Some("mlp") => Law::Policy(export.mlp(net, n, k, &compute)?),
         Some("greedy") => export.greedy(net, n, &compute)?,
         other => return Err(bad(path, format!("unknown policy kind {other:?}"))),
-    };
-    Ok(ImportedPolicy {
-        law,
-        inputs,
-        outputs,
-        precision,
-    })
-}
-
-/// The Riccati controller or formula law an ONNX model describes (its
-/// `law` metadata), in the precision it was built in.
-fn law_of(
-    path: &Path,
-    model: &OnnxFile,
-    compute_for: impl Fn(Precision) -> Compute,
-) -> Result<ImportedPolicy> {
-    let entry = |key: &str| -> Result<Json> {
-        let text = model
-            .metadata
-            .get(key)
-            .ok_or_else(|| bad(path, format!("metadata `{key}` missing")))?;
-        serde_json::from_str(text).map_err(|e| bad(path, format!("metadata `{key}`: {e}")))
-    };
-    let field = |json: &Json, key: &str| -> Result<Json> {
-        match &json[key] {
-            Json::Null if key != "saturation" => {
-                Err(bad(path, format!("metadata `law.{key}` missing")))
-            }
-            value => Ok(value.clone()),
-        }
-    };
-    fn parse<T: serde::de::DeserializeOwned>(path: &Path, key: &str, json: Json) -> Result<T> {
-        serde_json::from_value(json).map_err(|e| bad(path, format!("metadata `{key}`: {e}")))
-    }
-    let inputs =
-        pairs(&entry("inputs")?).ok_or_else(|| bad(path, "metadata `inputs` malformed"))?;
-    let outputs =
-        pairs(&entry("outputs")?).ok_or_else(|| bad(path, "metadata `outputs` malformed"))?;
-    let precision = match model.metadata.get("trained_precision").map(String::as_str) {
-        Some("f32") => Precision::F32,
-        _ => Precision::F64,
-    };
-    let compute = compute_for(precision);
-    let law = entry("law")?;
-    let (n, m) = (inputs.len(), outputs.len());
-    let law = match law["kind"].as_str() {
-        Some("riccati") => {
-            let rows: Vec<Vec<f64>> = parse(path, "law.K", field(&law, "K")?)?;
-            if rows.len() != m || rows.iter().any(|r| r.len() != n) {
-                return Err(bad(path, format!("metadata `law.K`: expected {m} x {n}")));
-            }
-            let gain = DMatrix::from_row_iterator(m, n, rows.concat());
-            let state: Vec<f64> = parse(path, "law.state", field(&law, "state")?)?;
-            let control: Vec<f64> = parse(path, "law.control", field(&law, "control")?)?;
-            let saturation: Option<Vec<f64>> =
-                parse(path, "law.saturation", field(&law, "saturation")?)?;
-            Law::Riccati(LinearFeedback::new(
-                gain, &state, control, saturation, &compute,
-            ))
-        }
-        Some("formula") => {
-            let text: String = parse(path, "law.formulas", field(&law, "formulas")?)?;
-            let parameters: BTreeMap<String, f64> = match &law["parameters"] {
-                Json::Null => BTreeMap::new(),
-                p => parse(path, "law.parameters", p.clone())?,
-            };
-            let names = |list: &[(String, String)]| list.iter().map(|(n, _)| n.clone()).collect();
-            let (states, controls): (Vec<String>, Vec<String>) = (names(&inputs), names(&outputs));
-            Law::Formula(
-                FormulaLaw::compile(&text, &states, &parameters, &controls)
-                    .map_err(|e| bad(path, format!("metadata `law.formulas`: {e}")))?,
-            )
-        }
-        other => {
-            return Err(bad(
-                path,
-                format!(
-                    "metadata `law.kind` {other:?}: expected a trained law, `riccati` or `formula`"
-                ),
-            ));
-        }
     };
     Ok(ImportedPolicy {
         law,
