@@ -15,24 +15,46 @@ use crate::io::audit::{AuditHeader, table, write};
 use crate::io::controller::{ControllerSpec, audit_specs};
 use crate::trainer::checkpoint;
 
-/// Arguments of `tpi audit`.
+/// The controllers a command drives side by side, and their plant.
 #[derive(Debug, Args)]
-pub struct AuditArgs {
-    /// A controller: a run folder, checkpoint folder or export file; `riccati` (the
-    /// linearisation's game controller, saturated as the policy's head would be); or
+pub struct ControllerArgs {
+    /// A controller: a run folder, checkpoint folder or export file (.safetensors or
+    /// .onnx); `riccati` (the linearisation's game controller, saturated as the policy's
+    /// head would be); `greedy:RUN` (the greedy law of a run's value); or
     /// `formula:EXPR` (one formula per control in the state names, separated by `;`).
-    /// Repeat to audit several side by side.
+    /// Repeat for several side by side.
     #[arg(
         long = "controller",
         short,
         required = true,
         allow_hyphen_values = true
     )]
-    controllers: Vec<String>,
+    pub controllers: Vec<String>,
     /// The experiment (built-in name or TOML file); default: the first trained
     /// controller's.
     #[arg(long, short)]
-    experiment: Option<String>,
+    pub experiment: Option<String>,
+}
+
+impl ControllerArgs {
+    /// The controllers parsed, and the experiment: `--experiment`, else the
+    /// first trained controller's.
+    pub fn parsed(&self) -> Result<(Vec<ControllerSpec>, Experiment)> {
+        let specs = self
+            .controllers
+            .iter()
+            .map(|c| ControllerSpec::parse(c))
+            .collect::<Result<Vec<_>>>()?;
+        let experiment = experiment_of(self.experiment.as_deref(), &specs)?;
+        Ok((specs, experiment))
+    }
+}
+
+/// Arguments of `tpi audit`.
+#[derive(Debug, Args)]
+pub struct AuditArgs {
+    #[command(flatten)]
+    controllers: ControllerArgs,
     /// Starts of the worst-case cost: a number of states drawn from the experiment's
     /// initial distribution (with --seed; default 64), or a file with one state per
     /// line, comma-separated.
@@ -176,7 +198,7 @@ fn parse_w_max(
 }
 
 /// The experiment: `--experiment`'s `name`, else the first trained controller's.
-pub(super) fn experiment_of(name: Option<&str>, specs: &[ControllerSpec]) -> Result<Experiment> {
+fn experiment_of(name: Option<&str>, specs: &[ControllerSpec]) -> Result<Experiment> {
     if let Some(name) = name {
         return Experiment::load(name);
     }
@@ -192,13 +214,8 @@ pub(super) fn experiment_of(name: Option<&str>, specs: &[ControllerSpec]) -> Res
 
 /// Parse, audit every controller, print and write.
 pub fn run(args: AuditArgs) -> Result<()> {
-    let specs = args
-        .controllers
-        .iter()
-        .map(|c| ControllerSpec::parse(c))
-        .collect::<Result<Vec<_>>>()?;
+    let (specs, experiment) = args.controllers.parsed()?;
     let horizon = positive("horizon", args.horizon)?;
-    let experiment = experiment_of(args.experiment.as_deref(), &specs)?;
     let settings = settings(&args, &experiment, horizon)?;
     let bar = ProgressBar::new(settings.ascent.steps as u64);
     bar.set_style(

@@ -8,7 +8,7 @@ use serde_json::json;
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::evaluation::hinf::{hinf_norm, output_weight};
-use crate::evaluation::{raise_gamma, row_major};
+use crate::evaluation::{raise_gamma_of, row_major};
 use crate::experiment::Experiment;
 use crate::gare::GareSolution;
 use crate::gare::dmatrix;
@@ -70,14 +70,7 @@ pub fn run(args: GareArgs) -> Result<()> {
     let linearisation = linearise(plant.as_ref(), &compute);
     let linear = config.as_linear().is_some();
     let solution = linearisation.riccati(true).map_err(|e| {
-        let (q, r) = (
-            dmatrix(&linearisation.point.q),
-            dmatrix(&linearisation.point.r),
-        );
-        let hint = raise_gamma(
-            [&linearisation.a, &linearisation.b, &linearisation.d, &q, &r],
-            linearisation.point.gamma,
-        );
+        let hint = raise_gamma_of(&linearisation);
         Error::input(format!(
             "{}: game Riccati equation: {e}{hint}",
             args.experiment

@@ -10,31 +10,19 @@ use crate::closed_loop::Integrator;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule, common_step};
 use crate::evaluation::simulation::{Input, simulate};
-use crate::io::controller::{ControllerSpec, load_all};
+use crate::io::controller::load_all;
 use crate::io::significant;
 use crate::io::simulation::{SimulationReport, write};
 use crate::plant::{FormulaLaw, PlantConfig};
 
 use super::act::parse_state;
-use super::audit::{default_folder, experiment_of, positive};
+use super::audit::{ControllerArgs, default_folder, positive};
 
 /// Arguments of `tpi simulate`.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
-    /// A controller: a run folder, checkpoint folder or export file (.safetensors or
-    /// .onnx); `riccati`; or `formula:EXPR` (one formula per control in the state names,
-    /// separated by `;`). Repeat to simulate several side by side.
-    #[arg(
-        long = "controller",
-        short,
-        required = true,
-        allow_hyphen_values = true
-    )]
-    controllers: Vec<String>,
-    /// The experiment (built-in name or TOML file); default: the first trained
-    /// controller's.
-    #[arg(long, short)]
-    experiment: Option<String>,
+    #[command(flatten)]
+    controllers: ControllerArgs,
     /// A start, comma-separated in the plant's state order; repeat for several.
     /// Default: --starts states drawn from the experiment's initial distribution.
     #[arg(long, allow_hyphen_values = true)]
@@ -71,13 +59,8 @@ pub struct SimulateArgs {
 
 /// Simulate, print the costs and write the files.
 pub fn run(args: SimulateArgs) -> Result<()> {
-    let specs = args
-        .controllers
-        .iter()
-        .map(|c| ControllerSpec::parse(c))
-        .collect::<Result<Vec<_>>>()?;
+    let (specs, experiment) = args.controllers.parsed()?;
     let horizon = positive("horizon", args.horizon)?;
-    let experiment = experiment_of(args.experiment.as_deref(), &specs)?;
     let mut settings = AuditSettings::defaults(&experiment, horizon);
     settings.integrator = args.integrator;
     if let Some(dt) = args.dt {

@@ -9,5 +9,5 @@ pub mod simulation;
 pub mod tracking;
 
 pub use riccati::{
-    RiccatiComparison, compare_with_gare, raise_gamma, relative_error, row_major, solve_gare,
+    RiccatiComparison, compare_with_gare, raise_gamma_of, relative_error, row_major, solve_gare,
 };

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::gare::{self, GareSolution, dmatrix};
-use crate::plant::LinearPlantConfig;
+use crate::plant::{LinearPlantConfig, Linearisation};
 
 /// Trained gains beside the exact ones, both row-major `K` (`u = K x`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -35,9 +35,21 @@ pub fn solve_gare(plant: &LinearPlantConfig) -> Result<GareSolution> {
     })
 }
 
+/// [`raise_gamma`] for a plant's linearisation.
+pub fn raise_gamma_of(linearisation: &Linearisation) -> String {
+    let (q, r) = (
+        dmatrix(&linearisation.point.q),
+        dmatrix(&linearisation.point.r),
+    );
+    raise_gamma(
+        [&linearisation.a, &linearisation.b, &linearisation.d, &q, &r],
+        linearisation.point.gamma,
+    )
+}
+
 /// `"; raise gamma ... above G"` where a larger `gamma` than `gamma` has
 /// a stabilising solution (a failure for another reason gets nothing).
-pub fn raise_gamma(matrices: [&DMatrix<f64>; 5], gamma: f64) -> String {
+fn raise_gamma(matrices: [&DMatrix<f64>; 5], gamma: f64) -> String {
     match smallest_gamma(matrices, gamma) {
         Some(bound) if bound > gamma => format!(
             "; raise gamma (the plant's `gamma`, or --gamma) above {bound:.4} (the smallest that has one, to 0.1%)"

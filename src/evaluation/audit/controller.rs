@@ -13,7 +13,6 @@ use crate::closed_loop::{Law, LinearFeedback};
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-use crate::gare::dmatrix;
 use crate::plant::{self, linearise};
 
 /// A controller to audit, with what its training left beside it.
@@ -38,14 +37,7 @@ pub fn riccati_gain(experiment: &Experiment) -> Result<LinearFeedbackParts> {
     let plant = plant::build(&experiment.plant, &exact);
     let linearisation = linearise(plant.as_ref(), &exact);
     let solution = linearisation.riccati(true).map_err(|e| {
-        let (q, r) = (
-            dmatrix(&linearisation.point.q),
-            dmatrix(&linearisation.point.r),
-        );
-        let hint = crate::evaluation::raise_gamma(
-            [&linearisation.a, &linearisation.b, &linearisation.d, &q, &r],
-            linearisation.point.gamma,
-        );
+        let hint = crate::evaluation::raise_gamma_of(&linearisation);
         Error::input(format!(
             "`{}`: the linearisation has no game Riccati controller: {e}{hint}",
             experiment.name
