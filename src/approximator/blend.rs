@@ -164,12 +164,17 @@ impl BlendValue {
     /// `dV/dx` with `sum (m - c q) / sum c q` over the rows (0 at the
     /// start: how far the learnt quadratic has moved from `c q`) and
     /// `sum c q / sum V`.
-    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, [Tensor<1>; 2]) {
+    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, super::Levels) {
         let parts = self.parts(x);
         let cq = parts.cq.clone().sum();
         let level = parts.difference.clone().sum() / cq.clone();
         let share = cq / parts.value().sum();
-        (parts.gradient(), [level, share])
+        let levels = super::Levels {
+            level,
+            share,
+            floor: None,
+        };
+        (parts.gradient(), levels)
     }
 }
 

@@ -24,8 +24,8 @@ pub use linear::LinearMap;
 pub use mlp::{AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;
 pub use prior::{
-    CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, PriorValue, PriorValues, Scale,
-    symmetrised,
+    AT_FLOOR, CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, PriorValue,
+    PriorValues, Scale, symmetrised,
 };
 pub use quadratic::{QuadraticValue, monomials};
 
@@ -358,10 +358,22 @@ impl ValueFunction for Value {
     }
 }
 
+/// A value's diagnostics of its level over a batch (docs/design.md, "What a
+/// run shows").
+pub struct Levels {
+    /// The mean of the network's output `s` (the blend's `sum (m - c q) /
+    /// sum c q`).
+    pub level: Tensor<1>,
+    /// `sum c q / sum V`.
+    pub share: Tensor<1>,
+    /// The share of rows at the form's floor, for a form that has one.
+    pub floor: Option<Tensor<1>>,
+}
+
 impl Value {
     /// `dV/dx` `[N, n]` and, on the prior, the diagnostics of its level
     /// ([`PriorValue::gradient_and_levels`]).
-    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, Option<[Tensor<1>; 2]>) {
+    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, Option<Levels>) {
         match self {
             Value::Prior(v) => {
                 let (gradient, levels) = v.gradient_and_levels(x);

@@ -210,6 +210,14 @@ fn losses(out: &Path, name: &str, metrics: &Metrics) -> Result<()> {
     {
         diagnostics.push(line(i, GREEN, "prior's share of V (sum c q / sum V)"));
     }
+    if let Some(i) = metrics.column("floor_share")
+        && metrics
+            .rows
+            .iter()
+            .any(|r| r.get(i).is_some_and(|v| v.is_finite()))
+    {
+        diagnostics.push(line(i, BLACK, "share of agents at the form's floor"));
+    }
     if !diagnostics.is_empty() {
         panels.push(panel(
             "H's sign and the value's level".into(),

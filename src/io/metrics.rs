@@ -16,12 +16,13 @@ use crate::error::{Error, Result};
 use crate::trainer::IterationReport;
 
 /// The diagnostics' columns, after the weights.
-pub const DIAGNOSTICS: [&str; 12] = [
+pub const DIAGNOSTICS: [&str; 13] = [
     "positive_h_share",
     "mean_l",
     "abs_h_over_l",
     "value_level",
     "prior_share",
+    "floor_share",
     "integral_residual",
     "target_residual",
     "costate_residual",
@@ -122,12 +123,13 @@ impl MetricsWriter {
         let d = &report.diagnostics;
         let optional = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:e}"));
         line.push_str(&format!(
-            ",{:e},{:e},{:e},{},{},{},{},{},{},{},{},{:e}",
+            ",{:e},{:e},{:e},{},{},{},{},{},{},{},{},{},{:e}",
             d.positive_share,
             d.mean_utility,
             report.mean_abs_h / d.mean_utility,
             optional(d.network_level),
             optional(d.prior_share),
+            optional(d.floor_share),
             optional(d.integral_residual),
             optional(d.target_residual),
             optional(d.costate_residual),

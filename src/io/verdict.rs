@@ -49,7 +49,14 @@ pub struct Verdict {
     /// The worst-case estimate at the end and of the fresh networks
     /// (docs/design.md section 20), where both were made.
     pub worst_estimate: Option<[f64; 2]>,
+    /// The share of the state set's agents where the value's form is at
+    /// its floor, over the window (a prior of form `one-plus` or `unit`).
+    pub at_floor: Option<f64>,
 }
+
+/// The share of the state set at the floor above which the verdict says
+/// the value is pressed against it.
+pub const PRESSED: f64 = 0.5;
 
 impl Verdict {
     /// The verdict on the run folder `run`, with the value check at its end
@@ -79,6 +86,8 @@ impl Verdict {
             }
             lowest = lowest.min(*b);
         }
+        let floor = column("floor_share");
+        let at_floor = Some(average(&floor[total - window..])).filter(|v| v.is_finite());
         let mean_abs_h = average(&abs[total - window..]);
         let mean_h_share = average(&mean[total - window..]) / mean_abs_h;
         let abs_h_over_l = mean_abs_h / average(&utility[total - window..]);
@@ -99,6 +108,7 @@ impl Verdict {
                 .worst_estimate
                 .zip(start.and_then(|s| s.worst_estimate))
                 .map(|(end, start)| [end, start]),
+            at_floor,
         })
     }
 
@@ -135,8 +145,11 @@ impl Verdict {
                 }
             )
         });
+        let floor = self.at_floor.map_or(String::new(), |share| {
+            format!(", at its floor on {:.0}% of the state set", 100.0 * share)
+        });
         let line = format!(
-            "{settled}; value {}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end{worst}",
+            "{settled}; value {}{floor}: median J/V {median:.2} (quartiles {low:.2}-{high:.2}) at the end{worst}",
             if self.calibrated {
                 "calibrated"
             } else {
@@ -163,12 +176,19 @@ next: {advice}"
                 "the start's controller is better than the trained one; audit both (`tpi audit -c RUN -c riccati`) and see docs/usage.md, \"When a run fails\"".to_string(),
             );
         }
+        let pressed = self.at_floor.filter(|share| *share > PRESSED);
+        if let Some(share) = pressed {
+            advice.push(format!(
+                "the value sits at its form's floor (V = g(0) q: the network's output below 1e-3) on {:.0}% of the state set, so it learns nothing there; with the prior's default form `one-plus` (V >= c q), `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower, which settles the pendulum but not the vehicle (docs/usage.md, \"When a run fails\")",
+                100.0 * share
+            ));
+        }
         if self.worst_rise > 2.0 {
             advice.push(format!(
                 "the value loss rose to {}x its best after the first fifth (learning.png shows where): lower `[optimizer] lr_value` (`--lr-value`), or keep the best iterate (`tpi export --weights best`)",
                 significant(self.worst_rise, 3)
             ));
-        } else if !self.settled && self.mean_h_share < 0.0 {
+        } else if !self.settled && self.mean_h_share < 0.0 && pressed.is_none() {
             advice.push(
                 "H stays below zero over the last fifth: the value cannot come down to the cost it is fitted to; the default prior's form `one-plus` keeps V >= c q, and `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower (docs/usage.md, \"When a run fails\")".to_string(),
             );
@@ -204,6 +224,7 @@ mod tests {
             check: [f64::NAN; 3],
             calibrated: false,
             worst_estimate: Some([end, start]),
+            at_floor: None,
         }
         .line()
     }
@@ -224,6 +245,7 @@ mod tests {
             check: [1.0, 0.9, 1.1],
             calibrated: true,
             worst_estimate: Some([1.0, 2.0]),
+            at_floor: Some(0.1),
         };
         assert_eq!(base.advice(), None);
         assert!(!base.line().contains("next:"));
@@ -251,6 +273,23 @@ mod tests {
             ..base.clone()
         };
         assert!(off.advice().unwrap().contains("not the cost"));
+        let floored = Verdict {
+            settled: false,
+            mean_h_share: -0.9,
+            at_floor: Some(0.97),
+            ..base.clone()
+        };
+        let advice = floored.advice().unwrap();
+        assert!(
+            advice.contains("floor") && advice.contains("97%"),
+            "{advice}"
+        );
+        assert_eq!(advice.matches("form = \"unit\"").count(), 1, "{advice}");
+        assert!(
+            floored
+                .line()
+                .contains("at its floor on 97% of the state set")
+        );
         let loses = Verdict {
             worst_estimate: Some([3.0, 2.0]),
             ..base

@@ -99,6 +99,10 @@ pub struct Diagnostics {
     pub network_level: Option<f64>,
     /// `sum c q / sum V`: the prior's scaled quadratic's share of `V`.
     pub prior_share: Option<f64>,
+    /// The share of agents where the prior's form is at its floor
+    /// (`V = c q` for `one-plus`): the network's output below
+    /// [`AT_FLOOR`](crate::approximator::AT_FLOOR).
+    pub floor_share: Option<f64>,
     /// `mean|R| / (T dt)`, the integral Bellman residual (where the value
     /// has one and its window is full).
     pub integral_residual: Option<f64>,

@@ -165,9 +165,10 @@ impl Trainer {
             let u = greedy.law_of_gradient(self.plant.as_ref(), x, value_gradient.clone());
             self.next_control = Some(u);
         }
-        if let Some([level, share]) = levels {
-            diagnostics.network_level = Some(scalar(level));
-            diagnostics.prior_share = Some(scalar(share));
+        if let Some(levels) = levels {
+            diagnostics.network_level = Some(scalar(levels.level));
+            diagnostics.prior_share = Some(scalar(levels.share));
+            diagnostics.floor_share = levels.floor.map(scalar);
         }
         let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;

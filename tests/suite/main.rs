@@ -36,5 +36,6 @@ mod structure;
 mod sweep;
 mod tracking;
 mod training;
+mod value_floor;
 mod value_targets;
 mod vehicle;

@@ -21,7 +21,7 @@ pub use settings::{
 use burn::module::Module;
 use burn::tensor::Tensor;
 
-use super::{Approximator, Mlp, ValueFunction};
+use super::{Approximator, Head, Levels, Mlp, ValueFunction};
 use crate::compute::{Compute, to_vec};
 
 /// A value network on top of the Riccati quadratic.
@@ -151,16 +151,27 @@ impl PriorValue {
     }
 
     /// `dV/dx` `[N, n]` with the run's diagnostics of the level: the mean
-    /// of the network's output `s` and `sum c q / sum V`, the scaled
-    /// quadratic's share of `V` over the rows.
-    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, [Tensor<1>; 2]) {
+    /// of the network's output `s`, `sum c q / sum V`, the scaled
+    /// quadratic's share of `V` over the rows, and, for a form with a floor
+    /// (`one-plus`, `unit`: a softplus head), the share of rows pressed
+    /// against it.
+    pub fn gradient_and_levels(&self, x: Tensor<2>) -> (Tensor<2>, Levels) {
         let (e, pe) = self.deviation(x.clone());
         let q = (e * pe.clone()).sum_dim(1);
         let (s, ds) = self.network_gradient(x);
         let (g, slope) = self.level(s.clone());
         let share = (q.clone().sum() * self.scale) / (q.clone() * g.clone()).sum();
         let gradient = ds * slope.times(q) + pe * (g * 2.0);
-        (gradient, [s.mean(), share])
+        let floor = (self.form.head() == Head::Softplus)
+            .then(|| s.clone().lower_elem(AT_FLOOR).float().mean());
+        (
+            gradient,
+            Levels {
+                level: s.mean(),
+                share,
+                floor,
+            },
+        )
     }
 
     /// `e = x - x_e` and `P e` (rows).
@@ -170,6 +181,12 @@ impl PriorValue {
         (e, pe)
     }
 }
+
+/// The network's output `s` under which a softplus-headed form counts as
+/// at its floor (`V = g(0) q`): `softplus(z) < 1e-3` is where the head's
+/// slope `sigmoid(z)` is below 1e-3 too, so the value barely moves with
+/// the weights there.
+pub const AT_FLOOR: f64 = 1e-3;
 
 /// `g'(s)`: a constant, or one per row.
 // Made and used once per call: the variants' sizes do not matter.
