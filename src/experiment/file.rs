@@ -49,6 +49,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         include_str!("../../experiments/nonlinear-exact.toml"),
     ),
     ("skewed", include_str!("../../experiments/skewed.toml")),
+    (
+        "floor-twin",
+        include_str!("../../experiments/floor-twin.toml"),
+    ),
 ];
 
 impl Experiment {

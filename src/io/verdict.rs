@@ -188,10 +188,13 @@ next: {advice}"
                 "the value loss rose to {}x its best after the first fifth (learning.png shows where): lower `[optimizer] lr_value` (`--lr-value`), or keep the best iterate (`tpi export --weights best`)",
                 significant(self.worst_rise, 3)
             ));
-        } else if !self.settled && self.mean_h_share < 0.0 && pressed.is_none() {
-            advice.push(
-                "H stays below zero over the last fifth: the value cannot come down to the cost it is fitted to; the default prior's form `one-plus` keeps V >= c q, and `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower (docs/usage.md, \"When a run fails\")".to_string(),
-            );
+        } else if !self.settled && self.mean_h_share < 0.0 {
+            // At the floor, the floor's advice above says it.
+            if pressed.is_none() {
+                advice.push(
+                    "H stays below zero over the last fifth: the value cannot come down to the cost it is fitted to; the default prior's form `one-plus` keeps V >= c q, and `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower (docs/usage.md, \"When a run fails\")".to_string(),
+                );
+            }
         } else if !self.settled {
             advice.push(
                 "H stays above zero over the last fifth: the policies have not met at the saddle point; train longer (`--resume RUN --iterations N`) or lower the rates (`--lr-policy`, `--lr-disturbance`)".to_string(),
@@ -285,6 +288,7 @@ mod tests {
             "{advice}"
         );
         assert_eq!(advice.matches("form = \"unit\"").count(), 1, "{advice}");
+        assert!(!advice.contains("above zero"), "{advice}");
         assert!(
             floored
                 .line()

@@ -36,6 +36,7 @@ mod structure;
 mod sweep;
 mod tracking;
 mod training;
+mod twins;
 mod value_floor;
 mod value_targets;
 mod vehicle;
