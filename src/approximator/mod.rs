@@ -370,6 +370,17 @@ pub struct Levels {
     pub floor: Option<Tensor<1>>,
 }
 
+impl Levels {
+    /// `(level, share, floor)` on the host, in one read.
+    pub fn read(self) -> (f64, f64, Option<f64>) {
+        let has_floor = self.floor.is_some();
+        let mut parts = vec![self.level, self.share];
+        parts.extend(self.floor);
+        let values = crate::compute::to_vec(Tensor::cat(parts, 0));
+        (values[0], values[1], has_floor.then(|| values[2]))
+    }
+}
+
 impl Value {
     /// `dV/dx` `[N, n]` and, on the prior, the diagnostics of its level
     /// ([`PriorValue::gradient_and_levels`]).

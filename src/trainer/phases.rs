@@ -166,9 +166,10 @@ impl Trainer {
             self.next_control = Some(u);
         }
         if let Some(levels) = levels {
-            diagnostics.network_level = Some(scalar(levels.level));
-            diagnostics.prior_share = Some(scalar(levels.share));
-            diagnostics.floor_share = levels.floor.map(scalar);
+            let (level, share, floor) = levels.read();
+            diagnostics.network_level = Some(level);
+            diagnostics.prior_share = Some(share);
+            diagnostics.floor_share = floor;
         }
         let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
