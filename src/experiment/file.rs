@@ -53,6 +53,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "floor-twin",
         include_str!("../../experiments/floor-twin.toml"),
     ),
+    (
+        "floor-twin-4",
+        include_str!("../../experiments/floor-twin-4.toml"),
+    ),
 ];
 
 impl Experiment {

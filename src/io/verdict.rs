@@ -90,7 +90,8 @@ impl Verdict {
         let at_floor = Some(average(&floor[total - window..])).filter(|v| v.is_finite());
         let mean_abs_h = average(&abs[total - window..]);
         let mean_h_share = average(&mean[total - window..]) / mean_abs_h;
-        let abs_h_over_l = mean_abs_h / average(&utility[total - window..]);
+        // `|mean l|`: a game's utility, `c - gamma^2 |w|^2`, can be negative on average.
+        let abs_h_over_l = mean_abs_h / average(&utility[total - window..]).abs();
         let median = last.median_ratio;
         let check = [median, last.quartiles[0], last.quartiles[1]];
         Ok(Self {

@@ -7,65 +7,80 @@
 
 use crate::checkpoint::s;
 use crate::common::{f64_compute, ok, random, rng, scratch};
+use tpi::approximator::PolicyConfig;
 use tpi::compute::to_vec;
 use tpi::experiment::Experiment;
 use tpi::plant::{self, PlantConfig};
 
 /// `H(x, u, w) = l + dV*/dx . F` with `dV*/dx` by central differences of
-/// the `V*` formula, at `u*` and `w*` and around them.
+/// the `V*` formula: zero at `u*` and `w*`, each `u*_i` the minimum over
+/// its bound (the others held), `w*` stationary; for every twin.
 #[test]
-fn the_floor_twins_answer_solves_the_hji_equation_by_central_differences() {
-    let experiment = Experiment::load("floor-twin").unwrap();
-    let PlantConfig::Expression(config) = &experiment.plant else {
-        panic!("a formula plant")
-    };
-    let solution = config.solution().expect("the twin has a solution");
-    let compute = f64_compute();
-    let plant = plant::build(&experiment.plant, &compute);
-    let bound = 0.5;
-    let mut rng = rng(3);
-    let (_, states) = random(&compute, &mut rng, 64, 2, 2.0);
-    let (mut saturated, mut below) = (0, 0);
-    for x in states.chunks(2) {
-        let (v, u, w) = solution.at_state(x);
-        let e = 1e-5;
-        let gradient: Vec<f64> = (0..2)
-            .map(|i| {
-                let mut up = x.to_vec();
-                let mut down = x.to_vec();
-                up[i] += e;
-                down[i] -= e;
-                (solution.at_state(&up).0 - solution.at_state(&down).0) / (2.0 * e)
-            })
-            .collect();
-        let h = |u: f64, w: f64| -> f64 {
-            let (xdot, l) = plant.terms(
-                compute.tensor(x.to_vec(), 1, 2),
-                compute.tensor(vec![u], 1, 1),
-                compute.tensor(vec![w], 1, 1),
-            );
-            let xdot = to_vec(xdot);
-            to_vec(l)[0] + gradient[0] * xdot[0] + gradient[1] * xdot[1]
+fn the_twins_answers_solve_the_hji_equation_by_central_differences() {
+    for name in ["floor-twin", "floor-twin-4"] {
+        let experiment = Experiment::load(name).unwrap();
+        let PlantConfig::Expression(config) = &experiment.plant else {
+            panic!("{name}: a formula plant")
         };
-        let h_star = h(u[0], w[0]);
-        assert!(h_star.abs() < 1e-8, "H* = {h_star} at {x:?}");
-        // u* minimises H over the bound, w* maximises it.
-        for k in 0..=40 {
-            let other = -bound + 2.0 * bound * k as f64 / 40.0;
-            assert!(
-                h(other, w[0]) >= h_star - 1e-9,
-                "u = {other} beats u* at {x:?}"
-            );
+        let PolicyConfig::Greedy(greedy) = &experiment.policy else {
+            panic!("{name}: the greedy law")
+        };
+        let bounds = greedy.bound.clone().expect("bounded controls");
+        let solution = config.solution().expect("a twin has a solution");
+        let compute = f64_compute();
+        let plant = plant::build(&experiment.plant, &compute);
+        let dims = plant.dims();
+        let mut rng = rng(3);
+        let (_, states) = random(&compute, &mut rng, 64, dims.n, 2.0);
+        let (mut saturated, mut below) = (0, 0);
+        for x in states.chunks(dims.n) {
+            let (v, u, w) = solution.at_state(x);
+            let e = 1e-5;
+            let gradient: Vec<f64> = (0..dims.n)
+                .map(|i| {
+                    let mut up = x.to_vec();
+                    let mut down = x.to_vec();
+                    up[i] += e;
+                    down[i] -= e;
+                    (solution.at_state(&up).0 - solution.at_state(&down).0) / (2.0 * e)
+                })
+                .collect();
+            let h = |u: &[f64], w: &[f64]| -> f64 {
+                let (xdot, l) = plant.terms(
+                    compute.tensor(x.to_vec(), 1, dims.n),
+                    compute.tensor(u.to_vec(), 1, dims.m),
+                    compute.tensor(w.to_vec(), 1, dims.q),
+                );
+                let xdot = to_vec(xdot);
+                to_vec(l)[0] + gradient.iter().zip(&xdot).map(|(g, f)| g * f).sum::<f64>()
+            };
+            let h_star = h(&u, &w);
+            assert!(h_star.abs() < 1e-8, "{name}: H* = {h_star} at {x:?}");
+            for (i, bound) in bounds.iter().enumerate() {
+                for k in 0..=40 {
+                    let mut other = u.clone();
+                    other[i] = -bound + 2.0 * bound * k as f64 / 40.0;
+                    assert!(
+                        h(&other, &w) >= h_star - 1e-9,
+                        "{name}: u = {other:?} beats u* at {x:?}"
+                    );
+                }
+                saturated += usize::from(u[i].abs() >= bound - 1e-12);
+            }
+            for j in 0..dims.q {
+                let d = 1e-4;
+                let (mut up, mut down) = (w.clone(), w.clone());
+                up[j] += d;
+                down[j] -= d;
+                let dh_dw = (h(&u, &up) - h(&u, &down)) / (2.0 * d);
+                assert!(dh_dw.abs() < 1e-7, "{name}: dH/dw = {dh_dw} at {x:?}");
+            }
+            below += usize::from(v < x.iter().map(|v| v * v).sum::<f64>() - 1e-9);
         }
-        let d = 1e-4;
-        let dh_dw = (h(u[0], w[0] + d) - h(u[0], w[0] - d)) / (2.0 * d);
-        assert!(dh_dw.abs() < 1e-7, "dH/dw = {dh_dw} at {x:?}");
-        saturated += usize::from(u[0].abs() >= bound - 1e-12);
-        below += usize::from(v < x[0] * x[0] + x[1] * x[1] - 1e-9);
+        // A twin's point: a saturated law, and a value below the quadratic.
+        assert!(saturated > 16, "{name}: {saturated} saturated controls");
+        assert!(below > 48, "{name}: V* below q at {below} of 64 states");
     }
-    // The twin's point: a saturated law, and a value below the quadratic.
-    assert!(saturated > 16, "{saturated} of 64 states saturated");
-    assert!(below > 48, "V* below q at {below} of 64 states");
 }
 
 /// `summary.json`'s relative errors `(u, V)` and the verdict's floor share.
