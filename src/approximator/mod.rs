@@ -376,6 +376,12 @@ impl Levels {
         let has_floor = self.floor.is_some();
         let mut parts = vec![self.level, self.share];
         parts.extend(self.floor);
+        // One dtype for the `cat`: a bool's `float()` (the floor's) is f32
+        // in an f64 run.
+        let parts = parts
+            .into_iter()
+            .map(|t| t.cast(burn::tensor::FloatDType::F64))
+            .collect();
         let values = crate::compute::to_vec(Tensor::cat(parts, 0));
         (values[0], values[1], has_floor.then(|| values[2]))
     }
