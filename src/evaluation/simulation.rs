@@ -26,18 +26,6 @@ pub enum Input {
     Signal(Vec<Vec<f64>>),
 }
 
-impl Input {
-    /// Its name in tables and files.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Input::Zero => "zero",
-            Input::Trained => "trained",
-            Input::Worst => "worst",
-            Input::Signal(_) => "signal",
-        }
-    }
-}
-
 /// One closed loop from one start: what it passed and what it paid.
 #[derive(Debug, Clone)]
 pub struct Trace {

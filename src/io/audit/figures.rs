@@ -9,7 +9,6 @@ use plotters::style::{BLACK, RGBColor};
 use super::header::AuditHeader;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::{ControllerAudit, StateMap};
-pub(super) use crate::io::figures::slug;
 use crate::io::figures::{self, COLORS, Line, Panel};
 
 pub(super) fn gain_figure(

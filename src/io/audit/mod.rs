@@ -17,10 +17,11 @@ use std::path::{Path, PathBuf};
 
 use serde_json::json;
 
-use self::figures::{gain_figure, maps_figure, slug, worst_figure};
+use self::figures::{gain_figure, maps_figure, worst_figure};
 use super::write_atomic;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::{ControllerAudit, StateMap};
+use crate::io::figures::slug;
 
 /// What [`write`] wrote, and the figures it could not draw (the results
 /// are written first, so a figure's failure loses nothing).
