@@ -215,29 +215,9 @@ next: {advice}"
 mod tests {
     use super::Verdict;
 
-    fn with_estimate(end: f64, start: f64) -> String {
+    /// A run that passes every part of the verdict.
+    fn passing() -> Verdict {
         Verdict {
-            block: 100,
-            window: 400,
-            mean_abs_h: 1.0,
-            mean_h_share: 0.0,
-            abs_h_over_l: 0.1,
-            best_block: 1.0,
-            worst_rise: 1.0,
-            settled: true,
-            check: [f64::NAN; 3],
-            calibrated: false,
-            worst_estimate: Some([end, start]),
-            at_floor: None,
-        }
-        .line()
-    }
-
-    /// Each failing part of the verdict says what to change; a run that
-    /// passes says nothing more.
-    #[test]
-    fn a_failing_verdict_says_what_to_change() {
-        let base = Verdict {
             block: 100,
             window: 400,
             mean_abs_h: 1.0,
@@ -250,7 +230,25 @@ mod tests {
             calibrated: true,
             worst_estimate: Some([1.0, 2.0]),
             at_floor: Some(0.1),
-        };
+        }
+    }
+
+    fn with_estimate(end: f64, start: f64) -> String {
+        Verdict {
+            check: [f64::NAN; 3],
+            calibrated: false,
+            worst_estimate: Some([end, start]),
+            at_floor: None,
+            ..passing()
+        }
+        .line()
+    }
+
+    /// Each failing part of the verdict says what to change; a run that
+    /// passes says nothing more.
+    #[test]
+    fn a_failing_verdict_says_what_to_change() {
+        let base = passing();
         assert_eq!(base.advice(), None);
         assert!(!base.line().contains("next:"));
         let below = Verdict {
