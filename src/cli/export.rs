@@ -326,10 +326,7 @@ fn export_controller(args: &ExportArgs, format: Format, text: &str) -> Result<()
     let model = match (&built.law, &spec) {
         (Law::Riccati(feedback), _) => onnx::riccati(&source, feedback, &controls),
         (Law::Formula(law), ControllerSpec::Formula(formulas)) => {
-            let parameters = match &experiment.plant {
-                plant::PlantConfig::Expression(p) => p.parameters.clone(),
-                _ => Default::default(),
-            };
+            let parameters = experiment.plant.parameters();
             onnx::formula(&source, law, (formulas, &parameters), &controls)
         }
         _ => unreachable!("only `riccati` and `formula:` pass the check above"),

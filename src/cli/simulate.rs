@@ -13,7 +13,7 @@ use crate::evaluation::simulation::{Input, simulate};
 use crate::io::controller::load_all;
 use crate::io::significant;
 use crate::io::simulation::{SimulationReport, write};
-use crate::plant::{FormulaLaw, PlantConfig};
+use crate::plant::FormulaLaw;
 
 use super::act::parse_state;
 use super::audit::{ControllerArgs, default_folder, positive};
@@ -161,10 +161,7 @@ fn input(text: &str, target: &AuditPlant, settings: &AuditSettings) -> Result<In
         "worst" => Ok(Input::Worst),
         _ if text.starts_with("formula:") => {
             let formulas = &text["formula:".len()..];
-            let parameters = match &target.experiment.plant {
-                PlantConfig::Expression(p) => p.parameters.clone(),
-                _ => Default::default(),
-            };
+            let parameters = target.experiment.plant.parameters();
             let law = FormulaLaw::compile(formulas, &["t".to_string()], &parameters, &names)
                 .map_err(|e| Error::input(format!("--disturbance formula:{formulas}: {e}")))?;
             let t = target.compute.tensor(times.clone(), times.len(), 1);

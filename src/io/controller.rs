@@ -20,7 +20,7 @@ use crate::evaluation::audit::{AuditSettings, Audits, Progress, audit_all};
 use crate::evaluation::tracking;
 use crate::experiment::{Algorithm, Experiment};
 use crate::io::export::{read_experiment_name, read_policy};
-use crate::plant::{self, FormulaLaw, PlantConfig};
+use crate::plant::{self, FormulaLaw};
 use crate::trainer::checkpoint;
 use crate::trainer::networks::{self, Weights};
 
@@ -97,10 +97,7 @@ pub fn load(
                 .clone();
             let states: Vec<String> = labels.states.iter().map(|(n, _)| n.clone()).collect();
             let controls: Vec<String> = labels.controls.iter().map(|(n, _)| n.clone()).collect();
-            let parameters = match &experiment.plant {
-                PlantConfig::Expression(p) => p.parameters.clone(),
-                _ => Default::default(),
-            };
+            let parameters = experiment.plant.parameters();
             let law = FormulaLaw::compile(text, &states, &parameters, &controls)
                 .map_err(|e| Error::input(format!("--controller formula:{text}: {e}")))?;
             Ok(Controller {

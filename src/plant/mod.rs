@@ -75,6 +75,14 @@ impl PlantConfig {
         }
     }
 
+    /// The named parameters a formula may use: a formula plant's, else none.
+    pub fn parameters(&self) -> std::collections::BTreeMap<String, f64> {
+        match self {
+            PlantConfig::Expression(p) => p.parameters.clone(),
+            _ => Default::default(),
+        }
+    }
+
     /// Set the disturbance attenuation level `gamma` (a library plant's is
     /// its code's: unchanged).
     pub fn set_gamma(&mut self, gamma: f64) {
