@@ -24,8 +24,8 @@ pub use linear::LinearMap;
 pub use mlp::{AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig};
 pub use networks::Networks;
 pub use prior::{
-    AT_FLOOR, CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, PriorValue,
-    PriorValues, Scale, symmetrised,
+    AT_FLOOR, Algebra, CALIBRATED, Constants, PriorConfig, PriorForm, PriorScale, PriorSettings,
+    PriorValue, PriorValues, Scale, Slope, symmetrised,
 };
 pub use quadratic::{QuadraticValue, monomials};
 
@@ -89,10 +89,15 @@ impl ValueConfig {
             }) = &mlp.prior
             {
                 match floor {
-                    Some(f) if *form != PriorForm::Unit => {
+                    Some(f) if !form.takes_floor() => {
+                        let takes: Vec<String> = PriorForm::ALL
+                            .into_iter()
+                            .filter(|form| form.takes_floor())
+                            .map(|form| format!("`form = \"{}\"`", form.name()))
+                            .collect();
                         return invalid(
                             "value.prior.floor",
-                            format!("a floor ({f}) belongs to `form = \"unit\"` only"),
+                            format!("a floor ({f}) belongs to {} only", takes.join(", ")),
                         );
                     }
                     Some(f) if !(f.is_finite() && *f >= 0.0) => {

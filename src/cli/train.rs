@@ -8,7 +8,6 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::gare::fmt_vec;
-use crate::approximator::PriorForm;
 use crate::compute::{BackendKind, Precision};
 use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
@@ -200,9 +199,9 @@ pub fn run(args: TrainArgs) -> Result<()> {
         run.folder().display()
     );
     if let Some(prior) = run.prior() {
-        let floor = match prior.form {
-            PriorForm::Unit => format!(", floor {}", prior.floor),
-            _ => String::new(),
+        let floor = match prior.form.takes_floor() {
+            true => format!(", floor {}", prior.floor),
+            false => String::new(),
         };
         eprintln!(
             "value prior: V = q g(s), q = (x - x_e)' P (x - x_e), form `{}`, c = {:.4}{floor}",

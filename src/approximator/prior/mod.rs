@@ -1,22 +1,19 @@
-//! The Riccati value prior (docs/design.md section 6):
+//! The Riccati value prior (docs/design.md, "The Riccati value prior"):
 //! `V(x) = q(x) g(s(x))`, `q(x) = e' P e`, `e = x - x_e`, with `P` the
 //! Riccati solution of the plant linearised at its operating point `x_e`
 //! and `s` the network. `V(x_e) = 0` whatever the network. The form says
 //! how the network moves the level, with the scale `c` (given, or
 //! calibrated to the cost the linearisation's controller pays:
-//! `structure.rs`): `g = c (1 + s)` with a softplus `s` (`V >= c q`, a
-//! floor at `s = 0` that the vehicle's value sits on: docs/results.md),
-//! `g = f + c s` (a floor `f q` below `c q`), or `g = c exp(s)` with a
-//! linear `s`, free to move the level both ways.
+//! `structure.rs`); each form is a file of `form/`.
 //!
 //! Tangent: `Vdot = q g'(s) sdot + g 2 e' P xdot`;
 //! gradient `dV/dx = q g'(s) ds/dx + g 2 P e`.
 
+mod form;
 mod settings;
 
-pub use settings::{
-    CALIBRATED, PriorConfig, PriorForm, PriorScale, PriorSettings, Scale, validate_scale,
-};
+pub use form::{Algebra, Constants, PriorForm, Slope};
+pub use settings::{CALIBRATED, PriorConfig, PriorScale, PriorSettings, Scale, validate_scale};
 
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -87,26 +84,21 @@ impl PriorValue {
     }
 
     /// `g(s)` of the form and its slope `g'(s)`.
-    fn level(&self, s: Tensor<2>) -> (Tensor<2>, Slope) {
-        let c = self.scale;
-        match self.form {
-            PriorForm::OnePlus => (s * c + c, Slope::Constant(c)),
-            PriorForm::Unit => (s * c + self.floor, Slope::Constant(c)),
-            PriorForm::Exp | PriorForm::Anchored => {
-                let g = s.exp() * c;
-                (g.clone(), Slope::Rows(g))
-            }
-        }
+    fn level(&self, s: Tensor<2>) -> (Tensor<2>, Slope<Tensor<2>>) {
+        let constants = Constants {
+            scale: self.scale,
+            floor: self.floor,
+        };
+        self.form.level(&mut Tensors, &s, constants)
     }
 
-    /// The anchored form's rows: `[x; x_e]`, and how many of them are `x`.
+    /// An anchored form's rows: `[x; x_e]`, and how many of them are `x`.
     fn with_anchor(&self, x: Tensor<2>) -> (Tensor<2>, Option<usize>) {
-        match self.form {
-            PriorForm::Anchored => {
-                let rows = x.dims()[0];
-                (Tensor::cat(vec![x, self.state.clone()], 0), Some(rows))
-            }
-            _ => (x, None),
+        if self.form.anchored() {
+            let rows = x.dims()[0];
+            (Tensor::cat(vec![x, self.state.clone()], 0), Some(rows))
+        } else {
+            (x, None)
         }
     }
 
@@ -161,7 +153,7 @@ impl PriorValue {
         let (s, ds) = self.network_gradient(x);
         let (g, slope) = self.level(s.clone());
         let share = (q.clone().sum() * self.scale) / (q.clone() * g.clone()).sum();
-        let gradient = ds * slope.times(q) + pe * (g * 2.0);
+        let gradient = ds * times(slope, q) + pe * (g * 2.0);
         let floor = (self.form.head() == Head::Softplus)
             .then(|| s.clone().lower_elem(AT_FLOOR).float().mean());
         (
@@ -188,20 +180,27 @@ impl PriorValue {
 /// the weights there.
 pub const AT_FLOOR: f64 = 1e-3;
 
-/// `g'(s)`: a constant, or one per row.
-// Made and used once per call: the variants' sizes do not matter.
-#[allow(clippy::large_enum_variant)]
-enum Slope {
-    Constant(f64),
-    Rows(Tensor<2>),
+/// A form's level on burn's tensors.
+struct Tensors;
+
+impl Algebra for Tensors {
+    type Rows = Tensor<2>;
+    fn scaled(&mut self, a: &Tensor<2>, c: f64) -> Tensor<2> {
+        a.clone() * c
+    }
+    fn shifted(&mut self, a: &Tensor<2>, c: f64) -> Tensor<2> {
+        a.clone() + c
+    }
+    fn exp(&mut self, a: &Tensor<2>) -> Tensor<2> {
+        a.clone().exp()
+    }
 }
 
-impl Slope {
-    fn times(self, t: Tensor<2>) -> Tensor<2> {
-        match self {
-            Slope::Constant(c) => t * c,
-            Slope::Rows(r) => t * r,
-        }
+/// `g'(s) t`.
+fn times(slope: Slope<Tensor<2>>, t: Tensor<2>) -> Tensor<2> {
+    match slope {
+        Slope::Constant(c) => t * c,
+        Slope::Rows(r) => t * r,
     }
 }
 
@@ -217,7 +216,7 @@ impl Approximator for PriorValue {
         let qdot = (pe * xdot.clone()).sum_dim(1) * 2.0;
         let (s, sdot) = self.network_tangent(x, xdot);
         let (g, slope) = self.level(s);
-        (q.clone() * g.clone(), slope.times(q * sdot) + g * qdot)
+        (q.clone() * g.clone(), times(slope, q * sdot) + g * qdot)
     }
 
     fn linear_weights(&self) -> Option<Vec<f64>> {
@@ -231,7 +230,7 @@ impl ValueFunction for PriorValue {
         let q = (e * pe.clone()).sum_dim(1);
         let (s, ds) = self.network_gradient(x);
         let (g, slope) = self.level(s);
-        ds * slope.times(q) + pe * (g * 2.0)
+        ds * times(slope, q) + pe * (g * 2.0)
     }
 }
 

@@ -1,14 +1,14 @@
 //! The prior's settings as written (`[value.prior]`): its kind, form,
-//! scale (a number or `"calibrated"`) and floor, and the form's head.
+//! scale (a number or `"calibrated"`) and floor.
 
 use serde::{Deserialize, Serialize};
 
-use crate::approximator::Head;
+use super::form::PriorForm;
 use crate::validate::{Check, invalid};
 
 /// A value network's prior: `V = q(x) g(s(x))` with
 /// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
-/// `s` the network (docs/design.md section 6).
+/// `s` the network (docs/design.md, "The Riccati value prior").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum PriorConfig {
@@ -36,7 +36,8 @@ pub enum PriorConfig {
     },
     /// `V = q exp(z(x) - z(x_e))`, with the game Riccati `P` of the
     /// linearisation (or given): the Hessian at `x_e` is `2 P` whatever the
-    /// network's weights (docs/design.md section 20). No scale.
+    /// network's weights (docs/design.md, "The closed loop, the greedy law,
+    /// and a value tied to the cost"). No scale.
     Anchored {
         /// `P` itself, n x n symmetric (default: solved from the linearisation).
         #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
@@ -131,57 +132,4 @@ pub struct PriorSettings<'a> {
     pub scale: Scale,
     /// The unit form's floor.
     pub floor: f64,
-}
-
-/// How the value network scales the prior's quadratic `q`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum PriorForm {
-    /// `V = c q (1 + softplus(z))`: `V >= c q`, `V = 1.69 c q` at zero
-    /// initialisation; `softplus` is flat towards its floor `V = c q`.
-    #[default]
-    OnePlus,
-    /// `V = q (f + c softplus(z + shift))`, `c softplus(shift) = c - f`:
-    /// `V = c q` at zero initialisation, never below `f q`.
-    Unit,
-    /// `V = c q exp(z)` with a linear head: `V = c q` at zero
-    /// initialisation, and the level moves both ways at the same rate.
-    Exp,
-    /// `V = q exp(z(x) - z(x_e))` with a linear head (`kind = "anchored"`,
-    /// not a `form` of its own): the Hessian at `x_e` is `2 P` whatever the
-    /// weights (docs/design.md section 20), so the greedy law of `V` is the
-    /// Riccati controller there; `V = q` at zero initialisation. No scale:
-    /// one would multiply the local gain.
-    #[serde(skip)]
-    Anchored,
-}
-
-impl PriorForm {
-    /// The shift of the network's output bias at initialisation, so that
-    /// `V = c q` (one-plus: `1.69 c q`, `1 + softplus(0)`), for the unit
-    /// form's floor `f < c`.
-    pub fn shift(self, scale: f64, floor: f64) -> f64 {
-        match self {
-            PriorForm::OnePlus | PriorForm::Exp | PriorForm::Anchored => 0.0,
-            PriorForm::Unit => (1.0 - floor / scale).exp_m1().ln(),
-        }
-    }
-
-    /// The head the network must have under this form.
-    pub fn head(self) -> Head {
-        match self {
-            PriorForm::OnePlus | PriorForm::Unit => Head::Softplus,
-            PriorForm::Exp | PriorForm::Anchored => Head::Linear,
-        }
-    }
-
-    /// The name as written in the file.
-    pub fn name(self) -> &'static str {
-        match self {
-            PriorForm::OnePlus => "one-plus",
-            PriorForm::Unit => "unit",
-            PriorForm::Exp => "exp",
-            PriorForm::Anchored => "anchored",
-        }
-    }
 }

@@ -280,11 +280,20 @@ impl<'a> ExportFile<'a> {
         if prior.is_null() {
             return Ok(Value::Mlp(network));
         }
-        let form = match prior["form"].as_str() {
-            Some("anchored") => PriorForm::Anchored,
-            _ => serde_json::from_value(prior["form"].clone())
-                .map_err(|e| bad(self.path, format!("metadata `prior.form`: {e}")))?,
-        };
+        let form = prior["form"]
+            .as_str()
+            .and_then(PriorForm::named)
+            .ok_or_else(|| {
+                let names: Vec<&str> = PriorForm::ALL.iter().map(|f| f.name()).collect();
+                bad(
+                    self.path,
+                    format!(
+                        "metadata `prior.form`: expected one of {}, got {}",
+                        names.join(", "),
+                        prior["form"]
+                    ),
+                )
+            })?;
         let (p, state) = self.quadratic(prior, "prior", n)?;
         let values = PriorValues {
             p,

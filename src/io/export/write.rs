@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value as Json, json};
 
 use super::METADATA_KEY;
-use crate::approximator::{BlendValues, GreedyConfig, Mlp, Policy, PriorForm, Value, monomials};
+use crate::approximator::{BlendValues, GreedyConfig, Mlp, Policy, Value, monomials};
 use crate::compute::{Precision, to_vec};
 use crate::error::{Error, Result};
 use crate::io::write_atomic;
@@ -229,12 +229,7 @@ pub fn value_export(value: &Value) -> NetworkExport {
                 "form": values.form.name(),
                 "scale": values.scale,
                 "floor": values.floor,
-                "evaluation": match values.form {
-                    PriorForm::OnePlus => "V = scale * q * (1 + s), q = (x - state) @ P @ (x - state), s the network's output y",
-                    PriorForm::Unit => "V = q * (floor + scale * s), q = (x - state) @ P @ (x - state), s the network's output y",
-                    PriorForm::Exp => "V = scale * q * exp(s), q = (x - state) @ P @ (x - state), s the network's output y",
-                    PriorForm::Anchored => "V = q * exp(s - s0), q = (x - state) @ P @ (x - state), s the network's output y, s0 its output at x = state",
-                },
+                "evaluation": values.form.evaluation(),
             });
             (description, tensors)
         }

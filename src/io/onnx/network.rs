@@ -6,7 +6,8 @@
 //! nodes, for the greedy law.
 
 use crate::approximator::{
-    Activation, Head, Mlp, Policy, PriorForm, SELU_ALPHA, SELU_LAMBDA, Value,
+    Activation, Algebra, Constants, Head, Mlp, Policy, PriorForm, SELU_ALPHA, SELU_LAMBDA, Slope,
+    Value,
 };
 use crate::compute::to_vec;
 
@@ -305,34 +306,38 @@ impl Prior {
         (g.row_sum(&product), pe)
     }
 
-    /// The network's output `s` the level reads: `s(x) - s(x_e)` on the
+    /// The network's output `s` the level reads: `s(x) - s(x_e)` on an
     /// anchored form, `s(x)` on the others.
     fn anchor(&self, g: &mut Graph, network: &Network, s: String) -> String {
-        match self.form {
-            PriorForm::Anchored => {
-                let at_point = network.forward(g, &self.state);
-                g.sub(&s, &at_point)
-            }
-            _ => s,
+        if self.form.anchored() {
+            let at_point = network.forward(g, &self.state);
+            g.sub(&s, &at_point)
+        } else {
+            s
         }
     }
 
-    /// `g(s)` of the form.
-    fn level(&self, g: &mut Graph, s: &str) -> String {
-        match self.form {
-            PriorForm::OnePlus => {
-                let scaled = g.mul_scalar(s, self.scale);
-                g.add_scalar(&scaled, self.scale)
-            }
-            PriorForm::Unit => {
-                let scaled = g.mul_scalar(s, self.scale);
-                g.add_scalar(&scaled, self.floor)
-            }
-            PriorForm::Exp | PriorForm::Anchored => {
-                let e = g.unary("Exp", s);
-                g.mul_scalar(&e, self.scale)
-            }
-        }
+    /// `g(s)` of the form and its slope `g'(s)`.
+    fn level(&self, g: &mut Graph, s: &String) -> (String, Slope<String>) {
+        let constants = Constants {
+            scale: self.scale,
+            floor: self.floor,
+        };
+        self.form.level(g, s, constants)
+    }
+}
+
+/// A form's level on the graph.
+impl Algebra for Graph {
+    type Rows = String;
+    fn scaled(&mut self, a: &String, c: f64) -> String {
+        self.mul_scalar(a, c)
+    }
+    fn shifted(&mut self, a: &String, c: f64) -> String {
+        self.add_scalar(a, c)
+    }
+    fn exp(&mut self, a: &String) -> String {
+        self.unary("Exp", a)
     }
 }
 
@@ -411,7 +416,7 @@ pub fn value(g: &mut Graph, value: &Value, x: &str, n: usize) -> String {
             let (q, _) = prior.quadratic(g, x);
             let s = network.forward(g, x);
             let s = prior.anchor(g, &network, s);
-            let level = prior.level(g, &s);
+            let (level, _) = prior.level(g, &s);
             g.mul(&q, &level)
         }
     }
@@ -444,10 +449,10 @@ pub fn value_gradient(g: &mut Graph, value: &Value, x: &str, n: usize) -> String
             let (q, pe) = prior.quadratic(g, x);
             let (s, ds) = network.value_and_gradient(g, x);
             let s = prior.anchor(g, &network, s);
-            let level = prior.level(g, &s);
-            let slope = match prior.form {
-                PriorForm::OnePlus | PriorForm::Unit => g.mul_scalar(&q, prior.scale),
-                PriorForm::Exp | PriorForm::Anchored => g.mul(&q, &level),
+            let (level, slope) = prior.level(g, &s);
+            let slope = match slope {
+                Slope::Constant(c) => g.mul_scalar(&q, c),
+                Slope::Rows(rows) => g.mul(&q, &rows),
             };
             let first = g.mul(&ds, &slope);
             let twice = g.mul_scalar(&level, 2.0);
