@@ -11,10 +11,12 @@ use burn::module::Module;
 use serde_json::json;
 
 use crate::approximator::{Approximator, BlendValues, Networks, PriorValues, Value, monomials};
+use crate::approximator::{PolicyConfig, Saturation};
 use crate::closed_loop::{Law, StepCheck};
 use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::evaluation::exact::{self, ExactComparison};
+use crate::evaluation::audit::controller::riccati_gain;
+use crate::evaluation::exact::{self, ExactComparison, LinearisedLaw};
 use crate::evaluation::{RiccatiComparison, compare_with_gare, solve_gare};
 use crate::experiment::Experiment;
 use crate::io::controller::greedy_law;
@@ -354,11 +356,23 @@ fn answer(
             ));
         }
         PlantConfig::Expression(config) => {
+            let linearised = riccati_gain(experiment).ok().map(|parts| LinearisedLaw {
+                gain: parts.gain.transpose().as_slice().to_vec(),
+                control: parts.control,
+                bound: experiment.policy_bound(),
+                saturation: match &experiment.policy {
+                    PolicyConfig::Greedy(greedy) => greedy.saturation,
+                    _ => Saturation::Tanh,
+                },
+                p: parts.p.transpose().as_slice().to_vec(),
+                state: parts.state,
+            });
             answer.exact = config.solution().map(|solution| {
                 exact::compare_solution(
                     &solution,
                     &StateSpace::new(&experiment.state_set),
                     (&value, &policy, disturbance.as_ref()),
+                    linearised,
                     &compute,
                 )
             });

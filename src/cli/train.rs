@@ -322,15 +322,34 @@ fn print_answer(answer: &Answer) {
         );
     }
     if let Some(c) = &answer.exact {
+        let each = |each: &[f64]| match each.len() {
+            1 => String::new(),
+            _ => format!(
+                " ({})",
+                each.iter()
+                    .map(|e| format!("{:.3}%", 100.0 * e))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        };
         println!(
-            "against the exact solution {0} (relative RMS){4}: u {1:.3}%, V {2:.3}%{3}",
+            "against the exact solution {0} (relative RMS){4}: u {1:.3}%{5}, V {2:.3}%{3}",
             c.over,
             100.0 * c.u_relative_rms,
             100.0 * c.v_relative_rms,
             c.w_relative_rms
                 .map_or(String::new(), |w| format!(", w {:.3}%", 100.0 * w)),
-            tag
+            tag,
+            each(&c.u_each_relative_rms)
         );
+        if let Some(l) = &c.linearised {
+            println!(
+                "  the linearisation alone: its saturated Riccati controller u {:.3}%{}, its q V {:.3}%",
+                100.0 * l.u_relative_rms,
+                each(&l.u_each_relative_rms),
+                100.0 * l.v_relative_rms
+            );
+        }
     }
 }
 

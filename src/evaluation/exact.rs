@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::approximator::{Approximator, Policy, Value};
+use crate::approximator::{Approximator, Policy, Saturation, Value};
 use crate::closed_loop::Law;
 use crate::compute::{Compute, to_vec};
 use crate::plant::{NonlinearExactPlant, Solution};
@@ -26,16 +26,87 @@ pub struct ExactComparison {
     pub over: String,
     /// Of the control against `u*`.
     pub u_relative_rms: f64,
+    /// Of each control against its own `u*_i`: a small control's error is
+    /// otherwise hidden under a larger one's scale.
+    pub u_each_relative_rms: Vec<f64>,
     /// Of the value against `V*`.
     pub v_relative_rms: f64,
     /// Of the disturbance against `w*` (TPI only).
     pub w_relative_rms: Option<f64>,
+    /// The same errors of what the linearisation alone gives, where it has
+    /// a game Riccati solution: what training must improve on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub linearised: Option<Linearised>,
+}
+
+/// The linearisation's answer on the same points: its Riccati controller,
+/// saturated as the policy is, against `u*`, and its quadratic `q = (x -
+/// x_e)' P (x - x_e)` against `V*`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Linearised {
+    /// Of the saturated Riccati controller against `u*`.
+    pub u_relative_rms: f64,
+    /// Of each of its controls.
+    pub u_each_relative_rms: Vec<f64>,
+    /// Of `q` against `V*`.
+    pub v_relative_rms: f64,
+}
+
+/// What the linearisation gives about `x_e`: its Riccati controller
+/// `u = sat(u_e + K (x - x_e))`, saturated as the run's policy is (a greedy
+/// law's clip or tanh, a network's tanh), and `P`.
+pub struct LinearisedLaw {
+    /// `K`, m x n, row-major.
+    pub gain: Vec<f64>,
+    /// `u_e`.
+    pub control: Vec<f64>,
+    /// The bound `s`, where the policy has one.
+    pub bound: Option<Vec<f64>>,
+    /// How it is met.
+    pub saturation: Saturation,
+    /// `P`, n x n, row-major.
+    pub p: Vec<f64>,
+    /// `x_e`.
+    pub state: Vec<f64>,
+}
+
+impl LinearisedLaw {
+    /// `u` and `q` at `x`.
+    fn at(&self, x: &[f64]) -> (Vec<f64>, f64) {
+        let n = x.len();
+        let e: Vec<f64> = x.iter().zip(&self.state).map(|(a, b)| a - b).collect();
+        let q = (0..n * n).map(|k| e[k / n] * self.p[k] * e[k % n]).sum();
+        let u = self
+            .control
+            .iter()
+            .enumerate()
+            .map(|(i, u_e)| {
+                let v = u_e + (0..n).map(|j| self.gain[i * n + j] * e[j]).sum::<f64>();
+                match (&self.bound, self.saturation) {
+                    (None, _) => v,
+                    (Some(s), Saturation::Clip) => v.clamp(-s[i], s[i]),
+                    (Some(s), Saturation::Tanh) => s[i] * (v / s[i]).tanh(),
+                }
+            })
+            .collect();
+        (u, q)
+    }
 }
 
 fn relative_rms(a: &[f64], exact: &[f64]) -> f64 {
     let error: f64 = a.iter().zip(exact).map(|(x, y)| (x - y) * (x - y)).sum();
     let norm: f64 = exact.iter().map(|y| y * y).sum();
     (error / norm).sqrt()
+}
+
+/// [`relative_rms`] of each of the `m` interleaved columns.
+fn each_relative_rms(a: &[f64], exact: &[f64], m: usize) -> Vec<f64> {
+    (0..m)
+        .map(|i| {
+            let column = |v: &[f64]| v.iter().skip(i).step_by(m).copied().collect::<Vec<_>>();
+            relative_rms(&column(a), &column(exact))
+        })
+        .collect()
 }
 
 /// A `GRID x GRID` grid over the box `[low, high]` of two states.
@@ -68,7 +139,14 @@ pub fn compare(
         })
         .collect();
     let over = format!("on a {GRID} x {GRID} grid over [-1, 1]^2");
-    compare_at(&points, &exact, over, value, policy, disturbance, compute)
+    compare_at(
+        &points,
+        &exact,
+        over,
+        (value, policy, disturbance),
+        None,
+        compute,
+    )
 }
 
 /// A formula plant's `[plant.solution]`, on a grid over the initial box
@@ -78,6 +156,7 @@ pub fn compare_solution(
     solution: &Solution,
     space: &StateSpace,
     nets: (&Value, &Law, Option<&Policy>),
+    linearised: Option<LinearisedLaw>,
     compute: &Compute,
 ) -> ExactComparison {
     let (points, over) = match space.lower().len() {
@@ -98,30 +177,42 @@ pub fn compare_solution(
         }
     };
     let exact: Vec<_> = points.iter().map(|x| solution.at_state(x)).collect();
-    let (value, policy, disturbance) = nets;
-    compare_at(&points, &exact, over, value, policy, disturbance, compute)
+    compare_at(&points, &exact, over, nets, linearised, compute)
 }
 
-/// The networks against `(V*, u*, w*)` at `points`.
+/// The networks, and the linearisation where given, against `(V*, u*, w*)`
+/// at `points`.
 fn compare_at(
     points: &[Vec<f64>],
     exact: &[(f64, Vec<f64>, Vec<f64>)],
     over: String,
-    value: &Value,
-    policy: &Law,
-    disturbance: Option<&Policy>,
+    (value, policy, disturbance): (&Value, &Law, Option<&Policy>),
+    linearised: Option<LinearisedLaw>,
     compute: &Compute,
 ) -> ExactComparison {
     let n = points[0].len();
+    let m = exact[0].1.len();
     let x = compute.tensor(points.concat(), points.len(), n);
     let of = |f: &dyn Approximator| to_vec(f.forward(x.clone()));
     let v: Vec<f64> = exact.iter().map(|e| e.0).collect();
     let u: Vec<f64> = exact.iter().flat_map(|e| e.1.clone()).collect();
     let w: Vec<f64> = exact.iter().flat_map(|e| e.2.clone()).collect();
+    let control = to_vec(policy.control(x.clone()));
+    let linearised = linearised.map(|l| {
+        let (riccati, q): (Vec<Vec<f64>>, Vec<f64>) = points.iter().map(|x| l.at(x)).unzip();
+        let riccati = riccati.concat();
+        Linearised {
+            u_relative_rms: relative_rms(&riccati, &u),
+            u_each_relative_rms: each_relative_rms(&riccati, &u, m),
+            v_relative_rms: relative_rms(&q, &v),
+        }
+    });
     ExactComparison {
         over,
-        u_relative_rms: relative_rms(&to_vec(policy.control(x.clone())), &u),
+        u_relative_rms: relative_rms(&control, &u),
+        u_each_relative_rms: each_relative_rms(&control, &u, m),
         v_relative_rms: relative_rms(&of(value), &v),
         w_relative_rms: disturbance.map(|d| relative_rms(&of(d), &w)),
+        linearised,
     }
 }

@@ -57,6 +57,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "floor-twin-4",
         include_str!("../../experiments/floor-twin-4.toml"),
     ),
+    (
+        "floor-twin-5",
+        include_str!("../../experiments/floor-twin-5.toml"),
+    ),
 ];
 
 impl Experiment {

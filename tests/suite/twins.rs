@@ -17,7 +17,7 @@ use tpi::plant::{self, PlantConfig};
 /// its bound (the others held), `w*` stationary; for every twin.
 #[test]
 fn the_twins_answers_solve_the_hji_equation_by_central_differences() {
-    for name in ["floor-twin", "floor-twin-4"] {
+    for name in ["floor-twin", "floor-twin-4", "floor-twin-5"] {
         let experiment = Experiment::load(name).unwrap();
         let PlantConfig::Expression(config) = &experiment.plant else {
             panic!("{name}: a formula plant")
@@ -30,10 +30,14 @@ fn the_twins_answers_solve_the_hji_equation_by_central_differences() {
         let compute = f64_compute();
         let plant = plant::build(&experiment.plant, &compute);
         let dims = plant.dims();
+        let x_e = plant.operating_point().state;
+        let quadratic = hessian_quadratic(&|x: &[f64]| solution.at_state(x).0, &x_e);
         let mut rng = rng(3);
-        let (_, states) = random(&compute, &mut rng, 64, dims.n, 2.0);
+        let (_, offsets) = random(&compute, &mut rng, 64, dims.n, 2.0);
         let (mut saturated, mut below) = (0, 0);
-        for x in states.chunks(dims.n) {
+        for offset in offsets.chunks(dims.n) {
+            let x: Vec<f64> = x_e.iter().zip(offset).map(|(a, b)| a + b).collect();
+            let x = x.as_slice();
             let (v, u, w) = solution.at_state(x);
             let e = 1e-5;
             let gradient: Vec<f64> = (0..dims.n)
@@ -75,11 +79,38 @@ fn the_twins_answers_solve_the_hji_equation_by_central_differences() {
                 let dh_dw = (h(&u, &up) - h(&u, &down)) / (2.0 * d);
                 assert!(dh_dw.abs() < 1e-7, "{name}: dH/dw = {dh_dw} at {x:?}");
             }
-            below += usize::from(v < x.iter().map(|v| v * v).sum::<f64>() - 1e-9);
+            below += usize::from(v < quadratic(x) - 1e-9);
         }
         // A twin's point: a saturated law, and a value below the quadratic.
         assert!(saturated > 16, "{name}: {saturated} saturated controls");
         assert!(below > 48, "{name}: V* below q at {below} of 64 states");
+    }
+}
+
+/// `q(x) = e' H e / 2`, `e = x - x_e`, with `H` the Hessian of `v` at `x_e`
+/// by central differences: the quadratic a twin's value dips below.
+fn hessian_quadratic<'a>(v: &dyn Fn(&[f64]) -> f64, x_e: &'a [f64]) -> impl Fn(&[f64]) -> f64 + 'a {
+    let n = x_e.len();
+    let h = 1e-3;
+    let at = |i: usize, si: f64, j: usize, sj: f64| {
+        let mut x = x_e.to_vec();
+        x[i] += si * h;
+        x[j] += sj * h;
+        v(&x)
+    };
+    let hessian: Vec<f64> = (0..n * n)
+        .map(|k| {
+            let (i, j) = (k / n, k % n);
+            (at(i, 1.0, j, 1.0) - at(i, 1.0, j, -1.0) - at(i, -1.0, j, 1.0) + at(i, -1.0, j, -1.0))
+                / (4.0 * h * h)
+        })
+        .collect();
+    move |x: &[f64]| {
+        let e: Vec<f64> = x.iter().zip(x_e).map(|(a, b)| a - b).collect();
+        (0..n * n)
+            .map(|k| e[k / n] * hessian[k] * e[k % n])
+            .sum::<f64>()
+            / 2.0
     }
 }
 
@@ -129,4 +160,87 @@ fn the_default_prior_sits_at_its_floor_on_the_twin_and_the_unit_form_learns_it()
     let (u, v, floor) = trained(&dir, &unit, "unit");
     assert!(u < 0.07 && v < 0.03, "unit form: u {u}, V {v}");
     assert!(floor < 0.1, "floor share {floor}");
+}
+
+/// The linearisation's reference errors in `summary.json` against the same
+/// errors computed here from the twin's formulas: on `floor-twin`, `P = I`,
+/// so the clipped Riccati law is `clip(-(x1 + x2), 1/2)` and `q = x1^2 +
+/// x2^2`, over the 41 x 41 grid of the initial box.
+#[test]
+fn the_exact_check_states_the_linearisations_errors_beside_the_runs() {
+    let dir = scratch("floor-twin-reference");
+    let run = dir.join("run");
+    ok(&[
+        "train",
+        "-e",
+        "floor-twin",
+        "--iterations",
+        "5",
+        "--quiet",
+        "--out",
+        s(&run),
+    ]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let linearised = &summary["exact"]["linearised"];
+    let (mut du, mut nu, mut dv, mut nv) = (0.0, 0.0, 0.0, 0.0);
+    for i in 0..41 {
+        for j in 0..41 {
+            let (x1, x2) = (-1.0 + i as f64 / 20.0, -1.0 + j as f64 / 20.0);
+            let u_star = (-(x1 / (1.0 + x1 * x1) + x2)).clamp(-0.5, 0.5);
+            let v_star = (1.0 + x1 * x1).ln() + x2 * x2;
+            let u = (-(x1 + x2)).clamp(-0.5, 0.5);
+            du += (u - u_star) * (u - u_star);
+            nu += u_star * u_star;
+            dv += (x1 * x1 + x2 * x2 - v_star).powi(2);
+            nv += v_star * v_star;
+        }
+    }
+    let (u, v) = ((du / nu).sqrt(), (dv / nv).sqrt());
+    let read = |key: &str| linearised[key].as_f64().unwrap();
+    assert!(
+        (read("u_relative_rms") - u).abs() < 1e-6,
+        "{linearised} against u {u}"
+    );
+    assert!(
+        (read("v_relative_rms") - v).abs() < 1e-6,
+        "{linearised} against V {v}"
+    );
+    // One control: its own error is the whole error.
+    assert_eq!(
+        summary["exact"]["u_each_relative_rms"][0],
+        summary["exact"]["u_relative_rms"]
+    );
+}
+
+/// With two controls each has its own error, and the whole lies between
+/// them (it is their mean weighted by each `u*_i`'s size).
+#[test]
+fn each_control_has_its_own_error_and_the_whole_lies_between() {
+    let dir = scratch("floor-twin-4-each");
+    let run = dir.join("run");
+    ok(&[
+        "train",
+        "-e",
+        "floor-twin-4",
+        "--iterations",
+        "5",
+        "--quiet",
+        "--out",
+        s(&run),
+    ]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    for entry in [&summary["exact"], &summary["exact"]["linearised"]] {
+        let each: Vec<f64> = entry["u_each_relative_rms"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e.as_f64().unwrap())
+            .collect();
+        let whole = entry["u_relative_rms"].as_f64().unwrap();
+        assert_eq!(each.len(), 2, "{entry}");
+        let (low, high) = (each[0].min(each[1]), each[0].max(each[1]));
+        assert!(low < high && (low..=high).contains(&whole), "{entry}");
+    }
 }

@@ -46,6 +46,7 @@ pub fn riccati_gain(experiment: &Experiment) -> Result<LinearFeedbackParts> {
     Ok(LinearFeedbackParts {
         gain: solution.theta_star,
         disturbance_gain: solution.eta_star,
+        p: solution.p,
         state: linearisation.point.state,
         control: linearisation.point.control,
     })
@@ -57,6 +58,8 @@ pub struct LinearFeedbackParts {
     pub gain: DMatrix<f64>,
     /// `L`, q x n: `w* = L (x - x_e)`.
     pub disturbance_gain: DMatrix<f64>,
+    /// `P`, n x n: the value `(x - x_e)' P (x - x_e)` of the linearised game.
+    pub p: DMatrix<f64>,
     /// `x_e`.
     pub state: Vec<f64>,
     /// `u_e`.
