@@ -2,11 +2,12 @@
 //! `H(x) = l(x, u(x), w(x)) + dV/dx(x) . F(x, u(x), w(x))`, on a batch.
 //!
 //! Two forms with the same value. The value phase needs the gradient in omega,
-//! so `dV/dx . F` comes from the value's tangent (docs/design.md section 2). The
-//! policy phase holds omega fixed, so `dV/dx` is a constant computed without
-//! autodiff and the backward reaches theta and eta through `F` and `l` only.
-//! [`Players`] says how that backward goes on into the two networks: in one
-//! pass, or in one per network, seeded where `H` takes `u` and `w`.
+//! so `dV/dx . F` comes from the value's tangent (docs/design.md, "The tangent:
+//! `dV/dx . xdot` without a double backward"). The policy phase holds omega
+//! fixed, so `dV/dx` is a constant computed without autodiff and the backward
+//! reaches theta and eta through `F` and `l` only. [`Players`] says how that
+//! backward goes on into the two networks: in one pass, or in one per network,
+//! seeded where `H` takes `u` and `w`.
 
 use burn::tensor::{Gradients, Tensor};
 

@@ -1,4 +1,4 @@
-//! The integral Bellman residual (docs/design.md section 17; integral
+//! The integral Bellman residual (docs/design.md, "The integral Bellman residual"; integral
 //! reinforcement learning, Vrabie and Lewis 2009): over the last `T` steps
 //! of each agent's own path, `R = V(x_{t-T}) - V(x_t) - int l dt`, zero for
 //! the value of the policies that moved it. The differential `H` fixes only

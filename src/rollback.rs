@@ -1,6 +1,6 @@
-//! The safety net (docs/design.md section 18): a blow-up detector that
-//! rolls a run back to its last healthy checkpoint and goes on with lower
-//! policy and disturbance rates.
+//! The safety net (docs/design.md, "The safety net: rollback on a blow-up"): a
+//! blow-up detector that rolls a run back to its last healthy checkpoint and
+//! goes on with lower policy and disturbance rates.
 //!
 //! A blow-up is a non-finite loss or parameter, or a rise of `mean|H|`: its
 //! mean over the last `window` iterations above `factor` times the lowest

@@ -69,7 +69,7 @@ pub struct Summary {
     pub final_check: ValueCheck,
     /// Its costs again at half the step.
     pub check_step: StepCheck,
-    /// The rollbacks of the whole run (docs/design.md section 18).
+    /// The rollbacks of the whole run (docs/design.md, "The safety net: rollback on a blow-up").
     pub rollbacks: Vec<Event>,
 }
 
@@ -235,7 +235,8 @@ impl Run {
             Some(check) => *check,
             None => in_pool(self.experiment.backend, || self.trainer.value_check()),
         };
-        // The check's Euler step against half of it (docs/design.md section 20).
+        // The check's Euler step against half of it (docs/design.md, "The
+        // closed loop, the greedy law, and a value tied to the cost").
         let dt = self.experiment.state_set.dt;
         let halved = in_pool(self.experiment.backend, || {
             self.trainer.value_check_at(dt / 2.0)

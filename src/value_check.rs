@@ -1,11 +1,11 @@
-//! The value check (docs/design.md section 16): every few hundred
-//! iterations, the current policy is rolled out from fixed starts drawn from
-//! the initial distribution (`w = 0`, and under the trained disturbance for
-//! TPI), and the cost it pays is held against `V` at the start. `J / V`
-//! near 1 says the value is the cost-to-go; a value that sits below what the
-//! policy pays (the vehicle's, before the calibrated prior) shows as a ratio
-//! of several. The rollouts are Euler steps at the state set's `dt`, the
-//! discretisation the agents move by, without autodiff.
+//! The value check (docs/design.md, "What a run shows: diagnostics and the
+//! value check"): every few hundred iterations, the current policy is rolled
+//! out from fixed starts drawn from the initial distribution (`w = 0`, and
+//! under the trained disturbance for TPI), and the cost it pays is held against
+//! `V` at the start. `J / V` near 1 says the value is the cost-to-go; a value
+//! that sits below what the policy pays (the vehicle's, before the calibrated
+//! prior) shows as a ratio of several. The rollouts are Euler steps at the
+//! state set's `dt`, the discretisation the agents move by, without autodiff.
 //!
 //! It needs only the closed loop and the approximators, so it sits below
 //! `experiment`, which gathers its settings, and the trainer, which runs it.
@@ -83,7 +83,7 @@ pub struct ValueCheck {
     /// disturbance `L (x - x_e)`, bounded as the disturbance network is;
     /// neither depends on the run, so iterates compare fairly (the trained
     /// disturbance starts at zero). The best iterate is the one it finds
-    /// cheapest (docs/design.md section 20).
+    /// cheapest (docs/design.md, "The closed loop, the greedy law, and a value tied to the cost").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worst_estimate: Option<f64>,
 }

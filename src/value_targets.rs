@@ -1,6 +1,7 @@
-//! Value targets from the cost paid (docs/design.md section 20): every
-//! `every` iterations the current pair is rolled out from states of the
-//! state set and the value check's starts for `horizon` seconds, and
+//! Value targets from the cost paid (docs/design.md, "The closed loop, the
+//! greedy law, and a value tied to the cost"): every `every` iterations the
+//! current pair is rolled out from states of the state set and the value
+//! check's starts for `horizon` seconds, and
 //!
 //!     y(x0) = int_0^T l dt + V(x_T)
 //!

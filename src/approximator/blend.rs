@@ -1,4 +1,4 @@
-//! The blended quadratic value (docs/design.md section 22):
+//! The blended quadratic value (docs/design.md, "The blended value"):
 //!
 //!     V = c q + s (m - c q),  q = e' P e,  m = e' M e,  s = q / (q + q0),
 //!

@@ -1,5 +1,6 @@
-//! The greedy law of a value (docs/design.md section 20). For a plant
-//! affine in its inputs, `F = f(x) + B(x) u + D(x) w`, with the cost
+//! The greedy law of a value (docs/design.md, "The closed loop, the greedy law,
+//! and a value tied to the cost"). For a plant affine in its inputs,
+//! `F = f(x) + B(x) u + D(x) w`, with the cost
 //! `c(x) + (u - u_e)' R (u - u_e) - gamma^2 |w|^2`, the Hamiltonian is a
 //! quadratic in `u`, and its minimiser is explicit:
 //!
@@ -67,8 +68,8 @@ pub struct GreedyConfig {
 
 /// Three sweeps: on the full vehicle (64 states around `x_e`, a random
 /// value on the Riccati prior) the second moves the law by up to 8% of the
-/// bound, the third by 6e-5 of it and a fourth by 1e-9 (docs/design.md
-/// section 20).
+/// bound, the third by 6e-5 of it and a fourth by 1e-9 (docs/design.md,
+/// "The closed loop, the greedy law, and a value tied to the cost").
 pub fn default_newton_steps() -> usize {
     3
 }
@@ -151,11 +152,12 @@ struct Newton {
     probes: Vec<f64>,
 }
 
-/// Why a plant has no greedy law of the form asked for: `s tanh(v / s)` is
-/// a form of the explicit law, which is the minimiser of `H` only for a plant
+/// Why a plant has no greedy law of the form asked for: `s tanh(v / s)` is a
+/// form of the explicit law, which is the minimiser of `H` only for a plant
 /// affine in `u` with a quadratic control cost; on any other plant the law
-/// minimises `H` by Newton steps within a hard bound (docs/design.md section
-/// 20). Callers add what asked for the law (a field, a run, a file).
+/// minimises `H` by Newton steps within a hard bound (docs/design.md, "The
+/// closed loop, the greedy law, and a value tied to the cost"). Callers add
+/// what asked for the law (a field, a run, a file).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct NotAffine;
 

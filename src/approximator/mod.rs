@@ -1,9 +1,10 @@
 //! Function approximators for the three roles of TPI: value `V(x; omega)`,
 //! control policy `u(x; theta)`, disturbance policy `w(x; eta)`.
 //!
-//! Each offers a forward and a forward-with-tangent (docs/design.md section 2): fed
-//! `xdot` at the input, the tangent gives `dV/dx . xdot` as ordinary tensor ops,
-//! so the Hamiltonian needs no double backward. A value approximator also gives
+//! Each offers a forward and a forward-with-tangent (docs/design.md, "The
+//! tangent: `dV/dx . xdot` without a double backward"): fed `xdot` at the
+//! input, the tangent gives `dV/dx . xdot` as ordinary tensor ops, so the
+//! Hamiltonian needs no double backward. A value approximator also gives
 //! `dV/dx` itself, used as a constant in the policy phase where omega is fixed.
 
 mod activation;
@@ -59,8 +60,8 @@ pub enum PolicyConfig {
     Linear,
     /// A fully connected network.
     Mlp(MlpConfig),
-    /// No network: the greedy law of the value (the control only; docs/design.md
-    /// section 20).
+    /// No network: the greedy law of the value (the control only; docs/design.md,
+    /// "The closed loop, the greedy law, and a value tied to the cost").
     Greedy(GreedyConfig),
 }
 
@@ -364,7 +365,7 @@ impl ValueFunction for Value {
 }
 
 /// A value's diagnostics of its level over a batch (docs/design.md, "What a
-/// run shows").
+/// run shows: diagnostics and the value check").
 pub struct Levels {
     /// The mean of the network's output `s` (the blend's `sum (m - c q) /
     /// sum c q`).

@@ -1,5 +1,5 @@
-//! `tpi sweep`: many runs of one experiment as one thing (docs/design.md
-//! section 19). `run` runs the points here, `plan` writes what a scheduler
+//! `tpi sweep`: many runs of one experiment as one thing (docs/design.md,
+//! "Sweeps: many runs as one"). `run` runs the points here, `plan` writes what a scheduler
 //! needs, `point` runs one point (what `run` and a scheduler call),
 //! `collect` gathers the finished points.
 

@@ -80,10 +80,11 @@ pub enum Law {
     Greedy(GreedyLaw),
 }
 
-/// `u = sat(u_e - R^-1 B(x)' dV/dx / 2)` of a value (docs/design.md section
-/// 20), with the model plant whose `B(x)` it reads: the experiment's own,
-/// which need not be the plant the loop drives (the tracking evaluation
-/// drives the `full` vehicle, the law knows the training's `small-angle`).
+/// `u = sat(u_e - R^-1 B(x)' dV/dx / 2)` of a value (docs/design.md, "The
+/// closed loop, the greedy law, and a value tied to the cost"), with the
+/// model plant whose `B(x)` it reads: the experiment's own, which need not
+/// be the plant the loop drives (the tracking evaluation drives the `full`
+/// vehicle, the law knows the training's `small-angle`).
 #[derive(Clone)]
 pub struct GreedyLaw {
     /// The value `V(x)`.

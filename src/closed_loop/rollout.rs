@@ -1,9 +1,9 @@
 //! The closed loop `xdot = F(x, u(x), w)` rolled out over a horizon as burn
 //! tensor operations on a batch, so one backward gives the gradient of the
-//! accumulated cost with respect to every step's disturbance
-//! (docs/design.md section 15). `w` is held over each step of the
-//! integrator: explicit Euler as in training, or classical RK4 with the
-//! cost integrated as an extra state.
+//! accumulated cost with respect to every step's disturbance (docs/design.md,
+//! "The audit: the controller against its worst disturbance"). `w` is held over
+//! each step of the integrator: explicit Euler as in training, or classical RK4
+//! with the cost integrated as an extra state.
 
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};

@@ -1,7 +1,7 @@
-//! The H-infinity norm of a linear closed loop `xdot = A x + D w`,
-//! `|z|^2 = x' M x` (`M = C'C`), from `w` to `z`: the largest gain
-//! `sup_w |z|_2 / |w|_2`, which the audit's gain search approaches from
-//! below as its horizon grows (docs/design.md section 15).
+//! The H-infinity norm of a linear closed loop `xdot = A x + D w`, `|z|^2 = x'
+//! M x` (`M = C'C`), from `w` to `z`: the largest gain `sup_w |z|_2 / |w|_2`,
+//! which the audit's gain search approaches from below as its horizon grows
+//! (docs/design.md, "The audit: the controller against its worst disturbance").
 //!
 //! Bisection on the Hamiltonian matrix `[[A, D D' / g^2], [-M, -A']]`: it has
 //! an eigenvalue on the imaginary axis exactly when `g` is at most the norm

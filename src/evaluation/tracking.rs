@@ -1,6 +1,7 @@
-//! Tracking evaluation (docs/design.md section 5, paper Figs. 4 and 5): the trained
-//! policy drives the `full` vehicle model in the global frame along a periodic
-//! double lane change on a road with a constant side slope `beta`.
+//! Tracking evaluation (docs/design.md, "The vehicle (`vehicle`) and its
+//! evaluation", paper Figs. 4 and 5): the trained policy drives the `full`
+//! vehicle model in the global frame along a periodic double lane change on a
+//! road with a constant side slope `beta`.
 //!
 //! The body states follow eq. 31 with the heading `psi` in place of `phi`
 //! (the road runs along X, so the slope acts relative to `psi`), plus
@@ -47,7 +48,8 @@ pub struct TrackingSettings {
 }
 
 impl Default for TrackingSettings {
-    /// docs/design.md section 5: 40 s at 0.01 s, starting on the reference at 10 m/s.
+    /// docs/design.md, "The vehicle (`vehicle`) and its evaluation": 40 s at 0.01
+    /// s, starting on the reference at 10 m/s.
     fn default() -> Self {
         Self {
             duration: 40.0,
@@ -214,13 +216,13 @@ pub fn simulate(
     out
 }
 
-/// The step of a tracking run faithful to the continuous loop (docs/design.md
-/// section 20): the stable step of the control's sample and hold (explicit
-/// Euler's region, for the loop `d/dx F(x, u(x), 0)` linearised at `x_e`
-/// on `model`, the law's own plant), at most `settings.dt`; halved (at
-/// most three times) while `I_phi` or `I_y` at the slopes move by more
-/// than 1% at half the step. The runs at that step and its check
-/// (which notes a step still too coarse).
+/// The step of a tracking run faithful to the continuous loop (docs/design.md,
+/// "The closed loop, the greedy law, and a value tied to the cost"): the stable
+/// step of the control's sample and hold (explicit Euler's region, for the loop
+/// `d/dx F(x, u(x), 0)` linearised at `x_e` on `model`, the law's own plant),
+/// at most `settings.dt`; halved (at most three times) while `I_phi` or `I_y`
+/// at the slopes move by more than 1% at half the step. The runs at that step
+/// and its check (which notes a step still too coarse).
 pub fn faithful(
     plant: &dyn Plant,
     model: &dyn Plant,

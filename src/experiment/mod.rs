@@ -34,7 +34,8 @@ use serde::{Deserialize, Serialize};
 pub struct Experiment {
     /// Name used for the run folder.
     pub name: String,
-    /// Seed of every random draw (initial states, episode lengths, resets, initial network weights).
+    /// Seed of every random draw (initial states, episode lengths, resets, initial
+    /// network weights).
     pub seed: u64,
     /// Number of iterations.
     pub iterations: usize,
@@ -69,16 +70,16 @@ pub struct Experiment {
     /// (default: `x -> -x, u -> -u, w -> -w` for a linear plant, none otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub symmetry: Option<SymmetryConfig>,
-    /// The value check: the policy's paid cost against `V` (docs/design.md
-    /// section 16).
+    /// The value check: the policy's paid cost against `V` (docs/design.md,
+    /// "What a run shows: diagnostics and the value check").
     #[serde(default)]
     pub value_check: ValueCheckConfig,
     /// The safety net: a rollback to the last healthy checkpoint on a
-    /// blow-up (docs/design.md section 18).
+    /// blow-up (docs/design.md, "The safety net: rollback on a blow-up").
     #[serde(default)]
     pub rollback: RollbackConfig,
-    /// Value targets from the cost paid (docs/design.md section 20); none
-    /// by default.
+    /// Value targets from the cost paid (docs/design.md, "The closed loop, the
+    /// greedy law, and a value tied to the cost"); none by default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub value_targets: Option<TargetsConfig>,
 }

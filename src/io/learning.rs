@@ -128,8 +128,8 @@ fn gains(
 
 /// `mean|H|` and `mean H` against the iteration, then the diagnostics:
 /// the share of agents with `H > 0`, the value network's level and the
-/// value check's median `J / V` with its quartiles (docs/design.md
-/// section 16), where the metrics have them.
+/// value check's median `J / V` with its quartiles (docs/design.md,
+/// "What a run shows: diagnostics and the value check"), where the metrics have them.
 fn losses(out: &Path, name: &str, metrics: &Metrics) -> Result<()> {
     let (abs, mean) = (
         metrics.column("mean_abs_h").unwrap_or(1),

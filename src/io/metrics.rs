@@ -1,12 +1,12 @@
 //! `metrics.csv`: one row per iteration with `mean|H|`, `mean H`, the resets,
 //! the iteration time, for approximators linear in their parameters every
-//! weight, then the diagnostics (docs/design.md section 16): the share of
-//! agents with `H > 0`, mean `l`, `mean|H| / mean l`, the value network's
-//! level and the prior's share of `V`, the integral and the target
-//! residuals, exits and episode ends, exits per
-//! bound, the rollbacks so far and the policy and disturbance rates' scale
-//! (docs/design.md section 18), and on the iterations it runs the value
-//! check (empty elsewhere).
+//! weight, then the diagnostics (docs/design.md, "What a run shows: diagnostics
+//! and the value check"): the share of agents with `H > 0`, mean `l`, `mean|H|
+//! / mean l`, the value network's level and the prior's share of `V`, the
+//! integral and the target residuals, exits and episode ends, exits per bound,
+//! the rollbacks so far and the policy and disturbance rates' scale
+//! (docs/design.md, "The safety net: rollback on a blow-up"), and on the
+//! iterations it runs the value check (empty elsewhere).
 
 use std::fs::File;
 use std::io::{BufWriter, Write};

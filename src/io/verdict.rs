@@ -1,8 +1,9 @@
 //! Whether a run settled and whether its value is calibrated, read from its
-//! `metrics.csv` (so a resumed run is judged whole): the line `tpi train`
-//! ends with and `summary.json`'s `verdict` (docs/design.md section 16),
-//! and whether the trained controller beats its start by the value check's
-//! worst-case estimate (section 20).
+//! `metrics.csv` (so a resumed run is judged whole): the line `tpi train` ends
+//! with and `summary.json`'s `verdict` (docs/design.md, "What a run shows:
+//! diagnostics and the value check"), and whether the trained controller beats
+//! its start by the value check's worst-case estimate (docs/design.md, "The
+//! closed loop, the greedy law, and a value tied to the cost").
 
 use std::path::Path;
 
@@ -47,7 +48,8 @@ pub struct Verdict {
     /// That median within [`CALIBRATED`].
     pub calibrated: bool,
     /// The worst-case estimate at the end and of the fresh networks
-    /// (docs/design.md section 20), where both were made.
+    /// (docs/design.md, "The closed loop, the greedy law, and a value tied to the
+    /// cost"), where both were made.
     pub worst_estimate: Option<[f64; 2]>,
     /// The share of the state set's agents where the value's form is at
     /// its floor, over the window (a prior of form `one-plus` or `unit`).

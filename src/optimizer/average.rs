@@ -1,4 +1,4 @@
-//! Iterate averaging (docs/design.md section 13): an averaged copy of every
+//! Iterate averaging (docs/design.md, "Iterate averaging"): an averaged copy of every
 //! network, updated after each iteration from the trained one and never fed
 //! back into training, so the trained iterates stay what they were.
 
@@ -10,7 +10,7 @@ use burn::tensor::Tensor;
 use crate::approximator::{Networks, Policy, Value};
 use serde::{Deserialize, Serialize};
 
-/// Iterate averaging (docs/design.md section 13): with constant rates the
+/// Iterate averaging (docs/design.md, "Iterate averaging"): with constant rates the
 /// iterate jitters around the answer; the mean of the last iterates sits
 /// closer to it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

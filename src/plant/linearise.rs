@@ -1,5 +1,5 @@
 //! Any plant's linearisation at its operating point, by autodiff through its
-//! own tensor expressions (docs/design.md section 8), and the check
+//! own tensor expressions (docs/design.md, "Linearisation"), and the check
 //! that a declared mirror symmetry is one of the plant's.
 
 use burn::tensor::Tensor;

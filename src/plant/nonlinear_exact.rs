@@ -1,5 +1,5 @@
 //! A nonlinear game with a known answer, built by the converse HJI
-//! construction (docs/design.md section 9): `x1' = -x1 + x2`,
+//! construction (docs/design.md, "`nonlinear-exact`"): `x1' = -x1 + x2`,
 //! `x2' = -x1/2 - (x2/2)(1 + gamma^-2 - c^2) + c u + w`, `c = cos(2 x1) + 2`,
 //! utility `x1^2 + x2^2 + u^2 - gamma^2 w^2`. Its value is
 //! `V* = x1^2/2 + x2^2` with `u* = -c x2`, `w* = x2 / gamma^2` (`H* = 0`

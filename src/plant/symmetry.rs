@@ -1,4 +1,4 @@
-//! Mirror symmetries of a plant (docs/design.md section 7): the signs that
+//! Mirror symmetries of a plant (docs/design.md, "Symmetry"): the signs that
 //! leave the dynamics and the utility unchanged, and the check that they do.
 
 use rand::Rng;
@@ -13,8 +13,8 @@ use crate::validate::{Check, invalid};
 /// the plant and the utility are invariant: `F(Rx, S_u u, S_w w) = R F(x, u, w)`
 /// and `l(Rx, S_u u, S_w w) = l(x, u, w)`. The networks then satisfy
 /// `V(Rx) = V(x)`, `u(Rx) = S_u u(x)`, `w(Rx) = S_w w(x)` exactly, so a
-/// control component whose sign flips is zero wherever `Rx = x` (docs/design.md
-/// section 7).
+/// control component whose sign flips is zero wherever `Rx = x` (docs/design.md,
+/// "Symmetry").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
 pub enum SymmetryConfig {

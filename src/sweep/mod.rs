@@ -1,4 +1,4 @@
-//! Sweeps (docs/design.md section 19): many runs of one experiment with
+//! Sweeps (docs/design.md, "Sweeps: many runs as one"): many runs of one experiment with
 //! some settings varied, as one thing. A sweep file names a base experiment
 //! and its axes; every point is a training (then the evaluations the file
 //! asks for) in a folder of its own, named after its settings, inside one

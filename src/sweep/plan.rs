@@ -69,7 +69,7 @@ const AUDIT_S: f64 = 1200.0;
 /// The estimate is doubled: Slurm kills a task at its limit, a resumed
 /// task loses only what came after its last checkpoint.
 const TIME_MARGIN: f64 = 2.0;
-/// The memory estimate (docs/design.md section 12) is a little above the
+/// The memory estimate (docs/design.md, "The memory estimate") is a little above the
 /// measured peaks; the evaluations and the process add to it.
 const MEMORY_MARGIN: f64 = 1.5;
 const MIN_MEMORY_MIB: f64 = 1024.0;

@@ -1,6 +1,7 @@
-//! What the loop holds against the cost the closed loop pays
-//! (docs/design.md sections 16 and 20): the value check, the best iterate
-//! it picks, and the value targets' refresh.
+//! What the loop holds against the cost the closed loop pays (docs/design.md
+//! "What a run shows: diagnostics and the value check" and "The closed loop,
+//! the greedy law, and a value tied to the cost"): the value check, the best
+//! iterate it picks, and the value targets' refresh.
 
 use burn::module::Module;
 
@@ -49,7 +50,8 @@ impl Trainer {
         }
     }
 
-    /// The value check of the current networks (docs/design.md section 16).
+    /// The value check of the current networks (docs/design.md, "What a run shows:
+    /// diagnostics and the value check").
     pub fn value_check(&self) -> ValueCheck {
         self.value_check_at(self.experiment.state_set.dt)
     }

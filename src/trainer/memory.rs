@@ -1,6 +1,6 @@
 //! The memory a run needs, estimated from the experiment before anything is
 //! allocated, so that a state set too large for the machine is refused in one
-//! line instead of swapping for minutes (docs/design.md section 12).
+//! line instead of swapping for minutes (docs/design.md, "The memory estimate").
 //!
 //! The estimate counts floats per row of the state set (an agent, twice with
 //! a mirror): at an iteration's peak (the value phase's forward with tangent,

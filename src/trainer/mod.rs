@@ -1,4 +1,4 @@
-//! The TPI loop (paper Algorithm 1, docs/design.md section 1). One iteration:
+//! The TPI loop (paper Algorithm 1, docs/design.md, "The iteration"). One iteration:
 //!
 //! 0. the agents' step (`agents_step`): every agent of the state set moves
 //!    with the current `u`, `w`;
@@ -70,11 +70,11 @@ pub struct IterationReport {
     /// Agents re-sampled in this iteration's step.
     pub resets: usize,
     /// Why they were, and how `H` and the value's level stand
-    /// (docs/design.md section 16).
+    /// (docs/design.md, "What a run shows: diagnostics and the value check").
     pub diagnostics: Diagnostics,
     /// The value check, on the iterations it runs.
     pub value_check: Option<ValueCheck>,
-    /// Rollbacks so far (docs/design.md section 18).
+    /// Rollbacks so far (docs/design.md, "The safety net: rollback on a blow-up").
     pub rollbacks: usize,
     /// The scale of the policy and disturbance rates after the rollbacks.
     pub rate_scale: f64,
@@ -87,7 +87,8 @@ pub struct IterationReport {
     pub phase_milliseconds: [f64; 3],
 }
 
-/// What an iteration shows beside its losses (docs/design.md section 16).
+/// What an iteration shows beside its losses (docs/design.md, "What a run
+/// shows: diagnostics and the value check").
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Diagnostics {
     /// The share of agents with `H > 0` in the value phase.
@@ -107,7 +108,7 @@ pub struct Diagnostics {
     /// has one and its window is full).
     pub integral_residual: Option<f64>,
     /// `mean|V(x0) - y|` over the value targets (where the run keeps them,
-    /// docs/design.md section 20).
+    /// docs/design.md, "The closed loop, the greedy law, and a value tied to the cost").
     pub target_residual: Option<f64>,
     /// `mean|dV/dx(x0) - lambda| r` over the costate targets (where the
     /// run keeps them).
@@ -122,10 +123,11 @@ struct Disturbance {
     optimizer: NetworkOptimizer,
 }
 
-/// The control player: a network (or linear policy) and its optimiser, or
-/// the greedy law of the value, which has neither (docs/design.md section
-/// 20): its policy phase is the law's evaluation against the new value.
-/// One per trainer, never moved in the loop: the variants' sizes do not matter.
+/// The control player: a network (or linear policy) and its optimiser, or the
+/// greedy law of the value, which has neither (docs/design.md, "The closed
+/// loop, the greedy law, and a value tied to the cost"): its policy phase is
+/// the law's evaluation against the new value. One per trainer, never moved in
+/// the loop: the variants' sizes do not matter.
 #[allow(clippy::large_enum_variant)]
 enum Control {
     /// A trained approximator.
@@ -429,7 +431,7 @@ impl Trainer {
         self.start_check.as_ref()
     }
 
-    /// The rollbacks so far (docs/design.md section 18).
+    /// The rollbacks so far (docs/design.md, "The safety net: rollback on a blow-up").
     pub fn rollbacks(&self) -> &[rollback::Event] {
         &self.rollback.events
     }

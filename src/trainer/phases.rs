@@ -1,4 +1,4 @@
-//! One iteration's steps (docs/design.md section 1): the agents' step,
+//! One iteration's steps (docs/design.md, "The iteration"): the agents' step,
 //! the value phase with its extra terms (the integral residual, the value
 //! targets), the policy phase and the players' steps.
 

@@ -1,7 +1,7 @@
 //! The run's bookkeeping: its checkpoint written (the networks, their
 //! optimisers, the average, the best iterate and `state.json`), and taken
 //! back into a trainer by a resume or a rollback, bit for bit
-//! (docs/design.md sections 11 and 18).
+//! (docs/design.md "Checkpoints and exports" and "The safety net: rollback on a blow-up").
 
 use std::path::Path;
 

@@ -1,7 +1,6 @@
 //! What an experiment's structure settings make of the networks: the value
 //! prior's `P` and operating point, and the mirror symmetry, checked against
-//! the plant before the first iteration (docs/design.md sections 6
-//! and 7).
+//! the plant before the first iteration (docs/design.md "The Riccati value prior" and "Symmetry").
 
 use nalgebra::DMatrix;
 use rand::SeedableRng;

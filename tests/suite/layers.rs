@@ -170,3 +170,67 @@ fn no_file_passes_500_lines() {
         long.join("\n")
     );
 }
+
+/// Comments name docs/design.md's sections by heading, never by number
+/// (numbers change when a section moves), and every heading they name is
+/// one the file has.
+#[test]
+fn comments_name_design_sections_by_an_existing_heading() {
+    let design = std::fs::read_to_string(src().join("../docs/design.md")).unwrap();
+    let headings: Vec<&str> = design
+        .lines()
+        .filter_map(|l| l.strip_prefix("## "))
+        .map(|h| match h.split_once(". ") {
+            Some((n, title)) if n.parse::<u32>().is_ok() => title,
+            _ => h,
+        })
+        .collect();
+    let mut paths = Vec::new();
+    files(&src(), &src(), &mut paths);
+    let mut seen = 0;
+    for path in paths {
+        let text = std::fs::read_to_string(src().join(&path)).unwrap();
+        // Comment lines joined, their markers dropped, so a name may wrap.
+        let joined: String = text
+            .lines()
+            .filter_map(|l| {
+                let l = l.trim_start();
+                ["//!", "///", "//"].iter().find_map(|m| l.strip_prefix(m))
+            })
+            .map(|l| format!("{} ", l.trim()))
+            .collect();
+        for word in ["section ", "sections "] {
+            for (at, _) in joined.match_indices(word) {
+                let next = joined[at + word.len()..].chars().next();
+                assert!(
+                    !next.is_some_and(|c| c.is_ascii_digit()),
+                    "{}: a design section named by number: {}",
+                    path.display(),
+                    &joined[at.saturating_sub(30)..(at + 20).min(joined.len())]
+                );
+            }
+        }
+        let mut rest = joined.as_str();
+        while let Some(at) = rest.find("design.md, \"") {
+            rest = &rest[at + "design.md, \"".len()..];
+            let mut names = vec![];
+            let (name, after) = rest.split_once('"').expect("a closing quote");
+            names.push(name);
+            if let Some(second) = after.strip_prefix(" and \"") {
+                names.push(second.split_once('"').expect("a closing quote").0);
+            }
+            for name in names {
+                seen += 1;
+                assert!(
+                    headings.contains(&name),
+                    "{}: docs/design.md has no section \"{name}\"",
+                    path.display()
+                );
+            }
+        }
+    }
+    assert!(
+        seen > 50,
+        "only {seen} references found: the search is broken"
+    );
+}

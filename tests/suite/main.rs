@@ -17,6 +17,7 @@ mod cli;
 mod diagnostics;
 mod expression;
 mod expression_errors;
+mod forms;
 mod fused;
 mod gare;
 mod greedy;

@@ -1,7 +1,8 @@
-//! Each MLP layer as one fused backend operation (docs/design.md section 2, made
-//! fast): `s(h W + b)` (the output layer: no `s`), optionally with its tangent
-//! `s'(z) (hdot W)`, and a hand-written backward, registered through burn's
-//! backend extension mechanism. burn-flex runs it with the kernels of [`kernels`]; on the
+//! Each MLP layer as one fused backend operation (docs/design.md, "The tangent:
+//! `dV/dx . xdot` without a double backward", made fast): `s(h W + b)` (the
+//! output layer: no `s`), optionally with its tangent `s'(z) (hdot W)`, and a
+//! hand-written backward, registered through burn's backend extension
+//! mechanism. burn-flex runs it with the kernels of [`kernels`]; on the
 //! autodiff backend it is one graph node whose backward calls the matching
 //! kernel. Other backends use [`crate::approximator::Mlp`]'s plain tensor-op
 //! path, which is also what the tests hold this one against.

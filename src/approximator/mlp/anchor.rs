@@ -1,5 +1,5 @@
-//! A policy network anchored at a linear controller (docs/design.md
-//! section 21): the head takes
+//! A policy network anchored at a linear controller (docs/design.md,
+//! "A policy network anchored at a linear law"): the head takes
 //!
 //!     z(x) = (u_e + K e) / s + rho(x) - rho(x_e) - rho'(x_e) e,   e = x - x_e,
 //!

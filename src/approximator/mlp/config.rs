@@ -33,7 +33,8 @@ pub struct MlpConfig {
     pub anchor: Option<AnchorKind>,
 }
 
-/// What a policy network is anchored at (docs/design.md section 21).
+/// What a policy network is anchored at (docs/design.md, "A policy network
+/// anchored at a linear law").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AnchorKind {

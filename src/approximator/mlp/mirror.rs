@@ -1,4 +1,4 @@
-//! A mirror symmetry of a network (docs/design.md section 7): `R` on the
+//! A mirror symmetry of a network (docs/design.md, "Symmetry"): `R` on the
 //! inputs, `S` on the pre-head outputs; the network runs the rows `[x; Rx]`
 //! as one pass and symmetrises them.
 

@@ -1,8 +1,9 @@
-//! A fully connected network `y = scale * head(z_L)`, `z_l = h_{l-1} W_l + b_l`,
-//! `h_l = s(z_l)`, with the forward-mode tangent of docs/design.md section 2 and an
-//! explicit reverse pass for `dV/dx`.
+//! A fully connected network `y = scale * head(z_L)`, `z_l = h_{l-1} W_l +
+//! b_l`, `h_l = s(z_l)`, with the forward-mode tangent of docs/design.md, "The
+//! tangent: `dV/dx . xdot` without a double backward" and an explicit reverse
+//! pass for `dV/dx`.
 //!
-//! Zero initialisation (docs/design.md section 3): the last layer is zero, so the
+//! Zero initialisation (docs/design.md, "Approximators"): the last layer is zero, so the
 //! initial output is `scale * head(0)` (`u = 0`, `w = 0`); the hidden layers take
 //! LeCun normal weights (SELU's natural scale) from the run's seed, since a
 //! network with every weight zero never moves.
@@ -15,7 +16,7 @@
 //! exact in f64 on every backend.
 //!
 //! With a [`Mirror`] the head takes `(z(x) + S z(Rx)) / 2`, computed as one
-//! pass over the rows `[x; Rx]` (docs/design.md section 7); with an
+//! pass over the rows `[x; Rx]` (docs/design.md, "Symmetry"); with an
 //! [`Anchor`] it takes that plus the linear law's term (`anchor.rs`).
 
 mod anchor;

@@ -1,6 +1,6 @@
-//! The audit (docs/design.md section 15): how robust a controller is,
-//! measured against the worst disturbance a gradient search through the
-//! differentiable closed loop finds.
+//! The audit (docs/design.md, "The audit: the controller against its worst
+//! disturbance"): how robust a controller is, measured against the worst
+//! disturbance a gradient search through the differentiable closed loop finds.
 //!
 //! - **Worst-case cost** from starts `x0`: `sup_w J_T(x0; w)`, `J_T = int_0^T
 //!   [c(x, u(x)) - gamma^2 |w|^2] dt`, beside `J` with `w = 0`, with TPI's

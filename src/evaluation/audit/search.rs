@@ -1,11 +1,11 @@
 //! Gradient ascent on the disturbance signal through the rollout
-//! (docs/design.md section 15). Rows of the batch (starts, amplitudes,
-//! restarts) are independent problems: each keeps its own step size, grown
-//! after an accepted step and cut after a rejected one, so no row waits for
-//! another's scale. The step is taken along the L2 gradient (the gradient
-//! per step divided by `dt`), with size `alpha / (2 gamma^2)` at first: the
-//! Newton step of the `-gamma^2 |w|^2` term alone, so a step means the same
-//! at any `dt`.
+//! (docs/design.md, "The audit: the controller against its worst disturbance").
+//! Rows of the batch (starts, amplitudes, restarts) are independent problems:
+//! each keeps its own step size, grown after an accepted step and cut after a
+//! rejected one, so no row waits for another's scale. The step is taken along
+//! the L2 gradient (the gradient per step divided by `dt`), with size `alpha /
+//! (2 gamma^2)` at first: the Newton step of the `-gamma^2 |w|^2` term alone,
+//! so a step means the same at any `dt`.
 
 use burn::tensor::Tensor;
 use rand::SeedableRng;
@@ -332,8 +332,8 @@ const UNBOUNDED: f64 = 1e12;
 
 /// Maximise `objective` from the signals `w`, each row projected by
 /// `project(row, signal)` after every step; `observe(step, best)` sees the
-/// largest cost so far (of [`Objective::Gain`], the largest gain). Rows whose evaluation is not finite are stopped and
-/// marked unbounded.
+/// largest cost so far (of [`Objective::Gain`], the largest gain). Rows whose
+/// evaluation is not finite are stopped and marked unbounded.
 pub fn ascend(
     problem: &Problem,
     objective: Objective,

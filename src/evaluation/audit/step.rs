@@ -1,6 +1,7 @@
-//! The step an audit runs at (docs/design.md section 20): each
-//! controller's faithful step, halved while the loop's costs move at half
-//! of it, and the check of every figure at half the chosen step.
+//! The step an audit runs at (docs/design.md, "The closed loop, the greedy law,
+//! and a value tied to the cost"): each controller's faithful step, halved
+//! while the loop's costs move at half of it, and the check of every figure at
+//! half the chosen step.
 
 use super::plant::{AuditPlant, problem};
 use super::results::{GainAudit, StartAudit};

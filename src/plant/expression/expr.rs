@@ -1,8 +1,9 @@
 //! An expression of the states, controls and disturbances, with parameters
-//! already replaced by their values and constant parts folded: what the
-//! parser produces, what the host evaluates at single points (the checks,
-//! the operating point's weights, the linearity test), and what the tape
-//! (`tape.rs`) turns into tensor operations (docs/design.md section 14).
+//! already replaced by their values and constant parts folded: what the parser
+//! produces, what the host evaluates at single points (the checks, the
+//! operating point's weights, the linearity test), and what the tape
+//! (`tape.rs`) turns into tensor operations (docs/design.md, "Plants of your
+//! own: formulas and Rust").
 
 /// A plant signal an expression reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -1,8 +1,9 @@
-//! Linearity and input-affinity, decided on the formulas' trees: a plant
-//! whose formulas have degree at most 1 (the cost at most 2) at the origin
-//! *is* a linear plant (docs/design.md section 14); one of degree at most 1
-//! in its inputs, with a quadratic control cost, has an explicit greedy law
-//! (section 20).
+//! Linearity and input-affinity, decided on the formulas' trees: a plant whose
+//! formulas have degree at most 1 (the cost at most 2) at the origin *is* a
+//! linear plant (docs/design.md, "Plants of your own: formulas and Rust"); one
+//! of degree at most 1 in its inputs, with a quadratic control cost, has an
+//! explicit greedy law (docs/design.md, "The closed loop, the greedy law, and a
+//! value tied to the cost").
 
 use super::ExpressionPlantConfig;
 use super::check::{Compiled, Cost, compile};

@@ -1,11 +1,11 @@
 //! A plant written in the experiment file (`kind = "expression"`): named
 //! states, controls and disturbances, constants, one formula per state for
-//! `xdot`, and the cost as `Q`, `R` or a formula (docs/design.md section 14).
-//! The formulas are parsed and checked when the experiment loads, so a bad
-//! one is refused before any run; building the plant compiles the checked
-//! text again into a tape (microseconds, once per plant), which evaluates
-//! them as burn tensor operations on the batch (`tape.rs`), so autodiff
-//! reaches the policies through them as through the built-in plants.
+//! `xdot`, and the cost as `Q`, `R` or a formula (docs/design.md, "Plants of
+//! your own: formulas and Rust"). The formulas are parsed and checked when the
+//! experiment loads, so a bad one is refused before any run; building the plant
+//! compiles the checked text again into a tape (microseconds, once per plant),
+//! which evaluates them as burn tensor operations on the batch (`tape.rs`), so
+//! autodiff reaches the policies through them as through the built-in plants.
 //!
 //! Its rooms: the settings as written (`config.rs`), the names the
 //! formulas may use (`scope.rs`), the checks that compile them

@@ -3,7 +3,7 @@
 //! appears twice (in two dynamics, or in the dynamics and the cost) is one
 //! node and is computed once per call; each call then walks the tape once,
 //! each node a whole-batch tensor operation that autodiff records like any
-//! other (docs/design.md section 14).
+//! other (docs/design.md, "Plants of your own: formulas and Rust").
 
 use std::collections::HashMap;
 

@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 use crate::plant::Dims;
 use crate::validate::{Check, positive};
 
-/// The vehicle of docs/design.md section 5: parameters, model variant, utility.
+/// The vehicle of docs/design.md, "The vehicle (`vehicle`) and its evaluation":
+/// parameters, model variant, utility.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehiclePlantConfig {

@@ -1,8 +1,8 @@
-//! The single-track vehicle of the paper (eq. 31, docs/design.md section 5): state
-//! `[v_x, v_y, omega_r, phi, y]` relative to the reference path, control
-//! `[delta, a_x]`, disturbance `w = sin(beta)` from the road's side slope.
-//! Linear tyres; `full` is eq. 31 as written (non-affine in `delta`),
-//! `small-angle` the paper's training model.
+//! The single-track vehicle of the paper (eq. 31, docs/design.md, "The vehicle
+//! (`vehicle`) and its evaluation"): state `[v_x, v_y, omega_r, phi, y]`
+//! relative to the reference path, control `[delta, a_x]`, disturbance `w =
+//! sin(beta)` from the road's side slope. Linear tyres; `full` is eq. 31 as
+//! written (non-affine in `delta`), `small-angle` the paper's training model.
 
 mod config;
 
