@@ -22,7 +22,7 @@ use crate::experiment::Experiment;
 use crate::io::controller::greedy_law;
 use crate::io::{MetricsWriter, RunDir, Verdict, learning_curves};
 use crate::parallel::in_pool;
-use crate::plant::{NonlinearExactPlant, PlantConfig};
+use crate::plant::Exact;
 use crate::rollback::Event;
 use crate::state_set::StateSpace;
 use crate::trainer::checkpoint::{self, CheckpointState};
@@ -346,39 +346,28 @@ fn answer(
         None => greedy_law(experiment, networks.value.clone(), &compute)?.valid(),
     };
     let disturbance = networks.disturbance.as_ref().map(|d| d.valid());
-    match &experiment.plant {
-        PlantConfig::NonlinearExact(config) => {
-            answer.exact = Some(exact::compare(
-                &NonlinearExactPlant::new(config),
-                &value,
-                &policy,
-                disturbance.as_ref(),
-                &compute,
-            ));
-        }
-        PlantConfig::Expression(config) => {
-            let linearised = riccati_gain(experiment).ok().map(|parts| LinearisedLaw {
-                gain: parts.gain.transpose().as_slice().to_vec(),
-                control: parts.control,
-                bound: experiment.policy_bound(),
-                saturation: match &experiment.policy {
-                    PolicyConfig::Greedy(greedy) => greedy.saturation,
-                    _ => Saturation::Tanh,
-                },
-                p: parts.p.transpose().as_slice().to_vec(),
-                state: parts.state,
-            });
-            answer.exact = config.solution().map(|solution| {
-                exact::compare_solution(
-                    &solution,
-                    &StateSpace::new(&experiment.state_set),
-                    (&value, &policy, disturbance.as_ref()),
-                    linearised,
-                    &compute,
-                )
-            });
-        }
-        _ => {}
+    // A linear plant's answer is its Riccati gains, held above.
+    if let Some(solution) = experiment.plant.exact()
+        && !matches!(solution, Exact::Riccati(_))
+    {
+        let linearised = riccati_gain(experiment).ok().map(|parts| LinearisedLaw {
+            gain: parts.gain.transpose().as_slice().to_vec(),
+            control: parts.control,
+            bound: experiment.policy_bound(),
+            saturation: match &experiment.policy {
+                PolicyConfig::Greedy(greedy) => greedy.saturation,
+                _ => Saturation::Tanh,
+            },
+            p: parts.p.transpose().as_slice().to_vec(),
+            state: parts.state,
+        });
+        answer.exact = Some(exact::compare(
+            &solution,
+            &StateSpace::new(&experiment.state_set),
+            (&value, &policy, disturbance.as_ref()),
+            linearised,
+            &compute,
+        ));
     }
     Ok(answer)
 }

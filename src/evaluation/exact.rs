@@ -1,7 +1,9 @@
-//! The trained networks against a known nonlinear answer (`nonlinear-exact`,
-//! or a formula plant's `[plant.solution]`): relative RMS errors of `u`, `w`
-//! and `V` on a grid, the way the aircraft's gains are held against the
-//! Riccati solution.
+//! The trained networks against a known nonlinear answer
+//! ([`PlantConfig::exact`]: `nonlinear-exact`, or a formula plant's
+//! `[plant.solution]`): relative RMS errors of `u`, `w` and `V` on a grid,
+//! the way the aircraft's gains are held against the Riccati solution.
+//!
+//! [`PlantConfig::exact`]: crate::plant::PlantConfig::exact
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -10,7 +12,7 @@ use serde::Serialize;
 use crate::approximator::{Approximator, Policy, Saturation, Value};
 use crate::closed_loop::Law;
 use crate::compute::{Compute, to_vec};
-use crate::plant::{NonlinearExactPlant, Solution};
+use crate::plant::Exact;
 use crate::state_set::StateSpace;
 
 /// Points per axis of a grid (two states); more states are sampled.
@@ -122,45 +124,24 @@ fn grid(low: &[f64], high: &[f64]) -> Vec<Vec<f64>> {
         .collect()
 }
 
-/// `nonlinear-exact` on the grid over `[-1, 1]^2`.
+/// The networks against a plant's exact answer: `nonlinear-exact` on the
+/// grid over `[-1, 1]^2`; a formula plant's `[plant.solution]` on a grid over
+/// the initial box (two states, a uniform initial distribution; mean +- 2
+/// std for a normal one, inside the bounds) or at states drawn from the
+/// initial distribution.
 pub fn compare(
-    plant: &NonlinearExactPlant,
-    value: &Value,
-    policy: &Law,
-    disturbance: Option<&Policy>,
-    compute: &Compute,
-) -> ExactComparison {
-    let points = grid(&[-1.0, -1.0], &[1.0, 1.0]);
-    let exact: Vec<_> = points
-        .iter()
-        .map(|p| {
-            let (v, u, w) = plant.solution([p[0], p[1]]);
-            (v, vec![u], vec![w])
-        })
-        .collect();
-    let over = format!("on a {GRID} x {GRID} grid over [-1, 1]^2");
-    compare_at(
-        &points,
-        &exact,
-        over,
-        (value, policy, disturbance),
-        None,
-        compute,
-    )
-}
-
-/// A formula plant's `[plant.solution]`, on a grid over the initial box
-/// (two states, a uniform initial distribution; mean +- 2 std for a normal
-/// one, inside the bounds) or at states drawn from the initial distribution.
-pub fn compare_solution(
-    solution: &Solution,
+    exact: &Exact,
     space: &StateSpace,
     nets: (&Value, &Law, Option<&Policy>),
     linearised: Option<LinearisedLaw>,
     compute: &Compute,
 ) -> ExactComparison {
-    let (points, over) = match space.lower().len() {
-        2 => {
+    let (points, over) = match (exact, space.lower().len()) {
+        (Exact::NonlinearExact(_), _) => (
+            grid(&[-1.0, -1.0], &[1.0, 1.0]),
+            format!("on a {GRID} x {GRID} grid over [-1, 1]^2"),
+        ),
+        (_, 2) => {
             let (low, high) = space.initial_box();
             (
                 grid(&low, &high),
@@ -176,8 +157,14 @@ pub fn compare_solution(
             (points, format!("at {SAMPLES} initial states"))
         }
     };
-    let exact: Vec<_> = points.iter().map(|x| solution.at_state(x)).collect();
-    compare_at(&points, &exact, over, nets, linearised, compute)
+    let answers: Vec<_> = points
+        .iter()
+        .map(|x| {
+            let a = exact.at(x);
+            (a.value, a.control, a.disturbance)
+        })
+        .collect();
+    compare_at(&points, &answers, over, nets, linearised, compute)
 }
 
 /// The networks, and the linearisation where given, against `(V*, u*, w*)`

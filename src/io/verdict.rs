@@ -179,7 +179,11 @@ next: {advice}"
                 "the start's controller is better than the trained one; audit both (`tpi audit -c RUN -c riccati`) and see docs/usage.md, \"When a run fails\"".to_string(),
             );
         }
-        let pressed = self.at_floor.filter(|share| *share > PRESSED);
+        // A floor that holds where the residual already vanishes is the
+        // answer (`nonlinear-exact`'s `V*` is its quadratic), not a press.
+        let pressed = self
+            .at_floor
+            .filter(|share| *share > PRESSED && self.abs_h_over_l > CONVERGED);
         if let Some(share) = pressed {
             advice.push(format!(
                 "the value sits at its form's floor (V = g(0) q: the network's output below 1e-3) on {:.0}% of the state set, so it learns nothing there; with the prior's default form `one-plus` (V >= c q), `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower, which settles the pendulum but not the vehicle (docs/usage.md, \"When a run fails\")",
@@ -294,6 +298,17 @@ mod tests {
             floored
                 .line()
                 .contains("at its floor on 97% of the state set")
+        );
+        // At the floor with a vanishing residual: the floor is the answer.
+        let answered = Verdict {
+            abs_h_over_l: 1e-4,
+            settled: true,
+            ..floored
+        };
+        assert!(
+            !answered.advice().is_some_and(|a| a.contains("floor")),
+            "{:?}",
+            answered.advice()
         );
         let loses = Verdict {
             worst_estimate: Some([3.0, 2.0]),

@@ -3,6 +3,7 @@
 //! reaches the policies through them; it never needs an affine split. The
 //! vehicle also has them as one fused operation ([`fused`]) for training.
 
+mod exact;
 mod expression;
 pub mod fused;
 mod library;
@@ -12,6 +13,7 @@ mod nonlinear_exact;
 mod symmetry;
 mod vehicle;
 
+pub use exact::{Answer, Exact};
 pub use expression::{
     Binary, ExpressionPlant, ExpressionPlantConfig, FormulaLaw, Function, OperatingPointConfig,
     Solution, SolutionConfig, Step, Symbol, Tape, product_power,

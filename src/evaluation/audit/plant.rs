@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::evaluation::hinf::{hinf_norm, output_weight, spectral_abscissa};
 use crate::experiment::Experiment;
 use crate::gare::dmatrix;
-use crate::plant::{self, NonlinearExactPlant, Plant, PlantConfig, linearise};
+use crate::plant::{self, Plant, linearise};
 use crate::state_set::StateSpace;
 
 /// `V*(x)`, where it is known.
@@ -47,22 +47,13 @@ impl AuditPlant {
         self.plant.operating_point().gamma
     }
 
-    /// The exact value at `x`, where known: `x'Px` for a linear plant, the
-    /// formula for `nonlinear-exact`.
+    /// The exact value at `x`, where the plant knows it
+    /// ([`PlantConfig::exact`]).
+    ///
+    /// [`PlantConfig::exact`]: crate::plant::PlantConfig::exact
     pub fn v_star(&self) -> Option<ExactValue> {
-        if let Some(linear) = self.experiment.plant.as_linear() {
-            let solution = crate::evaluation::solve_gare(&linear).ok()?;
-            let p = solution.p;
-            return Some(Box::new(move |x: &[f64]| {
-                let x = nalgebra::DVector::from_column_slice(x);
-                (x.transpose() * &p * &x)[(0, 0)]
-            }));
-        }
-        if let PlantConfig::NonlinearExact(config) = &self.experiment.plant {
-            let exact = NonlinearExactPlant::new(config);
-            return Some(Box::new(move |x: &[f64]| exact.solution([x[0], x[1]]).0));
-        }
-        None
+        let exact = self.experiment.plant.exact()?;
+        Some(Box::new(move |x: &[f64]| exact.value(x)))
     }
 
     /// The starts the settings name, checked against the plant.
