@@ -497,8 +497,30 @@ fn eval_prints_json_and_train_help_lists_every_built_in() {
         out.to_str().unwrap(),
     ]);
     let json: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
-    let i_phi = json["i_phi_deg"].as_f64().unwrap();
-    assert!(i_phi > 0.1 && i_phi < 2.0, "{json}");
+    // I_phi and I_y are the RMS of the errors the trajectory file holds
+    // (docs/design.md, "The vehicle (`vehicle`) and its evaluation").
+    let csv = std::fs::read_to_string(json["csv"].as_str().unwrap()).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (e_phi, e_y) = (column("e_phi_rad"), column("e_y_m"));
+    let (mut phi, mut y, mut rows) = (0.0, 0.0, 0.0);
+    for line in lines {
+        let values: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        phi += values[e_phi] * values[e_phi];
+        y += values[e_y] * values[e_y];
+        rows += 1.0;
+    }
+    let (i_phi, i_y) = ((phi / rows).sqrt().to_degrees(), (y / rows).sqrt());
+    for (key, expected) in [("i_phi_deg", i_phi), ("i_y_m", i_y)] {
+        let got = json[key].as_f64().unwrap();
+        assert!(
+            (got - expected).abs() <= 1e-12 * expected,
+            "{key} {got} against {expected}"
+        );
+    }
+    // On the road at 1 deg: the Riccati controller tracks within a degree.
+    assert!(i_phi < 1.0 && i_y < 0.01, "{json}");
     let help = ok(&["train", "--help"]);
     for name in tpi::experiment::builtin_names() {
         assert!(help.contains(name), "{name} missing from train --help");

@@ -237,8 +237,21 @@ fn a_run_records_its_diagnostics_and_value_check() {
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["verdict"]["calibrated"], true);
     assert!(summary["value_check"]["median_ratio"].is_number());
+    // Against the exact answer: measured u 7.3% and V 0.97% at 1000
+    // iterations, where the linearisation alone gives 14.7% and 6.9%.
     let exact = &summary["exact"];
-    assert!(exact["u_relative_rms"].as_f64().unwrap() < 0.2, "{exact}");
+    let error = |entry: &serde_json::Value, key: &str| entry[key].as_f64().unwrap();
+    let (u, v) = (
+        error(exact, "u_relative_rms"),
+        error(exact, "v_relative_rms"),
+    );
+    let linearised = &exact["linearised"];
+    assert!(u < 0.1 && v < 0.02, "{exact}");
+    assert!(
+        u < 0.7 * error(linearised, "u_relative_rms")
+            && v < 0.3 * error(linearised, "v_relative_rms"),
+        "{exact}"
+    );
 
     let export = dir.join("best.safetensors");
     let out = ok(&[

@@ -369,12 +369,27 @@ fn extreme_inputs_do_not_panic() {
     // Stable plant, zero weight: P = 0.
     let sol = solve(&-DMatrix::identity(3, 3), &p.b, &p.d, &zero3, &p.r, 1.0).unwrap();
     assert_eq!(sol.p.norm(), 0.0);
+    // Scaled to the edge of f64: refused, or a solution that is one (finite,
+    // symmetric, its residual small against the equation's terms).
     for scale in [1e-300, 1e-150, 1e150, 1e300] {
-        let _ = solve(&(&p.a * scale), &p.b, &p.d, &p.q, &p.r, 5.0);
-        let _ = solve(&p.a, &(&p.b * scale), &p.d, &p.q, &p.r, 5.0);
-        let _ = solve(&p.a, &p.b, &p.d, &(&p.q * scale), &p.r, 5.0);
-        let _ = solve(&p.a, &p.b, &p.d, &p.q, &(&p.r * scale), 5.0);
-        let _ = p.solve(scale);
+        for (what, result) in [
+            ("A", solve(&(&p.a * scale), &p.b, &p.d, &p.q, &p.r, 5.0)),
+            ("B", solve(&p.a, &(&p.b * scale), &p.d, &p.q, &p.r, 5.0)),
+            ("Q", solve(&p.a, &p.b, &p.d, &(&p.q * scale), &p.r, 5.0)),
+            ("R", solve(&p.a, &p.b, &p.d, &p.q, &(&p.r * scale), 5.0)),
+            ("gamma", p.solve(scale)),
+        ] {
+            if let Ok(sol) = result {
+                let finite = sol.p.iter().all(|v| v.is_finite());
+                let asymmetry = (&sol.p - sol.p.transpose()).norm();
+                assert!(
+                    finite && asymmetry <= 1e-9 * sol.p.norm() && sol.relative_residual < 1e-6,
+                    "{what} x {scale:e}: P {} with relative residual {:e}",
+                    sol.p,
+                    sol.relative_residual
+                );
+            }
+        }
     }
     // Uncontrollable unstable mode: not stabilisable.
     let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0]);

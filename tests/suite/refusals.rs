@@ -378,8 +378,13 @@ fn an_experiment_extends_another_key_by_key() {
     let mut expected = Experiment::load("aircraft").unwrap();
     expected.name = "aircraft-decay".into();
     expected.iterations = 8000;
-    expected.optimizer.schedule = decay.optimizer.schedule.clone();
-    assert!(decay.optimizer.schedule.is_some());
+    // The schedule as the test writes it, not as the file was read.
+    expected.optimizer.schedule = Some(
+        toml::from_str(
+            "kind = \"exponential\"\ndecay = 0.999\nstart = 3000\nnetworks = [\"value\"]\n",
+        )
+        .unwrap(),
+    );
     assert_eq!(decay, expected);
     // A file extends a file beside it; a key inside a table overrides only itself.
     let dir = scratch("extends");

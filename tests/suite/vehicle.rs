@@ -265,17 +265,17 @@ fn small(name: &str) -> Experiment {
 }
 
 #[test]
-fn a_small_run_lowers_the_value_loss_from_its_peak() {
+fn a_small_run_lowers_the_value_loss_from_its_start() {
     let experiment = small_vehicle();
     let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
     let losses: Vec<f64> = (0..experiment.iterations)
         .map(|_| trainer.iterate().unwrap().mean_abs_h)
         .collect();
-    let peak = losses.iter().copied().fold(f64::MIN, f64::max);
-    let last: f64 = losses[losses.len() - 20..].iter().sum::<f64>() / 20.0;
+    let mean = |l: &[f64]| l.iter().sum::<f64>() / l.len() as f64;
+    let (first, last) = (mean(&losses[..20]), mean(&losses[losses.len() - 20..]));
     assert!(
-        last < 0.5 * peak,
-        "mean|H| over the last 20 iterations {last} vs peak {peak}"
+        last < 0.5 * first,
+        "mean|H| over the last 20 iterations {last} against the first 20's {first}"
     );
 }
 
