@@ -265,17 +265,30 @@ fn small(name: &str) -> Experiment {
 }
 
 #[test]
-fn a_small_run_lowers_the_value_loss_from_its_start() {
+fn a_small_run_lowers_the_value_loss_from_its_start_and_below_a_held_values() {
     let experiment = small_vehicle();
-    let mut trainer = Trainer::new(&experiment).expect("a valid experiment");
-    let losses: Vec<f64> = (0..experiment.iterations)
-        .map(|_| trainer.iterate().unwrap().mean_abs_h)
-        .collect();
+    let run = |experiment: &Experiment| -> Vec<f64> {
+        let mut trainer = Trainer::new(experiment).expect("a valid experiment");
+        (0..experiment.iterations)
+            .map(|_| trainer.iterate().unwrap().mean_abs_h)
+            .collect()
+    };
+    let losses = run(&experiment);
+    let mut frozen = experiment.clone();
+    frozen.optimizer.lr_value = 0.0;
+    let frozen = run(&frozen);
     let mean = |l: &[f64]| l.iter().sum::<f64>() / l.len() as f64;
     let (first, last) = (mean(&losses[..20]), mean(&losses[losses.len() - 20..]));
+    let held = mean(&frozen[frozen.len() - 20..]);
     assert!(
         last < 0.5 * first,
         "mean|H| over the last 20 iterations {last} against the first 20's {first}"
+    );
+    // The value's own learning counts: with it held the loss ends higher
+    // (measured: 3.34 learnt, 5.77 held).
+    assert!(
+        last < 0.75 * held,
+        "mean|H| {last} learnt against {held} held"
     );
 }
 
