@@ -1,8 +1,8 @@
 //! The audit against independent truth: the rollout's gradient in `w`
 //! against central differences, the H-infinity norm against closed forms
 //! and a frequency sweep, the aircraft's exact game controller (and a
-//! trained one) against `x0' P x0` and the loop's norm, `nonlinear-exact`'s
-//! `u*` against `V*`, and the command line's errors.
+//! trained one) against `x0' P x0` and the loop's norm, and the command
+//! line's errors (the exact games and the options: `audit_options.rs`).
 
 use crate::common;
 
@@ -260,59 +260,6 @@ fn the_aircrafts_game_controller_attains_x0_p_x0_and_the_loops_norm() {
         trained_step: None,
     };
     assert_attains(&audit_aircraft(&target, &trained), 0.02);
-}
-
-/// Each exact game's `u*` attains `V*` against its worst disturbance, and
-/// a weaker law pays more; `V*` comes from the plant, a formula plant's
-/// from its `[plant.solution]` (`skewed`).
-#[test]
-fn an_exact_games_u_star_attains_v_star() {
-    for (name, u_star, weak) in [
-        (
-            "nonlinear-exact",
-            "formula:-(cos(2*x1) + 2)*x2",
-            "formula:-x2",
-        ),
-        ("skewed", "formula:-(2 + x1/2)*x2", "formula:-x2"),
-    ] {
-        let target = target(Experiment::load(name).unwrap());
-        let exact = controller::load(&spec(u_star), &target.experiment, &target.compute).unwrap();
-        let mut settings = AuditSettings::defaults(&target.experiment, 10.0);
-        settings.starts = Starts::Drawn { count: 8, seed: 1 };
-        let starts = target.starts(&settings.starts).unwrap();
-        let (audits, _, _) = worst_cost(
-            &target,
-            &exact,
-            &settings,
-            &starts,
-            &mut Vec::new(),
-            &mut |_, _, _| {},
-        )
-        .unwrap();
-        for s in &audits {
-            let v = s.v_star.unwrap_or_else(|| panic!("{name}: no V*"));
-            assert!(
-                (s.j_worst - v).abs() <= 0.02 * v,
-                "{name}: sup J {} against V* {v} from {:?}",
-                s.j_worst,
-                s.state
-            );
-        }
-        // A worse controller pays more than V* against its worst disturbance.
-        let weak = controller::load(&spec(weak), &target.experiment, &target.compute).unwrap();
-        let (weak, _, _) = worst_cost(
-            &target,
-            &weak,
-            &settings,
-            &starts,
-            &mut Vec::new(),
-            &mut |_, _, _| {},
-        )
-        .unwrap();
-        for s in &weak {
-            assert!(s.j_worst > 1.02 * s.v_star.unwrap(), "{name}: {s:?}");
-        }
-    }
 }
 
 #[test]
