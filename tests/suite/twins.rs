@@ -244,3 +244,62 @@ fn each_control_has_its_own_error_and_the_whole_lies_between() {
         assert!(low < high && (low..=high).contains(&whole), "{entry}");
     }
 }
+
+/// The 5-state twin is a well-posed game: its `u*` attains `V*` against
+/// the audit's worst disturbance (the saddle point, found without any
+/// training) and keeps every path in the twin's state set, where with the
+/// vehicle's bounds on `v_y` and `omega` every path leaves it (the twin's
+/// weak tyres: docs/results.md, "The floor twin").
+#[test]
+fn the_five_state_twins_exact_law_attains_v_star_inside_its_state_set() {
+    use tpi::compute::{BackendKind, Compute};
+    use tpi::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule, worst_cost};
+    use tpi::io::controller::{self, ControllerSpec};
+    let experiment = Experiment::load("floor-twin-5").unwrap();
+    let PlantConfig::Expression(config) = &experiment.plant else {
+        panic!("a formula plant")
+    };
+    let u_star = format!(
+        "formula:{}",
+        config.solution.as_ref().unwrap().control.join(";")
+    );
+    let mut vehicles = experiment.clone();
+    vehicles.state_set.lower[1..3].copy_from_slice(&[-3.0, -2.0]);
+    vehicles.state_set.upper[1..3].copy_from_slice(&[3.0, 2.0]);
+    for (experiment, inside) in [(experiment, true), (vehicles, false)] {
+        let compute = Compute::new(BackendKind::Flex, experiment.precision);
+        let target = AuditPlant::new(experiment, compute);
+        let law = controller::load(
+            &ControllerSpec::parse(&u_star).unwrap(),
+            &target.experiment,
+            &target.compute,
+        )
+        .unwrap();
+        let mut settings = AuditSettings::defaults(&target.experiment, 10.0);
+        settings.starts = Starts::Drawn { count: 4, seed: 0 };
+        settings.ascent.steps = 2;
+        // Within RK4's stability for the loop's fastest mode (-57 per second:
+        // the default T/200 = 0.05 s is just outside it).
+        settings.dt = 0.01;
+        settings.step = StepRule::Given;
+        let starts = target.starts(&settings.starts).unwrap();
+        let (audits, _, _) = worst_cost(
+            &target,
+            &law,
+            &settings,
+            &starts,
+            &mut Vec::new(),
+            &mut |_, _, _| {},
+        )
+        .unwrap();
+        for s in &audits {
+            let v = s.v_star.unwrap();
+            assert!(
+                (s.j_worst - v).abs() <= 0.01 * v,
+                "sup J {} against V* {v}",
+                s.j_worst
+            );
+            assert_eq!(s.left_state_set, !inside, "{:?}", s.state);
+        }
+    }
+}
