@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use super::header::AuditHeader;
-use crate::evaluation::audit::ControllerAudit;
+use crate::evaluation::audit::{ControllerAudit, GainAudit, StartAudit};
 
 fn number(v: f64) -> String {
     if v.is_finite() {
@@ -117,50 +117,98 @@ pub fn table(header: &AuditHeader, audits: &[ControllerAudit]) -> String {
     out
 }
 
+/// The columns of `audit.csv`, in order; [`start_row`] and [`gain_row`]
+/// fill one value per column.
+const CSV_COLUMNS: [&str; 16] = [
+    "controller",
+    "kind",
+    "index",
+    "state_or_amplitude",
+    "j_zero",
+    "j_trained_disturbance",
+    "j_worst",
+    "j_worst_half_horizon",
+    "v_trained",
+    "v_star",
+    "gain",
+    "gain_half_horizon",
+    "gain_extrapolated",
+    "energy",
+    "search",
+    "flag",
+];
+
+/// A start's row: its costs and values, no gain.
+fn start_row(label: &str, i: usize, s: &StartAudit) -> [String; 16] {
+    let state: Vec<String> = s.state.iter().map(|v| v.to_string()).collect();
+    let flag = if s.left_state_set {
+        "left_state_set"
+    } else {
+        ""
+    };
+    [
+        label.to_string(),
+        "start".into(),
+        i.to_string(),
+        format!("\"{}\"", state.join(" ")),
+        number(s.j_zero),
+        opt(s.j_trained_disturbance),
+        number(s.j_worst),
+        opt(s.j_worst_half_horizon),
+        opt(s.v_trained),
+        opt(s.v_star),
+        String::new(),
+        String::new(),
+        String::new(),
+        String::new(),
+        s.search.to_string(),
+        flag.into(),
+    ]
+}
+
+/// An amplitude's row: its gain, no cost.
+fn gain_row(label: &str, i: usize, g: &GainAudit) -> [String; 16] {
+    let flag = if g.below_gamma {
+        "below_gamma"
+    } else {
+        "exceeds_gamma"
+    };
+    [
+        label.to_string(),
+        "gain".into(),
+        i.to_string(),
+        g.amplitude.to_string(),
+        String::new(),
+        String::new(),
+        String::new(),
+        String::new(),
+        String::new(),
+        String::new(),
+        number(g.gain),
+        opt(g.gain_half_horizon),
+        opt(g.gain_extrapolated),
+        number(g.energy),
+        g.search.to_string(),
+        flag.into(),
+    ]
+}
+
 /// `audit.csv`: a row per start and per amplitude of each controller.
 pub fn csv(audits: &[ControllerAudit]) -> String {
-    let mut out = String::from(
-        "controller,kind,index,state_or_amplitude,j_zero,j_trained_disturbance,j_worst,j_worst_half_horizon,v_trained,v_star,gain,gain_half_horizon,gain_extrapolated,energy,search,flag\n",
-    );
+    let mut out = format!("{}\n", CSV_COLUMNS.join(","));
     for a in audits {
-        for (i, s) in a.starts.iter().enumerate() {
-            let state: Vec<String> = s.state.iter().map(|v| v.to_string()).collect();
-            let _ = writeln!(
-                out,
-                "{},start,{i},\"{}\",{},{},{},{},{},{},,,,,{},{}",
-                a.label,
-                state.join(" "),
-                number(s.j_zero),
-                opt(s.j_trained_disturbance),
-                number(s.j_worst),
-                opt(s.j_worst_half_horizon),
-                opt(s.v_trained),
-                opt(s.v_star),
-                s.search,
-                if s.left_state_set {
-                    "left_state_set"
-                } else {
-                    ""
-                }
-            );
-        }
-        for (i, g) in a.gains.iter().enumerate() {
-            let _ = writeln!(
-                out,
-                "{},gain,{i},{},,,,,,,{},{},{},{},{},{}",
-                a.label,
-                g.amplitude,
-                number(g.gain),
-                opt(g.gain_half_horizon),
-                opt(g.gain_extrapolated),
-                number(g.energy),
-                g.search,
-                if g.below_gamma {
-                    "below_gamma"
-                } else {
-                    "exceeds_gamma"
-                }
-            );
+        let starts = a
+            .starts
+            .iter()
+            .enumerate()
+            .map(|(i, s)| start_row(&a.label, i, s));
+        let gains = a
+            .gains
+            .iter()
+            .enumerate()
+            .map(|(i, g)| gain_row(&a.label, i, g));
+        for row in starts.chain(gains) {
+            let _ = writeln!(out, "{}", row.join(","));
         }
     }
     out
