@@ -12,14 +12,14 @@ use serde_json::json;
 
 use crate::approximator::{Approximator, BlendValues, Networks, PriorValues, Value, monomials};
 use crate::approximator::{PolicyConfig, Saturation};
-use crate::closed_loop::{Law, StepCheck};
+use crate::closed_loop::StepCheck;
 use crate::compute::Compute;
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::riccati_gain;
 use crate::evaluation::exact::{self, ExactComparison, LinearisedLaw};
+use crate::evaluation::law::run_law;
 use crate::evaluation::{RiccatiComparison, compare_with_gare, solve_gare};
 use crate::experiment::Experiment;
-use crate::io::controller::greedy_law;
 use crate::io::{MetricsWriter, RunDir, Verdict, learning_curves};
 use crate::parallel::in_pool;
 use crate::plant::Exact;
@@ -341,10 +341,13 @@ fn answer(
     }
     let compute = Compute::new(experiment.backend, experiment.precision);
     let value = networks.value.valid();
-    let policy = match &networks.policy {
-        Some(p) => Law::Policy(p.valid()),
-        None => greedy_law(experiment, networks.value.clone(), &compute)?.valid(),
-    };
+    let policy = run_law(
+        experiment,
+        networks.policy.clone(),
+        networks.value.clone(),
+        &compute,
+    )?
+    .valid();
     let disturbance = networks.disturbance.as_ref().map(|d| d.valid());
     // A linear plant's answer is its Riccati gains, held above.
     if let Some(solution) = experiment.plant.exact()

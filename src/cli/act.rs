@@ -6,10 +6,9 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use crate::closed_loop::Law;
 use crate::compute::{BackendKind, Compute, to_vec};
 use crate::error::{Error, Result};
-use crate::io::controller::greedy_law;
+use crate::evaluation::law::run_law;
 use crate::io::export::read_policy;
 use crate::io::significant;
 use crate::plant;
@@ -44,10 +43,12 @@ pub fn run(args: ActArgs) -> Result<()> {
             .clone();
         let (inputs, outputs) = (labels.states, labels.controls);
         let compute = Compute::new(BackendKind::default(), experiment.precision);
-        let law = match loaded.networks.policy {
-            Some(policy) => Law::Policy(policy),
-            None => greedy_law(experiment, loaded.networks.value, &compute)?,
-        };
+        let law = run_law(
+            experiment,
+            loaded.networks.policy,
+            loaded.networks.value,
+            &compute,
+        )?;
         (law, compute, inputs, outputs)
     };
     let x = parse_state(&args.state, &inputs)?;

@@ -3,6 +3,7 @@
 pub mod audit;
 pub mod exact;
 pub mod hinf;
+pub mod law;
 mod riccati;
 pub mod robustness;
 pub mod simulation;

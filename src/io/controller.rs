@@ -7,16 +7,15 @@
 //! [`Controller`] around a [`Law`] of the closed loop.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use burn::module::Module;
 
-use crate::approximator::Value;
-use crate::closed_loop::{GreedyLaw, Law};
+use crate::closed_loop::Law;
 use crate::compute::{BackendKind, Compute};
 use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::{self, Controller, compute_for};
 use crate::evaluation::audit::{AuditSettings, Audits, Progress, audit_all};
+use crate::evaluation::law::{greedy_law, run_law};
 use crate::evaluation::tracking;
 use crate::experiment::{Algorithm, Experiment};
 use crate::io::export::{read_experiment_name, read_policy};
@@ -134,13 +133,10 @@ pub fn load(
             let run = &loaded.state.experiment;
             same_plant(path, run, experiment)?;
             let networks = loaded.networks;
-            let law = match networks.policy {
-                Some(policy) => Law::Policy(policy).no_grad(),
-                None => greedy_law(run, networks.value.clone(), compute)?,
-            };
+            let law = run_law(run, networks.policy, networks.value.clone(), compute)?;
             Ok(Controller {
                 label: trained_label(run),
-                law,
+                law: law.no_grad(),
                 disturbance: networks.disturbance.map(Module::no_grad),
                 value: Some(networks.value.no_grad()),
                 trained_step: Some(run.state_set.dt),
@@ -222,21 +218,13 @@ pub fn vehicle_run(path: &Path) -> Result<(Experiment, usize, Law)> {
     let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
     let run = loaded.state.experiment;
     let compute = Compute::new(BackendKind::default(), run.precision);
-    let law = match loaded.networks.policy {
-        Some(policy) => Law::Policy(policy),
-        None => greedy_law(&run, loaded.networks.value, &compute)?,
-    };
+    let law = run_law(
+        &run,
+        loaded.networks.policy,
+        loaded.networks.value,
+        &compute,
+    )?;
     Ok((run, loaded.state.iteration, law))
-}
-
-/// The greedy law of `value` for `run`'s plant (built in `compute`), with
-/// [`Experiment::greedy_config`]; an error for a plant that is not affine
-/// in its inputs.
-pub fn greedy_law(run: &Experiment, value: Value, compute: &Compute) -> Result<Law> {
-    let model: Arc<dyn plant::Plant> = Arc::from(plant::build(&run.plant, compute));
-    GreedyLaw::new(model, &run.greedy_config(), value, compute)
-        .map(Law::Greedy)
-        .map_err(|e| Error::input(format!("`{}`: {e}", run.name)))
 }
 
 /// A run's controller is audited with `experiment`'s: one plant for all.

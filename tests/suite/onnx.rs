@@ -23,8 +23,8 @@ use tpi::approximator::{
 };
 use tpi::closed_loop::Law;
 use tpi::compute::{Compute, to_vec};
+use tpi::evaluation::law::greedy_law;
 use tpi::experiment::Experiment;
-use tpi::io::controller::greedy_law;
 use tpi::io::export::read_policy;
 use tpi::plant;
 use tpi::trainer::networks::{self, Weights};
