@@ -28,12 +28,12 @@ fn f64_experiment(name: &str) -> Experiment {
     e
 }
 
-fn target(experiment: Experiment) -> AuditPlant {
+pub(super) fn target(experiment: Experiment) -> AuditPlant {
     let compute = Compute::new(BackendKind::Flex, experiment.precision);
     AuditPlant::new(experiment, compute)
 }
 
-fn spec(text: &str) -> ControllerSpec {
+pub(super) fn spec(text: &str) -> ControllerSpec {
     ControllerSpec::parse(text).unwrap()
 }
 

@@ -3,20 +3,11 @@
 //! that reach its search (`--w-max`, `--restarts`, `--integrator`) and the
 //! ones it refuses.
 
+use crate::audit::{spec, target};
 use crate::common::{assert_input_error, ok, scratch, tpi};
-use tpi::compute::{BackendKind, Compute};
-use tpi::evaluation::audit::{AuditPlant, AuditSettings, Starts, worst_cost};
+use tpi::evaluation::audit::{AuditSettings, Starts, worst_cost};
 use tpi::experiment::Experiment;
-use tpi::io::controller::{self, ControllerSpec};
-
-fn target(experiment: Experiment) -> AuditPlant {
-    let compute = Compute::new(BackendKind::Flex, experiment.precision);
-    AuditPlant::new(experiment, compute)
-}
-
-fn spec(text: &str) -> ControllerSpec {
-    ControllerSpec::parse(text).unwrap()
-}
+use tpi::io::controller;
 
 /// Each exact game's `u*` attains `V*` against its worst disturbance, and
 /// a weaker law pays more; `V*` comes from the plant, a formula plant's

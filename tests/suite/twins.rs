@@ -162,26 +162,29 @@ fn the_default_prior_sits_at_its_floor_on_the_twin_and_the_unit_form_learns_it()
     assert!(floor < 0.1, "floor share {floor}");
 }
 
-/// The linearisation's reference errors in `summary.json` against the same
-/// errors computed here from the twin's formulas: on `floor-twin`, `P = I`,
-/// so the clipped Riccati law is `clip(-(x1 + x2), 1/2)` and `q = x1^2 +
-/// x2^2`, over the 41 x 41 grid of the initial box.
-#[test]
-fn the_exact_check_states_the_linearisations_errors_beside_the_runs() {
-    let dir = scratch("floor-twin-reference");
-    let run = dir.join("run");
+/// `summary.json` of five iterations of the built-in `name`.
+fn five_iterations(name: &str) -> serde_json::Value {
+    let run = scratch(&format!("{name}-five")).join("run");
     ok(&[
         "train",
         "-e",
-        "floor-twin",
+        name,
         "--iterations",
         "5",
         "--quiet",
         "--out",
         s(&run),
     ]);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The linearisation's reference errors in `summary.json` against the same
+/// errors computed here from the twin's formulas: on `floor-twin`, `P = I`,
+/// so the clipped Riccati law is `clip(-(x1 + x2), 1/2)` and `q = x1^2 +
+/// x2^2`, over the 41 x 41 grid of the initial box.
+#[test]
+fn the_exact_check_states_the_linearisations_errors_beside_the_runs() {
+    let summary = five_iterations("floor-twin");
     let linearised = &summary["exact"]["linearised"];
     let (mut du, mut nu, mut dv, mut nv) = (0.0, 0.0, 0.0, 0.0);
     for i in 0..41 {
@@ -217,20 +220,7 @@ fn the_exact_check_states_the_linearisations_errors_beside_the_runs() {
 /// them (it is their mean weighted by each `u*_i`'s size).
 #[test]
 fn each_control_has_its_own_error_and_the_whole_lies_between() {
-    let dir = scratch("floor-twin-4-each");
-    let run = dir.join("run");
-    ok(&[
-        "train",
-        "-e",
-        "floor-twin-4",
-        "--iterations",
-        "5",
-        "--quiet",
-        "--out",
-        s(&run),
-    ]);
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let summary = five_iterations("floor-twin-4");
     for entry in [&summary["exact"], &summary["exact"]["linearised"]] {
         let each: Vec<f64> = entry["u_each_relative_rms"]
             .as_array()
