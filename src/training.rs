@@ -11,11 +11,9 @@ use burn::module::Module;
 use serde_json::json;
 
 use crate::approximator::{Approximator, BlendValues, Networks, PriorValues, Value, monomials};
-use crate::approximator::{PolicyConfig, Saturation};
 use crate::closed_loop::StepCheck;
 use crate::compute::Compute;
 use crate::error::{Error, Result};
-use crate::evaluation::audit::controller::riccati_gain;
 use crate::evaluation::exact::{self, ExactComparison, LinearisedLaw};
 use crate::evaluation::law::run_law;
 use crate::evaluation::{RiccatiComparison, compare_with_gare, solve_gare};
@@ -353,22 +351,11 @@ fn answer(
     if let Some(solution) = experiment.plant.exact()
         && !matches!(solution, Exact::Riccati(_))
     {
-        let linearised = riccati_gain(experiment).ok().map(|parts| LinearisedLaw {
-            gain: parts.gain.transpose().as_slice().to_vec(),
-            control: parts.control,
-            bound: experiment.policy_bound(),
-            saturation: match &experiment.policy {
-                PolicyConfig::Greedy(greedy) => greedy.saturation,
-                _ => Saturation::Tanh,
-            },
-            p: parts.p.transpose().as_slice().to_vec(),
-            state: parts.state,
-        });
         answer.exact = Some(exact::compare(
             &solution,
             &StateSpace::new(&experiment.state_set),
             (&value, &policy, disturbance.as_ref()),
-            linearised,
+            LinearisedLaw::of(experiment),
             &compute,
         ));
     }

@@ -9,9 +9,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use crate::approximator::{Approximator, Policy, Saturation, Value};
+use crate::approximator::{Approximator, Policy, PolicyConfig, Saturation, Value};
 use crate::closed_loop::Law;
 use crate::compute::{Compute, to_vec};
+use crate::evaluation::audit::controller::riccati_gain;
+use crate::experiment::Experiment;
 use crate::plant::Exact;
 use crate::state_set::StateSpace;
 
@@ -73,6 +75,23 @@ pub struct LinearisedLaw {
 }
 
 impl LinearisedLaw {
+    /// What `experiment`'s linearisation gives, where it has a game Riccati
+    /// solution.
+    pub fn of(experiment: &Experiment) -> Option<Self> {
+        let parts = riccati_gain(experiment).ok()?;
+        Some(Self {
+            gain: parts.gain.transpose().as_slice().to_vec(),
+            control: parts.control,
+            bound: experiment.policy_bound(),
+            saturation: match &experiment.policy {
+                PolicyConfig::Greedy(greedy) => greedy.saturation,
+                _ => Saturation::Tanh,
+            },
+            p: parts.p.transpose().as_slice().to_vec(),
+            state: parts.state,
+        })
+    }
+
     /// `u` and `q` at `x`.
     fn at(&self, x: &[f64]) -> (Vec<f64>, f64) {
         let n = x.len();
