@@ -37,6 +37,27 @@ pub(super) fn spec(text: &str) -> ControllerSpec {
     ControllerSpec::parse(text).unwrap()
 }
 
+/// Each start's worst-case audit of the controller `text` names on
+/// `target`, under `settings`.
+pub(super) fn start_audits(
+    target: &AuditPlant,
+    text: &str,
+    settings: &AuditSettings,
+) -> Vec<tpi::evaluation::audit::StartAudit> {
+    let law = controller::load(&spec(text), &target.experiment, &target.compute).unwrap();
+    let starts = target.starts(&settings.starts).unwrap();
+    let (audits, _, _) = worst_cost(
+        target,
+        &law,
+        settings,
+        &starts,
+        &mut Vec::new(),
+        &mut |_, _, _| {},
+    )
+    .unwrap();
+    audits
+}
+
 #[test]
 fn the_rollouts_gradient_in_w_is_the_central_difference() {
     let target = target(f64_experiment("nonlinear-exact"));

@@ -3,11 +3,10 @@
 //! that reach its search (`--w-max`, `--restarts`, `--integrator`) and the
 //! ones it refuses.
 
-use crate::audit::{spec, target};
+use crate::audit::{start_audits, target};
 use crate::common::{assert_input_error, ok, scratch, tpi};
-use tpi::evaluation::audit::{AuditSettings, Starts, worst_cost};
+use tpi::evaluation::audit::{AuditSettings, Starts};
 use tpi::experiment::Experiment;
-use tpi::io::controller;
 
 /// Each exact game's `u*` attains `V*` against its worst disturbance, and
 /// a weaker law pays more; `V*` comes from the plant, a formula plant's
@@ -23,20 +22,9 @@ fn an_exact_games_u_star_attains_v_star() {
         ("skewed", "formula:-(2 + x1/2)*x2", "formula:-x2"),
     ] {
         let target = target(Experiment::load(name).unwrap());
-        let exact = controller::load(&spec(u_star), &target.experiment, &target.compute).unwrap();
         let mut settings = AuditSettings::defaults(&target.experiment, 10.0);
         settings.starts = Starts::Drawn { count: 8, seed: 1 };
-        let starts = target.starts(&settings.starts).unwrap();
-        let (audits, _, _) = worst_cost(
-            &target,
-            &exact,
-            &settings,
-            &starts,
-            &mut Vec::new(),
-            &mut |_, _, _| {},
-        )
-        .unwrap();
-        for s in &audits {
+        for s in &start_audits(&target, u_star, &settings) {
             let v = s.v_star.unwrap_or_else(|| panic!("{name}: no V*"));
             assert!(
                 (s.j_worst - v).abs() <= 0.02 * v,
@@ -46,16 +34,7 @@ fn an_exact_games_u_star_attains_v_star() {
             );
         }
         // A worse controller pays more than V* against its worst disturbance.
-        let weak = controller::load(&spec(weak), &target.experiment, &target.compute).unwrap();
-        let (weak, _, _) = worst_cost(
-            &target,
-            &weak,
-            &settings,
-            &starts,
-            &mut Vec::new(),
-            &mut |_, _, _| {},
-        )
-        .unwrap();
+        let weak = start_audits(&target, weak, &settings);
         for s in &weak {
             assert!(s.j_worst > 1.02 * s.v_star.unwrap(), "{name}: {s:?}");
         }

@@ -243,8 +243,7 @@ fn each_control_has_its_own_error_and_the_whole_lies_between() {
 #[test]
 fn the_five_state_twins_exact_law_attains_v_star_inside_its_state_set() {
     use tpi::compute::{BackendKind, Compute};
-    use tpi::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule, worst_cost};
-    use tpi::io::controller::{self, ControllerSpec};
+    use tpi::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule};
     let experiment = Experiment::load("floor-twin-5").unwrap();
     let PlantConfig::Expression(config) = &experiment.plant else {
         panic!("a formula plant")
@@ -259,12 +258,6 @@ fn the_five_state_twins_exact_law_attains_v_star_inside_its_state_set() {
     for (experiment, inside) in [(experiment, true), (vehicles, false)] {
         let compute = Compute::new(BackendKind::Flex, experiment.precision);
         let target = AuditPlant::new(experiment, compute);
-        let law = controller::load(
-            &ControllerSpec::parse(&u_star).unwrap(),
-            &target.experiment,
-            &target.compute,
-        )
-        .unwrap();
         let mut settings = AuditSettings::defaults(&target.experiment, 10.0);
         settings.starts = Starts::Drawn { count: 4, seed: 0 };
         settings.ascent.steps = 2;
@@ -272,16 +265,7 @@ fn the_five_state_twins_exact_law_attains_v_star_inside_its_state_set() {
         // the default T/200 = 0.05 s is just outside it).
         settings.dt = 0.01;
         settings.step = StepRule::Given;
-        let starts = target.starts(&settings.starts).unwrap();
-        let (audits, _, _) = worst_cost(
-            &target,
-            &law,
-            &settings,
-            &starts,
-            &mut Vec::new(),
-            &mut |_, _, _| {},
-        )
-        .unwrap();
+        let audits = crate::audit::start_audits(&target, &u_star, &settings);
         for s in &audits {
             let v = s.v_star.unwrap();
             assert!(
