@@ -1,16 +1,16 @@
 //! `cargo bench`: the training loop's speed, for regressions (the same
 //! measurement as `tpi bench`, shorter).
 
-use tpi::bench;
-use tpi::compute::Compute;
+use tpi::app::bench;
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::Compute;
 
 /// The allocator of the `tpi` binary, so both measure the same thing.
 #[global_allocator]
-static ALLOCATOR: tpi::allocator::MiMalloc = tpi::allocator::MiMalloc;
+static ALLOCATOR: tpi::foundation::allocator::MiMalloc = tpi::foundation::allocator::MiMalloc;
 
 fn main() {
-    tpi::allocator::keep_freed_memory();
+    tpi::foundation::allocator::keep_freed_memory();
     let vehicle = Experiment::load("vehicle").expect("built-in experiment");
     let compute = Compute::new(vehicle.backend, vehicle.precision);
     let r = bench::iterations(&vehicle, &compute, 3, 15).expect("the vehicle trains");

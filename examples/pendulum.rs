@@ -14,11 +14,13 @@
 use burn::tensor::Tensor;
 use rand::{Rng, SeedableRng};
 use tpi::approximator::Approximator;
-use tpi::closed_loop::simulate;
-use tpi::compute::{Compute, to_vec};
-use tpi::error::Result;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, Dims, Labels, LibraryPlantConfig, OperatingPoint, Plant, PlantConfig};
+use tpi::foundation::compute::{Compute, to_vec};
+use tpi::foundation::error::Result;
+use tpi::iteration::closed_loop::regulate;
+use tpi::problem::plant::{
+    self, Dims, Labels, LibraryPlantConfig, OperatingPoint, Plant, PlantConfig,
+};
 use tpi::trainer::{IterationReport, Observer, Trainer};
 
 /// `theta' = omega`, `omega' = g/l sin(theta) - c/(m l^2) omega + (u + w)/(m l^2)`,
@@ -149,7 +151,7 @@ fn main() -> Result<()> {
     // 3. The closed loop without disturbance, released at rest from 1 rad.
     let compute = Compute::new(experiment.backend, experiment.precision);
     let policy = trainer.policy().expect("a policy network").clone();
-    let path = simulate(
+    let path = regulate(
         trainer.plant(),
         &policy,
         &[vec![1.0, 0.0]],

@@ -5,9 +5,9 @@ use std::process::ExitCode;
 /// The CPU backends allocate a fresh buffer for every tensor, megabytes per
 /// layer at paper scale, and thousands of small ones per iteration: mimalloc
 /// serves small blocks faster than glibc (measured: the aircraft run 0.79 ->
-/// 0.64 s) and, told to, keeps freed memory (see [`tpi::allocator`]).
+/// 0.64 s) and, told to, keeps freed memory (see [`tpi::foundation::allocator`]).
 #[global_allocator]
-static ALLOCATOR: tpi::allocator::MiMalloc = tpi::allocator::MiMalloc;
+static ALLOCATOR: tpi::foundation::allocator::MiMalloc = tpi::foundation::allocator::MiMalloc;
 
 fn main() -> ExitCode {
     // Output piped into `head` ends quietly, as other command-line tools do,
@@ -17,7 +17,7 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    tpi::allocator::keep_freed_memory();
+    tpi::foundation::allocator::keep_freed_memory();
     match tpi::cli::run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

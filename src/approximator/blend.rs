@@ -22,8 +22,8 @@ use serde::{Deserialize, Serialize};
 
 use super::prior::validate_scale;
 use super::{Approximator, PriorScale, PriorValues, ValueFunction};
-use crate::compute::{Compute, to_vec};
-use crate::validate::{Check, invalid, matrix};
+use crate::foundation::compute::{Compute, to_vec};
+use crate::foundation::validate::{Check, invalid, matrix};
 
 /// `V = c q + s (m - c q)` with `M = F F'` learnt.
 #[derive(Module, Debug)]

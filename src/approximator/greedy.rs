@@ -20,9 +20,9 @@ use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 
 use super::ValueFunction;
-use crate::compute::Compute;
-use crate::plant::Plant;
-use crate::validate::{Check, invalid};
+use crate::foundation::compute::Compute;
+use crate::foundation::validate::{Check, invalid};
+use crate::problem::plant::Plant;
 
 /// How a greedy law meets its bound.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -5,7 +5,7 @@ use burn::module::{Module, Param};
 use burn::tensor::Tensor;
 
 use super::Approximator;
-use crate::compute::{Compute, to_vec};
+use crate::foundation::compute::{Compute, to_vec};
 
 /// `y = x W` with `W` `[n, k]`; the gain matrix is `K = W'` (`k x n`).
 #[derive(Module, Debug)]

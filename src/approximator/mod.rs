@@ -11,6 +11,7 @@ mod activation;
 mod blend;
 pub mod fused;
 mod greedy;
+pub mod integral;
 mod linear;
 mod mlp;
 mod networks;
@@ -37,8 +38,8 @@ use rand_chacha::ChaCha8Rng;
 
 use serde::{Deserialize, Serialize};
 
-use crate::compute::Compute;
-use crate::validate::{Check, invalid, matrix};
+use crate::foundation::compute::Compute;
+use crate::foundation::validate::{Check, invalid, matrix};
 
 /// Value approximator kinds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -388,7 +389,7 @@ impl Levels {
             .into_iter()
             .map(|t| t.cast(burn::tensor::FloatDType::F64))
             .collect();
-        let values = crate::compute::to_vec(Tensor::cat(parts, 0));
+        let values = crate::foundation::compute::to_vec(Tensor::cat(parts, 0));
         (values[0], values[1], has_floor.then(|| values[2]))
     }
 }

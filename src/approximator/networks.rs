@@ -7,7 +7,7 @@ use std::path::Path;
 use burn::module::Module;
 
 use super::{Policy, Value};
-use crate::error::{Error, Result};
+use crate::foundation::error::{Error, Result};
 
 /// Value, control policy and disturbance policy (`None` for DGPI).
 #[derive(Debug, Clone)]

@@ -10,7 +10,7 @@ use burn::module::{Module, Param};
 use burn::tensor::Tensor;
 
 use super::{Approximator, ValueFunction};
-use crate::compute::{Compute, to_vec};
+use crate::foundation::compute::{Compute, to_vec};
 
 /// `V(x) = sum_{i <= j} omega_ij x_i x_j`.
 #[derive(Module, Debug)]

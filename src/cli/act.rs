@@ -6,12 +6,12 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use crate::compute::{BackendKind, Compute, to_vec};
-use crate::error::{Error, Result};
 use crate::evaluation::law::run_law;
+use crate::foundation::compute::{BackendKind, Compute, to_vec};
+use crate::foundation::error::{Error, Result};
 use crate::io::export::read_policy;
 use crate::io::significant;
-use crate::plant;
+use crate::problem::plant;
 use crate::trainer::networks::{self, Weights};
 
 /// Arguments of `tpi act`.

@@ -7,12 +7,12 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::closed_loop::Integrator;
-use crate::error::{Error, Result};
 use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, StepRule, state_maps};
 use crate::experiment::Experiment;
+use crate::foundation::error::{Error, Result};
 use crate::io::audit::{AuditHeader, table, write};
 use crate::io::controller::{ControllerSpec, audit_specs};
+use crate::iteration::closed_loop::Integrator;
 use crate::trainer::checkpoint;
 
 /// The controllers a command drives side by side, and their plant.

@@ -2,10 +2,10 @@
 
 use clap::Args;
 
-use crate::bench;
-use crate::compute::{BackendKind, Compute, Precision};
-use crate::error::Result;
+use crate::app::bench;
 use crate::experiment::Experiment;
+use crate::foundation::compute::{BackendKind, Compute, Precision};
+use crate::foundation::error::Result;
 
 /// Arguments of `tpi bench`.
 #[derive(Debug, Args)]

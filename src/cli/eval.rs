@@ -7,12 +7,12 @@ use std::path::PathBuf;
 use clap::Args;
 use serde_json::json;
 
-use crate::closed_loop::StepCheck;
-use crate::error::{Error, Result};
 use crate::evaluation::tracking::{self, TrackingSettings, Trajectory, check_slope};
 use crate::experiment::Experiment;
+use crate::foundation::error::{Error, Result};
 use crate::io;
 use crate::io::controller::{ControllerSpec, load_for_tracking, trained_label, vehicle_run};
+use crate::iteration::closed_loop::StepCheck;
 use crate::trainer::checkpoint;
 
 /// Arguments of `tpi eval`.
@@ -71,7 +71,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         (None, None, None) => unreachable!("clap requires one of them"),
     };
     let (path, figure) =
-        io::evaluation::write_tracking(&folder, &experiment.name, args.slope_deg, &trajectory)?;
+        io::tracking::write_tracking(&folder, &experiment.name, args.slope_deg, &trajectory)?;
     if args.json {
         println!(
             "{}",

@@ -6,16 +6,16 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::closed_loop::Law;
-use crate::compute::Compute;
-use crate::error::{Error, Result};
 use crate::experiment::Experiment;
+use crate::foundation::compute::Compute;
+use crate::foundation::error::{Error, Result};
 use crate::io::controller::{self, ControllerSpec};
 use crate::io::export::{
     self, ExportContext, NetworkExport, greedy_export, policy_export, value_export,
 };
 use crate::io::onnx::{self, Source};
-use crate::plant;
+use crate::iteration::closed_loop::Law;
+use crate::problem::plant;
 use crate::trainer::networks::{self, Loaded, Weights};
 
 /// Which networks to export.

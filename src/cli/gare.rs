@@ -5,14 +5,14 @@ use clap::Args;
 use nalgebra::DMatrix;
 use serde_json::json;
 
-use crate::compute::Compute;
-use crate::error::{Error, Result};
 use crate::evaluation::hinf::{hinf_norm, output_weight};
 use crate::evaluation::{raise_gamma_of, row_major};
 use crate::experiment::Experiment;
-use crate::gare::GareSolution;
-use crate::gare::dmatrix;
-use crate::plant::{self, Linearisation, PlantConfig, linearise};
+use crate::foundation::compute::Compute;
+use crate::foundation::error::{Error, Result};
+use crate::problem::gare::GareSolution;
+use crate::problem::gare::dmatrix;
+use crate::problem::plant::{self, Linearisation, PlantConfig, linearise};
 
 /// Arguments of `tpi gare`.
 #[derive(Debug, Args)]

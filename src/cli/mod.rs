@@ -17,7 +17,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
 
-use crate::error::Result;
+use crate::foundation::error::Result;
 
 /// Learn robust (H-infinity) controllers by Ternary Policy Iteration.
 ///

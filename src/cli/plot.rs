@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::error::Result;
+use crate::foundation::error::Result;
 use crate::io::learning_curves;
 
 /// Arguments of `tpi plot`.

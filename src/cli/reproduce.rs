@@ -1,15 +1,15 @@
 //! `tpi reproduce`: the paper's comparisons in one command (see
-//! [`crate::reproduce`]), with a progress bar.
+//! [`crate::app::reproduce`]), with a progress bar.
 
 use std::path::PathBuf;
 
 use clap::Args;
 
 use super::sweep::{Progress, local_settings};
-use crate::error::Result;
+use crate::app::reproduce::{Options, Which, prepare, reproduce};
 use crate::evaluation::audit::AuditChoices;
 use crate::evaluation::robustness::parse_range;
-use crate::reproduce::{Options, Which, prepare, reproduce};
+use crate::foundation::error::Result;
 
 /// Arguments of `tpi reproduce`.
 #[derive(Debug, Args)]

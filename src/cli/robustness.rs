@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::error::Result;
 use crate::evaluation::robustness;
+use crate::foundation::error::Result;
 use crate::io;
 use crate::io::controller::{ControllerSpec, load_for_tracking, vehicle_run};
 use crate::trainer::checkpoint;
@@ -59,7 +59,7 @@ pub fn run(args: RobustnessArgs) -> Result<()> {
         Some(out) => out,
         None => checkpoint::run_folder(&args.tpi)?,
     };
-    io::evaluation::write_sweep(&folder, &sweep)?;
+    io::tracking::write_sweep(&folder, &sweep)?;
     println!(
         "wrote robustness.md, robustness.csv and robustness.png in {}",
         folder.display()

@@ -6,14 +6,14 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::closed_loop::Integrator;
-use crate::error::{Error, Result};
 use crate::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule, common_step};
 use crate::evaluation::simulation::{Input, simulate};
+use crate::foundation::error::{Error, Result};
 use crate::io::controller::load_all;
 use crate::io::significant;
 use crate::io::simulation::{SimulationReport, write};
-use crate::plant::FormulaLaw;
+use crate::iteration::closed_loop::Integrator;
+use crate::problem::plant::FormulaLaw;
 
 use super::act::parse_state;
 use super::audit::{ControllerArgs, default_folder, positive};
@@ -165,7 +165,7 @@ fn input(text: &str, target: &AuditPlant, settings: &AuditSettings) -> Result<In
             let law = FormulaLaw::compile(formulas, &["t".to_string()], &parameters, &names)
                 .map_err(|e| Error::input(format!("--disturbance formula:{formulas}: {e}")))?;
             let t = target.compute.tensor(times.clone(), times.len(), 1);
-            let values = crate::compute::to_vec(law.forward(t));
+            let values = crate::foundation::compute::to_vec(law.forward(t));
             Ok(Input::Signal(
                 values.chunks(q).map(<[f64]>::to_vec).collect(),
             ))

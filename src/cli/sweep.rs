@@ -9,12 +9,12 @@ use std::time::Duration;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::error::{Error, Result};
+use crate::app::sweep::launch::{self, LocalSettings, SweepObserver};
+use crate::app::sweep::plan::{DEFAULT_CPUS, Emit, Resources, emit};
+use crate::app::sweep::point::{self, PointOutcome};
+use crate::app::sweep::{Sweep, collect};
+use crate::foundation::error::{Error, Result};
 use crate::io::write_atomic;
-use crate::sweep::plan::{DEFAULT_CPUS, Emit, Resources, emit};
-use crate::sweep::point::{self, PointOutcome};
-use crate::sweep::runner::{self, LocalSettings, SweepObserver};
-use crate::sweep::{Sweep, collect};
 
 /// Arguments of `tpi sweep`.
 #[derive(Debug, Args)]
@@ -153,7 +153,7 @@ fn run_local(args: RunArgs) -> Result<()> {
     );
     let mut progress = Progress::new(&sweep, &out);
     let bar = progress.bar.clone();
-    let report = runner::run(&sweep, &out, &settings, stop, &mut progress);
+    let report = launch::run(&sweep, &out, &settings, stop, &mut progress);
     bar.finish_and_clear();
     let report = report?;
     println!(
@@ -330,7 +330,7 @@ impl crate::trainer::Observer for PointProgress {
         Ok(())
     }
 
-    fn rolled_back(&mut self, event: &crate::rollback::Event) -> Result<()> {
+    fn rolled_back(&mut self, event: &crate::iteration::rollback::Event) -> Result<()> {
         self.0.suspend(|| eprintln!("{event}"));
         Ok(())
     }

@@ -8,13 +8,13 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::gare::fmt_vec;
-use crate::compute::{BackendKind, Precision};
-use crate::error::{Error, Result};
+use crate::app::run::{Answer, Run};
 use crate::experiment::{Algorithm, Experiment};
-use crate::rollback::Event;
+use crate::foundation::compute::{BackendKind, Precision};
+use crate::foundation::error::{Error, Result};
+use crate::iteration::rollback::Event;
 use crate::trainer::checkpoint;
 use crate::trainer::{IterationReport, Observer, Trainer};
-use crate::training::{Answer, Run};
 
 /// `--experiment`'s help: the built-in names from the table that loads them.
 pub fn experiment_help() -> String {

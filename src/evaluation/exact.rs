@@ -3,19 +3,19 @@
 //! `[plant.solution]`): relative RMS errors of `u`, `w` and `V` on a grid,
 //! the way the aircraft's gains are held against the Riccati solution.
 //!
-//! [`PlantConfig::exact`]: crate::plant::PlantConfig::exact
+//! [`PlantConfig::exact`]: crate::problem::plant::PlantConfig::exact
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::approximator::{Approximator, Policy, PolicyConfig, Saturation, Value};
-use crate::closed_loop::Law;
-use crate::compute::{Compute, to_vec};
 use crate::evaluation::audit::controller::riccati_gain;
 use crate::experiment::Experiment;
-use crate::plant::Exact;
-use crate::state_set::StateSpace;
+use crate::foundation::compute::{Compute, to_vec};
+use crate::iteration::closed_loop::Law;
+use crate::iteration::state_set::StateSpace;
+use crate::problem::plant::Exact;
 
 /// Points per axis of a grid (two states); more states are sampled.
 pub const GRID: usize = 41;

@@ -6,11 +6,11 @@
 use std::sync::Arc;
 
 use crate::approximator::{Policy, Value};
-use crate::closed_loop::{GreedyLaw, Law};
-use crate::compute::Compute;
-use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-use crate::plant;
+use crate::foundation::compute::Compute;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::{GreedyLaw, Law};
+use crate::problem::plant;
 
 /// The law of `run`'s networks, the policy network's or the value's greedy
 /// law.

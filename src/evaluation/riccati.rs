@@ -5,9 +5,9 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
-use crate::gare::{self, GareSolution, dmatrix};
-use crate::plant::{LinearPlantConfig, Linearisation};
+use crate::foundation::error::{Error, Result};
+use crate::problem::gare::{self, GareSolution, dmatrix};
+use crate::problem::plant::{LinearPlantConfig, Linearisation};
 
 /// Trained gains beside the exact ones, both row-major `K` (`u = K x`).
 #[derive(Debug, Clone, Serialize, Deserialize)]

@@ -6,9 +6,9 @@ use std::fmt::Write as _;
 
 use super::audit::Controller;
 use super::tracking::{self, Trajectory, check_slope};
-use crate::closed_loop::Law;
-use crate::error::{Error, Result};
 use crate::experiment::Experiment;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::Law;
 
 /// The paper's ranges (max - min over -10..10 deg): I_phi (deg) and I_y (m), TPI then DGPI.
 pub const PAPER_RANGES: [[f64; 2]; 2] = [[0.24, 1.20], [0.004, 0.233]];

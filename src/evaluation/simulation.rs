@@ -9,9 +9,9 @@ use burn::tensor::Tensor;
 
 use super::audit::{AuditPlant, AuditSettings, Controller, Progress, worst_cost};
 use crate::approximator::Approximator;
-use crate::closed_loop::{Disturbance, rollout};
-use crate::compute::to_vec;
-use crate::error::{Error, Result};
+use crate::foundation::compute::to_vec;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::{Disturbance, rollout};
 
 /// The disturbance a simulation applies.
 #[derive(Debug, Clone, PartialEq)]

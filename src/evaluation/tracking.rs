@@ -10,11 +10,11 @@
 //! Y - y_ref(X)]`; its control is held over each step (sample and hold) and
 //! the plant is integrated by classical RK4.
 
-use crate::closed_loop::{Integrator, Law, STEP_TOLERANCE, StepCheck, faithful_step};
-use crate::compute::{BackendKind, Compute, to_vec};
-use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-use crate::plant::{self, Plant, PlantConfig, VehicleModel};
+use crate::foundation::compute::{BackendKind, Compute, to_vec};
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::{Integrator, Law, STEP_TOLERANCE, StepCheck, faithful_step};
+use crate::problem::plant::{self, Plant, PlantConfig, VehicleModel};
 
 /// Length of one period of the reference path (m).
 pub const PERIOD: f64 = 200.0;

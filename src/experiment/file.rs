@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use super::Experiment;
-use crate::error::{Error, Result};
+use crate::foundation::error::{Error, Result};
 
 /// Built-in experiments: name and file text.
 pub const BUILTIN: &[(&str, &str)] = &[
@@ -107,11 +107,11 @@ impl Experiment {
 
     /// Load only what `[plant]` says, checked alone (`tpi gare`, which
     /// needs nothing else).
-    pub fn load_plant(name_or_path: &str) -> Result<crate::plant::PlantConfig> {
+    pub fn load_plant(name_or_path: &str) -> Result<crate::problem::plant::PlantConfig> {
         let (source, text) = read_source(name_or_path)?;
         #[derive(serde::Deserialize)]
         struct PlantOnly {
-            plant: crate::plant::PlantConfig,
+            plant: crate::problem::plant::PlantConfig,
         }
         let table: toml::Table = toml::from_str(&text)
             .map_err(|e| Error::input(format!("{source}: {}", toml_message(&e, &text))))?;

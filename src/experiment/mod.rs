@@ -12,20 +12,20 @@ mod file;
 pub(crate) use file::toml_message;
 pub use file::{BUILTIN, builtin_names};
 
+use crate::approximator::integral::IntegralConfig;
 use crate::approximator::{
     GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings,
     Saturation, ValueConfig, default_newton_steps,
 };
-use crate::compute::{BackendKind, Precision};
-use crate::error::{Error, Result};
-use crate::integral::IntegralConfig;
-use crate::optimizer::OptimizerConfig;
-use crate::plant::{MirrorSigns, PlantConfig, SymmetryConfig};
-use crate::rollback::RollbackConfig;
-use crate::state_set::StateSetConfig;
-use crate::validate::{Check, invalid};
-use crate::value_check::ValueCheckConfig;
-use crate::value_targets::TargetsConfig;
+use crate::foundation::compute::{BackendKind, Precision};
+use crate::foundation::error::{Error, Result};
+use crate::foundation::validate::{Check, invalid};
+use crate::iteration::optimizer::OptimizerConfig;
+use crate::iteration::rollback::RollbackConfig;
+use crate::iteration::state_set::StateSetConfig;
+use crate::iteration::value_check::ValueCheckConfig;
+use crate::iteration::value_targets::TargetsConfig;
+use crate::problem::plant::{MirrorSigns, PlantConfig, SymmetryConfig};
 use serde::{Deserialize, Serialize};
 
 /// A whole run: plant, state set, approximators, optimiser and run settings.
@@ -143,7 +143,7 @@ impl Experiment {
     /// Every per-state, per-control and per-disturbance field of another
     /// length than the plant's, named in one error (a file copied from
     /// another plant has them all wrong at once).
-    fn check_sizes(&self, dims: crate::plant::Dims) -> Check {
+    fn check_sizes(&self, dims: crate::problem::plant::Dims) -> Check {
         let (n, m, q) = (dims.n, dims.m, dims.q);
         let mut fields: Vec<(String, usize, usize)> = self
             .state_set
@@ -151,7 +151,7 @@ impl Experiment {
             .into_iter()
             .map(|(f, len)| (f.to_string(), len, n))
             .collect();
-        if let Some(crate::plant::SymmetryConfig::Mirror {
+        if let Some(crate::problem::plant::SymmetryConfig::Mirror {
             states,
             controls,
             disturbances,
@@ -244,7 +244,10 @@ impl Experiment {
         if self.plant.validate().is_err() {
             return;
         }
-        let plant = crate::plant::build(&self.plant, &crate::compute::Compute::exact());
+        let plant = crate::problem::plant::build(
+            &self.plant,
+            &crate::foundation::compute::Compute::exact(),
+        );
         self.state_set
             .fill_from_plant(&plant.operating_point().state);
     }

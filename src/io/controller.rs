@@ -10,16 +10,16 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 
-use crate::closed_loop::Law;
-use crate::compute::{BackendKind, Compute};
-use crate::error::{Error, Result};
 use crate::evaluation::audit::controller::{self, Controller, compute_for};
 use crate::evaluation::audit::{AuditSettings, Audits, Progress, audit_all};
 use crate::evaluation::law::{greedy_law, run_law};
 use crate::evaluation::tracking;
 use crate::experiment::{Algorithm, Experiment};
+use crate::foundation::compute::{BackendKind, Compute};
+use crate::foundation::error::{Error, Result};
 use crate::io::export::{read_experiment_name, read_policy};
-use crate::plant::{self, FormulaLaw};
+use crate::iteration::closed_loop::Law;
+use crate::problem::plant::{self, FormulaLaw};
 use crate::trainer::checkpoint;
 use crate::trainer::networks::{self, Weights};
 

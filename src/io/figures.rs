@@ -9,8 +9,8 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-use crate::error::{Error, Result};
 use crate::evaluation::tracking::Trajectory;
+use crate::foundation::error::{Error, Result};
 use crate::io::run_dir::write_atomic;
 
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");

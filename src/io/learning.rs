@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 use plotters::style::{BLACK, BLUE, GREEN, MAGENTA, RED, RGBColor};
 
 use super::figures::{self, Line, Panel};
-use crate::error::{Error, Result};
 use crate::evaluation::{row_major, solve_gare};
 use crate::experiment::Experiment;
+use crate::foundation::error::{Error, Result};
 
 const COLORS: [RGBColor; 5] = [BLUE, RED, GREEN, MAGENTA, BLACK];
 

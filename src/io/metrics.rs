@@ -12,7 +12,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use crate::error::{Error, Result};
+use crate::foundation::error::{Error, Result};
 use crate::trainer::IterationReport;
 
 /// The diagnostics' columns, after the weights.

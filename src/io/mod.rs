@@ -5,7 +5,6 @@
 
 pub mod audit;
 pub mod controller;
-pub mod evaluation;
 pub mod export;
 pub mod figures;
 mod learning;
@@ -14,6 +13,7 @@ mod number;
 pub mod onnx;
 mod run_dir;
 pub mod simulation;
+pub mod tracking;
 mod verdict;
 
 pub use learning::learning_curves;

@@ -10,7 +10,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use crate::error::{Error, Result};
+use crate::foundation::error::{Error, Result};
 
 /// Default parent of run folders.
 pub const CHECKPOINTS: &str = "checkpoints";

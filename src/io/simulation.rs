@@ -7,11 +7,11 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
 use crate::evaluation::simulation::Trace;
+use crate::foundation::error::{Error, Result};
 use crate::io::figures::{self, COLORS, Line, Panel, slug};
 use crate::io::write_atomic;
-use crate::plant::Labels;
+use crate::problem::plant::Labels;
 
 /// `simulate.json`: how the loops ran and what each paid.
 #[derive(Debug, Clone, Serialize, Deserialize)]

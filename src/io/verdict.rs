@@ -11,8 +11,8 @@ use serde::Serialize;
 
 use super::learning::Metrics;
 use super::significant;
-use crate::error::Result;
-use crate::value_check::ValueCheck;
+use crate::foundation::error::Result;
+use crate::iteration::value_check::ValueCheck;
 
 /// The median `J / V` of a calibrated value lies in this range.
 pub const CALIBRATED: [f64; 2] = [0.8, 1.25];

@@ -7,7 +7,7 @@
 //! synced, and the folder is renamed into place: a crash or kill at any point
 //! leaves the previous checkpoints intact and never a partial one under a
 //! checkpoint's name. Only the newest `keep` are kept, and the newest healthy
-//! one that a rollback would go back to (`crate::rollback`).
+//! one that a rollback would go back to (`crate::iteration::rollback`).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -15,12 +15,12 @@ use std::path::{Path, PathBuf};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Error, Result};
+use crate::approximator::integral::WindowSnapshot;
 use crate::experiment::Experiment;
-use crate::integral::WindowSnapshot;
-use crate::rollback::RollbackState;
-use crate::state_set::AgentsSnapshot;
-use crate::value_targets::TargetsSnapshot;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::rollback::RollbackState;
+use crate::iteration::state_set::AgentsSnapshot;
+use crate::iteration::value_targets::TargetsSnapshot;
 
 /// File of the non-network state inside a checkpoint folder.
 pub const STATE_FILE: &str = "state.json";

@@ -12,9 +12,9 @@
 //! aircraft: 79 floats per row at 10^6 agents (the model: 80).
 
 use crate::approximator::{MlpConfig, PolicyConfig, ValueConfig};
-use crate::compute::Precision;
-use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
+use crate::foundation::compute::Precision;
+use crate::foundation::error::{Error, Result};
 
 /// Floats kept per row for each hidden unit of each trained network.
 const PER_HIDDEN_UNIT: f64 = 3.0;

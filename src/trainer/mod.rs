@@ -9,7 +9,7 @@
 //!    eta ascends (through a gradient reversal on `w`). With networks, that
 //!    backward stops at `u` and `w`, and each network's own backward and Adam
 //!    step run on a core each (the same gradients, see
-//!    [`Players`](crate::hamiltonian::Players)).
+//!    [`Players`](crate::iteration::hamiltonian::Players)).
 //!
 //! `u(x)` and `w(x)` on the new state set are computed once and shared: the
 //! value phase uses them detached, the policy phase with their graph. DGPI,
@@ -25,15 +25,15 @@
 //! estimate (`memory.rs`).
 
 pub mod checkpoint;
-mod checks;
+mod driver;
 pub mod memory;
+mod monitor;
 pub mod networks;
 mod phases;
 mod restore;
-mod runner;
 mod structure;
 
-pub use runner::{Checkpoints, Observer, Outcome};
+pub use driver::{Checkpoints, Observer, Outcome};
 pub use structure::{Structure, calibrate, resolve as resolve_structure};
 
 use std::sync::Arc;
@@ -43,19 +43,19 @@ use burn::tensor::Tensor;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::approximator::integral;
 use crate::approximator::{Greedy, Networks, Policy, PolicyConfig, Value};
-use crate::closed_loop::{GreedyLaw, Law, LinearFeedback};
-use crate::compute::Compute;
-use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-use crate::integral;
-use crate::optimizer::{Averages, Network, NetworkOptimizer, lr_factor};
-use crate::parallel::in_pool;
-use crate::plant::{self, Plant};
-use crate::rollback::{self, RollbackState};
-use crate::state_set::{Resets, StateSet};
-use crate::value_check::{self, ValueCheck};
-use crate::value_targets::Targets;
+use crate::foundation::compute::Compute;
+use crate::foundation::error::{Error, Result};
+use crate::foundation::parallel::in_pool;
+use crate::iteration::closed_loop::{GreedyLaw, Law, LinearFeedback};
+use crate::iteration::optimizer::{Averages, Network, NetworkOptimizer, lr_factor};
+use crate::iteration::rollback::{self, RollbackState};
+use crate::iteration::state_set::{Resets, StateSet};
+use crate::iteration::value_check::{self, ValueCheck};
+use crate::iteration::value_targets::Targets;
+use crate::problem::plant::{self, Plant};
 use checkpoint::BestState;
 
 /// What one iteration measured.
@@ -298,7 +298,7 @@ impl Trainer {
         let [value_factor, policy_factor, disturbance_factor] =
             [Network::Value, Network::Policy, Network::Disturbance]
                 .map(|network| lr_factor(schedule, network, self.iteration));
-        // Lowered by each rollback (`crate::rollback`).
+        // Lowered by each rollback (`crate::iteration::rollback`).
         let scale = self.rollback.rate_scale;
         let (policy_factor, disturbance_factor) =
             (scale * policy_factor, scale * disturbance_factor);

@@ -9,9 +9,9 @@ use clap::ValueEnum;
 use super::structure::{self, Structure};
 use super::{DISTURBANCE_STREAM, POLICY_STREAM, VALUE_STREAM, stream};
 use crate::approximator::{Networks, Policy, Value};
-use crate::compute::Compute;
-use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
+use crate::foundation::compute::Compute;
+use crate::foundation::error::{Error, Result};
 use crate::trainer::checkpoint::{self, CheckpointState};
 
 /// Which weights of a checkpoint.

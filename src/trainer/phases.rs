@@ -8,12 +8,12 @@ use burn::tensor::{Gradients, Tensor};
 
 use super::{Control, Diagnostics, Disturbance, Trainer};
 use crate::approximator::{Approximator, Policy};
-use crate::compute::scalar;
-use crate::error::Result;
-use crate::hamiltonian::{self, PlayerGradients, Players};
-use crate::optimizer::{Network, NetworkOptimizer, finite};
-use crate::parallel;
-use crate::state_set::Resets;
+use crate::foundation::compute::scalar;
+use crate::foundation::error::Result;
+use crate::foundation::parallel;
+use crate::iteration::hamiltonian::{self, PlayerGradients, Players};
+use crate::iteration::optimizer::{Network, NetworkOptimizer, finite};
+use crate::iteration::state_set::Resets;
 
 /// `(a(), b())`, side by side on rayon's threads when `side_by_side`.
 fn both<A: Send, B: Send>(

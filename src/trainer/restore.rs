@@ -7,11 +7,11 @@ use std::path::Path;
 
 use super::checkpoint::{self, AverageState, CheckpointState};
 use super::{Control, Trainer, networks};
-use crate::error::{Error, Result};
+use crate::approximator::integral;
 use crate::experiment::Experiment;
-use crate::integral;
-use crate::optimizer::NetworkOptimizer;
-use crate::value_targets::Targets;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::optimizer::NetworkOptimizer;
+use crate::iteration::value_targets::Targets;
 
 fn save_optimizer(optimizer: &NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
     let path = folder.join(format!("{name}.optim.bpk"));

@@ -10,14 +10,14 @@ use crate::approximator::{
     AnchorValues, PolicyConfig, PriorSettings, PriorValues, Scale, ValueConfig, cholesky,
     symmetrised,
 };
-use crate::closed_loop::{Disturbance, Law, LinearFeedback};
-use crate::compute::Compute;
-use crate::error::{Error, Result};
 use crate::experiment::{Algorithm, Experiment};
-use crate::gare::GareSolution;
-use crate::plant::{self, Linearisation, MirrorSigns, Plant, check_mirror, linearise};
-use crate::state_set::StateSpace;
-use crate::value_check;
+use crate::foundation::compute::Compute;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::{Disturbance, Law, LinearFeedback};
+use crate::iteration::state_set::StateSpace;
+use crate::iteration::value_check;
+use crate::problem::gare::GareSolution;
+use crate::problem::plant::{self, Linearisation, MirrorSigns, Plant, check_mirror, linearise};
 
 /// Random states at which a declared mirror is checked.
 const MIRROR_SAMPLES: usize = 64;
@@ -146,7 +146,7 @@ fn anchors(
                 .p
         }
     };
-    let r = crate::gare::dmatrix(&point.r);
+    let r = crate::problem::gare::dmatrix(&point.r);
     let r_inverse = r.try_inverse().ok_or_else(|| {
         fail(
             "policy.anchor",
@@ -295,7 +295,7 @@ pub fn calibrate(
     };
     let horizon = check.rollout_horizon(experiment.state_set.dt);
     let j = value_check::paid(plant, &controller, &w, x0.clone(), horizon);
-    let starts = crate::compute::to_vec(x0);
+    let starts = crate::foundation::compute::to_vec(x0);
     let n = point.state.len();
     let q: f64 = starts
         .chunks(n)

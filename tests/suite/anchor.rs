@@ -14,10 +14,10 @@ use tpi::approximator::{
     Activation, AnchorValues, Approximator, Head, Mirror, Mlp, MlpConfig, PriorValue, Value,
     ValueFunction,
 };
-use tpi::closed_loop::LinearFeedback;
-use tpi::compute::Compute;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, linearise};
+use tpi::foundation::compute::Compute;
+use tpi::iteration::closed_loop::LinearFeedback;
+use tpi::problem::plant::{self, linearise};
 use tpi::trainer::Trainer;
 
 const N: usize = 5;

@@ -4,12 +4,12 @@
 //! is split over the threads; it must give what each row gives alone, and
 //! the same bits at any thread count.
 
-use tpi::closed_loop::{Horizon, Integrator, Law};
-use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::audit::AuditPlant;
 use tpi::evaluation::audit::search::{AscentSettings, Objective, Problem, ROWS_PER_TASK, ascend};
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::{BackendKind, Compute, Precision};
 use tpi::io::controller::{self, ControllerSpec};
+use tpi::iteration::closed_loop::{Horizon, Integrator, Law};
 
 /// `nonlinear-exact` in f64 under a formula law.
 fn formula_loop() -> (AuditPlant, Law) {

@@ -9,9 +9,6 @@ use crate::common;
 use burn::module::Module;
 use common::{assert_input_error, ok, scratch, tpi};
 use nalgebra::DMatrix;
-use tpi::closed_loop::{Horizon, Integrator};
-use tpi::closed_loop::{Law, StepCheck};
-use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::audit::controller::Controller;
 use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::evaluation::audit::{
@@ -19,7 +16,10 @@ use tpi::evaluation::audit::{
 };
 use tpi::evaluation::hinf::{gain_at, hinf_norm};
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::{BackendKind, Compute, Precision};
 use tpi::io::controller::{self, ControllerSpec};
+use tpi::iteration::closed_loop::{Horizon, Integrator};
+use tpi::iteration::closed_loop::{Law, StepCheck};
 use tpi::trainer::Trainer;
 
 fn f64_experiment(name: &str) -> Experiment {

@@ -2,12 +2,12 @@
 //! operator of the audit's own rollout.
 
 use nalgebra::DMatrix;
-use tpi::closed_loop::{Horizon, Integrator};
-use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::audit::AuditPlant;
 use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::{BackendKind, Compute, Precision};
 use tpi::io::controller::{self, ControllerSpec};
+use tpi::iteration::closed_loop::{Horizon, Integrator};
 
 /// `aircraft` in f64: a linear loop under its game controller.
 fn aircraft() -> AuditPlant {

@@ -1,9 +1,9 @@
 //! The audit's step check: a step too coarse for a stiff law is flagged,
 //! and the faithful step the audit picks itself passes.
 
-use tpi::compute::{BackendKind, Compute};
 use tpi::evaluation::audit::{AuditPlant, AuditSettings, ControllerAudit, Starts, StepRule, audit};
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::{BackendKind, Compute};
 use tpi::io::controller::{self, ControllerSpec};
 
 fn target(experiment: Experiment) -> AuditPlant {

@@ -12,9 +12,9 @@ use tpi::approximator::{
     Approximator, BlendValue, BlendValues, GreedyConfig, InputMatrix, PriorForm, PriorValues,
     Saturation, Value, ValueFunction, default_newton_steps,
 };
-use tpi::closed_loop::{GreedyLaw, Law};
-use tpi::compute::Compute;
-use tpi::plant::{Plant, VehicleModel, linearise};
+use tpi::foundation::compute::Compute;
+use tpi::iteration::closed_loop::{GreedyLaw, Law};
+use tpi::problem::plant::{Plant, VehicleModel, linearise};
 
 use super::common::{
     assert_close, assert_input_error, assert_training_refused, central_difference, f64_compute,

@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tpi::approximator::Mlp;
 use tpi::approximator::MlpConfig;
-use tpi::compute::{BackendKind, Compute, Precision, to_vec};
+use tpi::foundation::compute::{BackendKind, Compute, Precision, to_vec};
 
 /// f64 on the default backend: finite differences need the precision.
 pub fn f64_compute() -> Compute {

@@ -8,12 +8,12 @@ use crate::common;
 use std::path::Path;
 
 use common::{f64_compute, ok, random, rng, scratch};
+use tpi::approximator::integral::{IntegralConfig, Window};
 use tpi::approximator::{Head, MlpConfig, Value};
-use tpi::compute::{Compute, to_vec};
 use tpi::experiment::{Algorithm, Experiment};
-use tpi::hamiltonian::with_tangent;
-use tpi::integral::{IntegralConfig, Window};
-use tpi::plant::{self, PlantConfig, linearise};
+use tpi::foundation::compute::{Compute, to_vec};
+use tpi::iteration::hamiltonian::with_tangent;
+use tpi::problem::plant::{self, PlantConfig, linearise};
 use tpi::trainer::calibrate;
 
 fn s(p: &Path) -> &str {

@@ -11,11 +11,11 @@ use burn::tensor::Tensor;
 use common::{assert_close, f64_compute, host, ok, random, rng, scratch};
 use rand::Rng;
 use tpi::approximator::Approximator;
-use tpi::closed_loop::simulate;
-use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::evaluation::compare_with_gare;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, ExpressionPlantConfig, Plant, PlantConfig, linearise};
+use tpi::foundation::compute::{BackendKind, Compute, Precision};
+use tpi::iteration::closed_loop::regulate;
+use tpi::problem::plant::{self, ExpressionPlantConfig, Plant, PlantConfig, linearise};
 use tpi::trainer::Trainer;
 
 pub(crate) const PENDULUM: &str = include_str!("../../experiments/pendulum.toml");
@@ -379,7 +379,7 @@ fn a_short_pendulum_run_learns_to_hold_it_up() {
         .unwrap();
     let compute = Compute::new(experiment.backend, experiment.precision);
     let initial = vec![vec![1.0, 0.0], vec![-1.0, 0.0]];
-    let path = simulate(
+    let path = regulate(
         trainer.plant(),
         &trainer.policy().expect("a policy network").valid(),
         &initial,

@@ -6,9 +6,9 @@ use crate::common;
 use crate::expression::{PENDULUM, terms, vehicle_batch};
 
 use common::{f64_compute, scratch, tpi};
-use tpi::error::Error;
 use tpi::experiment::Experiment;
-use tpi::plant;
+use tpi::foundation::error::Error;
+use tpi::problem::plant;
 
 /// The input error of loading `text` as `bad.toml`.
 fn load_error(text: &str) -> String {

@@ -7,7 +7,7 @@ use burn::module::Module;
 use tpi::approximator::{
     Approximator, Head, MlpConfig, PriorForm, PriorValue, PriorValues, Value, ValueFunction,
 };
-use tpi::compute::{Compute, to_vec};
+use tpi::foundation::compute::{Compute, to_vec};
 
 use crate::common::{f64_compute, network_of, random, rng};
 

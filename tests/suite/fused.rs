@@ -18,9 +18,9 @@ use burn::tensor::Tensor;
 use common::{assert_close, host, network, random, rng};
 use tpi::approximator::{Activation, Head, MlpConfig, PolicyConfig, ValueConfig};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
-use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::experiment::Experiment;
-use tpi::host::Real;
+use tpi::foundation::compute::{BackendKind, Compute, Precision};
+use tpi::foundation::host::Real;
 use tpi::trainer::Trainer;
 
 /// More rows than two of the kernels' 512-row blocks.

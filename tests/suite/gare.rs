@@ -3,7 +3,7 @@
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tpi::gare::{GareError, GareSolution, solve};
+use tpi::problem::gare::{GareError, GareSolution, solve};
 
 struct Plant {
     a: DMatrix<f64>,

@@ -11,12 +11,12 @@ use tpi::approximator::{
     Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm, PriorValue,
     PriorValues, Saturation, Value, ValueFunction, default_newton_steps,
 };
-use tpi::closed_loop::{GreedyLaw, Law};
-use tpi::compute::{Compute, to_vec};
 use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::evaluation::solve_gare;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, Plant, PlantConfig, VehicleModel, linearise};
+use tpi::foundation::compute::{Compute, to_vec};
+use tpi::iteration::closed_loop::{GreedyLaw, Law};
+use tpi::problem::plant::{self, Plant, PlantConfig, VehicleModel, linearise};
 
 use super::common::{assert_close, f64_compute, host, network, random, rng};
 
@@ -285,7 +285,7 @@ fn the_anchored_form_keeps_p_and_theta_star_at_the_operating_point_for_any_weigh
 /// central differences in f64, RK4, the smooth (tanh) bound.
 #[test]
 fn a_rollouts_gradient_through_the_greedy_law_is_the_central_difference() {
-    use tpi::closed_loop::{Horizon, Integrator};
+    use tpi::iteration::closed_loop::{Horizon, Integrator};
     let compute = f64_compute();
     let (plant, value, _) = vehicle_value(&compute, PriorForm::Exp);
     let model: Arc<dyn Plant> = Arc::from(plant);

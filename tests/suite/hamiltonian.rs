@@ -8,11 +8,11 @@ use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 use common::{f64_compute, random, rng};
 use tpi::approximator::{Approximator, LinearMap, QuadraticValue, ValueFunction};
-use tpi::compute::{Compute, scalar, to_vec};
 use tpi::experiment::Experiment;
-use tpi::hamiltonian::{reverse_gradient, with_gradient, with_tangent};
-use tpi::optimizer::NetworkOptimizer;
-use tpi::plant::{self, Plant};
+use tpi::foundation::compute::{Compute, scalar, to_vec};
+use tpi::iteration::hamiltonian::{reverse_gradient, with_gradient, with_tangent};
+use tpi::iteration::optimizer::NetworkOptimizer;
+use tpi::problem::plant::{self, Plant};
 
 /// The aircraft plant, a random batch and random (non-optimal) weights, f64.
 struct Setup {

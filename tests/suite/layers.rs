@@ -1,33 +1,38 @@
 //! The house's layers (docs/design.md, "The layers"): every `crate::` path
-//! in `src/` names a module of its own layer or below, so the import graph
+//! in `src/` names a room of its own layer or below, so the import graph
 //! has no circle, and no source file (the library's, the tests', the
 //! benches' and examples') passes 500 lines.
 
 use std::path::{Path, PathBuf};
 
-/// The modules, bottom layer first; a module may import from the layers
-/// below it and from the modules before it in its own layer.
+/// The rooms, bottom layer first; a room may import from the layers below
+/// it and from the rooms before it in its own layer. A room is a top-level
+/// module, or a child of one of the [`GROUPS`].
 const LAYERS: &[&[&str]] = &[
-    // Foundations: tensors and the host, errors, checks, threads, memory.
+    // Foundations: errors, checks, tensors and the host, threads, memory.
     &[
-        "error",
-        "validate",
-        "compute",
-        "host",
-        "parallel",
-        "allocator",
+        "foundation::error",
+        "foundation::validate",
+        "foundation::compute",
+        "foundation::host",
+        "foundation::parallel",
+        "foundation::allocator",
     ],
     // The problem: the Riccati solver and the plants.
-    &["gare", "plant"],
-    // The learners: the integral residual's settings and window (tensors
-    // only; the value network's settings name them), the approximators.
-    &["integral", "approximator"],
+    &["problem::gare", "problem::plant"],
+    // The learners, with the integral residual's window.
+    &["approximator"],
     // The iteration's parts.
-    &["hamiltonian", "state_set", "optimizer", "rollback"],
+    &[
+        "iteration::hamiltonian",
+        "iteration::state_set",
+        "iteration::optimizer",
+        "iteration::rollback",
+    ],
     // The closed loop: laws, rollouts, the step a rollout can trust.
-    &["closed_loop"],
+    &["iteration::closed_loop"],
     // What a run holds against the cost the closed loop pays.
-    &["value_check", "value_targets"],
+    &["iteration::value_check", "iteration::value_targets"],
     // Every section's settings, gathered.
     &["experiment"],
     &["trainer"],
@@ -37,9 +42,15 @@ const LAYERS: &[&[&str]] = &[
     // controllers, metrics, reports and figures.
     &["io"],
     // Whole runs.
-    &["bench", "training", "sweep", "reproduce"],
+    &["app::bench", "app::run", "app::sweep", "app::reproduce"],
     &["cli"],
 ];
+
+/// Top-level modules that only gather rooms: each child is a room of its
+/// own, ranked by [`LAYERS`].
+const GROUPS: &[&str] = &["foundation", "problem", "iteration", "app"];
+
+const MAX_TOP_LEVEL: usize = 10;
 
 const MAX_LINES: usize = 500;
 
@@ -59,12 +70,22 @@ fn files(root: &Path, dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// The position of a top-level module in the flattened order, and its layer.
-fn rank(module: &str) -> Option<(usize, usize)> {
+/// The room a module path names: `iteration::closed_loop::X` is in
+/// `iteration::closed_loop`, `trainer::driver` in `trainer`.
+fn room(names: &[&str]) -> String {
+    match names {
+        [group, child, ..] if GROUPS.contains(group) => format!("{group}::{child}"),
+        [first, ..] => first.to_string(),
+        [] => String::new(),
+    }
+}
+
+/// The position of a room in the flattened order, and its layer.
+fn rank(room: &str) -> Option<(usize, usize)> {
     let mut position = 0;
-    for (layer, modules) in LAYERS.iter().enumerate() {
-        for m in *modules {
-            if *m == module {
+    for (layer, rooms) in LAYERS.iter().enumerate() {
+        for r in *rooms {
+            if *r == room {
                 return Some((position, layer));
             }
             position += 1;
@@ -73,34 +94,65 @@ fn rank(module: &str) -> Option<(usize, usize)> {
     None
 }
 
-/// The top-level modules a file's code names with `crate::` (comments
-/// dropped), each with the path's start, for the message.
-fn imports(text: &str) -> Vec<(String, String)> {
-    let code: String = text
-        .lines()
+/// A file's code with its comments dropped.
+fn code(text: &str) -> String {
+    text.lines()
         .map(|l| l.split("//").next().unwrap_or(""))
         .collect::<Vec<_>>()
-        .join("\n");
-    let ident = |s: &str| -> String {
-        s.chars()
-            .take_while(|c| c.is_alphanumeric() || *c == '_')
-            .collect()
-    };
+        .join("\n")
+}
+
+/// The rooms a file's code names with `crate::`, each with the path's
+/// start, for the message.
+fn imports(text: &str) -> Vec<(String, String)> {
+    let code = code(text);
     let mut out = Vec::new();
     for (at, _) in code.match_indices("crate::") {
         let rest = &code[at + "crate::".len()..];
-        // `crate::{a::X, b}`: each top-level name in the braces.
-        let names = match rest.strip_prefix('{') {
-            Some(inner) => {
-                let inner = &inner[..inner.find('}').unwrap_or(inner.len())];
-                inner.split(',').map(|p| ident(p.trim())).collect()
-            }
-            None => vec![ident(rest)],
-        };
-        let shown: String = rest.chars().take_while(|c| !"; \n(".contains(*c)).collect();
-        out.extend(names.into_iter().map(|n| (n, format!("crate::{shown}"))));
+        let shown: String = rest
+            .chars()
+            .take_while(|c| c.is_alphanumeric() || "_:".contains(*c))
+            .collect();
+        let names: Vec<&str> = shown.split("::").filter(|s| !s.is_empty()).collect();
+        out.push((room(&names), format!("crate::{shown}")));
     }
     out
+}
+
+/// The room of a file below `src/`.
+fn own_room(file: &Path) -> String {
+    let names: Vec<String> = file
+        .components()
+        .map(|c| {
+            c.as_os_str()
+                .to_string_lossy()
+                .trim_end_matches(".rs")
+                .to_string()
+        })
+        .collect();
+    room(&names.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+#[test]
+fn the_top_level_has_at_most_ten_modules_each_in_a_layer() {
+    let lib = std::fs::read_to_string(src().join("lib.rs")).unwrap();
+    let top: Vec<&str> = lib
+        .lines()
+        .filter_map(|l| l.strip_prefix("pub mod "))
+        .map(|l| l.trim_end_matches(';'))
+        .collect();
+    assert!(
+        top.len() <= MAX_TOP_LEVEL,
+        "src/lib.rs lists {} modules (at most {MAX_TOP_LEVEL}): {top:?}",
+        top.len()
+    );
+    for m in &top {
+        let placed = LAYERS
+            .iter()
+            .flat_map(|l| l.iter())
+            .any(|r| r == m || r.starts_with(&format!("{m}::")));
+        assert!(placed, "`{m}` is in no layer (add it to LAYERS)");
+    }
 }
 
 #[test]
@@ -110,29 +162,45 @@ fn no_module_imports_from_a_layer_above_it() {
     all.sort();
     let mut wrong = Vec::new();
     for file in &all {
-        let first = file.components().next().unwrap().as_os_str();
-        let module = first.to_string_lossy().trim_end_matches(".rs").to_string();
-        if module == "lib" || module == "main" {
+        let own = own_room(file);
+        let gathers = GROUPS.iter().any(|g| own == format!("{g}::mod"));
+        if own == "lib" || own == "main" || gathers {
             continue;
         }
-        let Some((own, layer)) = rank(&module) else {
+        let Some((position, layer)) = rank(&own) else {
             wrong.push(format!(
-                "src/{}: module `{module}` is in no layer (add it to LAYERS and docs/design.md)",
+                "src/{}: room `{own}` is in no layer (add it to LAYERS and docs/design.md)",
                 file.display()
             ));
             continue;
         };
         let text = std::fs::read_to_string(src().join(file)).unwrap();
+        // A room at a group's root reaches its siblings only through
+        // `crate::`, where this test sees it.
+        let at_group_root =
+            file.components().count() == 2 && GROUPS.iter().any(|g| file.starts_with(g));
+        // `use super::*` in a file's own test module names the file.
+        let code = code(&text);
+        let sibling = code
+            .match_indices("super::")
+            .any(|(at, s)| !code[at + s.len()..].starts_with('*'));
+        if at_group_root && sibling {
+            wrong.push(format!(
+                "src/{}: `super::` names a sibling room; write `crate::{own}`'s neighbour as a `crate::` path",
+                file.display()
+            ));
+        }
         for (target, path) in imports(&text) {
-            if target == module {
+            if target == own {
                 continue;
             }
             match rank(&target) {
-                Some((other, other_layer)) if other > own => wrong.push(format!(
-                    "src/{} (`{module}`, layer {layer}) imports `{path}` (`{target}`, layer {other_layer})",
+                Some((other, other_layer)) if other > position => wrong.push(format!(
+                    "src/{} (`{own}`, layer {layer}) imports `{path}` (`{target}`, layer {other_layer})",
                     file.display()
                 )),
                 Some(_) => {}
+                None if GROUPS.contains(&target.as_str()) => {}
                 None => wrong.push(format!(
                     "src/{}: `{path}` names `{target}`, which is in no layer",
                     file.display()
@@ -144,6 +212,59 @@ fn no_module_imports_from_a_layer_above_it() {
         wrong.is_empty(),
         "imports against the layers:\n{}",
         wrong.join("\n")
+    );
+}
+
+/// The stem of a room's name: one word ending dropped, so `trainer`,
+/// `training` and `train` share `train`, `eval` and `evaluation` `eval`.
+fn stem(name: &str) -> &str {
+    for ending in ["uation", "ation", "ion", "ing", "er", "es", "s"] {
+        if let Some(stem) = name.strip_suffix(ending)
+            && stem.len() >= 3
+        {
+            return stem;
+        }
+    }
+    name
+}
+
+/// Two rooms whose names differ only by an ending (`trainer` and
+/// `training`, `evaluation` and `eval`) are easy to confuse; the same name
+/// in two layers is one idea on each (`evaluation::audit` computes what
+/// `io::audit` writes). `cli/` names its files by the command they run.
+#[test]
+fn no_two_rooms_differ_only_by_an_ending() {
+    let mut all = Vec::new();
+    files(&src(), &src(), &mut all);
+    let mut names: Vec<String> = all
+        .iter()
+        .filter(|f| !f.starts_with("cli"))
+        .flat_map(|f| {
+            f.components()
+                .map(|c| {
+                    c.as_os_str()
+                        .to_string_lossy()
+                        .trim_end_matches(".rs")
+                        .to_string()
+                })
+                .collect::<Vec<_>>()
+        })
+        .filter(|n| !["mod", "lib", "main"].contains(&n.as_str()))
+        .collect();
+    names.sort();
+    names.dedup();
+    let mut clashes = Vec::new();
+    for (i, a) in names.iter().enumerate() {
+        for b in &names[i + 1..] {
+            if stem(a) == stem(b) || stem(a) == b || stem(b) == a {
+                clashes.push(format!("{a} / {b}"));
+            }
+        }
+    }
+    assert!(
+        clashes.is_empty(),
+        "rooms whose names differ only by an ending:\n{}",
+        clashes.join("\n")
     );
 }
 

@@ -6,9 +6,9 @@ use crate::common;
 
 use common::{assert_input_error, scratch, tpi};
 use tpi::approximator::Approximator;
-use tpi::error::Error;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, LibraryPlantConfig, PlantConfig};
+use tpi::foundation::error::Error;
+use tpi::problem::plant::{self, LibraryPlantConfig, PlantConfig};
 use tpi::trainer::Trainer;
 
 /// The linear weights after a run.

@@ -8,10 +8,12 @@ use burn::module::{Module, Param};
 use common::{assert_close, central_difference, f64_compute, host, network, random, rng};
 use tpi::approximator::{Activation, Head, MlpConfig};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
-use tpi::compute::{BackendKind, Compute, Precision, scalar, to_vec};
 use tpi::experiment::Experiment;
-use tpi::hamiltonian::{PlayerGradients, Players, reverse_gradient, with_gradient, with_tangent};
-use tpi::plant;
+use tpi::foundation::compute::{BackendKind, Compute, Precision, scalar, to_vec};
+use tpi::iteration::hamiltonian::{
+    PlayerGradients, Players, reverse_gradient, with_gradient, with_tangent,
+};
+use tpi::problem::plant;
 
 fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpConfig {
     MlpConfig {

@@ -12,10 +12,10 @@ use burn::module::Module;
 use tpi::approximator::{
     Greedy, GreedyConfig, InputMatrix, PriorForm, Saturation, ValueFunction, default_newton_steps,
 };
-use tpi::closed_loop::{GreedyLaw, Horizon, Integrator, Law};
-use tpi::compute::{BackendKind, Compute, Precision, to_vec};
 use tpi::evaluation::audit::search::Problem;
-use tpi::plant::{Plant, VehicleModel};
+use tpi::foundation::compute::{BackendKind, Compute, Precision, to_vec};
+use tpi::iteration::closed_loop::{GreedyLaw, Horizon, Integrator, Law};
+use tpi::problem::plant::{Plant, VehicleModel};
 
 use super::common::{assert_close, f64_compute, host, ok, scratch};
 use super::greedy::{

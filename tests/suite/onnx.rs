@@ -21,12 +21,12 @@ use tract_onnx::prelude::*;
 use tpi::approximator::{
     Approximator, BlendValue, LinearMap, Mirror, Mlp, Policy, PriorValue, QuadraticValue, Value,
 };
-use tpi::closed_loop::Law;
-use tpi::compute::{Compute, to_vec};
 use tpi::evaluation::law::greedy_law;
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::{Compute, to_vec};
 use tpi::io::export::read_policy;
-use tpi::plant;
+use tpi::iteration::closed_loop::Law;
+use tpi::problem::plant;
 use tpi::trainer::networks::{self, Weights};
 
 /// States each model is evaluated at.

@@ -15,12 +15,12 @@ use tpi::approximator::{
     Activation, Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm,
     PriorValue, PriorValues, Saturation, Value, default_newton_steps,
 };
-use tpi::closed_loop::{GreedyLaw, Law};
-use tpi::compute::{Compute, Precision, to_vec};
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::{Compute, Precision, to_vec};
 use tpi::io::controller::{self, ControllerSpec};
 use tpi::io::onnx::{self as export, Source};
-use tpi::plant::{self, PlantConfig};
+use tpi::iteration::closed_loop::{GreedyLaw, Law};
+use tpi::problem::plant::{self, PlantConfig};
 
 /// The controller `spec` of `experiment` exported as ONNX, held to the
 /// library's law in f64 and in the experiment's precision (what the audit

@@ -396,12 +396,14 @@ fn an_experiment_extends_another_key_by_key() {
     )
     .unwrap();
     let e = Experiment::load(child.to_str().unwrap()).unwrap();
-    let tpi::plant::PlantConfig::Linear(p) = &e.plant else {
+    let tpi::problem::plant::PlantConfig::Linear(p) = &e.plant else {
         panic!("a linear plant")
     };
     assert_eq!((e.name.as_str(), p.gamma), ("child", 2.0));
     assert_eq!(p.a, {
-        let tpi::plant::PlantConfig::Linear(b) = Experiment::load("aircraft").unwrap().plant else {
+        let tpi::problem::plant::PlantConfig::Linear(b) =
+            Experiment::load("aircraft").unwrap().plant
+        else {
             unreachable!()
         };
         b.a

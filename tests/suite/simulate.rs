@@ -127,9 +127,9 @@ fn a_simulated_loop_pays_the_audits_cost_without_disturbance() {
         );
     }
     assert!(out.join("simulate.png").is_file());
-    let labels = tpi::plant::build(
+    let labels = tpi::problem::plant::build(
         &tpi::experiment::Experiment::load("pendulum").unwrap().plant,
-        &tpi::compute::Compute::exact(),
+        &tpi::foundation::compute::Compute::exact(),
     )
     .labels()
     .clone();

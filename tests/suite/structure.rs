@@ -9,11 +9,11 @@ use tpi::approximator::{Activation, Head, MlpConfig};
 use tpi::approximator::{
     Approximator, Mirror, Policy, PriorValue, PriorValues, Value, ValueFunction,
 };
-use tpi::compute::Compute;
 use tpi::experiment::Experiment;
+use tpi::foundation::compute::Compute;
 use tpi::io::export::{self, ExportContext};
-use tpi::plant::{self, NonlinearExactPlant, Plant, linearise};
-use tpi::plant::{NonlinearExactConfig, PlantConfig, SymmetryConfig};
+use tpi::problem::plant::{self, NonlinearExactPlant, Plant, linearise};
+use tpi::problem::plant::{NonlinearExactConfig, PlantConfig, SymmetryConfig};
 use tpi::trainer::Trainer;
 
 fn config(head: Head) -> MlpConfig {
@@ -334,7 +334,7 @@ fn an_exported_prior_value_is_read_back_equal() {
         experiment: "test".into(),
         iteration: 0,
         tpi_version: "test".into(),
-        precision: tpi::compute::Precision::F64,
+        precision: tpi::foundation::compute::Precision::F64,
         inputs: (0..5).map(|i| (format!("x{i}"), String::new())).collect(),
         weights: "last".into(),
     };

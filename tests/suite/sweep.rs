@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use crate::common::{assert_input_error, interrupt, ok, scratch, tpi, wait_for};
-use tpi::sweep::Sweep;
+use tpi::app::sweep::Sweep;
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -25,7 +25,7 @@ fn trained_numbers(folder: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(folder.join("sweep.csv")).unwrap();
     let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
     let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| !tpi::sweep::collect::TIMING.contains(&header[i]))
+        .filter(|&i| !tpi::app::sweep::collect::TIMING.contains(&header[i]))
         .collect();
     text.lines()
         .map(|l| {
@@ -56,7 +56,7 @@ fn crossed_axes_give_every_combination_and_zipped_ones_go_together() {
         let e = &p.experiment;
         assert_eq!(e.iterations, 7, "[set] reaches every point");
         let gamma = match &e.plant {
-            tpi::plant::PlantConfig::Linear(l) => l.gamma,
+            tpi::problem::plant::PlantConfig::Linear(l) => l.gamma,
             _ => unreachable!(),
         };
         // Zipped: gamma 5 always with 0.25, 6 with 0.75.

@@ -5,11 +5,11 @@ use crate::common;
 
 use common::f64_compute;
 use tpi::approximator::{LinearMap, Policy};
-use tpi::closed_loop::Law;
 use tpi::evaluation::tracking::{TrackingSettings, Trajectory, reference, rms, simulate};
 use tpi::experiment::Experiment;
-use tpi::plant::{self, Plant};
-use tpi::plant::{PlantConfig, VehicleModel};
+use tpi::iteration::closed_loop::Law;
+use tpi::problem::plant::{self, Plant};
+use tpi::problem::plant::{PlantConfig, VehicleModel};
 
 #[test]
 fn the_reference_is_the_periodic_double_lane_change() {

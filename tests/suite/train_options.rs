@@ -6,7 +6,7 @@
 use crate::checkpoint::s;
 use crate::common::{assert_input_error, ok, scratch, tpi};
 use tpi::experiment::Experiment;
-use tpi::plant::{self, SymmetryConfig};
+use tpi::problem::plant::{self, SymmetryConfig};
 
 /// The rows of `metrics.csv` after its header.
 fn rows(run: &std::path::Path) -> Vec<String> {

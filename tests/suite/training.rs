@@ -2,11 +2,11 @@
 //! the state set's bounds, the schedule, divergence and the memory check.
 
 use tpi::approximator::Approximator;
-use tpi::error::Error;
 use tpi::evaluation::compare_with_gare;
 use tpi::experiment::Experiment;
-use tpi::optimizer::{Network, Schedule};
-use tpi::plant::PlantConfig;
+use tpi::foundation::error::Error;
+use tpi::iteration::optimizer::{Network, Schedule};
+use tpi::problem::plant::PlantConfig;
 use tpi::trainer::Trainer;
 
 fn train(experiment: &Experiment) -> Trainer {
@@ -170,7 +170,7 @@ fn the_memory_check_refuses_just_above_the_estimate_and_says_what_fits() {
 /// and neither changes the trained iterate.
 #[test]
 fn iterate_averages_are_the_means_of_the_iterates_and_leave_training_alone() {
-    use tpi::optimizer::Average;
+    use tpi::iteration::optimizer::Average;
     let mut experiment = Experiment::load("aircraft").unwrap();
     experiment.iterations = 300;
     experiment.optimizer.average = None;

@@ -8,9 +8,9 @@
 use crate::checkpoint::s;
 use crate::common::{f64_compute, ok, random, rng, scratch};
 use tpi::approximator::PolicyConfig;
-use tpi::compute::to_vec;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, PlantConfig};
+use tpi::foundation::compute::to_vec;
+use tpi::problem::plant::{self, PlantConfig};
 
 /// `H(x, u, w) = l + dV*/dx . F` with `dV*/dx` by central differences of
 /// the `V*` formula: zero at `u*` and `w*`, each `u*_i` the minimum over
@@ -242,8 +242,8 @@ fn each_control_has_its_own_error_and_the_whole_lies_between() {
 /// weak tyres: docs/results.md, "The floor twin").
 #[test]
 fn the_five_state_twins_exact_law_attains_v_star_inside_its_state_set() {
-    use tpi::compute::{BackendKind, Compute};
     use tpi::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule};
+    use tpi::foundation::compute::{BackendKind, Compute};
     let experiment = Experiment::load("floor-twin-5").unwrap();
     let PlantConfig::Expression(config) = &experiment.plant else {
         panic!("a formula plant")

@@ -5,7 +5,7 @@
 use tpi::approximator::{
     AT_FLOOR, Activation, LayerValues, Mlp, PriorForm, PriorValue, PriorValues, Value,
 };
-use tpi::compute::to_vec;
+use tpi::foundation::compute::to_vec;
 
 use crate::common::f64_compute;
 

@@ -7,11 +7,11 @@ use std::sync::Arc;
 use burn::module::Module;
 
 use tpi::approximator::{GreedyConfig, InputMatrix, Saturation, Value, default_newton_steps};
-use tpi::closed_loop::{GreedyLaw, Law, LinearFeedback};
-use tpi::compute::to_vec;
 use tpi::evaluation::solve_gare;
 use tpi::experiment::Experiment;
-use tpi::plant::{self, Plant};
+use tpi::foundation::compute::to_vec;
+use tpi::iteration::closed_loop::{GreedyLaw, Law, LinearFeedback};
+use tpi::problem::plant::{self, Plant};
 
 use super::common::{assert_close, f64_compute, random, rng};
 use super::greedy::riccati_value;
@@ -19,7 +19,7 @@ use super::greedy::riccati_value;
 #[test]
 fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
     use tpi::approximator::{LinearMap, Policy};
-    use tpi::value_targets::{Targets, TargetsConfig};
+    use tpi::iteration::value_targets::{Targets, TargetsConfig};
     let compute = f64_compute();
     let experiment = Experiment::load("aircraft").unwrap();
     let linear = experiment.plant.as_linear().unwrap();
@@ -39,7 +39,7 @@ fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
     // in continuous time; Euler at 1 ms leaves a little.
     let value = riccati_value(&solution.p, &compute).valid();
     let (agents, xs) = random(&compute, &mut rng(8), 6, n, 1.0);
-    let space = tpi::state_set::StateSpace::new(&experiment.state_set);
+    let space = tpi::iteration::state_set::StateSpace::new(&experiment.state_set);
     let config = TargetsConfig {
         every: 1,
         starts: 6,
@@ -101,7 +101,7 @@ fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
 #[test]
 fn costate_targets_are_the_central_differences_of_the_targets() {
     use tpi::approximator::{LinearMap, Policy, QuadraticValue};
-    use tpi::value_targets::{Targets, TargetsConfig};
+    use tpi::iteration::value_targets::{Targets, TargetsConfig};
     let compute = f64_compute();
     let experiment = Experiment::load("nonlinear-exact").unwrap();
     let model: Arc<dyn Plant> = Arc::from(plant::build(&experiment.plant, &compute));
@@ -116,7 +116,7 @@ fn costate_targets_are_the_central_differences_of_the_targets() {
     };
     let law = Law::Greedy(GreedyLaw::new(model.clone(), &config, value.clone(), &compute).unwrap());
     let disturbance = Policy::Linear(LinearMap::from_gains(&[0.0, 0.25], 2, 1, &compute)).valid();
-    let space = tpi::state_set::StateSpace::new(&experiment.state_set);
+    let space = tpi::iteration::state_set::StateSpace::new(&experiment.state_set);
     let rows = 6;
     let (_, x0) = random(&compute, &mut rng(12), rows, 2, 1.0);
     let targets_at = |xs: Vec<f64>, costate: f64, dt: f64| {

@@ -9,13 +9,13 @@ use common::{assert_close, f64_compute, host, rng};
 use rand::Rng;
 use tpi::approximator::Approximator;
 use tpi::approximator::{PolicyConfig, ValueConfig};
-use tpi::closed_loop::simulate;
-use tpi::compute::{BackendKind, Compute, Precision};
 use tpi::experiment::{Algorithm, Experiment};
-use tpi::parallel::in_pool;
-use tpi::plant::fused::TERMS;
-use tpi::plant::{self, Plant};
-use tpi::plant::{PlantConfig, VehicleModel};
+use tpi::foundation::compute::{BackendKind, Compute, Precision};
+use tpi::foundation::parallel::in_pool;
+use tpi::iteration::closed_loop::regulate;
+use tpi::problem::plant::fused::TERMS;
+use tpi::problem::plant::{self, Plant};
+use tpi::problem::plant::{PlantConfig, VehicleModel};
 use tpi::trainer::Trainer;
 
 fn vehicle(model: VehicleModel, compute: &Compute) -> Box<dyn Plant> {
@@ -342,7 +342,7 @@ fn the_closed_loop_of_the_zero_policy_drifts_as_the_dynamics_say() {
     let initial = vec![vec![10.0, 0.0, 0.0, 0.1, 0.0]];
     let plant = vehicle(VehicleModel::SmallAngle, &compute);
     let policy = tpi::approximator::LinearMap::zeros(5, 2, &compute);
-    let trajectory = simulate(plant.as_ref(), &policy, &initial, 100, 0.01, &compute);
+    let trajectory = regulate(plant.as_ref(), &policy, &initial, 100, 0.01, &compute);
     let end = trajectory.last().unwrap();
     assert!((end[0] - 10.0).abs() < 1e-9, "v_x {}", end[0]);
     assert!((end[4] - 10.0 * 0.1f64.sin()).abs() < 1e-6, "y {}", end[4]);

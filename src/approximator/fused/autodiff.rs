@@ -12,7 +12,7 @@ use burn::backend::{Backend, tensor::FloatTensor};
 use super::kernels::Wanted;
 use super::{DenseKernels, DenseOps};
 use crate::approximator::Activation;
-use crate::host::register_gradients;
+use crate::foundation::host::register_gradients;
 
 /// What the backward of one layer call reads.
 #[derive(Debug, Clone)]

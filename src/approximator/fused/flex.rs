@@ -8,7 +8,7 @@ use burn::backend::{Flex, TensorMetadata, tensor::FloatTensor};
 use super::kernels::{self, DenseSaved, DenseShape, Wanted};
 use super::{DenseKernels, DenseOps};
 use crate::approximator::Activation;
-use crate::host::{Float, by_dtype, contiguous, tensor, values};
+use crate::foundation::host::{Float, by_dtype, contiguous, tensor, values};
 
 fn shape(stacked: &FlexTensor, weight: &FlexTensor, tangent: bool) -> DenseShape {
     let (rows, [inputs, outputs]) = (stacked.shape()[0], [weight.shape()[0], weight.shape()[1]]);

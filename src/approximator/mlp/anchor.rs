@@ -14,7 +14,7 @@
 use burn::tensor::Tensor;
 
 use super::Mlp;
-use crate::compute::{Compute, to_vec};
+use crate::foundation::compute::{Compute, to_vec};
 
 /// The linear law an anchored network starts from, on the host.
 #[derive(Debug, Clone, PartialEq)]

@@ -2,9 +2,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::approximator::integral::IntegralConfig;
 use crate::approximator::{Activation, Head, PriorConfig};
-use crate::integral::IntegralConfig;
-use crate::validate::Check;
+use crate::foundation::validate::Check;
 
 /// A fully connected network: hidden layers, their activation, an output head
 /// and a fixed per-output scale after it.

@@ -4,7 +4,7 @@
 
 use burn::tensor::Tensor;
 
-use crate::compute::{Compute, to_vec};
+use crate::foundation::compute::{Compute, to_vec};
 
 /// A mirror symmetry of a network: `R` on the inputs, `S` on the pre-head
 /// outputs, both diagonal signs. The head then takes the symmetrised

@@ -37,7 +37,7 @@ use rand_distr::{Distribution, Normal};
 
 use super::activation::{SELU_ALPHA, SELU_LAMBDA};
 use super::{Activation, Approximator, Head, ValueFunction, fused};
-use crate::compute::{Compute, to_vec};
+use crate::foundation::compute::{Compute, to_vec};
 
 /// One affine layer `z = h W + b`.
 #[derive(Module, Debug)]

@@ -19,7 +19,7 @@ use burn::module::Module;
 use burn::tensor::Tensor;
 
 use super::{Approximator, Head, Levels, Mlp, ValueFunction};
-use crate::compute::{Compute, to_vec};
+use crate::foundation::compute::{Compute, to_vec};
 
 /// A value network on top of the Riccati quadratic.
 #[derive(Module, Debug)]

@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::form::PriorForm;
-use crate::validate::{Check, invalid};
+use crate::foundation::validate::{Check, invalid};
 
 /// A value network's prior: `V = q(x) g(s(x))` with
 /// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and

@@ -9,11 +9,11 @@
 use nalgebra::DMatrix;
 
 use crate::approximator::{Approximator, Policy, Value};
-use crate::closed_loop::{Law, LinearFeedback};
-use crate::compute::{BackendKind, Compute, to_vec};
-use crate::error::{Error, Result};
 use crate::experiment::Experiment;
-use crate::plant::{self, linearise};
+use crate::foundation::compute::{BackendKind, Compute, to_vec};
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::{Law, LinearFeedback};
+use crate::problem::plant::{self, linearise};
 
 /// A controller to audit, with what its training left beside it.
 #[derive(Debug, Clone)]

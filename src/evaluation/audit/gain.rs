@@ -7,9 +7,9 @@ use super::plant::{AuditPlant, problem};
 use super::results::{GainAudit, end_name};
 use super::search::{Objective, RowEnd, ascend, clip, noise};
 use super::{AuditSettings, Controller, Progress};
-use crate::closed_loop::Horizon;
-use crate::error::Result;
-use crate::parallel::join;
+use crate::foundation::error::Result;
+use crate::foundation::parallel::join;
+use crate::iteration::closed_loop::Horizon;
 
 /// The signals a gain search starts from, for restart `k` of `restarts`: a
 /// constant, one period of a sine over the horizon, the linearised loop's

@@ -4,9 +4,9 @@
 use super::controller::{self, Controller};
 use super::plant::AuditPlant;
 use crate::approximator::Approximator;
-use crate::closed_loop::Law;
-use crate::compute::to_vec;
-use crate::plant::{NonlinearExactPlant, PlantConfig};
+use crate::foundation::compute::to_vec;
+use crate::iteration::closed_loop::Law;
+use crate::problem::plant::{NonlinearExactPlant, PlantConfig};
 
 /// A map of a function of the state over a 2-state plant's bounds.
 pub struct StateMap {

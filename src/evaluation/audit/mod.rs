@@ -39,11 +39,11 @@ pub use worst::worst_cost;
 use std::sync::{Mutex, PoisonError};
 
 use self::plant::problem;
-use crate::closed_loop::{Disturbance, STEP_TOLERANCE, StepChoice};
-use crate::compute::{BackendKind, Compute};
-use crate::error::Result;
 use crate::experiment::Experiment;
-use crate::parallel::{in_pool, join};
+use crate::foundation::compute::{BackendKind, Compute};
+use crate::foundation::error::Result;
+use crate::foundation::parallel::{in_pool, join};
+use crate::iteration::closed_loop::{Disturbance, STEP_TOLERANCE, StepChoice};
 
 /// What [`audit_all`] gives: the plant, the starts, the controllers and
 /// their audits, in order.

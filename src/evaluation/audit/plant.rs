@@ -9,14 +9,14 @@ use super::Starts;
 use super::controller::{Controller, jacobian};
 use super::results::LoopNorm;
 use super::search::Problem;
-use crate::closed_loop::{Horizon, Law};
-use crate::compute::Compute;
-use crate::error::{Error, Result};
 use crate::evaluation::hinf::{hinf_norm, output_weight, spectral_abscissa};
 use crate::experiment::Experiment;
-use crate::gare::dmatrix;
-use crate::plant::{self, Plant, linearise};
-use crate::state_set::StateSpace;
+use crate::foundation::compute::Compute;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::{Horizon, Law};
+use crate::iteration::state_set::StateSpace;
+use crate::problem::gare::dmatrix;
+use crate::problem::plant::{self, Plant, linearise};
 
 /// `V*(x)`, where it is known.
 pub type ExactValue = Box<dyn Fn(&[f64]) -> f64>;
@@ -50,7 +50,7 @@ impl AuditPlant {
     /// The exact value at `x`, where the plant knows it
     /// ([`PlantConfig::exact`]).
     ///
-    /// [`PlantConfig::exact`]: crate::plant::PlantConfig::exact
+    /// [`PlantConfig::exact`]: crate::problem::plant::PlantConfig::exact
     pub fn v_star(&self) -> Option<ExactValue> {
         let exact = self.experiment.plant.exact()?;
         Some(Box::new(move |x: &[f64]| exact.value(x)))

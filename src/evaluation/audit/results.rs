@@ -4,7 +4,7 @@
 use serde::Serialize;
 
 use super::search::RowEnd;
-use crate::closed_loop::{StepCheck, StepChoice};
+use crate::iteration::closed_loop::{StepCheck, StepChoice};
 
 /// One start's figures.
 #[derive(Debug, Clone, Serialize)]

@@ -12,10 +12,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::closed_loop::{Disturbance, Horizon, Law, rollout, step, zero_disturbance};
-use crate::compute::{Compute, to_vec};
-use crate::parallel::map_tasks;
-use crate::plant::Plant;
+use crate::foundation::compute::{Compute, to_vec};
+use crate::foundation::parallel::map_tasks;
+use crate::iteration::closed_loop::{Disturbance, Horizon, Law, rollout, step, zero_disturbance};
+use crate::problem::plant::Plant;
 
 /// What a search maximises per row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

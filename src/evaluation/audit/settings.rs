@@ -3,8 +3,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::search::AscentSettings;
-use crate::closed_loop::{Horizon, Integrator};
 use crate::experiment::Experiment;
+use crate::iteration::closed_loop::{Horizon, Integrator};
 
 /// What a caller (a sweep's `[after] audit`, `tpi reproduce`'s `--audit-*`)
 /// changes from the defaults; each left out keeps its default.
@@ -41,7 +41,7 @@ pub enum StepRule {
     /// `dt` as given (`--dt`).
     Given,
     /// Per controller, the step faithful to its continuous loop
-    /// ([`faithful_step`](crate::closed_loop::faithful_step)), at most `dt` and, for a controller from a run,
+    /// ([`faithful_step`](crate::iteration::closed_loop::faithful_step)), at most `dt` and, for a controller from a run,
     /// the run's training step.
     Faithful,
 }

@@ -6,10 +6,10 @@
 use super::plant::{AuditPlant, problem};
 use super::results::{GainAudit, StartAudit};
 use super::{AuditSettings, Controller, StepRule, controller};
-use crate::closed_loop::{
+use crate::foundation::parallel::join;
+use crate::iteration::closed_loop::{
     Disturbance, Horizon, LinearFeedback, STEP_TOLERANCE, StepCheck, StepChoice, faithful_step,
 };
-use crate::parallel::join;
 
 impl AuditSettings {
     /// The settings for `controller`: its faithful step where the rule is

@@ -10,10 +10,10 @@ use super::results::{StartAudit, WorstCase, end_name};
 use super::search::{Ascent, Objective, Problem, RowEnd, ascend, clip, noise};
 use super::{AuditSettings, Progress};
 use crate::approximator::Approximator;
-use crate::closed_loop::{Disturbance, Horizon, LinearFeedback};
-use crate::compute::to_vec;
-use crate::error::{Error, Result};
-use crate::state_set::StateSpace;
+use crate::foundation::compute::to_vec;
+use crate::foundation::error::{Error, Result};
+use crate::iteration::closed_loop::{Disturbance, Horizon, LinearFeedback};
+use crate::iteration::state_set::StateSpace;
 
 /// The states of every row at every step, `[B][steps + 1][n]`.
 fn host_states(states: Vec<burn::tensor::Tensor<2>>, rows: usize) -> Vec<Vec<Vec<f64>>> {

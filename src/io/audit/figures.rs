@@ -7,8 +7,8 @@ use std::path::Path;
 use plotters::style::{BLACK, RGBColor};
 
 use super::header::AuditHeader;
-use crate::error::{Error, Result};
 use crate::evaluation::audit::{ControllerAudit, StateMap};
+use crate::foundation::error::{Error, Result};
 use crate::io::figures::{self, COLORS, Line, Panel};
 
 pub(super) fn gain_figure(

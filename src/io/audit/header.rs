@@ -46,8 +46,8 @@ impl AuditHeader {
             target.gamma(),
             horizon.time(),
             match settings.integrator {
-                crate::closed_loop::Integrator::Euler => "euler",
-                crate::closed_loop::Integrator::Rk4 => "rk4",
+                crate::iteration::closed_loop::Integrator::Euler => "euler",
+                crate::iteration::closed_loop::Integrator::Rk4 => "rk4",
             },
             settings.ascent.steps,
             settings.restarts

@@ -19,8 +19,8 @@ use serde_json::json;
 
 use self::figures::{gain_figure, maps_figure, worst_figure};
 use super::write_atomic;
-use crate::error::{Error, Result};
 use crate::evaluation::audit::{ControllerAudit, StateMap};
+use crate::foundation::error::{Error, Result};
 use crate::io::figures::slug;
 
 /// What [`write`] wrote, and the figures it could not draw (the results

@@ -9,11 +9,11 @@ use nalgebra::DMatrix;
 use serde_json::Value as Json;
 
 use super::read::{ImportedPolicy, bad, pairs};
-use crate::closed_loop::{Law, LinearFeedback};
-use crate::compute::{Compute, Precision};
-use crate::error::Result;
+use crate::foundation::compute::{Compute, Precision};
+use crate::foundation::error::Result;
 use crate::io::onnx::OnnxFile;
-use crate::plant::FormulaLaw;
+use crate::iteration::closed_loop::{Law, LinearFeedback};
+use crate::problem::plant::FormulaLaw;
 
 /// The Riccati controller or formula law an ONNX model describes (its
 /// `law` metadata), in the precision it was built in.

@@ -17,11 +17,11 @@ use crate::approximator::{
     BlendValue, BlendValues, GreedyConfig, PriorForm, PriorValue, PriorValues, Value,
     default_newton_steps,
 };
-use crate::closed_loop::{GreedyLaw, Law};
-use crate::compute::{Compute, Precision};
-use crate::error::{Error, Result};
+use crate::foundation::compute::{Compute, Precision};
+use crate::foundation::error::{Error, Result};
 use crate::io::onnx::{self, OnnxFile, looks_like_onnx};
-use crate::plant::{Plant, PlantConfig};
+use crate::iteration::closed_loop::{GreedyLaw, Law};
+use crate::problem::plant::{Plant, PlantConfig};
 
 /// A policy read back from an export: the network, input and output names.
 pub struct ImportedPolicy {
@@ -364,7 +364,7 @@ impl<'a> ExportFile<'a> {
         plant
             .validate()
             .map_err(|(field, what)| bad(self.path, format!("metadata `{field}`: {what}")))?;
-        let model: Arc<dyn Plant> = Arc::from(crate::plant::build(&plant, compute));
+        let model: Arc<dyn Plant> = Arc::from(crate::problem::plant::build(&plant, compute));
         let value = self.value(n, compute)?;
         GreedyLaw::new(model, &config, value, compute)
             .map(Law::Greedy)

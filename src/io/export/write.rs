@@ -10,10 +10,10 @@ use serde_json::{Value as Json, json};
 
 use super::METADATA_KEY;
 use crate::approximator::{BlendValues, GreedyConfig, Mlp, Policy, Value, monomials};
-use crate::compute::{Precision, to_vec};
-use crate::error::{Error, Result};
+use crate::foundation::compute::{Precision, to_vec};
+use crate::foundation::error::{Error, Result};
 use crate::io::write_atomic;
-use crate::plant::{OperatingPoint, PlantConfig};
+use crate::problem::plant::{OperatingPoint, PlantConfig};
 
 /// A named tensor on the host.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,11 +1,11 @@
-//! A formula tape (`src/plant/expression/tape.rs`) as ONNX nodes, with the
+//! A formula tape (`src/problem/plant/expression/tape.rs`) as ONNX nodes, with the
 //! tape's own choices so that the model rounds as the library does: a
 //! constant stays a scalar operand, a division by a constant is a product
 //! with its reciprocal, a small integer power is products, `c^t` is
 //! `exp(t ln c)`, and `atan2`, which ONNX lacks, is `atan(y / x)` moved by
 //! `pi` into the half plane `x < 0`.
 
-use crate::plant::{Binary, Function, Step, Symbol, Tape, product_power};
+use crate::problem::plant::{Binary, Function, Step, Symbol, Tape, product_power};
 
 use super::graph::Graph;
 

@@ -1,17 +1,17 @@
 //! The control laws that are not a network as ONNX graphs, each as the
-//! library's law (`src/closed_loop/law.rs`) computes it: the linear
+//! library's law (`src/iteration/closed_loop/law.rs`) computes it: the linear
 //! feedback `u = sat(u_e + K (x - x_e))`, a formula law, and the greedy law
 //! `u = sat(u_e - R^-1 B(x)' dV/dx / 2)` of a value.
 
 use crate::approximator::{GreedyConfig, InputMatrix, Saturation, Value};
-use crate::closed_loop::LinearFeedback;
-use crate::compute::Precision;
-use crate::error::Result;
-use crate::plant::{FormulaLaw, OperatingPoint, PlantConfig};
+use crate::foundation::compute::Precision;
+use crate::foundation::error::Result;
+use crate::iteration::closed_loop::LinearFeedback;
+use crate::problem::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
+use super::approximator::value_gradient;
 use super::formula::{Column, lower};
 use super::graph::Graph;
-use super::network::value_gradient;
 use super::plant::{fixed_directions, input_directions};
 
 /// `s tanh(v / s)` with `s` `[m]`.

@@ -13,10 +13,10 @@
 //! back. The protobuf is written by the `onnx-protobuf` crate
 //! (docs/export.md).
 
+mod approximator;
 mod formula;
 mod graph;
 mod law;
-mod network;
 mod plant;
 mod read;
 
@@ -30,15 +30,15 @@ use onnx_protobuf::{Message, ModelProto};
 use serde_json::{Value as Json, json};
 
 use crate::approximator::{GreedyConfig, Mlp, Policy, Value};
-use crate::closed_loop::LinearFeedback;
-use crate::compute::Precision;
-use crate::error::{Error, Result};
+use crate::foundation::compute::Precision;
+use crate::foundation::error::{Error, Result};
 use crate::io::export::{
     ExportContext, METADATA_KEY, NetworkExport, greedy_export, metadata as export_metadata, named,
     policy_export, value_export,
 };
 use crate::io::write_atomic;
-use crate::plant::{FormulaLaw, OperatingPoint, PlantConfig};
+use crate::iteration::closed_loop::LinearFeedback;
+use crate::problem::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
 use self::graph::{Arithmetic, Graph};
 
@@ -256,7 +256,7 @@ pub fn policy(
     outputs: &[(String, String)],
 ) -> Model {
     let mut g = Graph::new(Arithmetic::Single);
-    let y = network::policy(&mut g, role, policy, INPUT);
+    let y = approximator::policy(&mut g, role, policy, INPUT);
     let name = if role == "disturbance" { "w" } else { "u" };
     let networks = [policy_export(role, policy, outputs)];
     finish(
@@ -271,7 +271,7 @@ pub fn policy(
 /// The value `V(x)`, its prior folded in.
 pub fn value(source: &Source, value: &Value) -> Model {
     let mut g = Graph::new(Arithmetic::Single);
-    let v = network::value(&mut g, value, INPUT, source.states.len());
+    let v = approximator::value(&mut g, value, INPUT, source.states.len());
     let outputs = [("V".to_string(), String::new())];
     finish(
         g,

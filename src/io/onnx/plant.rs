@@ -5,9 +5,9 @@
 //! takes differences of `F`, exact for an affine plant up to rounding).
 
 use crate::approximator::{Greedy, GreedyConfig};
-use crate::compute::{BackendKind, Compute, Precision, to_vec};
-use crate::error::{Error, Result};
-use crate::plant::{self, PlantConfig, VehicleModel};
+use crate::foundation::compute::{BackendKind, Compute, Precision, to_vec};
+use crate::foundation::error::{Error, Result};
+use crate::problem::plant::{self, PlantConfig, VehicleModel};
 
 use super::formula::{Column, lower};
 use super::graph::Graph;

@@ -7,8 +7,8 @@ use super::{
     relative_curvature, skinny, slope, split_tasks, transpose, transposed,
 };
 use crate::approximator::Activation;
-use crate::host::Real;
-use crate::parallel::map_tasks;
+use crate::foundation::host::Real;
+use crate::foundation::parallel::map_tasks;
 
 vectorized! {
     /// `D = g s'` from the output `a`, row by row, with `D`'s column sums.

@@ -8,8 +8,8 @@ use super::{
     slope, split_tasks, transpose, transposed,
 };
 use crate::approximator::Activation;
-use crate::host::Real;
-use crate::parallel::map_tasks;
+use crate::foundation::host::Real;
+use crate::foundation::parallel::map_tasks;
 
 /// The layer's output `[R, outputs]`.
 pub fn dense_forward<T: Real>(

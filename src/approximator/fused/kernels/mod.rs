@@ -26,8 +26,8 @@ use gemm::Parallelism;
 
 use crate::approximator::Activation;
 use crate::approximator::{SELU_ALPHA, SELU_LAMBDA};
-use crate::host::Real;
-use crate::parallel::map_tasks;
+use crate::foundation::host::Real;
+use crate::foundation::parallel::map_tasks;
 
 /// Batch rows per task: a task runs the products and the element-wise pass
 /// of its rows (and their tangent rows) on one core, while they are in cache.
