@@ -17,9 +17,9 @@ use std::time::Instant;
 
 use clap::ValueEnum;
 
+use crate::app::run::{SUMMARY_FILE, SummaryFile};
 use crate::app::sweep::Sweep;
 use crate::app::sweep::launch::{self, LocalSettings, SweepObserver};
-use crate::evaluation::RiccatiComparison;
 use crate::evaluation::audit::{AuditChoices, AuditSettings, ControllerAudit};
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking;
@@ -276,7 +276,13 @@ fn audit_seed(
 
 /// The aircraft run's gains against `theta*`, from its `summary.json`.
 fn aircraft_report(run: &Path) -> Result<String> {
-    let comparison: RiccatiComparison = io::read_json(&run.join("summary.json"))?;
+    let summary = SummaryFile::read(run)?;
+    let comparison = summary.riccati.ok_or_else(|| {
+        Error::input(format!(
+            "{}: the aircraft run's summary has no gains against theta*",
+            run.join(SUMMARY_FILE).display()
+        ))
+    })?;
     Ok(format!(
         "theta = {:?}\n\ntheta* = {:?}\n\nrelative error |theta - theta*| / |theta*| = {:.4}%\n\n![learning curves](aircraft/learning.png)\n",
         comparison.theta,

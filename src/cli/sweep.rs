@@ -9,6 +9,7 @@ use std::time::Duration;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::app::run::SummaryFile;
 use crate::app::sweep::launch::{self, LocalSettings, SweepObserver};
 use crate::app::sweep::plan::{DEFAULT_CPUS, Emit, Resources, emit};
 use crate::app::sweep::point::{self, PointOutcome};
@@ -239,24 +240,22 @@ impl SweepObserver for Progress {
 
 /// A finished point's final `mean|H|` and verdict, from its summary.
 fn summary_line(folder: &Path) -> String {
-    let read = || -> Option<String> {
-        let text = std::fs::read_to_string(folder.join("summary.json")).ok()?;
-        let s: serde_json::Value = serde_json::from_str(&text).ok()?;
-        let settled = match s["verdict"]["settled"].as_bool()? {
-            true => "settled",
-            false => "not settled",
-        };
-        // A NaN ratio is written as null: the check's loop diverged.
-        let check = match s["value_check"]["median_ratio"].as_f64() {
-            Some(ratio) => format!("median J/V {ratio:.2}"),
-            None => "the value check's loop DIVERGES (no J/V)".to_string(),
-        };
-        Some(format!(
-            "final mean|H| {:.4e}, {settled}, {check}",
-            s["final_mean_abs_h"].as_f64()?
-        ))
+    let Ok(s) = SummaryFile::read(folder) else {
+        return String::new();
     };
-    read().unwrap_or_default()
+    let settled = match s.verdict.settled {
+        true => "settled",
+        false => "not settled",
+    };
+    // A NaN ratio is written as null: the check's loop diverged.
+    let check = match s.value_check.median_ratio {
+        ratio if ratio.is_finite() => format!("median J/V {ratio:.2}"),
+        _ => "the value check's loop DIVERGES (no J/V)".to_string(),
+    };
+    format!(
+        "final mean|H| {:.4e}, {settled}, {check}",
+        s.final_mean_abs_h
+    )
 }
 
 fn plan(args: PlanArgs) -> Result<()> {

@@ -7,7 +7,9 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+use crate::foundation::json::nan_if_null;
 
 use crate::approximator::{Approximator, Policy, PolicyConfig, Saturation, Value};
 use crate::evaluation::audit::controller::riccati_gain;
@@ -24,16 +26,19 @@ pub const GRID: usize = 41;
 pub const SAMPLES: usize = 2000;
 
 /// Relative RMS errors `sqrt(sum (a - a*)^2 / sum a*^2)` over the points.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ExactComparison {
     /// Where: a grid over a box, or states drawn from the initial distribution.
     pub over: String,
     /// Of the control against `u*`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub u_relative_rms: f64,
     /// Of each control against its own `u*_i`: a small control's error is
     /// otherwise hidden under a larger one's scale.
+    #[serde(deserialize_with = "nan_if_null")]
     pub u_each_relative_rms: Vec<f64>,
     /// Of the value against `V*`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_relative_rms: f64,
     /// Of the disturbance against `w*` (TPI only).
     pub w_relative_rms: Option<f64>,
@@ -46,13 +51,16 @@ pub struct ExactComparison {
 /// The linearisation's answer on the same points: its Riccati controller,
 /// saturated as the policy is, against `u*`, and its quadratic `q = (x -
 /// x_e)' P (x - x_e)` against `V*`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Linearised {
     /// Of the saturated Riccati controller against `u*`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub u_relative_rms: f64,
     /// Of each of its controls.
+    #[serde(deserialize_with = "nan_if_null")]
     pub u_each_relative_rms: Vec<f64>,
     /// Of `q` against `V*`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub v_relative_rms: f64,
 }
 

@@ -5,6 +5,8 @@
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
+use crate::foundation::json::nan_if_null;
+
 use crate::foundation::error::{Error, Result};
 use crate::problem::gare::{self, GareSolution, dmatrix};
 use crate::problem::plant::{LinearPlantConfig, Linearisation};
@@ -13,16 +15,22 @@ use crate::problem::plant::{LinearPlantConfig, Linearisation};
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RiccatiComparison {
     /// Trained control gains theta.
+    #[serde(deserialize_with = "nan_if_null")]
     pub theta: Vec<f64>,
     /// Exact control gains `theta* = -R^-1 B'P`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub theta_star: Vec<f64>,
     /// `|theta - theta*| / |theta*|` (Euclidean).
+    #[serde(deserialize_with = "nan_if_null")]
     pub theta_rel_error: f64,
     /// Trained disturbance gains eta.
+    #[serde(deserialize_with = "nan_if_null")]
     pub eta: Vec<f64>,
     /// Exact disturbance gains `eta* = gamma^-2 D'P`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub eta_star: Vec<f64>,
     /// `|eta - eta*| / |eta*|`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub eta_rel_error: f64,
 }
 

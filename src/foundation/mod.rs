@@ -6,5 +6,6 @@ pub mod allocator;
 pub mod compute;
 pub mod error;
 pub mod host;
+pub mod json;
 pub mod parallel;
 pub mod validate;

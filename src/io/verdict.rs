@@ -7,7 +7,9 @@
 
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+use crate::foundation::json::nan_if_null;
 
 use super::learning::Metrics;
 use super::significant;
@@ -21,22 +23,27 @@ pub const CALIBRATED: [f64; 2] = [0.8, 1.25];
 pub const CONVERGED: f64 = 0.01;
 
 /// How the end of a run stands.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Verdict {
     /// Iterations per block (a twentieth of the run).
     pub block: usize,
     /// The window judged: the last fifth of the run.
     pub window: usize,
     /// `mean|H|` over the window.
+    #[serde(deserialize_with = "nan_if_null")]
     pub mean_abs_h: f64,
     /// `mean H / mean|H|` over the window (`H` one-signed: 1).
+    #[serde(deserialize_with = "nan_if_null")]
     pub mean_h_share: f64,
     /// `mean|H| / mean l` over the window.
+    #[serde(deserialize_with = "nan_if_null")]
     pub abs_h_over_l: f64,
     /// The lowest block mean of `mean|H|`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub best_block: f64,
     /// The largest rise: a block after the first fifth over the lowest
     /// block before it (a run that only falls: at most 1).
+    #[serde(deserialize_with = "nan_if_null")]
     pub worst_rise: f64,
     /// No block after the first fifth above twice the lowest before it,
     /// and over the window `|mean H|` at most half of `mean|H|`, or
@@ -44,12 +51,14 @@ pub struct Verdict {
     /// `H` says nothing).
     pub settled: bool,
     /// The end's value check: median `J / V` and quartiles.
+    #[serde(deserialize_with = "nan_if_null")]
     pub check: [f64; 3],
     /// That median within [`CALIBRATED`].
     pub calibrated: bool,
     /// The worst-case estimate at the end and of the fresh networks
     /// (docs/design.md, "The closed loop, the greedy law, and a value tied to the
     /// cost"), where both were made.
+    #[serde(deserialize_with = "nan_if_null")]
     pub worst_estimate: Option<[f64; 2]>,
     /// The share of the state set's agents where the value's form is at
     /// its floor, over the window (a prior of form `one-plus` or `unit`).

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::approximator::{Approximator, Policy, Value};
 use crate::foundation::compute::{Compute, to_vec};
+use crate::foundation::json::nan_if_null;
 use crate::foundation::validate::{Check, invalid, positive};
 use crate::iteration::closed_loop::{
     Disturbance, Horizon, Integrator, Law, LinearFeedback, rollout,
@@ -71,14 +72,18 @@ impl ValueCheckConfig {
 pub struct ValueCheck {
     /// Median of `J / V(x0)` over the starts (`J` under the trained
     /// disturbance for TPI, with `w = 0` for DGPI).
+    #[serde(deserialize_with = "nan_if_null")]
     pub median_ratio: f64,
     /// Its lower and upper quartiles.
+    #[serde(deserialize_with = "nan_if_null")]
     pub quartiles: [f64; 2],
     /// Mean cost paid with `w = 0`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub mean_cost: f64,
     /// Mean cost paid under the trained disturbance (TPI).
     pub mean_cost_disturbed: Option<f64>,
     /// Mean `V(x0)`.
+    #[serde(deserialize_with = "nan_if_null")]
     pub mean_value: f64,
     /// A cheap worst-case estimate: the mean over the starts of the
     /// larger `J` under `w = 0` and under the linearisation's worst

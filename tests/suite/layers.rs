@@ -12,6 +12,7 @@ const LAYERS: &[&[&str]] = &[
     // Foundations: errors, checks, tensors and the host, threads, memory.
     &[
         "foundation::error",
+        "foundation::json",
         "foundation::validate",
         "foundation::compute",
         "foundation::host",

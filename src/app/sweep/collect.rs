@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use plotters::style::RGBColor;
 
 use super::point::{POINT_FILE, PointRecord};
+use crate::app::run::SummaryFile;
 use crate::foundation::error::{Error, Result};
 use crate::io::figures::{Line, Panel, panels};
 use crate::io::{read_json, write_atomic};
@@ -43,7 +44,7 @@ pub fn rows(folder: &Path) -> Result<Vec<Row>> {
     let mut rows = Vec::new();
     for point in point_folders(folder, 3) {
         let record: PointRecord = read_json(&point.join(POINT_FILE))?;
-        let summary: serde_json::Value = read_json(&point.join("summary.json"))?;
+        let summary = SummaryFile::read(&point)?;
         let mut figures = summary_figures(&summary);
         let e = &record.evaluations;
         for (slope, i_phi, i_y) in &e.eval {
@@ -97,43 +98,37 @@ fn point_folders(folder: &Path, depth: usize) -> Vec<PathBuf> {
 }
 
 /// The summary's numbers: losses, time, the verdict and value check, the
-/// errors against an exact answer where there is one.
-fn summary_figures(s: &serde_json::Value) -> BTreeMap<String, f64> {
+/// errors against an exact answer where there is one. A number JSON could
+/// not hold (NaN, infinite) is left out, as a missing one is.
+fn summary_figures(s: &SummaryFile) -> BTreeMap<String, f64> {
     let mut f = BTreeMap::new();
     let mut put = |name: &str, v: Option<f64>| {
-        if let Some(v) = v {
+        if let Some(v) = v.filter(|v| v.is_finite()) {
             f.insert(name.to_string(), v);
         }
     };
-    let num = |v: &serde_json::Value| v.as_f64();
-    let flag = |v: &serde_json::Value| v.as_bool().map(|b| f64::from(u8::from(b)));
-    put("iterations", num(&s["iterations"]));
-    put("wall_seconds", num(&s["wall_seconds"]));
-    put("median_iteration_ms", num(&s["median_iteration_ms"]));
-    put("final_mean_abs_h", num(&s["final_mean_abs_h"]));
-    put("final_mean_h", num(&s["final_mean_h"]));
-    put("settled", flag(&s["verdict"]["settled"]));
-    put("calibrated", flag(&s["verdict"]["calibrated"]));
-    put("check_median_ratio", num(&s["value_check"]["median_ratio"]));
-    put("check_cost", num(&s["value_check"]["mean_cost"]));
-    put(
-        "check_worst_estimate",
-        num(&s["value_check"]["worst_estimate"]),
-    );
-    put(
-        "start_worst_estimate",
-        num(&s["verdict"]["worst_estimate"][1]),
-    );
-    put("check_step_change", num(&s["value_check_step"]["change"]));
-    put(
-        "rollbacks",
-        s["rollbacks"].as_array().map(|a| a.len() as f64),
-    );
-    put("theta_rel_error", num(&s["theta_rel_error"]));
-    put("eta_rel_error", num(&s["eta_rel_error"]));
-    put("exact_u_relative_rms", num(&s["exact"]["u_relative_rms"]));
-    put("exact_v_relative_rms", num(&s["exact"]["v_relative_rms"]));
-    put("exact_w_relative_rms", num(&s["exact"]["w_relative_rms"]));
+    let flag = |b: bool| Some(f64::from(u8::from(b)));
+    let (check, verdict) = (&s.value_check, &s.verdict);
+    put("iterations", Some(s.iterations as f64));
+    put("wall_seconds", Some(s.wall_seconds));
+    put("median_iteration_ms", Some(s.median_iteration_ms));
+    put("final_mean_abs_h", Some(s.final_mean_abs_h));
+    put("final_mean_h", Some(s.final_mean_h));
+    put("settled", flag(verdict.settled));
+    put("calibrated", flag(verdict.calibrated));
+    put("check_median_ratio", Some(check.median_ratio));
+    put("check_cost", Some(check.mean_cost));
+    put("check_worst_estimate", check.worst_estimate);
+    put("start_worst_estimate", verdict.worst_estimate.map(|w| w[1]));
+    put("check_step_change", Some(s.value_check_step.change));
+    put("rollbacks", Some(s.rollbacks.len() as f64));
+    let riccati = s.riccati.as_ref();
+    put("theta_rel_error", riccati.map(|r| r.theta_rel_error));
+    put("eta_rel_error", riccati.map(|r| r.eta_rel_error));
+    let exact = s.exact.as_ref();
+    put("exact_u_relative_rms", exact.map(|e| e.u_relative_rms));
+    put("exact_v_relative_rms", exact.map(|e| e.v_relative_rms));
+    put("exact_w_relative_rms", exact.and_then(|e| e.w_relative_rms));
     f
 }
 

@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 use serde::{Deserialize, Serialize};
 
 use super::{After, Point, Sweep, value_text};
-use crate::app::run::Run;
+use crate::app::run::{Run, SUMMARY_FILE};
 use crate::evaluation::audit::AuditSettings;
 use crate::evaluation::robustness::parse_range;
 use crate::evaluation::tracking;
@@ -151,7 +151,7 @@ fn train(
     let trained = checkpoints
         .last()
         .is_some_and(|(i, _)| *i >= experiment.iterations);
-    if trained && folder.join("summary.json").is_file() {
+    if trained && folder.join(SUMMARY_FILE).is_file() {
         return Ok(());
     }
     let newest = checkpoints

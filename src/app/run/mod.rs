@@ -8,7 +8,10 @@ use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 
 use burn::module::Module;
-use serde_json::json;
+
+mod summary;
+
+pub use summary::{AverageSummary, SUMMARY_FILE, StepSummary, SummaryFile};
 
 use crate::approximator::{Approximator, BlendValues, Networks, PriorValues, Value, monomials};
 use crate::evaluation::exact::{self, ExactComparison, LinearisedLaw};
@@ -262,10 +265,8 @@ impl Run {
             check_step,
             rollbacks: self.trainer.rollbacks().to_vec(),
         };
-        let text =
-            serde_json::to_string_pretty(&summary_json(&self.experiment, &self.trainer, &summary))
-                .expect("summary serialises");
-        self.folder.write("summary.json", text.as_bytes())?;
+        let file = SummaryFile::of(&self.experiment, &self.trainer, &summary);
+        self.folder.write(SUMMARY_FILE, file.to_text().as_bytes())?;
         Ok(Summary {
             learning_curves: learning_curves(self.folder.path())?,
             ..summary
@@ -360,53 +361,6 @@ fn answer(
         ));
     }
     Ok(answer)
-}
-
-/// `summary.json`: the run, its final losses, and the errors against the
-/// exact answer (the average's under `average`).
-fn summary_json(experiment: &Experiment, trainer: &Trainer, s: &Summary) -> serde_json::Value {
-    let mut summary = json!({
-        "experiment": experiment.name,
-        "algorithm": experiment.algorithm,
-        "iterations": s.last.iteration,
-        "seed": experiment.seed,
-        "wall_seconds": s.wall_seconds,
-        "median_iteration_ms": s.median_ms,
-        "final_mean_abs_h": s.last.mean_abs_h,
-        "final_mean_h": s.last.mean_h,
-        "value_check": s.final_check,
-        "value_check_step": {
-            "dt": s.check_step.dt,
-            "change": s.check_step.change(),
-            "note": s.check_step.note(),
-        },
-        "verdict": s.verdict,
-        "rollbacks": s.rollbacks,
-    });
-    let entries = |a: &Answer, into: &mut serde_json::Value| {
-        if let Some(c) = &a.riccati
-            && let serde_json::Value::Object(c) = serde_json::to_value(c).expect("serialises")
-        {
-            into.as_object_mut().expect("an object").extend(c);
-        }
-        if let Some(c) = &a.exact {
-            into["exact"] = serde_json::to_value(c).expect("serialises");
-        }
-    };
-    entries(&s.answers[0], &mut summary);
-    if let (Some(a), Some(answer)) = (trainer.averages(), s.answers.get(1))
-        && let Some(first) = a.first
-    {
-        let mut average = json!({
-            "setting": a.kind,
-            "first_iteration": first,
-            "last_iteration": s.last.iteration,
-            "iterates": a.count,
-        });
-        entries(answer, &mut average);
-        summary["average"] = average;
-    }
-    summary
 }
 
 /// Metric column names of the linear weights: omega per monomial, theta and eta per gain.
