@@ -20,7 +20,7 @@ use clap::ValueEnum;
 use crate::app::run::{SUMMARY_FILE, SummaryFile};
 use crate::app::sweep::Sweep;
 use crate::app::sweep::launch::{self, LocalSettings, SweepObserver};
-use crate::evaluation::audit::{AuditChoices, AuditSettings, ControllerAudit};
+use crate::evaluation::audit::{AuditChoices, AuditSettings, Audits, ControllerAudit};
 use crate::evaluation::robustness::{self, Ranges};
 use crate::evaluation::tracking;
 use crate::foundation::error::{Error, Result};
@@ -264,8 +264,12 @@ fn audit_seed(
         ControllerSpec::Trained(dgpi.to_path_buf()),
         ControllerSpec::Riccati,
     ];
-    let (target, starts, _, audits) =
-        audit_specs(&specs, experiment, &settings, &mut |_, _, _| {})?;
+    let Audits {
+        target,
+        starts,
+        audits,
+        ..
+    } = audit_specs(&specs, experiment, &settings, &mut |_, _, _| {})?;
     let header = AuditHeader::new(&target, &settings, starts.len());
     let written = io::audit::write(&folder.join("audit"), &header, &audits, &[])?;
     for failure in &written.failed {

@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::evaluation::audit::{AuditSettings, DEFAULT_HORIZON, Starts, StepRule, state_maps};
+use crate::evaluation::audit::{
+    AuditSettings, Audits, DEFAULT_HORIZON, Starts, StepRule, state_maps,
+};
 use crate::experiment::Experiment;
 use crate::foundation::error::{Error, Result};
 use crate::io::audit::{AuditHeader, table, write};
@@ -226,8 +228,12 @@ pub fn run(args: AuditArgs) -> Result<()> {
         bar.set_position(k as u64);
         bar.set_message(format!("{what}: best {best:.4}"));
     };
-    let (target, starts, controllers, audits) =
-        audit_specs(&specs, experiment, &settings, &mut progress)?;
+    let Audits {
+        target,
+        starts,
+        controllers,
+        audits,
+    } = audit_specs(&specs, experiment, &settings, &mut progress)?;
     bar.finish_and_clear();
     let folder = match &args.out {
         Some(out) => out.clone(),

@@ -71,9 +71,7 @@ pub fn simulate(
             )
         }
         Input::Worst => {
-            let mut notes = Vec::new();
-            let (_, _, worst) =
-                worst_cost(target, controller, settings, starts, &mut notes, progress)?;
+            let worst = worst_cost(target, controller, settings, starts, progress)?.signals;
             // `[rows][steps][q]` into per step `[rows, q]`.
             Some(
                 (0..steps)

@@ -193,24 +193,26 @@ impl Targets {
         (k - 1).is_multiple_of(self.config.every)
     }
 
-    /// Make the targets anew: `law` and `disturbance` (inner-backend
-    /// modules; `None`: `w = 0`) rolled out by Euler steps of `dt` from the
-    /// first agents of `agents` and from `check_starts`, `V` of `value` as
-    /// the tail. A path that leaves `space` (where the agents would be reset
-    /// and the plant's formulas may overflow) stops there: `y = int_0^tau l
-    /// dt + V(x_tau)` at its exit time `tau`, the same identity.
-    #[allow(clippy::too_many_arguments)]
+    /// Make the targets anew: `pair` rolled out from the first agents of
+    /// `agents` and from `check_starts`. A path that leaves the state set
+    /// (where the agents would be reset and the plant's formulas may
+    /// overflow) stops there: `y = int_0^tau l dt + V(x_tau)` at its exit
+    /// time `tau`, the same identity.
     pub fn refresh(
         &mut self,
-        plant: &dyn Plant,
-        value: &Value,
-        law: &Law,
-        disturbance: Option<&Policy>,
-        space: &StateSpace,
-        (agents, check_starts): (&Tensor<2>, &Tensor<2>),
-        dt: f64,
+        pair: &TargetPair,
+        agents: &Tensor<2>,
+        check_starts: &Tensor<2>,
         compute: &Compute,
     ) {
+        let TargetPair {
+            plant,
+            value,
+            law,
+            disturbance,
+            space,
+            dt,
+        } = *pair;
         let x0 = Tensor::cat(
             vec![
                 agents.clone().narrow(0, 0, self.config.starts),
@@ -351,6 +353,25 @@ impl Costates {
             finite: compute.tensor(finite, rows, 1),
         }
     }
+}
+
+/// What a refresh rolls out: `law` and `disturbance` (inner-backend
+/// modules; `None`: `w = 0`) by Euler steps of `dt` inside `space`, `V` of
+/// `value` as the tail.
+#[derive(Clone, Copy)]
+pub struct TargetPair<'a> {
+    /// The plant.
+    pub plant: &'a dyn Plant,
+    /// The value whose tail ends each path.
+    pub value: &'a Value,
+    /// The control law.
+    pub law: &'a Law,
+    /// The disturbance policy, if any.
+    pub disturbance: Option<&'a Policy>,
+    /// The state set a path stops at.
+    pub space: &'a StateSpace,
+    /// The Euler step (s).
+    pub dt: f64,
 }
 
 /// The refresh's rollout replayed with a graph, for `dy/dx0`.

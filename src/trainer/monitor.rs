@@ -8,6 +8,7 @@ use burn::module::Module;
 use super::Trainer;
 use super::checkpoint::BestState;
 use crate::iteration::value_check::{self, ValueCheck};
+use crate::iteration::value_targets::TargetPair;
 
 impl Trainer {
     /// Roll the current pair out for new value targets, where iteration
@@ -24,18 +25,16 @@ impl Trainer {
         let (agents, starts) = (self.state_set.states(), self.check_starts.clone());
         let dt = targets.config().dt.unwrap_or(self.experiment.state_set.dt);
         let (plant, space, compute) = (self.plant.as_ref(), self.state_set.space(), &self.compute);
+        let pair = TargetPair {
+            plant,
+            value: &value,
+            law: &law,
+            disturbance: disturbance.as_ref(),
+            space,
+            dt,
+        };
         if let Some(targets) = &mut self.targets {
-            let starts = (&agents, &starts);
-            targets.refresh(
-                plant,
-                &value,
-                &law,
-                disturbance.as_ref(),
-                space,
-                starts,
-                dt,
-                compute,
-            );
+            targets.refresh(&pair, &agents, &starts, compute);
         }
     }
 

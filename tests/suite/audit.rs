@@ -46,16 +46,9 @@ pub(super) fn start_audits(
 ) -> Vec<tpi::evaluation::audit::StartAudit> {
     let law = controller::load(&spec(text), &target.experiment, &target.compute).unwrap();
     let starts = target.starts(&settings.starts).unwrap();
-    let (audits, _, _) = worst_cost(
-        target,
-        &law,
-        settings,
-        &starts,
-        &mut Vec::new(),
-        &mut |_, _, _| {},
-    )
-    .unwrap();
-    audits
+    worst_cost(target, &law, settings, &starts, &mut |_, _, _| {})
+        .unwrap()
+        .starts
 }
 
 #[test]
@@ -169,16 +162,8 @@ fn audit_aircraft(target: &AuditPlant, controller: &Controller) -> ControllerAud
     settings.starts = Starts::Drawn { count: 8, seed: 0 };
     settings.dt = 0.1;
     let starts = target.starts(&settings.starts).unwrap();
-    let mut notes = Vec::new();
-    let (starts, worst, _) = worst_cost(
-        target,
-        controller,
-        &settings,
-        &starts,
-        &mut notes,
-        &mut |_, _, _| {},
-    )
-    .unwrap();
+    let found = worst_cost(target, controller, &settings, &starts, &mut |_, _, _| {}).unwrap();
+    let (starts, worst, mut notes) = (found.starts, found.worst, found.notes);
     // The loop's gain peaks at zero frequency with a slow pole: the
     // finite-horizon gain approaches the norm slowly (3.02 at 20 s, 3.36 at
     // 40 s, 3.49 at 80 s), so 80 s, extrapolated in T with 40 s.

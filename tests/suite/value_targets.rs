@@ -19,7 +19,7 @@ use super::greedy::riccati_value;
 #[test]
 fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
     use tpi::approximator::{LinearMap, Policy};
-    use tpi::iteration::value_targets::{Targets, TargetsConfig};
+    use tpi::iteration::value_targets::{TargetPair, Targets, TargetsConfig};
     let compute = f64_compute();
     let experiment = Experiment::load("aircraft").unwrap();
     let linear = experiment.plant.as_linear().unwrap();
@@ -49,18 +49,16 @@ fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
         dt: None,
     };
     let mut targets = Targets::new(config, &space, &compute);
+    let pair = TargetPair {
+        plant: plant.as_ref(),
+        value: &value,
+        law: &law,
+        disturbance: Some(&disturbance),
+        space: &space,
+        dt: 1e-3,
+    };
     // The agents again as the check's starts: twice the same targets.
-    let starts = (&agents, &agents);
-    targets.refresh(
-        plant.as_ref(),
-        &value,
-        &law,
-        Some(&disturbance),
-        &space,
-        starts,
-        1e-3,
-        &compute,
-    );
+    targets.refresh(&pair, &agents, &agents, &compute);
     let y = targets.snapshot().unwrap().values;
     assert_eq!(y[..6], y[6..]);
     let y = y[..6].to_vec();
@@ -101,7 +99,7 @@ fn value_targets_of_the_saddle_pair_are_the_riccati_value() {
 #[test]
 fn costate_targets_are_the_central_differences_of_the_targets() {
     use tpi::approximator::{LinearMap, Policy, QuadraticValue};
-    use tpi::iteration::value_targets::{Targets, TargetsConfig};
+    use tpi::iteration::value_targets::{TargetPair, Targets, TargetsConfig};
     let compute = f64_compute();
     let experiment = Experiment::load("nonlinear-exact").unwrap();
     let model: Arc<dyn Plant> = Arc::from(plant::build(&experiment.plant, &compute));
@@ -134,16 +132,15 @@ fn costate_targets_are_the_central_differences_of_the_targets() {
         );
         // The starts again as the check's (the rows after the first `rows`).
         let x = compute.tensor(xs, rows, 2);
-        targets.refresh(
-            model.as_ref(),
-            &value,
-            &law,
-            Some(&disturbance),
-            &space,
-            (&x, &x),
+        let pair = TargetPair {
+            plant: model.as_ref(),
+            value: &value,
+            law: &law,
+            disturbance: Some(&disturbance),
+            space: &space,
             dt,
-            &compute,
-        );
+        };
+        targets.refresh(&pair, &x, &x, &compute);
         targets
     };
     let costates = |dt| -> Vec<f64> {

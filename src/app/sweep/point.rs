@@ -211,7 +211,7 @@ fn evaluate(after: &After, folder: &Path) -> Result<Evaluations> {
         let experiment = checkpoint::read_state(&checkpoint::resolve(folder)?)?.experiment;
         let settings = AuditSettings::chosen(&experiment, audit);
         let specs = [ControllerSpec::Trained(folder.to_path_buf())];
-        let (_, _, _, audits) = audit_specs(&specs, experiment, &settings, &mut |_, _, _| {})?;
+        let audits = audit_specs(&specs, experiment, &settings, &mut |_, _, _| {})?.audits;
         let a = &audits[0];
         let (j_worst_mean, j_worst_max, unbounded) = a.worst_cost();
         let j_zero = a.starts.iter().map(|s| s.j_zero).sum::<f64>() / a.starts.len().max(1) as f64;

@@ -34,7 +34,7 @@ pub use maps::{StateMap, state_maps};
 pub use plant::{AuditPlant, ExactValue};
 pub use results::{ControllerAudit, GainAudit, LoopNorm, StartAudit, WorstCase};
 pub use settings::{AuditChoices, AuditSettings, DEFAULT_HORIZON, Starts, StepRule};
-pub use worst::worst_cost;
+pub use worst::{WorstFound, worst_cost};
 
 use std::sync::{Mutex, PoisonError};
 
@@ -45,14 +45,17 @@ use crate::foundation::error::Result;
 use crate::foundation::parallel::{in_pool, join};
 use crate::iteration::closed_loop::{Disturbance, STEP_TOLERANCE, StepChoice};
 
-/// What [`audit_all`] gives: the plant, the starts, the controllers and
-/// their audits, in order.
-pub type Audits = (
-    AuditPlant,
-    Vec<Vec<f64>>,
-    Vec<Controller>,
-    Vec<ControllerAudit>,
-);
+/// What [`audit_all`] gives.
+pub struct Audits {
+    /// The plant audited on.
+    pub target: AuditPlant,
+    /// The starts, shared by every controller.
+    pub starts: Vec<Vec<f64>>,
+    /// The controllers, in order.
+    pub controllers: Vec<Controller>,
+    /// Their audits, in the same order.
+    pub audits: Vec<ControllerAudit>,
+}
 
 /// Audit every controller on `experiment`, in `compute` (the controllers'
 /// own: [`controller::compute_for`]). `progress` sees every ascent step.
@@ -79,7 +82,12 @@ pub fn audit_all(
                 .collect()
         })
     })?;
-    Ok((target, starts, controllers, audits))
+    Ok(Audits {
+        target,
+        starts,
+        controllers,
+        audits,
+    })
 }
 
 /// `settings` at one step for all `controllers`, the finest any of them
@@ -201,18 +209,16 @@ fn audit_at(
     let report = |what: &str, k: usize, best: f64| {
         (*counted.lock().unwrap_or_else(PoisonError::into_inner))(what, k, best)
     };
-    let ((worst_found, worst_notes), (gain_found, gain_notes)) = join(
+    let (worst_found, (gain_found, gain_notes)) = join(
         || {
-            let mut notes = Vec::new();
-            let found = worst::worst_cost_from(
+            worst::worst_cost_from(
                 target,
                 controller,
                 settings,
-                (starts, &j_zero),
-                &mut notes,
+                starts,
+                &j_zero,
                 &mut |w, k, b| report(w, k, b),
-            );
-            (found, notes)
+            )
         },
         || {
             let mut notes = Vec::new();
@@ -222,7 +228,12 @@ fn audit_at(
             (found, notes)
         },
     );
-    let (starts_audit, worst, worst_signals) = worst_found;
+    let WorstFound {
+        starts: starts_audit,
+        worst,
+        signals: worst_signals,
+        notes: worst_notes,
+    } = worst_found;
     let (gains, gain_signals) = gain_found?;
     notes.extend(worst_notes);
     notes.extend(gain_notes);

@@ -160,25 +160,29 @@ fn first_failure(states: &[Vec<Vec<f64>>]) -> Option<(usize, usize)> {
     })
 }
 
-/// The worst-case cost from every start, and the worst start's trajectory; `notes`
-/// gets what the search could not settle.
-/// Also gives each start's worst signal (its best restart's), `[starts][steps][q]`.
+/// What the search for the worst-case cost found from every start.
+pub struct WorstFound {
+    /// Each start's audit.
+    pub starts: Vec<StartAudit>,
+    /// The worst start's trajectory, where a start's sup J is finite.
+    pub worst: Option<WorstCase>,
+    /// Each start's worst signal (its best restart's), `[starts][steps][q]`.
+    pub signals: Vec<f64>,
+    /// What the search could not settle.
+    pub notes: Vec<String>,
+}
+
+/// The worst-case cost from every start, and the worst start's trajectory.
 pub fn worst_cost(
     target: &AuditPlant,
     controller: &Controller,
     settings: &AuditSettings,
     starts: &[Vec<f64>],
-    notes: &mut Vec<String>,
     progress: &mut Progress,
-) -> Result<(Vec<StartAudit>, Option<WorstCase>, Vec<f64>)> {
+) -> Result<WorstFound> {
     let j_zero = cost_without_disturbance(target, controller, settings, starts)?;
     Ok(worst_cost_from(
-        target,
-        controller,
-        settings,
-        (starts, &j_zero),
-        notes,
-        progress,
+        target, controller, settings, starts, &j_zero, progress,
     ))
 }
 
@@ -214,10 +218,10 @@ pub(super) fn worst_cost_from(
     target: &AuditPlant,
     controller: &Controller,
     settings: &AuditSettings,
-    (starts, j_zero): (&[Vec<f64>], &[f64]),
-    notes: &mut Vec<String>,
+    starts: &[Vec<f64>],
+    j_zero: &[f64],
     progress: &mut Progress,
-) -> (Vec<StartAudit>, Option<WorstCase>, Vec<f64>) {
+) -> WorstFound {
     let horizon = settings.horizon();
     let count = starts.len();
     let n = target.plant.dims().n;
@@ -298,6 +302,7 @@ pub(super) fn worst_cost_from(
             left_state_set: !states[best].iter().all(|x| space.contains(x)),
         });
     }
+    let mut notes = Vec::new();
     if budget > 0 {
         notes.push(format!(
             "sup J: the ascent had not converged in {} evaluations at {budget} of {count} starts (raise --steps)",
@@ -312,26 +317,24 @@ pub(super) fn worst_cost_from(
     }
     let q = target.plant.dims().q;
     let per_row = horizon.steps * q;
-    let signals: Vec<f64> = (0..count)
-        .flat_map(|s| {
-            let best = best_restart(&ascent.value, count, s);
-            ascent.w[best * per_row..(best + 1) * per_row].to_vec()
-        })
-        .collect();
+    let best_signal = |s: usize| {
+        let best = best_restart(&ascent.value, count, s);
+        &ascent.w[best * per_row..(best + 1) * per_row]
+    };
+    let signals: Vec<f64> = (0..count).flat_map(|s| best_signal(s).to_vec()).collect();
     let worst = (0..count)
         .filter(|s| audits[*s].j_worst.is_finite())
         .max_by(|a, b| audits[*a].j_worst.total_cmp(&audits[*b].j_worst))
-        .map(|s| {
-            let best = best_restart(&ascent.value, count, s);
-            WorstCase {
-                start: s,
-                time: (0..=horizon.steps).map(|k| k as f64 * horizon.dt).collect(),
-                disturbance: ascent.w[best * per_row..(best + 1) * per_row]
-                    .chunks(q)
-                    .map(<[f64]>::to_vec)
-                    .collect(),
-                states: states[best].clone(),
-            }
+        .map(|s| WorstCase {
+            start: s,
+            time: (0..=horizon.steps).map(|k| k as f64 * horizon.dt).collect(),
+            disturbance: best_signal(s).chunks(q).map(<[f64]>::to_vec).collect(),
+            states: states[best_restart(&ascent.value, count, s)].clone(),
         });
-    (audits, worst, signals)
+    WorstFound {
+        starts: audits,
+        worst,
+        signals,
+        notes,
+    }
 }
