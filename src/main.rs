@@ -4,8 +4,9 @@ use std::process::ExitCode;
 
 /// The CPU backends allocate a fresh buffer for every tensor, megabytes per
 /// layer at paper scale, and thousands of small ones per iteration: mimalloc
-/// serves small blocks faster than glibc (measured: the aircraft run 0.79 ->
-/// 0.64 s) and, told to, keeps freed memory (see [`tpi::foundation::allocator`]).
+/// serves small blocks faster than glibc and, told to, keeps freed memory
+/// (see [`tpi::foundation::allocator`]; docs/performance.md, "Measurements
+/// behind the code's choices").
 #[global_allocator]
 static ALLOCATOR: tpi::foundation::allocator::MiMalloc = tpi::foundation::allocator::MiMalloc;
 

@@ -1,4 +1,4 @@
-"""The greedy law of a blended value (docs/design.md section 22) as a
+"""The greedy law of a blended value (docs/design.md, "The blended value") as a
 formula controller for `tpi audit -c`, with its learnt quadratic's shape
 bounded relative to `c P`: the test of where the blend's gain comes from
 (docs/results.md, "Where the gain above the Riccati controller's comes

@@ -1,5 +1,5 @@
 """Policy iteration in the class of the blended value (docs/design.md
-section 22), V = c q + s (m - c q), q = e'Pe, m = e'Me, s = q / (q + q0):
+docs/design.md, "The blended value"), V = c q + s (m - c q), q = e'Pe, m = e'Me, s = q / (q + q0):
 the test that preceded `[value] kind = "blend"`.
 
     python3 blend_values.py VALUE.json STATE.json AGENTS [DT] [Q0] [FLOOR]

@@ -1,5 +1,4 @@
-//! The greedy law of a value (docs/design.md, "The closed loop, the greedy law,
-//! and a value tied to the cost"). For a plant affine in its inputs,
+//! The greedy law of a value (docs/design.md, "The greedy law"). For a plant affine in its inputs,
 //! `F = f(x) + B(x) u + D(x) w`, with the cost
 //! `c(x) + (u - u_e)' R (u - u_e) - gamma^2 |w|^2`, the Hamiltonian is a
 //! quadratic in `u`, and its minimiser is explicit:
@@ -66,10 +65,8 @@ pub struct GreedyConfig {
     pub newton_steps: usize,
 }
 
-/// Three sweeps: on the full vehicle (64 states around `x_e`, a random
-/// value on the Riccati prior) the second moves the law by up to 8% of the
-/// bound, the third by 6e-5 of it and a fourth by 1e-9 (docs/design.md,
-/// "The closed loop, the greedy law, and a value tied to the cost").
+/// Three sweeps: on the full vehicle a fourth no longer moves the law
+/// (docs/design.md, "The greedy law", has the measurement).
 pub fn default_newton_steps() -> usize {
     3
 }
@@ -147,8 +144,7 @@ struct Newton {
     sweeps: usize,
     /// The probe of `H`'s differences per control: a twentieth of its bound
     /// (of 1 where unbounded), wide enough that f32's rounding leaves the
-    /// curvature usable (the full vehicle's law in f32 is within 1e-3 of the
-    /// bound of f64's, tests/suite/newton.rs).
+    /// curvature usable (tests/suite/newton.rs holds f32's law to f64's).
     probes: Vec<f64>,
 }
 
@@ -156,7 +152,7 @@ struct Newton {
 /// form of the explicit law, which is the minimiser of `H` only for a plant
 /// affine in `u` with a quadratic control cost; on any other plant the law
 /// minimises `H` by Newton steps within a hard bound (docs/design.md, "The
-/// closed loop, the greedy law, and a value tied to the cost"). Callers add
+/// greedy law"). Callers add
 /// what asked for the law (a field, a run, a file).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct NotAffine;

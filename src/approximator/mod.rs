@@ -62,7 +62,7 @@ pub enum PolicyConfig {
     /// A fully connected network.
     Mlp(MlpConfig),
     /// No network: the greedy law of the value (the control only; docs/design.md,
-    /// "The closed loop, the greedy law, and a value tied to the cost").
+    /// "The greedy law").
     Greedy(GreedyConfig),
 }
 

@@ -217,7 +217,7 @@ pub fn simulate(
 }
 
 /// The step of a tracking run faithful to the continuous loop (docs/design.md,
-/// "The closed loop, the greedy law, and a value tied to the cost"): the stable
+/// "A faithful step"): the stable
 /// step of the control's sample and hold (explicit Euler's region, for the loop
 /// `d/dx F(x, u(x), 0)` linearised at `x_e` on `model`, the law's own plant),
 /// at most `settings.dt`; halved (at most three times) while `I_phi` or `I_y`

@@ -78,8 +78,8 @@ pub struct Experiment {
     /// blow-up (docs/design.md, "The safety net: rollback on a blow-up").
     #[serde(default)]
     pub rollback: RollbackConfig,
-    /// Value targets from the cost paid (docs/design.md, "The closed loop, the
-    /// greedy law, and a value tied to the cost"); none by default.
+    /// Value targets from the cost paid (docs/design.md, "Value targets from
+    /// the cost paid"); none by default.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub value_targets: Option<TargetsConfig>,
 }

@@ -5,10 +5,9 @@
 //! buffers. By default mimalloc hands freed memory back to the system
 //! (its `purge_delay` option, 1000 ms by default in this version), and
 //! later iterations fault it in again, the kernel zeroing each
-//! 2 MiB page (measured: about 70 page faults per vehicle iteration, 14% of
-//! its CPU time; with this, 350 faults in a whole 60-iteration benchmark,
-//! start-up included). Kept, the memory is reused as it is; a run's
-//! footprint stays at its peak.
+//! 2 MiB page, a large share of an iteration's time (docs/performance.md,
+//! "Measurements behind the code's choices"). Kept, the memory is reused as
+//! it is; a run's footprint stays at its peak.
 
 use std::os::raw::c_int;
 

@@ -4,10 +4,10 @@
 //! rayon's `join` and parallel iterators wait on a latch: after about 32
 //! empty polls the waiting thread goes to sleep, and the thread that
 //! finishes the other half wakes it. The fused layers split each product in
-//! two, and the half that finishes first often waits longer than those polls
-//! (measured with `perf sched`: five sleeps per vehicle iteration on the
-//! loop's own thread, and 42 µs median from the wake-up to running again on
-//! this virtual machine). The waits here poll for rayon work and yield the
+//! two, and the half that finishes first often waits longer than those
+//! polls, and a wake-up costs more than the wait (docs/performance.md,
+//! "Measurements behind the code's choices"). The waits here poll for rayon
+//! work and yield the
 //! core between polls, as the spinners of [`in_pool`] do, so
 //! a waiting thread is running when its partner's half is done.
 
@@ -109,16 +109,14 @@ impl Drop for AddOnDrop<'_> {
 /// times an iteration, between stretches of small serial work. Issued from a
 /// worker, a split hands off to a sibling instead of parking the caller. A
 /// sibling left idle in rayon's own loop goes to sleep within microseconds,
-/// and waking it costs more than a small layer's work (measured: about 50
-/// context switches per vehicle iteration and a third of a core idle);
-/// spinning, it takes the split at once. Between polls a spinner yields its
-/// core to any other runnable thread, so runs in parallel processes share
-/// the cores (measured, two vehicle benchmarks at once: 40-42 ms per
-/// iteration each, against 74-76 ms with a bare spin loop). The pool is the
-/// run's own, so runs in parallel threads (tests) never run each other's
-/// spinners. burn-ndarray gets no spinners: its products run on
-/// `matrixmultiply`'s own threads, which a spinner would starve (measured:
-/// 85 -> 150 ms per vehicle iteration).
+/// and waking it costs more than a small layer's work; spinning, it takes
+/// the split at once. Between polls a spinner yields its core to any other
+/// runnable thread, so runs in parallel processes share the cores. The
+/// pool is the run's own, so runs in parallel threads (tests) never run
+/// each other's spinners. burn-ndarray gets no spinners: its products run
+/// on `matrixmultiply`'s own threads, which a spinner would starve. Each
+/// of these was measured (docs/performance.md, "Measurements behind the
+/// code's choices").
 pub fn in_pool<R: Send>(backend: BackendKind, f: impl FnOnce() -> R + Send) -> R {
     let threads = rayon::current_num_threads();
     let spinners = match backend {

@@ -3,7 +3,7 @@
 //! with and `summary.json`'s `verdict` (docs/design.md, "What a run shows:
 //! diagnostics and the value check"), and whether the trained controller beats
 //! its start by the value check's worst-case estimate (docs/design.md, "The
-//! closed loop, the greedy law, and a value tied to the cost").
+//! best iterate and the start").
 
 use std::path::Path;
 
@@ -56,8 +56,7 @@ pub struct Verdict {
     /// That median within [`CALIBRATED`].
     pub calibrated: bool,
     /// The worst-case estimate at the end and of the fresh networks
-    /// (docs/design.md, "The closed loop, the greedy law, and a value tied to the
-    /// cost"), where both were made.
+    /// (docs/design.md, "The best iterate and the start"), where both were made.
     #[serde(deserialize_with = "nan_if_null")]
     pub worst_estimate: Option<[f64; 2]>,
     /// The share of the state set's agents where the value's form is at

@@ -90,7 +90,7 @@ pub struct ValueCheck {
     /// disturbance `L (x - x_e)`, bounded as the disturbance network is;
     /// neither depends on the run, so iterates compare fairly (the trained
     /// disturbance starts at zero). The best iterate is the one it finds
-    /// cheapest (docs/design.md, "The closed loop, the greedy law, and a value tied to the cost").
+    /// cheapest (docs/design.md, "The best iterate and the start").
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub worst_estimate: Option<f64>,
 }

@@ -1,5 +1,5 @@
-//! Value targets from the cost paid (docs/design.md, "The closed loop, the
-//! greedy law, and a value tied to the cost"): every `every` iterations the
+//! Value targets from the cost paid (docs/design.md, "Value targets from the
+//! cost paid"): every `every` iterations the
 //! current pair is rolled out from states of the state set and the value
 //! check's starts for `horizon` seconds, and
 //!

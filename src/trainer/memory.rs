@@ -21,7 +21,9 @@ const PER_HIDDEN_UNIT: f64 = 3.0;
 /// Floats kept per row for each state, control and disturbance.
 const PER_SIGNAL: f64 = 16.0;
 /// The process without its state set: code, allocator, plant, optimisers'
-/// bookkeeping (measured about 11 MiB; the networks' weights are added).
+/// bookkeeping, well above what it measures (docs/performance.md,
+/// "Measurements behind the code's choices"); the networks' weights are
+/// added.
 const BASE_BYTES: f64 = 64.0 * 1024.0 * 1024.0;
 
 /// What a run is estimated to need.

@@ -108,7 +108,7 @@ pub struct Diagnostics {
     /// has one and its window is full).
     pub integral_residual: Option<f64>,
     /// `mean|V(x0) - y|` over the value targets (where the run keeps them,
-    /// docs/design.md, "The closed loop, the greedy law, and a value tied to the cost").
+    /// docs/design.md, "Value targets from the cost paid").
     pub target_residual: Option<f64>,
     /// `mean|dV/dx(x0) - lambda| r` over the costate targets (where the
     /// run keeps them).
@@ -124,8 +124,8 @@ struct Disturbance {
 }
 
 /// The control player: a network (or linear policy) and its optimiser, or the
-/// greedy law of the value, which has neither (docs/design.md, "The closed
-/// loop, the greedy law, and a value tied to the cost"): its policy phase is
+/// greedy law of the value, which has neither (docs/design.md, "The greedy
+/// law"): its policy phase is
 /// the law's evaluation against the new value. One per trainer, never moved in
 /// the loop: the variants' sizes do not matter.
 #[allow(clippy::large_enum_variant)]

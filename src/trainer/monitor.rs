@@ -1,6 +1,6 @@
 //! What the loop holds against the cost the closed loop pays (docs/design.md
-//! "What a run shows: diagnostics and the value check" and "The closed loop,
-//! the greedy law, and a value tied to the cost"): the value check, the best
+//! "What a run shows: diagnostics and the value check" and "The best iterate
+//! and the start"): the value check, the best
 //! iterate it picks, and the value targets' refresh.
 
 use burn::module::Module;

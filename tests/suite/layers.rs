@@ -180,11 +180,10 @@ fn no_module_imports_from_a_layer_above_it() {
         // `crate::`, where this test sees it.
         let at_group_root =
             file.components().count() == 2 && GROUPS.iter().any(|g| file.starts_with(g));
-        // `use super::*` in a file's own test module names the file.
+        // A file's own test module, after `#[cfg(test)]`, names the file.
         let code = code(&text);
-        let sibling = code
-            .match_indices("super::")
-            .any(|(at, s)| !code[at + s.len()..].starts_with('*'));
+        let own_code = code.split("#[cfg(test)]").next().unwrap_or("");
+        let sibling = own_code.contains("super::");
         if at_group_root && sibling {
             wrong.push(format!(
                 "src/{}: `super::` names a sibling room; write `crate::{own}`'s neighbour as a `crate::` path",

@@ -236,8 +236,7 @@ impl Run {
             Some(check) => *check,
             None => in_pool(self.experiment.backend, || self.trainer.value_check()),
         };
-        // The check's Euler step against half of it (docs/design.md, "The
-        // closed loop, the greedy law, and a value tied to the cost").
+        // The check's Euler step against half of it (docs/design.md, "A faithful step").
         let dt = self.experiment.state_set.dt;
         let halved = in_pool(self.experiment.backend, || {
             self.trainer.value_check_at(dt / 2.0)

@@ -46,8 +46,7 @@ pub struct RobustnessResult {
     pub max_i_y: f64,
     /// Slopes at which the car left the model's range.
     pub off_road: usize,
-    /// The tracking's step (s): faithful to the loop (docs/design.md, "The closed
-    /// loop, the greedy law, and a value tied to the cost").
+    /// The tracking's step (s): faithful to the loop (docs/design.md, "A faithful step").
     #[serde(default)]
     pub dt: f64,
     /// How far the figures moved at half the step.

@@ -36,8 +36,7 @@ pub enum PriorConfig {
     },
     /// `V = q exp(z(x) - z(x_e))`, with the game Riccati `P` of the
     /// linearisation (or given): the Hessian at `x_e` is `2 P` whatever the
-    /// network's weights (docs/design.md, "The closed loop, the greedy law,
-    /// and a value tied to the cost"). No scale.
+    /// network's weights (docs/design.md, "The anchored value"). No scale.
     Anchored {
         /// `P` itself, n x n symmetric (default: solved from the linearisation).
         #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]

@@ -233,9 +233,9 @@ impl Problem<'_> {
 
     /// The rollout under `w` (on the plain device: a trained disturbance
     /// as its `valid()` copy), no gradient: `J` per row and the states
-    /// passed, on the plain device. Without the autodiff backend's
-    /// bookkeeping a rollout of the vehicle's greedy law costs a third less
-    /// (64 starts, 1000 steps: 3.8 s against 5.7 s).
+    /// passed, on the plain device: without the autodiff backend's
+    /// bookkeeping a rollout costs a third less
+    /// (docs/performance.md, "Measurements behind the code's choices").
     pub fn rollout(&self, w: &Disturbance) -> (Vec<f64>, Vec<Tensor<2>>) {
         let x0 = self
             .compute

@@ -1,5 +1,5 @@
-//! The step an audit runs at (docs/design.md, "The closed loop, the greedy law,
-//! and a value tied to the cost"): each controller's faithful step, halved
+//! The step an audit runs at (docs/design.md, "A faithful step"): each
+//! controller's faithful step, halved
 //! while the loop's costs move at half of it, and the check of every figure at
 //! half the chosen step.
 

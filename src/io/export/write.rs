@@ -148,8 +148,7 @@ pub fn policy_export(role: &str, policy: &Policy, outputs: &[(String, String)]) 
 
 /// Describe the greedy law of the value (the `value` entry beside it) on
 /// `plant`'s model: the law's constants and the plant, from which `B(x)` comes
-/// (docs/design.md, "The closed loop, the greedy law, and a value tied to the
-/// cost"; docs/export.md has a reader).
+/// (docs/design.md, "The greedy law"; docs/export.md has a reader).
 pub fn greedy_export(
     config: &GreedyConfig,
     plant: &PlantConfig,

@@ -80,8 +80,7 @@ pub enum Law {
     Greedy(GreedyLaw),
 }
 
-/// `u = sat(u_e - R^-1 B(x)' dV/dx / 2)` of a value (docs/design.md, "The
-/// closed loop, the greedy law, and a value tied to the cost"), with the
+/// `u = sat(u_e - R^-1 B(x)' dV/dx / 2)` of a value (docs/design.md, "The greedy law"), with the
 /// model plant whose `B(x)` it reads: the experiment's own, which need not
 /// be the plant the loop drives (the tracking evaluation drives the `full`
 /// vehicle, the law knows the training's `small-angle`).

@@ -1,6 +1,6 @@
 //! The closed loop `xdot = F(x, u(x), w)` as a primitive below the trainer and
-//! the evaluation (docs/design.md, "The closed loop, the greedy law, and a
-//! value tied to the cost"): the control laws, the rollout (Euler or RK4, with
+//! the evaluation (docs/design.md, "The closed loop"): the control laws, the
+//! rollout (Euler or RK4, with
 //! or without a graph), the disturbance sources, and the step a rollout can
 //! trust. The trainer's value check and calibration, the audit and the tracking
 //! evaluation all run it.

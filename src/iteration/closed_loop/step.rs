@@ -1,5 +1,5 @@
-//! The step a rollout can trust (docs/design.md, "The closed loop, the greedy
-//! law, and a value tied to the cost"). A stiff law (a greedy law's steering
+//! The step a rollout can trust (docs/design.md, "A faithful step"). A stiff
+//! law (a greedy law's steering
 //! switches within millimetres of the lane) makes an explicit integrator's step
 //! decide the answer: RK4 at 0.05 s gave the vehicle's greedy laws gains of
 //! 13-97 that are artefacts. The step is chosen from the closed loop's

@@ -22,8 +22,8 @@ pub fn loss(value: f64, iteration: usize, phase: &str, name: &str) -> Result<f64
 /// Check every parameter of `module` with one host read (the sum of all sums
 /// is finite exactly when every entry is). The sums are taken without
 /// autodiff: the checks of the policy and the disturbance run side by side,
-/// and autodiff's graph is behind one lock (measured: the two checks
-/// contending for it put a thread to sleep in most vehicle iterations).
+/// and autodiff's graph is behind one lock, which the two would contend for
+/// (docs/performance.md, "Measurements behind the code's choices").
 pub fn parameters<M: Module>(
     module: &M,
     iteration: usize,

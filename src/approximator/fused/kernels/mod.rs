@@ -101,8 +101,8 @@ fn relative_curvature<T: Real>(activation: Option<Activation>, a: T) -> T {
 /// A function whose body is compiled for each instruction set `pulp` knows
 /// and run in the best one found at run time. The body is the `with_simd` of
 /// a struct of the arguments: a closure handed to `pulp` is compiled once,
-/// for the baseline, and its nested loops then do not vectorise (measured:
-/// a SELU pass nearly three times slower).
+/// for the baseline, and its nested loops then do not vectorise
+/// (docs/performance.md, "Measurements behind the code's choices").
 macro_rules! vectorized {
     ($(#[$doc:meta])* fn $name:ident<$lt:lifetime, $t:ident>($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
         $(#[$doc])*

@@ -1,6 +1,6 @@
 //! `V = q exp(z(x) - z(x_e))` with a linear head (`kind = "anchored"`):
 //! the Hessian at `x_e` is `2 P` whatever the weights (docs/design.md,
-//! "The closed loop, the greedy law, and a value tied to the cost"), so the
+//! "The anchored value"), so the
 //! greedy law of `V` is the Riccati controller there; `V = q` at zero
 //! initialisation. No scale: one would multiply the local gain. Its
 //! level is the exp form's, of the anchored output.

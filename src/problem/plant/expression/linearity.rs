@@ -2,8 +2,7 @@
 //! formulas have degree at most 1 (the cost at most 2) at the origin *is* a
 //! linear plant (docs/design.md, "Plants of your own: formulas and Rust"); one
 //! of degree at most 1 in its inputs, with a quadratic control cost, has an
-//! explicit greedy law (docs/design.md, "The closed loop, the greedy law, and a
-//! value tied to the cost").
+//! explicit greedy law (docs/design.md, "The greedy law").
 
 use super::ExpressionPlantConfig;
 use super::check::{Compiled, Cost, compile};
