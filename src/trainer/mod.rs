@@ -168,10 +168,9 @@ pub struct Trainer {
     integral: Option<integral::Window>,
     /// The value targets from the cost paid, where the run keeps them.
     targets: Option<Targets>,
-    /// The greedy law at the state set's states under the current value,
-    /// made by the policy phase from the gradient it computes anyway: the
-    /// next agents' step's control (none after a restore: made afresh, the
-    /// same bits).
+    /// The policy phase's `next_control` (a greedy control's law at the
+    /// state set), kept for the next agents' step (none after a restore: made afresh,
+    /// the same bits).
     next_control: Option<Tensor<2>>,
     /// The best iterate by the value check so far.
     best: Option<(Networks, BestState)>,
@@ -314,18 +313,19 @@ impl Trainer {
             resets,
             ..Diagnostics::default()
         };
-        let (mean_abs_h, players, policy_terms) =
-            self.value_phase(x.clone(), u, w, value_factor, k, &mut diagnostics)?;
+        let value_phase = self.value_phase(x.clone(), u, w, value_factor, k, &mut diagnostics)?;
+        let mean_abs_h = value_phase.mean_abs_h;
         let valued = Instant::now();
 
-        let mean_h = self.policy_phase(
+        let policy_phase = self.policy_phase(
             x,
-            players,
-            policy_terms,
+            value_phase,
             [policy_factor, disturbance_factor],
             k,
             &mut diagnostics,
         )?;
+        let mean_h = policy_phase.mean_h;
+        self.next_control = policy_phase.next_control;
         self.iteration = k;
         if let Some(average) = &mut self.average {
             let policy = match &self.control {

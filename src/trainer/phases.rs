@@ -43,6 +43,26 @@ fn step_network(
     Ok(())
 }
 
+/// What the value phase gives the policy phase.
+pub(super) struct ValuePhase {
+    /// `mean|H|` before omega's step.
+    pub mean_abs_h: f64,
+    /// `u` and `w` as the policy phase's backward takes them.
+    pub players: Players,
+    /// The policy phase's `F` and `l`, made during the value's step.
+    pub policy_terms: hamiltonian::PolicyTerms,
+}
+
+/// What the policy phase gives.
+pub(super) struct PolicyPhase {
+    /// `mean(H)` with omega^{k+1}.
+    pub mean_h: f64,
+    /// A greedy control's law at the state set under omega^{k+1}, from
+    /// the gradient the phase computes anyway: the next agents' step's
+    /// control.
+    pub next_control: Option<Tensor<2>>,
+}
+
 impl Trainer {
     /// Step 0, the agents' step: every agent moves with the current policies
     /// (no autodiff graph); the agents reset.
@@ -87,9 +107,8 @@ impl Trainer {
     }
 
     /// Step 1, the value phase: omega descends `mean|H|` with `u` and `w`
-    /// held fixed. Gives `mean|H|`, the players as the policy phase takes them,
-    /// and the policy phase's `F` and `l`, which do not need omega^{k+1} and
-    /// are computed on the other core during the value's step.
+    /// held fixed. The policy phase's `F` and `l` do not need omega^{k+1}
+    /// and are computed on the other core during the value's step.
     pub(super) fn value_phase(
         &mut self,
         x: Tensor<2>,
@@ -98,7 +117,7 @@ impl Trainer {
         factor: f64,
         k: usize,
         diagnostics: &mut Diagnostics,
-    ) -> Result<(f64, Players, hamiltonian::PolicyTerms)> {
+    ) -> Result<ValuePhase> {
         let side_by_side = self.networks_side_by_side();
         let plant = self.plant.as_ref();
         let (h, utility) = hamiltonian::with_tangent_and_utility(
@@ -146,25 +165,35 @@ impl Trainer {
             || hamiltonian::PolicyTerms::new(plant, x, u, w),
         );
         self.value = value?;
-        Ok((mean_abs_h, players, policy_terms))
+        Ok(ValuePhase {
+            mean_abs_h,
+            players,
+            policy_terms,
+        })
     }
 
     /// Step 2, the policy phase with omega^{k+1}: `dV/dx` is a constant, and one
-    /// backward of `mean(H)` steps theta down and eta up. Gives `mean(H)`.
+    /// backward of `mean(H)` steps theta down and eta up.
     pub(super) fn policy_phase(
         &mut self,
         x: Tensor<2>,
-        players: Players,
-        policy_terms: hamiltonian::PolicyTerms,
+        valued: ValuePhase,
         factors: [f64; 2],
         k: usize,
         diagnostics: &mut Diagnostics,
-    ) -> Result<f64> {
+    ) -> Result<PolicyPhase> {
+        let ValuePhase {
+            players,
+            policy_terms,
+            ..
+        } = valued;
         let (value_gradient, levels) = self.value.valid().gradient_and_levels(x.clone());
-        if let Control::Greedy(greedy) = &self.control {
-            let u = greedy.law_of_gradient(self.plant.as_ref(), x, value_gradient.clone());
-            self.next_control = Some(u);
-        }
+        let next_control = match &self.control {
+            Control::Greedy(greedy) => {
+                Some(greedy.law_of_gradient(self.plant.as_ref(), x, value_gradient.clone()))
+            }
+            Control::Network { .. } => None,
+        };
         if let Some(levels) = levels {
             let (level, share, floor) = levels.read();
             diagnostics.network_level = Some(level);
@@ -173,13 +202,17 @@ impl Trainer {
         }
         let policy_loss = policy_terms.with_gradient(value_gradient).mean();
         let mean_h = finite::loss(scalar(policy_loss.clone()), k, "policy phase", "mean H")?;
+        let phase = PolicyPhase {
+            mean_h,
+            next_control,
+        };
         if matches!(self.control, Control::Greedy(_)) && self.disturbance.is_none() {
             // DGPI with the greedy law: nothing in the policy phase learns.
-            return Ok(mean_h);
+            return Ok(phase);
         }
         let gradients = players.gradients(policy_loss.backward());
         self.step_players(gradients, factors, k)?;
-        Ok(mean_h)
+        Ok(phase)
     }
 
     /// The policy phase's steps of theta and eta, from the backward of `mean(H)`.
