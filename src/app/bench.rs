@@ -157,8 +157,7 @@ fn networks(experiment: &Experiment) -> Vec<(&MlpConfig, usize, f64)> {
     if let PolicyConfig::Mlp(m) = &experiment.policy {
         networks.push((m, dims.m, 4.0));
     }
-    if let (PolicyConfig::Mlp(m), Algorithm::Tpi) = (&experiment.disturbance, experiment.algorithm)
-    {
+    if let (Some(m), Algorithm::Tpi) = (experiment.disturbance.mlp(), experiment.algorithm) {
         networks.push((m, dims.q, 4.0));
     }
     networks

@@ -66,6 +66,35 @@ pub enum PolicyConfig {
     Greedy(GreedyConfig),
 }
 
+/// Disturbance approximator kinds: a policy's, less the greedy law, which
+/// minimises `H` over the control and means nothing for the maximiser.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum DisturbanceConfig {
+    /// `w = eta' x`.
+    Linear,
+    /// A fully connected network.
+    Mlp(MlpConfig),
+}
+
+impl DisturbanceConfig {
+    /// The same approximator as a policy's settings, which build it.
+    pub fn as_policy(&self) -> PolicyConfig {
+        match self {
+            DisturbanceConfig::Linear => PolicyConfig::Linear,
+            DisturbanceConfig::Mlp(m) => PolicyConfig::Mlp(m.clone()),
+        }
+    }
+
+    /// The network's settings, where it is one.
+    pub fn mlp(&self) -> Option<&MlpConfig> {
+        match self {
+            DisturbanceConfig::Mlp(m) => Some(m),
+            DisturbanceConfig::Linear => None,
+        }
+    }
+}
+
 impl ValueConfig {
     /// Check the settings for a plant of `n` states.
     pub fn validate(&self, n: usize) -> Check {
@@ -303,6 +332,14 @@ impl Policy {
 }
 
 impl PolicyConfig {
+    /// The network's settings, where it is one.
+    pub fn mlp(&self) -> Option<&MlpConfig> {
+        match self {
+            PolicyConfig::Mlp(m) => Some(m),
+            _ => None,
+        }
+    }
+
     /// The bound `s` of the outputs: a network's `s tanh(z)` head (1 where
     /// unscaled) or a greedy law's bound; none for a linear policy.
     pub fn bound(&self, outputs: usize) -> Option<Vec<f64>> {

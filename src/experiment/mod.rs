@@ -14,8 +14,8 @@ pub use file::{BUILTIN, builtin_names};
 
 use crate::approximator::integral::IntegralConfig;
 use crate::approximator::{
-    GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale, PriorSettings,
-    Saturation, ValueConfig, default_newton_steps,
+    DisturbanceConfig, GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale,
+    PriorSettings, Saturation, ValueConfig, default_newton_steps,
 };
 use crate::foundation::compute::{BackendKind, Precision};
 use crate::foundation::error::{Error, Result};
@@ -63,7 +63,7 @@ pub struct Experiment {
     /// Control policy `u(x; theta)`.
     pub policy: PolicyConfig,
     /// Disturbance policy `w(x; eta)` (unused by DGPI).
-    pub disturbance: PolicyConfig,
+    pub disturbance: DisturbanceConfig,
     /// Optimiser of the three approximators.
     pub optimizer: OptimizerConfig,
     /// A mirror symmetry of the plant that the networks are built to keep
@@ -163,7 +163,7 @@ impl Experiment {
         }
         for (role, config, outputs) in [
             ("policy", &self.policy, m),
-            ("disturbance", &self.disturbance, q),
+            ("disturbance", &self.disturbance.as_policy(), q),
         ] {
             match config {
                 PolicyConfig::Mlp(mlp) => {
@@ -344,9 +344,8 @@ impl Experiment {
     /// even); linear ones and the quadratic value ignore it.
     pub fn network_mirror(&self) -> Option<MirrorSigns> {
         let has_networks = matches!(self.value, ValueConfig::Mlp(_) | ValueConfig::Blend(_))
-            || [&self.policy, &self.disturbance]
-                .iter()
-                .any(|p| matches!(p, PolicyConfig::Mlp(_)));
+            || self.policy.mlp().is_some()
+            || self.disturbance.mlp().is_some();
         self.mirror().filter(|_| has_networks)
     }
 
@@ -374,7 +373,7 @@ impl Experiment {
     /// The disturbance's bound `|w| <= s`, where its network's head is a
     /// scaled `tanh`.
     pub fn disturbance_bound(&self) -> Option<Vec<f64>> {
-        self.disturbance.bound(self.plant.dims().q)
+        self.disturbance.as_policy().bound(self.plant.dims().q)
     }
 
     /// Rows of every network pass: the agents, twice with a mirror.
@@ -418,13 +417,8 @@ impl Experiment {
         self.value.validate(dims.n)?;
         self.policy.validate("policy", dims.m, "one per control")?;
         self.disturbance
+            .as_policy()
             .validate("disturbance", dims.q, "one per disturbance")?;
-        if matches!(self.disturbance, PolicyConfig::Greedy(_)) {
-            return invalid(
-                "disturbance.kind",
-                "expected \"mlp\" or \"linear\": the greedy law is the control's (`policy.kind = \"greedy\"`)",
-            );
-        }
         if let Some(symmetry) = &self.symmetry {
             symmetry.validate(dims)?;
         }

@@ -45,8 +45,7 @@ pub fn estimate(experiment: &Experiment) -> Estimate {
     if let PolicyConfig::Mlp(m) = &experiment.policy {
         networks.push((m, dims.m));
     }
-    if let (PolicyConfig::Mlp(m), Algorithm::Tpi) = (&experiment.disturbance, experiment.algorithm)
-    {
+    if let (Some(m), Algorithm::Tpi) = (experiment.disturbance.mlp(), experiment.algorithm) {
         networks.push((m, dims.q));
     }
     let hidden: usize = networks

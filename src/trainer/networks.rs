@@ -40,7 +40,7 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
     let mirror = structure.mirror.as_ref();
     let disturbance = (experiment.algorithm == Algorithm::Tpi).then(|| {
         Policy::new(
-            &experiment.disturbance,
+            &experiment.disturbance.as_policy(),
             dims.n,
             dims.q,
             compute,

@@ -7,8 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::approximator::{
-    AnchorValues, PolicyConfig, PriorSettings, PriorValues, Scale, ValueConfig, cholesky,
-    symmetrised,
+    AnchorValues, MlpConfig, PriorSettings, PriorValues, Scale, ValueConfig, cholesky, symmetrised,
 };
 use crate::experiment::{Algorithm, Experiment};
 use crate::foundation::compute::Compute;
@@ -115,9 +114,9 @@ fn anchors(
     prior: Option<&PriorValues>,
     mirror: Option<&MirrorSigns>,
 ) -> Result<[Option<AnchorValues>; 2]> {
-    let asks = |config: &PolicyConfig| matches!(config, PolicyConfig::Mlp(m) if m.anchor.is_some());
-    let control = asks(&experiment.policy);
-    let disturbance = experiment.algorithm == Algorithm::Tpi && asks(&experiment.disturbance);
+    let asks = |mlp: Option<&MlpConfig>| mlp.is_some_and(|m| m.anchor.is_some());
+    let control = asks(experiment.policy.mlp());
+    let disturbance = experiment.algorithm == Algorithm::Tpi && asks(experiment.disturbance.mlp());
     if !(control || disturbance) {
         return Ok([None, None]);
     }

@@ -223,10 +223,11 @@ pub const VEHICLE: &str = include_str!("../../experiments/vehicle-network.toml")
 pub fn small_experiment(name: &str) -> tpi::experiment::Experiment {
     let mut experiment = tpi::experiment::Experiment::load(name).unwrap();
     experiment.state_set.agents = 32;
-    for c in [&mut experiment.policy, &mut experiment.disturbance] {
-        if let tpi::approximator::PolicyConfig::Mlp(m) = c {
-            m.hidden = vec![16, 16];
-        }
+    if let tpi::approximator::PolicyConfig::Mlp(m) = &mut experiment.policy {
+        m.hidden = vec![16, 16];
+    }
+    if let tpi::approximator::DisturbanceConfig::Mlp(m) = &mut experiment.disturbance {
+        m.hidden = vec![16, 16];
     }
     if let tpi::approximator::ValueConfig::Mlp(m) = &mut experiment.value {
         m.hidden = vec![16, 16];

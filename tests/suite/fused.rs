@@ -16,7 +16,9 @@ use crate::common;
 use burn::module::Module;
 use burn::tensor::Tensor;
 use common::{assert_close, host, network, random, rng};
-use tpi::approximator::{Activation, Head, MlpConfig, PolicyConfig, ValueConfig};
+use tpi::approximator::{
+    Activation, DisturbanceConfig, Head, MlpConfig, PolicyConfig, ValueConfig,
+};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
 use tpi::experiment::Experiment;
 use tpi::foundation::compute::{BackendKind, Compute, Precision};
@@ -163,10 +165,11 @@ fn vehicle_on(name: &str, backend: BackendKind) -> Experiment {
     e.state_set.agents = 600;
     e.backend = backend;
     e.precision = Precision::F64;
-    for config in [&mut e.policy, &mut e.disturbance] {
-        if let PolicyConfig::Mlp(mlp) = config {
-            mlp.hidden = vec![24, 24];
-        }
+    if let PolicyConfig::Mlp(mlp) = &mut e.policy {
+        mlp.hidden = vec![24, 24];
+    }
+    if let DisturbanceConfig::Mlp(mlp) = &mut e.disturbance {
+        mlp.hidden = vec![24, 24];
     }
     if let ValueConfig::Mlp(mlp) = &mut e.value {
         mlp.hidden = vec![24, 24];

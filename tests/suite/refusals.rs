@@ -189,6 +189,14 @@ fn bad_networks_and_optimisers() {
             "plant.model",
         ),
         ("mass", "m = 1412.0", "m = -1412.0", "plant.m"),
+        // The greedy law minimises over the control: the disturbance's
+        // type has no such kind.
+        (
+            "greedy-disturbance",
+            "[disturbance]\nkind = \"mlp\"",
+            "[disturbance]\nkind = \"greedy\"",
+            "disturbance.kind",
+        ),
     ];
     assert_variants(VEHICLE, &dir, &cases);
     // A nonlinear plant is linearised at its operating point first.

@@ -8,7 +8,7 @@ use burn::tensor::Tensor;
 use common::{assert_close, f64_compute, host, rng};
 use rand::Rng;
 use tpi::approximator::Approximator;
-use tpi::approximator::{PolicyConfig, ValueConfig};
+use tpi::approximator::{DisturbanceConfig, PolicyConfig, ValueConfig};
 use tpi::experiment::{Algorithm, Experiment};
 use tpi::foundation::compute::{BackendKind, Compute, Precision};
 use tpi::foundation::parallel::in_pool;
@@ -249,10 +249,11 @@ fn small(name: &str) -> Experiment {
     let mut e = Experiment::load(name).unwrap();
     e.iterations = 800;
     e.state_set.agents = 64;
-    for config in [&mut e.policy, &mut e.disturbance] {
-        if let PolicyConfig::Mlp(mlp) = config {
-            mlp.hidden = vec![32, 32];
-        }
+    if let PolicyConfig::Mlp(mlp) = &mut e.policy {
+        mlp.hidden = vec![32, 32];
+    }
+    if let DisturbanceConfig::Mlp(mlp) = &mut e.disturbance {
+        mlp.hidden = vec![32, 32];
     }
     if let ValueConfig::Mlp(mlp) = &mut e.value {
         mlp.hidden = vec![32, 32];
