@@ -25,8 +25,10 @@ use tpi::trainer::{IterationReport, Observer, Trainer};
 
 /// `theta' = omega`, `omega' = g/l sin(theta) - c/(m l^2) omega + (u + w)/(m l^2)`,
 /// cost `theta^2 + 0.1 omega^2 + 0.1 u^2 - gamma^2 w^2`: theta from upright,
-/// `u` and `w` torques at the pivot.
-struct Pendulum {
+/// `u` and `w` torques at the pivot. Crate-visible: the tests
+/// (`tests/suite/library.rs`) include this file and hold the file's
+/// pendulum to it.
+pub(crate) struct Pendulum {
     mass: f64,
     length: f64,
     gravity: f64,
@@ -36,7 +38,8 @@ struct Pendulum {
 }
 
 impl Pendulum {
-    fn new() -> Self {
+    /// The pendulum of `experiments/pendulum.toml`: 1 kg, 1 m, friction 0.1.
+    pub(crate) fn new() -> Self {
         let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
         Self {
             mass: 1.0,

@@ -1,15 +1,14 @@
 //! Checkpoints and policy export, through the binary as a user runs them:
-//! an interrupted checkpoint write leaves the previous one usable, Ctrl-C
-//! saves one, an export round-trips, and bad input is a one-line error that
-//! touches nothing. The exact resume is `resume.rs`.
+//! the newest are kept, an interrupted checkpoint write leaves the previous
+//! one usable, an export round-trips, and bad input is a one-line error
+//! that touches nothing. The exact resume, and Ctrl-C's, is `resume.rs`.
 
 use crate::common;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-use common::{assert_input_error, interrupt, ok, scratch, tpi, wait_for};
+use common::{assert_input_error, ok, scratch, tpi};
 use safetensors::SafeTensors;
 use safetensors::tensor::Dtype;
 
@@ -66,7 +65,7 @@ fn train_small_vehicle(dir: &Path, iterations: usize) -> (PathBuf, PathBuf) {
 }
 
 #[test]
-fn checkpoints_are_kept_and_an_interrupted_write_leaves_the_previous_one() {
+fn the_newest_checkpoints_are_kept_and_an_interrupted_write_leaves_the_previous_one() {
     let dir = scratch("interrupted");
     let run = dir.join("run");
     ok(&[
@@ -83,12 +82,11 @@ fn checkpoints_are_kept_and_an_interrupted_write_leaves_the_previous_one() {
         "--out",
         s(&run),
     ]);
-    let kept: Vec<String> = std::fs::read_dir(&run)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().into_string().unwrap())
-        .filter(|n| n.starts_with("checkpoint-"))
-        .collect();
-    assert_eq!(kept.len(), 2, "{kept:?}");
+    assert_eq!(
+        kept_checkpoints(&run),
+        ["checkpoint-000400", "checkpoint-000500"],
+        "the newest two are kept"
+    );
     // A kill during the next write: a half-written temporary folder, a truncated file in it.
     let torn = run.join(".checkpoint-000600.tmp");
     std::fs::create_dir_all(&torn).unwrap();
@@ -115,46 +113,22 @@ fn checkpoints_are_kept_and_an_interrupted_write_leaves_the_previous_one() {
         !torn.exists(),
         "the torn temporary folder was not cleaned up"
     );
+    assert_eq!(
+        kept_checkpoints(&run),
+        ["checkpoint-000600", "checkpoint-000700"],
+        "the resumed run keeps its newest two"
+    );
 }
 
-#[test]
-fn ctrl_c_saves_a_checkpoint_and_exits_130() {
-    let dir = scratch("sigint");
-    let run = dir.join("run");
-    let child = Command::new(env!("CARGO_BIN_EXE_tpi"))
-        .args([
-            "train",
-            "-e",
-            "aircraft",
-            "--iterations",
-            "10000000",
-            "--quiet",
-            "--out",
-            s(&run),
-        ])
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    // Wait until training runs (the metrics file has rows), then interrupt.
-    let metrics = run.join("metrics.csv");
-    wait_for("rows in metrics.csv", || {
-        std::fs::metadata(&metrics).is_ok_and(|m| m.len() > 10_000)
-    });
-    interrupt(&child);
-    let output = child.wait_with_output().unwrap();
-    assert_eq!(
-        output.status.code(),
-        Some(130),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(stderr.contains("--resume"), "{stderr}");
-    let checkpoint = std::fs::read_dir(&run)
+/// The checkpoint folders of a run, by name in iteration order.
+pub(crate) fn kept_checkpoints(run: &Path) -> Vec<String> {
+    let mut kept: Vec<String> = std::fs::read_dir(run)
         .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.join("state.json").is_file());
-    assert!(checkpoint.is_some(), "no checkpoint after Ctrl-C");
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.starts_with("checkpoint-"))
+        .collect();
+    kept.sort();
+    kept
 }
 
 /// A tensor of an f32 export as f64 values.

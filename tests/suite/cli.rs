@@ -2,9 +2,11 @@
 //! GARE command, DGPI, the tracking evaluation and the robustness sweep,
 //! `tpi reproduce`. Bad input's one-line errors are `refusals.rs`.
 
+use std::path::Path;
+
 use crate::common;
 
-use common::{VEHICLE, assert_input_error, ok, scratch, tpi};
+use common::{VEHICLE, assert_close, assert_input_error, ok, scratch, tpi};
 
 #[test]
 fn train_writes_the_run_folder() {
@@ -172,16 +174,91 @@ fn eval_rejects_a_non_vehicle_checkpoint_and_a_slope_out_of_range() {
 }
 
 /// Width and height of a PNG file, decoding it entirely.
-fn png_size(path: &std::path::Path) -> (u32, u32) {
+fn png_size(path: &Path) -> (u32, u32) {
+    let (width, height, _) = png_pixels(path);
+    (width, height)
+}
+
+/// Width, height and RGB pixels (row by row) of a PNG tpi wrote.
+fn png_pixels(path: &Path) -> (u32, u32, Vec<[u8; 3]>) {
     let decoder = png::Decoder::new(std::fs::File::open(path).unwrap());
     let mut reader = decoder.read_info().unwrap();
     let mut buffer = vec![0; reader.output_buffer_size()];
     let info = reader.next_frame(&mut buffer).unwrap();
-    (info.width, info.height)
+    assert_eq!(
+        (info.color_type, info.bit_depth),
+        (png::ColorType::Rgb, png::BitDepth::Eight),
+        "{}",
+        path.display()
+    );
+    let pixels = buffer[..info.buffer_size()]
+        .chunks_exact(3)
+        .map(|p| [p[0], p[1], p[2]])
+        .collect();
+    (info.width, info.height, pixels)
+}
+
+/// The lines' colours of tpi's figures (plotters' `BLUE` and `RED`).
+const BLUE: [u8; 3] = [0, 0, 255];
+const RED: [u8; 3] = [255, 0, 0];
+
+/// A plotted line of `colours[i]` in panel `i` of a figure (panels stacked
+/// evenly): pixels of exactly that colour, spread over most of the panel's
+/// width. A legend's sample stroke alone (24 pixels wide) is not one.
+fn assert_lines(path: &Path, colours: &[[u8; 3]], what: &str) {
+    let (width, height, pixels) = png_pixels(path);
+    let band = height as usize / colours.len();
+    for (panel, &colour) in colours.iter().enumerate() {
+        let columns: Vec<usize> = (panel * band..(panel + 1) * band)
+            .flat_map(|row| (0..width as usize).map(move |column| (row, column)))
+            .filter(|(row, column)| pixels[row * width as usize + column] == colour)
+            .map(|(_, column)| column)
+            .collect();
+        let (first, last) = (columns.iter().min(), columns.iter().max());
+        let span = last.zip(first).map_or(0, |(b, a)| b - a);
+        assert!(
+            columns.len() >= 300 && span >= width as usize / 2,
+            "{}: panel {panel} has no {what} line ({} pixels of {colour:?} over {span} columns)",
+            path.display(),
+            columns.len()
+        );
+    }
+}
+
+/// `RMS(column)` of a trajectory CSV, the column by its header name.
+fn csv_rms(csv: &str, column: &str) -> f64 {
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let i = header.iter().position(|h| *h == column).unwrap();
+    let values: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(i).unwrap().parse().unwrap())
+        .collect();
+    (values.iter().map(|v| v * v).sum::<f64>() / values.len() as f64).sqrt()
+}
+
+/// `tpi eval --json` of `run` at `slope` degrees into `out`: I_phi and I_y.
+fn eval_json(run: &Path, slope: &str, extra: &[&str], out: &Path) -> (f64, f64) {
+    let mut args = vec![
+        "eval",
+        "--checkpoint",
+        run.to_str().unwrap(),
+        "--slope-deg",
+        slope,
+        "--json",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let eval: serde_json::Value = serde_json::from_str(&ok(&args)).unwrap();
+    (
+        eval["i_phi_deg"].as_f64().unwrap(),
+        eval["i_y_m"].as_f64().unwrap(),
+    )
 }
 
 #[test]
-fn eval_and_robustness_write_tables_and_figures() {
+fn eval_and_robustness_tables_are_the_trajectories_rms_and_their_figures_plot_lines() {
     let dir = scratch("sweep");
     let small = VEHICLE
         .replace("hidden = [256, 256, 256]", "hidden = [8]")
@@ -210,12 +287,30 @@ fn eval_and_robustness_write_tables_and_figures() {
         "--slope-deg",
         "1",
     ]);
-    assert!(stdout.contains("I_phi ="), "{stdout}");
-    assert_eq!(png_size(&tpi_run.join("eval-slope-1deg.png")), (1200, 900));
+    let figure = tpi_run.join("eval-slope-1deg.png");
+    assert_eq!(png_size(&figure), (1200, 900));
+    // The path (blue over the black reference), the yaw and the lateral error (red).
+    assert_lines(&figure, &[BLUE, RED, RED], "trajectory");
     let csv = std::fs::read_to_string(tpi_run.join("eval-slope-1deg.csv")).unwrap();
     assert!(csv.starts_with(
         "time_s,x_m,y_m,psi_rad,y_ref_m,phi_ref_rad,e_y_m,e_phi_rad,delta_rad,a_x_m_s2"
     ));
+    // I_phi and I_y are the RMS of the trajectory's errors: printed to four
+    // decimals, and in full in the JSON.
+    let (i_phi, i_y) = (
+        csv_rms(&csv, "e_phi_rad").to_degrees(),
+        csv_rms(&csv, "e_y_m"),
+    );
+    assert!(i_phi > 0.0 && i_y > 0.0, "{i_phi} {i_y}");
+    let printed = format!("I_phi = {i_phi:.4} deg   I_y = {i_y:.4} m");
+    assert!(stdout.contains(&printed), "`{printed}` missing: {stdout}");
+    let json = eval_json(&tpi_run, "1", &[], &dir.join("eval-json"));
+    assert_close(
+        "eval --json against the CSV",
+        &[json.0, json.1],
+        &[i_phi, i_y],
+        1e-12,
+    );
 
     let out = dir.join("sweep");
     let stdout = ok(&[
@@ -233,14 +328,40 @@ fn eval_and_robustness_write_tables_and_figures() {
         stdout.contains("| range (max - min) |") && stdout.contains("paper DGPI"),
         "{stdout}"
     );
-    assert_eq!(
-        std::fs::read_to_string(out.join("robustness.csv"))
-            .unwrap()
-            .lines()
-            .count(),
-        6
-    );
-    assert_eq!(png_size(&out.join("robustness.png")), (1200, 900));
+    let csv = std::fs::read_to_string(out.join("robustness.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 6);
+    // Each slope's figures are what `tpi eval` measures there, in the CSV in
+    // full and in the table to four decimals.
+    let table = std::fs::read_to_string(out.join("robustness.md")).unwrap();
+    for (row, slope) in csv.lines().skip(1).zip(["-2", "-1", "0", "1", "2"]) {
+        let cells: Vec<&str> = row.split(',').collect();
+        assert_eq!(cells[0], slope, "{row}");
+        let (tpi, dgpi) = (
+            eval_json(&tpi_run, slope, &[], &dir.join("eval-tpi")),
+            eval_json(&dgpi_run, slope, &[], &dir.join("eval-dgpi")),
+        );
+        let figures = [tpi.0, tpi.1, dgpi.0, dgpi.1];
+        let written: Vec<f64> = cells[1..5].iter().map(|c| c.parse().unwrap()).collect();
+        assert_close(
+            &format!("robustness.csv at {slope} deg against tpi eval"),
+            &written,
+            &figures,
+            1e-9,
+        );
+        let line = format!(
+            "| {slope} | {:.4} | {:.4} | {:.4} | {:.4} |",
+            figures[0], figures[1], figures[2], figures[3]
+        );
+        assert!(
+            table.contains(&line) && stdout.contains(&line),
+            "`{line}` missing from the table: {table}"
+        );
+    }
+    let figure = out.join("robustness.png");
+    assert_eq!(png_size(&figure), (1200, 900));
+    // TPI solid blue and DGPI dashed red in both panels.
+    assert_lines(&figure, &[BLUE, BLUE], "TPI");
+    assert_lines(&figure, &[RED, RED], "DGPI");
 
     let (t, d) = (tpi_run.to_str().unwrap(), dgpi_run.to_str().unwrap());
     assert_input_error(

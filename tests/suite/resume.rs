@@ -1,12 +1,14 @@
 //! Exact resume through the binary: a run stopped and resumed, an f64 run,
-//! a run with value checks, an integral residual and value targets, and one
-//! that rolls back, each ends bit-identical to the uninterrupted run,
-//! weights and metrics.
+//! a run with value checks, an integral residual and value targets, one
+//! that rolls back, and one stopped by Ctrl-C (which saves a checkpoint and
+//! exits 130), each ends bit-identical to the uninterrupted run, weights and
+//! metrics.
 
 use std::path::Path;
+use std::process::Command;
 
-use crate::checkpoint::{s, small, small_vehicle};
-use crate::common::{ok, scratch};
+use crate::checkpoint::{kept_checkpoints, s, small, small_vehicle};
+use crate::common::{interrupt, ok, scratch, wait_for};
 
 fn assert_resume_is_exact(experiment: &str, n: usize, precision: &str, dir: &Path) {
     let (straight, split) = (dir.join("straight"), dir.join("split"));
@@ -202,8 +204,83 @@ fn a_resumed_f64_run_is_bit_identical() {
     assert_resume_is_exact(s(&experiment), 20, "f64", &dir);
 }
 
+/// Ctrl-C mid-run saves a checkpoint at the iteration it stopped and exits
+/// 130; resumed from there to 40 iterations more, the run is the straight
+/// run of that length.
+#[test]
+fn ctrl_c_saves_a_checkpoint_exits_130_and_resumes_to_the_uninterrupted_run() {
+    let dir = scratch("sigint");
+    let run = dir.join("run");
+    let child = Command::new(env!("CARGO_BIN_EXE_tpi"))
+        .args([
+            "train",
+            "-e",
+            "aircraft",
+            "--iterations",
+            "10000000",
+            "--quiet",
+            "--out",
+            s(&run),
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait until training runs (the metrics file has rows), then interrupt.
+    let rows_file = run.join("metrics.csv");
+    wait_for("rows in metrics.csv", || {
+        std::fs::metadata(&rows_file).is_ok_and(|m| m.len() > 10_000)
+    });
+    interrupt(&child);
+    let output = child.wait_with_output().unwrap();
+    assert_eq!(
+        output.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("--resume"), "{stderr}");
+    let kept = kept_checkpoints(&run);
+    let newest = kept.last().expect("a checkpoint after Ctrl-C");
+    let at: usize = newest["checkpoint-".len()..].parse().unwrap();
+    // Resumed from it, the run is the one never interrupted: the same
+    // metrics rows (but their timing) and the same weights.
+    let end = (at + 40).to_string();
+    ok(&[
+        "train",
+        "--resume",
+        s(&run),
+        "--iterations",
+        &end,
+        "--quiet",
+    ]);
+    let straight = dir.join("straight");
+    ok(&[
+        "train",
+        "-e",
+        "aircraft",
+        "--iterations",
+        &end,
+        "--quiet",
+        "--out",
+        s(&straight),
+    ]);
+    let rows = metrics(&straight);
+    assert_eq!(rows.len(), at + 41, "a header and a row per iteration");
+    assert_eq!(
+        metrics(&run),
+        rows,
+        "the run resumed after Ctrl-C has other metrics than the straight one"
+    );
+    assert_eq!(
+        weights(&run, &dir, "resumed"),
+        weights(&straight, &dir, "straight"),
+        "the run resumed after Ctrl-C ends with other weights than the straight one"
+    );
+}
+
 /// Every tensor of a run's newest checkpoint, via `tpi export --what all --format json`.
-fn weights(run: &Path, dir: &Path, name: &str) -> serde_json::Value {
+pub(crate) fn weights(run: &Path, dir: &Path, name: &str) -> serde_json::Value {
     weights_of(run, dir, name, "last")
 }
 
@@ -230,7 +307,7 @@ fn weights_of(run: &Path, dir: &Path, name: &str, which: &str) -> serde_json::Va
 }
 
 /// metrics.csv rows without the timing column.
-fn metrics(run: &Path) -> Vec<String> {
+pub(crate) fn metrics(run: &Path) -> Vec<String> {
     let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
     text.lines()
         .map(|l| {

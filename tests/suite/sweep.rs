@@ -1,8 +1,8 @@
 //! Sweeps through the binary as a user runs them: the points of crossed and
-//! zipped axes, an interrupted sweep resumed to the same `sweep.csv` as an
-//! uninterrupted one, the Slurm script's and the list's commands run
-//! locally, the Slurm script's time and memory, and bad sweep files as
-//! one-line errors.
+//! zipped axes, an interrupted sweep's point resumed from its checkpoint
+//! (not run again) to the same `sweep.csv` as an uninterrupted sweep, the
+//! Slurm script's and the list's commands run locally, the Slurm script's
+//! time and memory, and bad sweep files as one-line errors.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -32,6 +32,16 @@ fn trained_numbers(folder: &Path) -> Vec<String> {
             let cells: Vec<&str> = l.split(',').collect();
             keep.iter().map(|&i| cells[i]).collect::<Vec<_>>().join(",")
         })
+        .collect()
+}
+
+/// The rows of a run's `metrics.csv` up to iteration `last`, timings and all.
+fn rows_up_to(run: &Path, last: usize) -> Vec<String> {
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .filter(|l| l.split(',').next().unwrap().parse::<usize>().unwrap() <= last)
+        .map(str::to_string)
         .collect()
 }
 
@@ -113,7 +123,7 @@ fn crossed_axes_give_every_combination_and_zipped_ones_go_together() {
 }
 
 #[test]
-fn an_interrupted_sweep_resumes_to_the_same_numbers_as_an_uninterrupted_one() {
+fn an_interrupted_sweep_resumes_its_point_from_the_checkpoint_to_the_uninterrupted_numbers() {
     let dir = scratch("sweep-resume");
     let file = write(
         &dir,
@@ -152,16 +162,25 @@ fn an_interrupted_sweep_resumes_to_the_same_numbers_as_an_uninterrupted_one() {
         first.is_file() && !split.join("seed-2").join("point.json").is_file(),
         "{stderr}"
     );
-    let checkpoints = std::fs::read_dir(split.join("seed-1"))
+    let interrupted = split.join("seed-1");
+    let at = tpi::trainer::checkpoint::list(&interrupted)
         .unwrap()
-        .filter(|e| {
-            let name = e.as_ref().unwrap().file_name();
-            name.to_string_lossy().starts_with("checkpoint-")
-        })
-        .count();
-    assert!(checkpoints > 0, "the interrupted point keeps a checkpoint");
+        .last()
+        .map(|(k, _)| *k)
+        .expect("the interrupted point keeps a checkpoint");
+    let before = rows_up_to(&interrupted, at);
+    assert_eq!(before.len(), at, "a row per iteration up to the checkpoint");
     let again = ok(&["sweep", "run", s(&file), "--out", s(&split), "--jobs", "2"]);
     assert!(again.contains("1 before"), "{again}");
+    // Resumed, not restarted: the iterations up to the checkpoint were not
+    // run again (their rows keep the first process's timings), and the
+    // point went on to the end.
+    assert_eq!(
+        rows_up_to(&interrupted, at),
+        before,
+        "the interrupted point ran its first {at} iterations again instead of resuming from its checkpoint"
+    );
+    assert_eq!(rows_up_to(&interrupted, usize::MAX).len(), 3000);
     let table = ok(&[
         "sweep",
         "collect",
