@@ -205,7 +205,7 @@ fn a_resumed_f64_run_is_bit_identical() {
 }
 
 /// Ctrl-C mid-run saves a checkpoint at the iteration it stopped and exits
-/// 130; resumed from there to 40 iterations more, the run is the straight
+/// 130; resumed from there to 300 iterations more, the run is the straight
 /// run of that length.
 #[test]
 fn ctrl_c_saves_a_checkpoint_exits_130_and_resumes_to_the_uninterrupted_run() {
@@ -225,10 +225,12 @@ fn ctrl_c_saves_a_checkpoint_exits_130_and_resumes_to_the_uninterrupted_run() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    // Wait until training runs (the metrics file has rows), then interrupt.
+    // Wait until training is past the first episode ends (from 200 steps;
+    // a row is about 400 bytes), whose resets move the random generator
+    // away from a fresh one's, then interrupt.
     let rows_file = run.join("metrics.csv");
-    wait_for("rows in metrics.csv", || {
-        std::fs::metadata(&rows_file).is_ok_and(|m| m.len() > 10_000)
+    wait_for("300 rows in metrics.csv", || {
+        std::fs::metadata(&rows_file).is_ok_and(|m| m.len() > 120_000)
     });
     interrupt(&child);
     let output = child.wait_with_output().unwrap();
@@ -244,8 +246,9 @@ fn ctrl_c_saves_a_checkpoint_exits_130_and_resumes_to_the_uninterrupted_run() {
     let newest = kept.last().expect("a checkpoint after Ctrl-C");
     let at: usize = newest["checkpoint-".len()..].parse().unwrap();
     // Resumed from it, the run is the one never interrupted: the same
-    // metrics rows (but their timing) and the same weights.
-    let end = (at + 40).to_string();
+    // metrics rows (but their timing) and the same weights, with resets
+    // before and after the checkpoint drawn from its random generator.
+    let end = (at + 300).to_string();
     ok(&[
         "train",
         "--resume",
@@ -266,12 +269,22 @@ fn ctrl_c_saves_a_checkpoint_exits_130_and_resumes_to_the_uninterrupted_run() {
         s(&straight),
     ]);
     let rows = metrics(&straight);
-    assert_eq!(rows.len(), at + 41, "a header and a row per iteration");
-    assert_eq!(
-        metrics(&run),
-        rows,
-        "the run resumed after Ctrl-C has other metrics than the straight one"
-    );
+    assert_eq!(rows.len(), at + 301, "a header and a row per iteration");
+    let resets = |rows: &[String]| -> usize {
+        rows.iter()
+            .map(|r| r.split(',').nth(3).unwrap().parse::<usize>().unwrap())
+            .sum()
+    };
+    assert!(resets(&rows[1..=at]) > 0, "no reset before the checkpoint");
+    assert!(resets(&rows[at + 1..]) > 0, "no reset after the checkpoint");
+    let resumed = metrics(&run);
+    assert_eq!(resumed.len(), rows.len(), "rows of the resumed run");
+    if let Some(i) = (0..rows.len()).find(|&i| resumed[i] != rows[i]) {
+        panic!(
+            "the run resumed after Ctrl-C at iteration {at} leaves the straight run at metrics row {i}:\n{}\nagainst\n{}",
+            resumed[i], rows[i]
+        );
+    }
     assert_eq!(
         weights(&run, &dir, "resumed"),
         weights(&straight, &dir, "straight"),
