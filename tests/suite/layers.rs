@@ -355,3 +355,76 @@ fn comments_name_design_sections_by_an_existing_heading() {
         "only {seen} references found: the search is broken"
     );
 }
+
+/// Whether a file's code handles `serde_json`'s dynamic values (`Value`,
+/// `Map`, `json!`), where `.get("key")` reads JSON by its key.
+fn handles_json_values(code: &str) -> bool {
+    let grouped = code.split("serde_json::{").skip(1).any(|group| {
+        let names = group.split('}').next().unwrap_or("");
+        names.contains("Value") || names.contains("Map")
+    });
+    grouped
+        || ["serde_json::Value", "serde_json::Map", "json!"]
+            .iter()
+            .any(|marker| code.contains(marker))
+}
+
+/// The byte offsets in `code` where a string literal indexes a value and
+/// the index is read (`x["key"]`, `x()?["key"]`), not written to
+/// (`x["key"] = ...`, which builds a document).
+fn literal_index_reads(code: &str) -> Vec<usize> {
+    let bytes = code.as_bytes();
+    let mut out = Vec::new();
+    for (at, _) in code.match_indices("[\"") {
+        let indexes = at > 0 && {
+            let before = bytes[at - 1];
+            before.is_ascii_alphanumeric() || b"_)]?".contains(&before)
+        };
+        let mut end = at + 2;
+        while end < bytes.len() && bytes[end] != b'"' {
+            end += if bytes[end] == b'\\' { 2 } else { 1 };
+        }
+        let closed = bytes.get(end + 1) == Some(&b']');
+        let after = code.get(end + 2..).unwrap_or("").trim_start();
+        let written = after.starts_with('=') && !after.starts_with("==");
+        if indexes && closed && !written {
+            out.push(at);
+        }
+    }
+    out
+}
+
+/// A JSON file tpi writes is read back into the type that wrote it
+/// (`summary.json` into `app::run::SummaryFile`, an export's document into
+/// `io::export::ExportDocument`, an ONNX model's `law` into
+/// `io::onnx::LawDescription`), never by a chain of string keys. No string
+/// literal indexes a value anywhere in `src/` (only dynamic documents take
+/// one), and no `.get("key")` appears in a file that handles
+/// `serde_json`'s dynamic values; a `.get` with a literal elsewhere is on a
+/// typed map (an ONNX model's metadata_props, the TOML tables of `extends`
+/// in experiment/file.rs, read before the file has its type).
+#[test]
+fn no_json_is_read_by_string_keys() {
+    let mut paths = Vec::new();
+    files(&src(), &src(), &mut paths);
+    paths.sort();
+    let mut wrong = Vec::new();
+    for path in paths {
+        let code = code(&std::fs::read_to_string(src().join(&path)).unwrap());
+        let mut reads = literal_index_reads(&code);
+        if handles_json_values(&code) {
+            reads.extend(code.match_indices(".get(\"").map(|(at, _)| at));
+        }
+        reads.sort();
+        for at in reads {
+            let line = code[..at].matches('\n').count() + 1;
+            let text = code.lines().nth(line - 1).unwrap_or("").trim();
+            wrong.push(format!("src/{}:{line}: {text}", path.display()));
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "JSON read by string keys (read it into the serde type that writes it):\n{}",
+        wrong.join("\n")
+    );
+}

@@ -4,17 +4,22 @@
 //! with units, the experiment, the iteration, the tpi version), optionally the
 //! same as plain JSON. `tpi act` reads it back.
 //!
-//! Writing is `write.rs`, reading back `read.rs`.
+//! The document is `document.rs`, writing `write.rs`, reading back `read.rs`.
 
+mod document;
 mod onnx_law;
 mod read;
 mod write;
 
+pub use document::{
+    AnchorEntry, BlendEntry, Definitions, ExportDocument, GreedyEntry, LayerEntry, MirrorEntry,
+    MlpEntry, Named, Network, NetworkKind, Networks, PriorEntry, TensorValues,
+};
+pub(crate) use document::{named, sorted};
 pub use read::{ImportedPolicy, read_experiment_name, read_policy};
-pub(crate) use write::named;
 pub use write::{
-    ExportContext, NamedTensor, NetworkExport, blend_description, greedy_export, metadata,
-    policy_export, value_export, write,
+    ExportContext, NamedTensor, NetworkExport, greedy_export, metadata, policy_export,
+    value_export, write,
 };
 
 /// Key of the metadata entry in the safetensors header.

@@ -2,16 +2,16 @@
 //! controller, a formula law): the law from the model's own description,
 //! its `law` metadata, in the names of its inputs and outputs.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use nalgebra::DMatrix;
-use serde_json::Value as Json;
+use serde::de::DeserializeOwned;
 
-use super::read::{ImportedPolicy, bad, pairs};
+use super::document::{Named, pairs};
+use super::read::{ImportedPolicy, bad};
 use crate::foundation::compute::{Compute, Precision};
 use crate::foundation::error::Result;
-use crate::io::onnx::OnnxFile;
+use crate::io::onnx::{LawDescription, OnnxFile};
 use crate::iteration::closed_loop::{Law, LinearFeedback};
 use crate::problem::plant::FormulaLaw;
 
@@ -22,69 +22,47 @@ pub(super) fn law_of(
     model: &OnnxFile,
     compute_for: impl Fn(Precision) -> Compute,
 ) -> Result<ImportedPolicy> {
-    let entry = |key: &str| -> Result<Json> {
+    fn entry<T: DeserializeOwned>(path: &Path, model: &OnnxFile, key: &str) -> Result<T> {
         let text = model
             .metadata
             .get(key)
             .ok_or_else(|| bad(path, format!("metadata `{key}` missing")))?;
         serde_json::from_str(text).map_err(|e| bad(path, format!("metadata `{key}`: {e}")))
-    };
-    let field = |json: &Json, key: &str| -> Result<Json> {
-        match &json[key] {
-            Json::Null if key != "saturation" => {
-                Err(bad(path, format!("metadata `law.{key}` missing")))
-            }
-            value => Ok(value.clone()),
-        }
-    };
-    fn parse<T: serde::de::DeserializeOwned>(path: &Path, key: &str, json: Json) -> Result<T> {
-        serde_json::from_value(json).map_err(|e| bad(path, format!("metadata `{key}`: {e}")))
     }
-    let inputs =
-        pairs(&entry("inputs")?).ok_or_else(|| bad(path, "metadata `inputs` malformed"))?;
-    let outputs =
-        pairs(&entry("outputs")?).ok_or_else(|| bad(path, "metadata `outputs` malformed"))?;
+    let inputs = pairs(entry::<Vec<Named>>(path, model, "inputs")?);
+    let outputs = pairs(entry::<Vec<Named>>(path, model, "outputs")?);
     let precision = match model.metadata.get("trained_precision").map(String::as_str) {
         Some("f32") => Precision::F32,
         _ => Precision::F64,
     };
     let compute = compute_for(precision);
-    let law = entry("law")?;
     let (n, m) = (inputs.len(), outputs.len());
-    let law = match law["kind"].as_str() {
-        Some("riccati") => {
-            let rows: Vec<Vec<f64>> = parse(path, "law.K", field(&law, "K")?)?;
-            if rows.len() != m || rows.iter().any(|r| r.len() != n) {
+    let law = match entry(path, model, "law")? {
+        LawDescription::Riccati(law) => {
+            if law.k.len() != m || law.k.iter().any(|r| r.len() != n) {
                 return Err(bad(path, format!("metadata `law.K`: expected {m} x {n}")));
             }
-            let gain = DMatrix::from_row_iterator(m, n, rows.concat());
-            let state: Vec<f64> = parse(path, "law.state", field(&law, "state")?)?;
-            let control: Vec<f64> = parse(path, "law.control", field(&law, "control")?)?;
-            let saturation: Option<Vec<f64>> =
-                parse(path, "law.saturation", field(&law, "saturation")?)?;
+            let gain = DMatrix::from_row_iterator(m, n, law.k.concat());
             Law::Riccati(LinearFeedback::new(
-                gain, &state, control, saturation, &compute,
+                gain,
+                &law.state,
+                law.control,
+                law.saturation,
+                &compute,
             ))
         }
-        Some("formula") => {
-            let text: String = parse(path, "law.formulas", field(&law, "formulas")?)?;
-            let parameters: BTreeMap<String, f64> = match &law["parameters"] {
-                Json::Null => BTreeMap::new(),
-                p => parse(path, "law.parameters", p.clone())?,
-            };
+        LawDescription::Formula(law) => {
             let names = |list: &[(String, String)]| list.iter().map(|(n, _)| n.clone()).collect();
             let (states, controls): (Vec<String>, Vec<String>) = (names(&inputs), names(&outputs));
             Law::Formula(
-                FormulaLaw::compile(&text, &states, &parameters, &controls)
+                FormulaLaw::compile(&law.formulas, &states, &law.parameters, &controls)
                     .map_err(|e| bad(path, format!("metadata `law.formulas`: {e}")))?,
             )
         }
-        other => {
+        _ => {
             return Err(bad(
                 path,
-                format!(
-                    "metadata `law.kind` {other:?}: expected a trained law, `riccati` or `formula`"
-                ),
+                "metadata `law`: a trained law's kind, but the model lacks its export document (`tpi`); expected `riccati` or `formula`",
             ));
         }
     };

@@ -7,21 +7,21 @@ use std::path::Path;
 use std::sync::Arc;
 
 use safetensors::tensor::Dtype;
-use serde_json::Value as Json;
 
 use super::METADATA_KEY;
-use crate::approximator::{
-    Activation, AnchorValues, Head, LayerValues, LinearMap, Mirror, Mlp, Policy,
+use super::document::{
+    AnchorEntry, BlendEntry, ExportDocument, GreedyEntry, MirrorEntry, MlpEntry, NetworkKind,
+    PriorEntry, pairs,
 };
+use crate::approximator::{Activation, AnchorValues, LayerValues, LinearMap, Mirror, Mlp, Policy};
 use crate::approximator::{
     BlendValue, BlendValues, GreedyConfig, PriorForm, PriorValue, PriorValues, Value,
-    default_newton_steps,
 };
 use crate::foundation::compute::{Compute, Precision};
 use crate::foundation::error::{Error, Result};
 use crate::io::onnx::{self, OnnxFile, looks_like_onnx};
 use crate::iteration::closed_loop::{GreedyLaw, Law};
-use crate::problem::plant::{Plant, PlantConfig};
+use crate::problem::plant::Plant;
 
 /// A policy read back from an export: the network, input and output names.
 pub struct ImportedPolicy {
@@ -39,18 +39,6 @@ pub(super) fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
     Error::input(format!("{}: {what}", path.display()))
 }
 
-pub(super) fn pairs(list: &Json) -> Option<Vec<(String, String)>> {
-    list.as_array()?
-        .iter()
-        .map(|e| {
-            Some((
-                e["name"].as_str()?.to_string(),
-                e["unit"].as_str()?.to_string(),
-            ))
-        })
-        .collect()
-}
-
 /// Where an export's tensors are.
 enum Tensors<'a> {
     /// A safetensors file.
@@ -63,22 +51,27 @@ enum Tensors<'a> {
 struct ExportFile<'a> {
     path: &'a Path,
     file: Tensors<'a>,
-    meta: Json,
+    meta: ExportDocument,
 }
 
 /// A file `tpi export` wrote, of either format.
 enum Read<'a> {
     /// A trained law's export (safetensors, or an ONNX model with its document).
-    Export(ExportFile<'a>),
+    Export(Box<ExportFile<'a>>),
     /// An ONNX model of a law that is not a network: its metadata.
     Law(OnnxFile),
+}
+
+/// The export document `text` of the metadata entry `tpi`.
+fn document(path: &Path, text: &str) -> Result<ExportDocument> {
+    serde_json::from_str(text).map_err(|e| bad(path, format!("metadata `{METADATA_KEY}`: {e}")))
 }
 
 impl<'a> Read<'a> {
     fn of(path: &'a Path, bytes: &'a [u8]) -> Result<Self> {
         let onnx = path.extension().is_some_and(|e| e == "onnx") || looks_like_onnx(bytes);
         if !onnx {
-            return ExportFile::read(path, bytes).map(Read::Export);
+            return ExportFile::read(path, bytes).map(|e| Read::Export(Box::new(e)));
         }
         let model = onnx::read(bytes).map_err(|e| bad(path, e))?;
         if model.metadata.get("format").map(String::as_str) != Some("tpi-onnx-1") {
@@ -88,15 +81,11 @@ impl<'a> Read<'a> {
             ));
         }
         match model.metadata.get(METADATA_KEY) {
-            Some(text) => {
-                let meta = serde_json::from_str(text)
-                    .map_err(|e| bad(path, format!("metadata `{METADATA_KEY}`: {e}")))?;
-                Ok(Read::Export(ExportFile {
-                    path,
-                    file: Tensors::Onnx(model),
-                    meta,
-                }))
-            }
+            Some(text) => Ok(Read::Export(Box::new(ExportFile {
+                path,
+                meta: document(path, text)?,
+                file: Tensors::Onnx(model),
+            }))),
             None => Ok(Read::Law(model)),
         }
     }
@@ -104,7 +93,7 @@ impl<'a> Read<'a> {
     /// The experiment the file names.
     fn experiment(&self) -> String {
         match self {
-            Read::Export(e) => e.meta["experiment"].as_str().unwrap_or_default().into(),
+            Read::Export(e) => e.meta.experiment.clone(),
             Read::Law(m) => m.metadata.get("experiment").cloned().unwrap_or_default(),
         }
     }
@@ -120,11 +109,10 @@ impl<'a> ExportFile<'a> {
         })?;
         let file = safetensors::SafeTensors::deserialize(bytes)
             .map_err(|e| bad(path, format!("corrupt safetensors file: {e}")))?;
-        let meta: Json = header
+        let text = header
             .metadata()
             .as_ref()
             .and_then(|m| m.get(METADATA_KEY))
-            .and_then(|text| serde_json::from_str(text).ok())
             .ok_or_else(|| {
                 bad(
                     path,
@@ -133,17 +121,14 @@ impl<'a> ExportFile<'a> {
             })?;
         Ok(Self {
             path,
+            meta: document(path, text)?,
             file: Tensors::Safetensors(file),
-            meta,
         })
     }
 
-    /// The tensor the metadata entry `name` names, checked to be `shape`.
-    fn tensor(&self, name: &Json, shape: &[usize]) -> Result<Vec<f64>> {
+    /// The tensor `name`, checked to be `shape`.
+    fn tensor(&self, name: &str, shape: &[usize]) -> Result<Vec<f64>> {
         let path = self.path;
-        let name = name
-            .as_str()
-            .ok_or_else(|| bad(path, "a tensor name is missing"))?;
         let (found, values) = match &self.file {
             Tensors::Safetensors(file) => {
                 let view = file
@@ -166,9 +151,9 @@ impl<'a> ExportFile<'a> {
         Ok(values)
     }
 
-    /// A linear policy `net` with `n` inputs and `k` outputs.
-    fn linear(&self, net: &Json, n: usize, k: usize, compute: &Compute) -> Result<Policy> {
-        let w = self.tensor(&net["weight"], &[n, k])?;
+    /// A linear policy of the tensor `weight`, `n` inputs and `k` outputs.
+    fn linear(&self, weight: &str, n: usize, k: usize, compute: &Compute) -> Result<Policy> {
+        let w = self.tensor(weight, &[n, k])?;
         // The file holds W [n, k]; the gains are K = W'.
         let gains: Vec<f64> = (0..k)
             .flat_map(|j| (0..n).map(move |i| (i, j)))
@@ -177,71 +162,58 @@ impl<'a> ExportFile<'a> {
         Ok(Policy::Linear(LinearMap::from_gains(&gains, n, k, compute)))
     }
 
-    /// A network policy `net` with `n` inputs and `k` outputs.
-    fn mlp(&self, net: &Json, n: usize, k: usize, compute: &Compute) -> Result<Policy> {
+    /// A network `net` with `n` inputs and `k` outputs.
+    fn mlp(&self, net: &MlpEntry, n: usize, k: usize, compute: &Compute) -> Result<Mlp> {
         let path = self.path;
-        let layers = net["layers"]
-            .as_array()
-            .ok_or_else(|| bad(path, "metadata `layers` malformed"))?;
         let mut values = Vec::new();
         let mut activation = Activation::Selu;
-        for (i, layer) in layers.iter().enumerate() {
-            let (inputs, outputs) = (
-                layer["inputs"].as_u64().unwrap_or(0) as usize,
-                layer["outputs"].as_u64().unwrap_or(0) as usize,
-            );
-            if i + 1 < layers.len() {
-                activation = serde_json::from_value(layer["activation"].clone())
-                    .map_err(|e| bad(path, format!("layer {i} activation: {e}")))?;
+        for (i, layer) in net.layers.iter().enumerate() {
+            if i + 1 < net.layers.len() {
+                activation = layer
+                    .activation
+                    .ok_or_else(|| bad(path, format!("layer {i} activation: missing")))?;
             }
             values.push(LayerValues {
-                inputs,
-                outputs,
-                weight: self.tensor(&layer["weight"], &[inputs, outputs])?,
-                bias: self.tensor(&layer["bias"], &[outputs])?,
+                inputs: layer.inputs,
+                outputs: layer.outputs,
+                weight: self.tensor(&layer.weight, &[layer.inputs, layer.outputs])?,
+                bias: self.tensor(&layer.bias, &[layer.outputs])?,
             });
         }
-        let head: Head = serde_json::from_value(net["head"].clone())
-            .map_err(|e| bad(path, format!("head: {e}")))?;
-        let scale: Vec<f64> = serde_json::from_value(net["scale"].clone())
-            .map_err(|e| bad(path, format!("scale: {e}")))?;
         let fits = values.first().is_some_and(|l| l.inputs == n)
             && values.windows(2).all(|w| w[0].outputs == w[1].inputs)
             && values.last().is_some_and(|l| l.outputs == k)
-            && scale.len() == k;
+            && net.scale.len() == k;
         if !fits {
             return Err(bad(
                 path,
                 "the layer sizes do not chain from the inputs to the outputs",
             ));
         }
-        let mirror = self.mirror(&net["mirror"], n, k, compute)?;
-        let anchor = self.anchor(&net["anchor"], n, k)?;
-        Ok(Policy::Mlp(
-            Mlp::from_values(values, scale, activation, head, compute)
+        let mirror = match &net.mirror {
+            Some(mirror) => Some(self.mirror(mirror, n, k, compute)?),
+            None => None,
+        };
+        let anchor = match &net.anchor {
+            Some(anchor) => Some(self.anchor(anchor, n, k)?),
+            None => None,
+        };
+        Ok(
+            Mlp::from_values(values, net.scale.clone(), activation, net.head, compute)
                 .with_mirror(mirror)
                 .with_anchor(anchor, compute),
-        ))
+        )
     }
 
-    /// A network's anchor (`null`: none): its gain, `x_e` and `u_e`; the
-    /// file's `linear` and `offset` follow from them and the weights.
-    fn anchor(&self, anchor: &Json, n: usize, k: usize) -> Result<Option<AnchorValues>> {
-        if anchor.is_null() {
-            return Ok(None);
-        }
-        let path = self.path;
-        fn read<T: serde::de::DeserializeOwned>(
-            path: &Path,
-            anchor: &Json,
-            key: &str,
-        ) -> Result<T> {
-            serde_json::from_value(anchor[key].clone())
-                .map_err(|e| bad(path, format!("metadata `anchor.{key}`: {e}")))
-        }
-        let gain: Vec<Vec<f64>> = read(path, anchor, "gain")?;
-        let state: Vec<f64> = read(path, anchor, "state")?;
-        let control: Vec<f64> = read(path, anchor, "control")?;
+    /// A network's anchor: its gain, `x_e` and `u_e`; the file's `linear`
+    /// and `offset` follow from them and the weights.
+    fn anchor(&self, anchor: &AnchorEntry, n: usize, k: usize) -> Result<AnchorValues> {
+        let AnchorEntry {
+            gain,
+            state,
+            control,
+            ..
+        } = anchor;
         if state.len() != n
             || control.len() != k
             || gain.len() != k
@@ -254,89 +226,78 @@ impl<'a> ExportFile<'a> {
                 ),
             ));
         }
-        Ok(Some(AnchorValues {
+        Ok(AnchorValues {
             gain: gain.concat(),
-            state,
-            control,
-        }))
+            state: state.clone(),
+            control: control.clone(),
+        })
     }
 
     /// The value network `networks.value` for `n` states, its prior included.
     fn value(&self, n: usize, compute: &Compute) -> Result<Value> {
-        let net = &self.meta["networks"]["value"];
-        if net["kind"].as_str() == Some("blend") {
-            return self.blend(net, n, compute);
-        }
-        if net["kind"].as_str() != Some("mlp") {
-            return Err(bad(
-                self.path,
-                "the greedy law needs the value (`networks.value`, an MLP or a blend)",
-            ));
-        }
-        let Policy::Mlp(network) = self.mlp(net, n, 1, compute)? else {
-            unreachable!("an MLP entry reads as an MLP")
-        };
-        let prior = &net["prior"];
-        if prior.is_null() {
-            return Ok(Value::Mlp(network));
-        }
-        let form = prior["form"]
-            .as_str()
-            .and_then(PriorForm::named)
-            .ok_or_else(|| {
-                let names: Vec<&str> = PriorForm::ALL.iter().map(|f| f.name()).collect();
-                bad(
+        let net = match self.meta.networks.value.as_ref().map(|v| &v.kind) {
+            Some(NetworkKind::Blend(blend)) => return self.blend(blend, n, compute),
+            Some(NetworkKind::Mlp(net)) => net,
+            _ => {
+                return Err(bad(
                     self.path,
-                    format!(
-                        "metadata `prior.form`: expected one of {}, got {}",
-                        names.join(", "),
-                        prior["form"]
-                    ),
-                )
-            })?;
-        let (p, state) = self.quadratic(prior, "prior", n)?;
-        let values = PriorValues {
-            p,
-            state,
-            scale: self.number(prior, "prior", "scale")?,
-            form,
-            floor: self.number(prior, "prior", "floor")?,
+                    "the greedy law needs the value (`networks.value`, an MLP or a blend)",
+                ));
+            }
         };
-        Ok(Value::Prior(PriorValue::new(network, values, compute)))
+        let network = self.mlp(net, n, 1, compute)?;
+        let Some(prior) = &net.prior else {
+            return Ok(Value::Mlp(network));
+        };
+        Ok(Value::Prior(PriorValue::new(
+            network,
+            self.prior(prior, n)?,
+            compute,
+        )))
     }
 
-    /// The number `key` of the metadata entry `entry` (named `what` in errors).
-    fn number(&self, entry: &Json, what: &str, key: &str) -> Result<f64> {
-        entry[key]
-            .as_f64()
-            .ok_or_else(|| bad(self.path, format!("metadata `{what}.{key}` malformed")))
+    /// A value's Riccati prior for `n` states.
+    fn prior(&self, prior: &PriorEntry, n: usize) -> Result<PriorValues> {
+        let form = PriorForm::named(&prior.form).ok_or_else(|| {
+            let names: Vec<&str> = PriorForm::ALL.iter().map(|f| f.name()).collect();
+            bad(
+                self.path,
+                format!(
+                    "metadata `prior.form`: expected one of {}, got \"{}\"",
+                    names.join(", "),
+                    prior.form
+                ),
+            )
+        })?;
+        Ok(PriorValues {
+            p: self.square(&prior.p, &prior.state, "prior", n)?,
+            state: prior.state.clone(),
+            scale: prior.scale,
+            form,
+            floor: prior.floor,
+        })
     }
 
-    /// `P` (row-major) and `x_e` of the metadata entry `entry` (named `what`
-    /// in errors), checked to fit `n` states.
-    fn quadratic(&self, entry: &Json, what: &str, n: usize) -> Result<(Vec<f64>, Vec<f64>)> {
-        let p: Vec<Vec<f64>> = serde_json::from_value(entry["P"].clone())
-            .map_err(|e| bad(self.path, format!("metadata `{what}.P`: {e}")))?;
-        let state: Vec<f64> = serde_json::from_value(entry["state"].clone())
-            .map_err(|e| bad(self.path, format!("metadata `{what}.state`: {e}")))?;
+    /// `P` (row-major) of the metadata entry `what`, checked to fit `n`
+    /// states as its `state` does.
+    fn square(&self, p: &[Vec<f64>], state: &[f64], what: &str, n: usize) -> Result<Vec<f64>> {
         if state.len() != n || p.len() != n || p.iter().any(|r| r.len() != n) {
             return Err(bad(
                 self.path,
                 format!("metadata `{what}`: P and state do not fit the inputs"),
             ));
         }
-        Ok((p.concat(), state))
+        Ok(p.concat())
     }
 
     /// The blended value `net` for `n` states: `P`, `x_e`, `c`, `q0` and `M`.
-    fn blend(&self, net: &Json, n: usize, compute: &Compute) -> Result<Value> {
-        let (p, state) = self.quadratic(net, "value", n)?;
+    fn blend(&self, net: &BlendEntry, n: usize, compute: &Compute) -> Result<Value> {
         let values = BlendValues {
-            p,
-            state,
-            scale: self.number(net, "value", "scale")?,
-            width: self.number(net, "value", "width")?,
-            m: self.tensor(&net["M"], &[n, n])?,
+            p: self.square(&net.p, &net.state, "value", n)?,
+            state: net.state.clone(),
+            scale: net.scale,
+            width: net.width,
+            m: self.tensor(&net.m, &[n, n])?,
         };
         BlendValue::new(&values, None, compute)
             .map(Value::Blend)
@@ -344,60 +305,43 @@ impl<'a> ExportFile<'a> {
     }
 
     /// The greedy law `net` of the file's value on its plant, `n` states.
-    fn greedy(&self, net: &Json, n: usize, compute: &Compute) -> Result<Law> {
+    fn greedy(&self, net: &GreedyEntry, n: usize, compute: &Compute) -> Result<Law> {
         let config = GreedyConfig {
-            bound: serde_json::from_value(net["bound"].clone())
-                .map_err(|e| bad(self.path, format!("metadata `bound`: {e}")))?,
-            saturation: serde_json::from_value(net["saturation"].clone())
-                .map_err(|e| bad(self.path, format!("metadata `saturation`: {e}")))?,
-            input: serde_json::from_value(net["input"].clone())
-                .map_err(|e| bad(self.path, format!("metadata `input`: {e}")))?,
-            // Absent from the exports written before the Newton steps.
-            newton_steps: match &net["newton_steps"] {
-                Json::Null => default_newton_steps(),
-                steps => serde_json::from_value(steps.clone())
-                    .map_err(|e| bad(self.path, format!("metadata `newton_steps`: {e}")))?,
-            },
+            bound: net.bound.clone(),
+            saturation: net.saturation,
+            input: net.input,
+            newton_steps: net.newton_steps,
         };
-        let plant: PlantConfig = serde_json::from_value(net["plant"].clone())
-            .map_err(|e| bad(self.path, format!("metadata `plant`: {e}")))?;
-        plant
+        net.plant
             .validate()
             .map_err(|(field, what)| bad(self.path, format!("metadata `{field}`: {what}")))?;
-        let model: Arc<dyn Plant> = Arc::from(crate::problem::plant::build(&plant, compute));
+        let model: Arc<dyn Plant> = Arc::from(crate::problem::plant::build(&net.plant, compute));
         let value = self.value(n, compute)?;
         GreedyLaw::new(model, &config, value, compute)
             .map(Law::Greedy)
             .map_err(|e| bad(self.path, e.to_string()))
     }
 
-    /// The policy's mirror, if the metadata gives one.
+    /// The policy's mirror for `n` inputs and `k` outputs.
     fn mirror(
         &self,
-        mirror: &Json,
+        mirror: &MirrorEntry,
         n: usize,
         k: usize,
         compute: &Compute,
-    ) -> Result<Option<Mirror>> {
-        if mirror.is_null() {
-            return Ok(None);
-        }
-        let signs = |key: &str, len: usize| -> Result<Vec<f64>> {
-            serde_json::from_value::<Vec<f64>>(mirror[key].clone())
-                .ok()
-                .filter(|v| v.len() == len)
-                .ok_or_else(|| {
-                    bad(
-                        self.path,
-                        format!("metadata `networks.policy.mirror.{key}`: expected {len} signs"),
-                    )
-                })
+    ) -> Result<Mirror> {
+        let signs = |key: &str, signs: &[f64], len: usize| -> Result<()> {
+            if signs.len() == len {
+                return Ok(());
+            }
+            Err(bad(
+                self.path,
+                format!("metadata `networks.policy.mirror.{key}`: expected {len} signs"),
+            ))
         };
-        Ok(Some(Mirror::new(
-            &signs("inputs", n)?,
-            &signs("outputs", k)?,
-            compute,
-        )))
+        signs("inputs", &mirror.inputs, n)?;
+        signs("outputs", &mirror.outputs, k)?;
+        Ok(Mirror::new(&mirror.inputs, &mirror.outputs, compute))
     }
 }
 
@@ -438,30 +382,32 @@ pub fn read_policy(
         Read::Export(export) => export,
         Read::Law(model) => return super::onnx_law::law_of(path, &model, compute_for),
     };
-    let (meta, net) = (&export.meta, &export.meta["networks"]["policy"]);
-    if net.is_null() {
+    let meta = &export.meta;
+    let Some(net) = &meta.networks.policy else {
         return Err(bad(
             path,
             "the export holds no control policy (export it with `--what policy` or `all`)",
         ));
-    }
-    let precision: Precision = serde_json::from_value(meta["precision"].clone())
-        .map_err(|e| bad(path, format!("precision: {e}")))?;
-    let compute = compute_for(precision);
-    let inputs = pairs(&meta["inputs"]).ok_or_else(|| bad(path, "metadata `inputs` malformed"))?;
-    let outputs = pairs(&net["outputs"])
-        .ok_or_else(|| bad(path, "metadata `networks.policy.outputs` malformed"))?;
+    };
+    let compute = compute_for(meta.precision);
+    let inputs = pairs(meta.inputs.clone());
+    let outputs = pairs(net.outputs.clone());
     let (n, k) = (inputs.len(), outputs.len());
-    let law = match net["kind"].as_str() {
-        Some("linear") => Law::Policy(export.linear(net, n, k, &compute)?),
-        Some("mlp") => Law::Policy(export.mlp(net, n, k, &compute)?),
-        Some("greedy") => export.greedy(net, n, &compute)?,
-        other => return Err(bad(path, format!("unknown policy kind {other:?}"))),
+    let law = match &net.kind {
+        NetworkKind::Linear { weight, .. } => Law::Policy(export.linear(weight, n, k, &compute)?),
+        NetworkKind::Mlp(mlp) => Law::Policy(Policy::Mlp(export.mlp(mlp, n, k, &compute)?)),
+        NetworkKind::Greedy(greedy) => export.greedy(greedy, n, &compute)?,
+        NetworkKind::Quadratic { .. } | NetworkKind::Blend(_) => {
+            return Err(bad(
+                path,
+                "metadata `networks.policy`: a value's kind, not a policy's",
+            ));
+        }
     };
     Ok(ImportedPolicy {
         law,
         inputs,
         outputs,
-        precision,
+        precision: meta.precision,
     })
 }

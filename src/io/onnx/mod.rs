@@ -14,12 +14,14 @@
 //! (docs/export.md).
 
 mod approximator;
+mod description;
 mod formula;
 mod graph;
 mod law;
 mod plant;
 mod read;
 
+pub use description::LawDescription;
 pub use graph::{BATCH, IR_VERSION, OPSET};
 pub use read::{OnnxFile, looks_like_onnx, read};
 
@@ -27,19 +29,22 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use onnx_protobuf::{Message, ModelProto};
-use serde_json::{Value as Json, json};
 
 use crate::approximator::{GreedyConfig, Mlp, Policy, Value};
 use crate::foundation::compute::Precision;
 use crate::foundation::error::{Error, Result};
 use crate::io::export::{
     ExportContext, METADATA_KEY, NetworkExport, greedy_export, metadata as export_metadata, named,
-    policy_export, value_export,
+    policy_export, sorted, value_export,
 };
 use crate::io::write_atomic;
 use crate::iteration::closed_loop::LinearFeedback;
 use crate::problem::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
+use self::description::{
+    AnchorSummary, BlendSummary, FormulaSummary, GreedySummary, MlpSummary, OperatingPointSummary,
+    PriorSummary, RiccatiSummary, Signs,
+};
 use self::graph::{Arithmetic, Graph};
 
 /// The name of every model's input.
@@ -114,61 +119,70 @@ fn listed(names: &[(String, String)]) -> String {
 }
 
 /// The network's kind, layers, head, scale and mirror.
-fn mlp_description(mlp: &Mlp) -> Json {
+fn mlp_description(mlp: &Mlp) -> MlpSummary {
     let (layers, scale, activation, head) = mlp.values();
     let hidden: Vec<usize> = layers[..layers.len() - 1]
         .iter()
         .map(|l| l.outputs)
         .collect();
-    json!({
-        "kind": "mlp",
-        "hidden": hidden,
-        "activation": activation,
-        "head": head.name(),
-        "scale": scale,
-        "mirror": mlp.mirror().map(|m| {
+    MlpSummary {
+        hidden,
+        activation,
+        head,
+        scale,
+        mirror: mlp.mirror().map(|m| {
             let (inputs, outputs) = m.signs();
-            json!({ "inputs": inputs, "outputs": outputs })
+            Signs { inputs, outputs }
         }),
-        "anchor": mlp.anchor().map(|a| {
-            json!({
-                "gain": a.gain.chunks(a.state.len()).collect::<Vec<_>>(),
-                "state": a.state,
-                "control": a.control,
-            })
+        anchor: mlp.anchor().map(|a| AnchorSummary {
+            gain: rows(&a.gain, a.state.len()),
+            state: a.state.clone(),
+            control: a.control.clone(),
         }),
-    })
-}
-
-fn policy_description(policy: &Policy) -> Json {
-    match policy {
-        Policy::Linear(_) => json!({ "kind": "linear" }),
-        Policy::Mlp(mlp) => mlp_description(mlp),
+        prior: None,
     }
 }
 
-fn value_description(value: &Value) -> Json {
+/// A row-major matrix of `n` columns as its rows.
+fn rows(values: &[f64], n: usize) -> Vec<Vec<f64>> {
+    values.chunks(n).map(<[f64]>::to_vec).collect()
+}
+
+fn policy_description(policy: &Policy) -> LawDescription {
+    match policy {
+        Policy::Linear(_) => LawDescription::Linear,
+        Policy::Mlp(mlp) => LawDescription::Mlp(mlp_description(mlp)),
+    }
+}
+
+fn value_description(value: &Value) -> LawDescription {
     match value {
-        Value::Quadratic(_) => json!({ "kind": "quadratic" }),
-        Value::Mlp(mlp) => mlp_description(mlp),
+        Value::Quadratic(_) => LawDescription::Quadratic,
+        Value::Mlp(mlp) => LawDescription::Mlp(mlp_description(mlp)),
         Value::Blend(blend) => {
             let values = blend.values();
-            let mut description = crate::io::export::blend_description(&values);
-            description["M"] = json!(values.m.chunks(values.state.len()).collect::<Vec<_>>());
-            description
+            let n = values.state.len();
+            LawDescription::Blend(BlendSummary {
+                p: rows(&values.p, n),
+                m: rows(&values.m, n),
+                state: values.state,
+                scale: values.scale,
+                width: values.width,
+            })
         }
         Value::Prior(prior) => {
             let values = prior.values();
             let n = values.state.len();
-            let mut description = mlp_description(&prior.network);
-            description["prior"] = json!({
-                "form": values.form.name(),
-                "scale": values.scale,
-                "floor": values.floor,
-                "P": values.p.chunks(n).collect::<Vec<_>>(),
-                "state": values.state,
-            });
-            description
+            LawDescription::Mlp(MlpSummary {
+                prior: Some(PriorSummary {
+                    form: values.form.name().into(),
+                    scale: values.scale,
+                    floor: values.floor,
+                    p: rows(&values.p, n),
+                    state: values.state,
+                }),
+                ..mlp_description(&prior.network)
+            })
         }
     }
 }
@@ -179,7 +193,7 @@ fn finish(
     g: Graph,
     source: &Source,
     role: &'static str,
-    (law, networks): (Json, &[NetworkExport]),
+    (law, networks): (LawDescription, &[NetworkExport]),
     (output, output_name, outputs): (&str, &str, &[(String, String)]),
 ) -> Model {
     let n = source.states.len();
@@ -203,14 +217,18 @@ fn finish(
         ("tpi_version", env!("CARGO_PKG_VERSION").to_string()),
         ("experiment", source.experiment.clone()),
         ("role", role.to_string()),
-        ("law", law.to_string()),
+        ("law", sorted(&law).to_string()),
         ("input", INPUT.to_string()),
-        ("inputs", named(&source.states).to_string()),
+        ("inputs", sorted(&named(&source.states)).to_string()),
         ("output", output_name.to_string()),
-        ("outputs", named(outputs).to_string()),
+        ("outputs", sorted(&named(outputs)).to_string()),
         (
             "operating_point",
-            json!({ "state": source.point.state, "control": source.point.control }).to_string(),
+            sorted(&OperatingPointSummary {
+                state: source.point.state.clone(),
+                control: source.point.control.clone(),
+            })
+            .to_string(),
         ),
         ("precision", "float32".to_string()),
         ("arithmetic", g.arithmetic().name().to_string()),
@@ -229,7 +247,7 @@ fn finish(
         };
         metadata.push((
             METADATA_KEY,
-            export_metadata(&context, networks).to_string(),
+            sorted(&export_metadata(&context, networks)).to_string(),
         ));
     }
     let metadata = metadata
@@ -302,16 +320,15 @@ pub fn greedy(
         value,
         &x,
     )?;
-    let description = json!({
-        "kind": "greedy",
-        "evaluation": "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of the plant at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the value; sat: clip to +-bound, or bound * tanh(v / bound)",
-        "R": source.point.r,
-        "control": source.point.control,
-        "bound": config.bound,
-        "saturation": config.saturation.name(),
-        "input": config.input,
-        "plant": plant_kind(plant),
-        "value": value_description(value),
+    let description = LawDescription::Greedy(GreedySummary {
+        evaluation: "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of the plant at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the value; sat: clip to +-bound, or bound * tanh(v / bound)".into(),
+        r: source.point.r.clone(),
+        control: source.point.control.clone(),
+        bound: config.bound.clone(),
+        saturation: config.saturation,
+        input: config.input,
+        plant: plant_kind(plant).into(),
+        value: Box::new(value_description(value)),
     });
     let networks = [
         greedy_export(config, plant, &source.point, outputs),
@@ -341,18 +358,16 @@ fn plant_kind(plant: &PlantConfig) -> &'static str {
 pub fn riccati(source: &Source, feedback: &LinearFeedback, outputs: &[(String, String)]) -> Model {
     let mut g = Graph::new(Arithmetic::Single);
     let u = law::riccati(&mut g, feedback, INPUT);
-    let rows: Vec<Vec<f64>> = feedback
-        .gain
-        .row_iter()
-        .map(|r| r.iter().copied().collect())
-        .collect();
-    let description = json!({
-        "kind": "riccati",
-        "evaluation": "u = sat(control + K (x - state)), sat(v) = saturation * tanh(v / saturation) where saturation is given",
-        "K": rows,
-        "state": feedback.state,
-        "control": feedback.control,
-        "saturation": feedback.saturation,
+    let description = LawDescription::Riccati(RiccatiSummary {
+        evaluation: "u = sat(control + K (x - state)), sat(v) = saturation * tanh(v / saturation) where saturation is given".into(),
+        k: feedback
+            .gain
+            .row_iter()
+            .map(|r| r.iter().copied().collect())
+            .collect(),
+        state: feedback.state.clone(),
+        control: feedback.control.clone(),
+        saturation: feedback.saturation.clone(),
     });
     finish(g, source, "policy", (description, &[]), (&u, "u", outputs))
 }
@@ -366,6 +381,9 @@ pub fn formula(
 ) -> Model {
     let mut g = Graph::new(Arithmetic::Single);
     let u = law::formula(&mut g, law, INPUT);
-    let description = json!({ "kind": "formula", "formulas": text, "parameters": parameters });
+    let description = LawDescription::Formula(FormulaSummary {
+        formulas: text.to_string(),
+        parameters: parameters.clone(),
+    });
     finish(g, source, "policy", (description, &[]), (&u, "u", outputs))
 }
