@@ -34,16 +34,6 @@ pub enum Saturation {
     Tanh,
 }
 
-impl Saturation {
-    /// The name as written in the file.
-    pub fn name(self) -> &'static str {
-        match self {
-            Saturation::Clip => "clip",
-            Saturation::Tanh => "tanh",
-        }
-    }
-}
-
 /// `[policy] kind = "greedy"`: the control is the greedy law of the value,
 /// with no network of its own.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

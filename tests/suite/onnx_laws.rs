@@ -185,11 +185,7 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
                 newton_steps: default_newton_steps(),
             };
             let law = GreedyLaw::new(model.clone(), &config, value.clone(), &compute).unwrap();
-            let path = dir.join(format!(
-                "{}-{}-{input:?}.onnx",
-                form.name(),
-                saturation.name()
-            ));
+            let path = dir.join(format!("{}-{saturation:?}-{input:?}.onnx", form.name()));
             export::greedy(&source, &config, &experiment.plant, &value, &controls)
                 .unwrap()
                 .write(&path)
@@ -200,7 +196,7 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
             let (onnx, _) = run(&path, &xs, 5);
             let reference = to_vec(Law::Greedy(law).valid().control(x()));
             assert_matches(
-                &format!("greedy {} {} {input:?}", form.name(), saturation.name()),
+                &format!("greedy {} {saturation:?} {input:?}", form.name()),
                 &onnx,
                 &reference,
                 2,
