@@ -1,9 +1,18 @@
-//! JSON has no NaN or infinity: `serde_json` writes a non-finite number as
-//! `null`. A file tpi writes and reads back (a diverged run's
-//! `summary.json`, say) reads such a `null` as NaN again, through
-//! `#[serde(deserialize_with = "nan_if_null")]` on the field.
+//! The JSON files tpi writes: their keys sorted whatever the order of a
+//! type's fields ([`sorted`]), and, as JSON has no NaN or infinity (`serde_json`
+//! writes a non-finite number as `null`), such a `null` read back as NaN
+//! through `#[serde(deserialize_with = "nan_if_null")]` on the field (a
+//! diverged run's `summary.json`, say).
 
+use serde::Serialize;
 use serde::de::{Deserialize, DeserializeOwned, Deserializer};
+
+/// `document` as tpi writes it: a `serde_json::Value`, whose maps sort
+/// their keys, so a field's place in its type does not change the bytes of
+/// the file.
+pub fn sorted(document: &impl Serialize) -> serde_json::Value {
+    serde_json::to_value(document).expect("a document serialises")
+}
 
 /// A number, or numbers, that JSON may hold as `null`.
 pub trait Nullable: Sized {

@@ -11,7 +11,7 @@ use crate::evaluation::RiccatiComparison;
 use crate::evaluation::exact::ExactComparison;
 use crate::experiment::{Algorithm, Experiment};
 use crate::foundation::error::Result;
-use crate::foundation::json::nan_if_null;
+use crate::foundation::json::{nan_if_null, sorted};
 use crate::io::{Verdict, read_json};
 use crate::iteration::optimizer::Average;
 use crate::iteration::rollback::Event;
@@ -136,8 +136,7 @@ impl SummaryFile {
 
     /// The text written: keys sorted, as `serde_json`'s maps hold them.
     pub fn to_text(&self) -> String {
-        let value = serde_json::to_value(self).expect("a summary serialises");
-        serde_json::to_string_pretty(&value).expect("a summary serialises")
+        serde_json::to_string_pretty(&sorted(self)).expect("a summary serialises")
     }
 
     /// The summary in the run folder `run`.

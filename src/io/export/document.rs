@@ -7,19 +7,10 @@
 
 use std::collections::BTreeMap;
 
-use serde::{Deserialize, Serialize};
-use serde_json::Value as Json;
-
 use crate::approximator::{Activation, Head, InputMatrix, Saturation, default_newton_steps};
 use crate::foundation::compute::Precision;
 use crate::problem::plant::PlantConfig;
-
-/// The value of `document` as tpi writes it: a `serde_json::Value`, whose
-/// maps sort their keys, so a field's place in its type does not change the
-/// bytes of the file.
-pub(crate) fn sorted(document: &impl Serialize) -> Json {
-    serde_json::to_value(document).expect("a document serialises")
-}
+use serde::{Deserialize, Serialize};
 
 /// A name and its unit: an input (state) or an output column.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -11,11 +11,11 @@ mod onnx_law;
 mod read;
 mod write;
 
+pub(crate) use document::named;
 pub use document::{
     AnchorEntry, BlendEntry, Definitions, ExportDocument, GreedyEntry, LayerEntry, MirrorEntry,
     MlpEntry, Named, Network, NetworkKind, Networks, PriorEntry, TensorValues,
 };
-pub(crate) use document::{named, sorted};
 pub use read::{ImportedPolicy, read_experiment_name, read_policy};
 pub use write::{
     ExportContext, NamedTensor, NetworkExport, greedy_export, metadata, policy_export,

@@ -6,16 +6,16 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use safetensors::tensor::{Dtype, TensorView};
-use serde::{Deserialize, Serialize};
 
 use super::METADATA_KEY;
 use super::document::{
     AnchorEntry, BlendEntry, Definitions, ExportDocument, GreedyEntry, LayerEntry, MirrorEntry,
-    MlpEntry, Network, NetworkKind, Networks, PriorEntry, TensorValues, named, sorted,
+    MlpEntry, Network, NetworkKind, Networks, PriorEntry, TensorValues, named,
 };
 use crate::approximator::{GreedyConfig, Mlp, Policy, Value, monomials};
 use crate::foundation::compute::{Precision, to_vec};
 use crate::foundation::error::{Error, Result};
+use crate::foundation::json::sorted;
 use crate::io::write_atomic;
 use crate::problem::plant::{OperatingPoint, PlantConfig};
 
@@ -42,7 +42,7 @@ pub struct NetworkExport {
 }
 
 /// What every export says about names, units and definitions.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone)]
 pub struct ExportContext {
     /// Experiment name.
     pub experiment: String,

@@ -33,9 +33,10 @@ use onnx_protobuf::{Message, ModelProto};
 use crate::approximator::{GreedyConfig, Mlp, Policy, Value};
 use crate::foundation::compute::Precision;
 use crate::foundation::error::{Error, Result};
+use crate::foundation::json::sorted;
 use crate::io::export::{
     ExportContext, METADATA_KEY, NetworkExport, greedy_export, metadata as export_metadata, named,
-    policy_export, sorted, value_export,
+    policy_export, value_export,
 };
 use crate::io::write_atomic;
 use crate::iteration::closed_loop::LinearFeedback;
