@@ -8,11 +8,12 @@ use std::time::Instant;
 use burn::tensor::Tensor;
 use serde::Serialize;
 
-use crate::approximator::{MlpConfig, PolicyConfig, ValueConfig};
-use crate::experiment::{Algorithm, Experiment};
+use crate::approximator::MlpConfig;
+use crate::experiment::Experiment;
 use crate::foundation::compute::{Compute, to_vec};
 use crate::foundation::error::Result;
 use crate::foundation::parallel::in_pool;
+use crate::iteration::optimizer::Network;
 use crate::trainer::{IterationReport, Observer, Trainer};
 
 /// Timing of paper-scale iterations.
@@ -149,18 +150,17 @@ pub fn has_networks(experiment: &Experiment) -> bool {
 /// The MLPs an iteration trains, each with its outputs and its passes per
 /// iteration ([`iteration_flops`]).
 fn networks(experiment: &Experiment) -> Vec<(&MlpConfig, usize, f64)> {
-    let dims = experiment.plant.dims();
-    let mut networks = Vec::new();
-    if let ValueConfig::Mlp(m) = &experiment.value {
-        networks.push((m, 1, 8.0));
-    }
-    if let PolicyConfig::Mlp(m) = &experiment.policy {
-        networks.push((m, dims.m, 4.0));
-    }
-    if let (Some(m), Algorithm::Tpi) = (experiment.disturbance.mlp(), experiment.algorithm) {
-        networks.push((m, dims.q, 4.0));
-    }
-    networks
+    experiment
+        .mlp_networks()
+        .into_iter()
+        .map(|(network, m, outputs)| {
+            let passes = match network {
+                Network::Value => 8.0,
+                Network::Policy | Network::Disturbance => 4.0,
+            };
+            (m, outputs, passes)
+        })
+        .collect()
 }
 
 fn widest_hidden(experiment: &Experiment) -> usize {

@@ -23,7 +23,10 @@ pub(crate) use activation::{SELU_ALPHA, SELU_LAMBDA};
 pub use blend::{BlendConfig, BlendValue, BlendValues, cholesky};
 pub use greedy::{Greedy, GreedyConfig, InputMatrix, NotAffine, Saturation, default_newton_steps};
 pub use linear::LinearMap;
-pub use mlp::{AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig};
+pub use mlp::{
+    AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig, PolicyMlpConfig,
+    ValueMlpConfig,
+};
 pub use networks::Networks;
 pub use prior::{
     AT_FLOOR, Algebra, CALIBRATED, Constants, PriorConfig, PriorForm, PriorScale, PriorSettings,
@@ -39,7 +42,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::foundation::compute::Compute;
-use crate::foundation::validate::{Check, invalid, matrix};
+use crate::foundation::validate::{Check, invalid};
 
 /// Value approximator kinds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -48,7 +51,7 @@ pub enum ValueConfig {
     /// `V = omega' sigma(x)`, sigma the degree-2 monomials (paper eq. 30).
     Quadratic,
     /// A fully connected network.
-    Mlp(MlpConfig),
+    Mlp(ValueMlpConfig),
     /// `c q` near the operating point, a learnt quadratic away from it.
     Blend(BlendConfig),
 }
@@ -60,7 +63,7 @@ pub enum PolicyConfig {
     /// `u = theta' x`.
     Linear,
     /// A fully connected network.
-    Mlp(MlpConfig),
+    Mlp(PolicyMlpConfig),
     /// No network: the greedy law of the value (the control only; docs/design.md,
     /// "The greedy law").
     Greedy(GreedyConfig),
@@ -74,7 +77,7 @@ pub enum DisturbanceConfig {
     /// `w = eta' x`.
     Linear,
     /// A fully connected network.
-    Mlp(MlpConfig),
+    Mlp(PolicyMlpConfig),
 }
 
 impl DisturbanceConfig {
@@ -87,7 +90,7 @@ impl DisturbanceConfig {
     }
 
     /// The network's settings, where it is one.
-    pub fn mlp(&self) -> Option<&MlpConfig> {
+    pub fn mlp(&self) -> Option<&PolicyMlpConfig> {
         match self {
             DisturbanceConfig::Mlp(m) => Some(m),
             DisturbanceConfig::Linear => None,
@@ -98,82 +101,36 @@ impl DisturbanceConfig {
 impl ValueConfig {
     /// Check the settings for a plant of `n` states.
     pub fn validate(&self, n: usize) -> Check {
-        if let ValueConfig::Blend(blend) = self {
-            blend.validate(n)?;
+        match self {
+            ValueConfig::Blend(blend) => blend.validate(n),
+            ValueConfig::Mlp(mlp) => {
+                mlp.layers.validate("value", 1, "the value")?;
+                if let Some(integral) = &mlp.integral {
+                    integral.validate()?;
+                }
+                match &mlp.prior {
+                    Some(prior) => prior.validate(n, mlp.layers.head),
+                    None => Ok(()),
+                }
+            }
+            ValueConfig::Quadratic => Ok(()),
         }
-        if let ValueConfig::Mlp(mlp) = self {
-            mlp::validate("value", mlp, 1, "the value")?;
-            if mlp.anchor.is_some() {
-                return invalid(
-                    "value.anchor",
-                    "expected no anchor: it belongs to the policies (the value's is `[value.prior]`)",
-                );
-            }
-            if let Some(integral) = &mlp.integral {
-                integral.validate()?;
-            }
-            if let Some(PriorConfig::Riccati {
-                p,
-                form,
-                scale,
-                floor,
-            }) = &mlp.prior
-            {
-                match floor {
-                    Some(f) if !form.takes_floor() => {
-                        let takes: Vec<String> = PriorForm::ALL
-                            .into_iter()
-                            .filter(|form| form.takes_floor())
-                            .map(|form| format!("`form = \"{}\"`", form.name()))
-                            .collect();
-                        return invalid(
-                            "value.prior.floor",
-                            format!("a floor ({f}) belongs to {} only", takes.join(", ")),
-                        );
-                    }
-                    Some(f) if !(f.is_finite() && *f >= 0.0) => {
-                        return invalid(
-                            "value.prior.floor",
-                            format!("expected a floor >= 0 (below the scale), got {f}"),
-                        );
-                    }
-                    _ => {}
-                }
-                if let Some(p) = p {
-                    matrix("value.prior.P", p, n, Some(n), "n x n")?;
-                }
+    }
 
-                prior::validate_scale("value.prior.scale", scale.as_ref())?;
-                if *form == PriorForm::Anchored {
-                    return invalid(
-                        "value.prior.form",
-                        "expected \"one-plus\", \"unit\" or \"exp\" (the anchored value is `kind = \"anchored\"`)",
-                    );
-                }
-                if mlp.head != form.head() {
-                    return invalid(
-                        "value.head",
-                        format!(
-                            "expected \"{}\" with `value.prior.form = \"{}\"`",
-                            form.head().name(),
-                            form.name()
-                        ),
-                    );
-                }
-            }
-            if let Some(PriorConfig::Anchored { p }) = &mlp.prior {
-                if let Some(p) = p {
-                    matrix("value.prior.P", p, n, Some(n), "n x n")?;
-                }
-                if mlp.head != PriorForm::Anchored.head() {
-                    return invalid(
-                        "value.head",
-                        "expected \"linear\" with `value.prior.kind = \"anchored\"`",
-                    );
-                }
-            }
+    /// The value's prior as the run uses it (`None`: no prior): an MLP value
+    /// has the Riccati prior unless its file says `kind = "none"`; the blend
+    /// is built on the default form's.
+    pub fn prior(&self) -> Option<PriorSettings<'_>> {
+        match self {
+            ValueConfig::Mlp(mlp) => PriorConfig::settings(mlp.prior.as_ref()),
+            ValueConfig::Blend(blend) => Some(PriorSettings {
+                form: Default::default(),
+                p: blend.p.as_ref(),
+                scale: PriorScale::resolve(blend.scale.as_ref()),
+                floor: 0.0,
+            }),
+            ValueConfig::Quadratic => None,
         }
-        Ok(())
     }
 }
 
@@ -185,25 +142,14 @@ impl PolicyConfig {
             return greedy.validate(role, outputs);
         }
         if let PolicyConfig::Mlp(mlp) = self {
-            mlp::validate(role, mlp, outputs, what)?;
-            if mlp.prior.is_some() {
-                return invalid(
-                    &format!("{role}.prior"),
-                    "expected no prior: a prior belongs to the value",
-                );
-            }
-            if mlp.integral.is_some() {
-                return invalid(
-                    &format!("{role}.integral"),
-                    "expected no integral residual: it belongs to the value",
-                );
-            }
-            if mlp.anchor.is_some() && !matches!(mlp.head, Head::Tanh | Head::Linear) {
+            let head = mlp.layers.head;
+            mlp.layers.validate(role, outputs, what)?;
+            if mlp.anchor.is_some() && !matches!(head, Head::Tanh | Head::Linear) {
                 return invalid(
                     &format!("{role}.head"),
                     format!(
                         "expected \"tanh\" or \"linear\" with `{role}.anchor` (the anchored law is `scale head(z)`), got \"{}\"",
-                        mlp.head.name()
+                        head.name()
                     ),
                 );
             }
@@ -281,7 +227,7 @@ impl Value {
                 )
             }
             ValueConfig::Mlp(mlp) => {
-                let network = Mlp::new(mlp, n, 1, compute, rng)
+                let network = Mlp::new(&mlp.layers, n, 1, compute, rng)
                     .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)));
                 match prior {
                     // The shift starts in the output bias: softplus(z + shift).
@@ -313,7 +259,7 @@ impl Policy {
         match config {
             PolicyConfig::Linear => Some(Policy::Linear(LinearMap::zeros(n, outputs, compute))),
             PolicyConfig::Mlp(mlp) => Some(Policy::Mlp(
-                Mlp::new(mlp, n, outputs, compute, rng)
+                Mlp::new(&mlp.layers, n, outputs, compute, rng)
                     .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute)))
                     .with_anchor(anchor, compute),
             )),
@@ -333,7 +279,7 @@ impl Policy {
 
 impl PolicyConfig {
     /// The network's settings, where it is one.
-    pub fn mlp(&self) -> Option<&MlpConfig> {
+    pub fn mlp(&self) -> Option<&PolicyMlpConfig> {
         match self {
             PolicyConfig::Mlp(m) => Some(m),
             _ => None,
@@ -344,9 +290,12 @@ impl PolicyConfig {
     /// unscaled) or a greedy law's bound; none for a linear policy.
     pub fn bound(&self, outputs: usize) -> Option<Vec<f64>> {
         match self {
-            PolicyConfig::Mlp(mlp) if mlp.head == Head::Tanh => {
-                Some(mlp.scale.clone().unwrap_or_else(|| vec![1.0; outputs]))
-            }
+            PolicyConfig::Mlp(mlp) if mlp.layers.head == Head::Tanh => Some(
+                mlp.layers
+                    .scale
+                    .clone()
+                    .unwrap_or_else(|| vec![1.0; outputs]),
+            ),
             PolicyConfig::Greedy(g) => g.bound.clone(),
             _ => None,
         }

@@ -14,13 +14,13 @@ pub use file::{BUILTIN, builtin_names};
 
 use crate::approximator::integral::IntegralConfig;
 use crate::approximator::{
-    DisturbanceConfig, GreedyConfig, InputMatrix, PolicyConfig, PriorConfig, PriorForm, PriorScale,
-    PriorSettings, Saturation, ValueConfig, default_newton_steps,
+    DisturbanceConfig, GreedyConfig, InputMatrix, MlpConfig, PolicyConfig, PriorConfig, Saturation,
+    ValueConfig, default_newton_steps,
 };
 use crate::foundation::compute::{BackendKind, Precision};
 use crate::foundation::error::{Error, Result};
 use crate::foundation::validate::{Check, invalid};
-use crate::iteration::optimizer::OptimizerConfig;
+use crate::iteration::optimizer::{Network, OptimizerConfig};
 use crate::iteration::rollback::RollbackConfig;
 use crate::iteration::state_set::StateSetConfig;
 use crate::iteration::value_check::ValueCheckConfig;
@@ -167,7 +167,7 @@ impl Experiment {
         ] {
             match config {
                 PolicyConfig::Mlp(mlp) => {
-                    if let Some(scale) = &mlp.scale {
+                    if let Some(scale) = &mlp.layers.scale {
                         fields.push((format!("{role}.scale"), scale.len(), outputs));
                     }
                 }
@@ -263,44 +263,20 @@ impl Experiment {
         toml::to_string_pretty(self).expect("an experiment always serialises")
     }
 
-    /// The value's prior as the run uses it (`None`: no prior): an MLP value
-    /// has the Riccati prior unless its file says `kind = "none"`.
-    pub fn value_prior(&self) -> Option<PriorSettings<'_>> {
-        match &self.value {
-            ValueConfig::Mlp(mlp) => match &mlp.prior {
-                Some(PriorConfig::None) => None,
-                Some(PriorConfig::Riccati {
-                    form,
-                    p,
-                    scale,
-                    floor,
-                }) => Some(PriorSettings {
-                    form: *form,
-                    p: p.as_ref(),
-                    scale: PriorScale::resolve(scale.as_ref()),
-                    floor: floor.unwrap_or(0.0),
-                }),
-                Some(PriorConfig::Anchored { p }) => Some(PriorSettings {
-                    form: PriorForm::Anchored,
-                    p: p.as_ref(),
-                    scale: PriorScale::resolve(None),
-                    floor: 0.0,
-                }),
-                None => Some(PriorSettings {
-                    form: Default::default(),
-                    p: None,
-                    scale: PriorScale::resolve(None),
-                    floor: 0.0,
-                }),
-            },
-            ValueConfig::Blend(blend) => Some(PriorSettings {
-                form: Default::default(),
-                p: blend.p.as_ref(),
-                scale: PriorScale::resolve(blend.scale.as_ref()),
-                floor: 0.0,
-            }),
-            ValueConfig::Quadratic => None,
+    /// The layers of each network the run trains, with its outputs.
+    pub fn mlp_networks(&self) -> Vec<(Network, &MlpConfig, usize)> {
+        let dims = self.plant.dims();
+        let mut networks = Vec::new();
+        if let ValueConfig::Mlp(m) = &self.value {
+            networks.push((Network::Value, &m.layers, 1));
         }
+        if let Some(m) = self.policy.mlp() {
+            networks.push((Network::Policy, &m.layers, dims.m));
+        }
+        if let (Some(m), Algorithm::Tpi) = (self.disturbance.mlp(), self.algorithm) {
+            networks.push((Network::Disturbance, &m.layers, dims.q));
+        }
+        networks
     }
 
     /// The value's integral Bellman residual, if the value has one.

@@ -11,8 +11,7 @@
 //! mirror at 131072 agents, 6583 without at 65536 (the model: 7040);
 //! aircraft: 79 floats per row at 10^6 agents (the model: 80).
 
-use crate::approximator::{MlpConfig, PolicyConfig, ValueConfig};
-use crate::experiment::{Algorithm, Experiment};
+use crate::experiment::Experiment;
 use crate::foundation::compute::Precision;
 use crate::foundation::error::{Error, Result};
 
@@ -38,19 +37,10 @@ pub struct Estimate {
 /// The memory estimate of a validated experiment.
 pub fn estimate(experiment: &Experiment) -> Estimate {
     let dims = experiment.plant.dims();
-    let mut networks: Vec<(&MlpConfig, usize)> = Vec::new();
-    if let ValueConfig::Mlp(m) = &experiment.value {
-        networks.push((m, 1));
-    }
-    if let PolicyConfig::Mlp(m) = &experiment.policy {
-        networks.push((m, dims.m));
-    }
-    if let (Some(m), Algorithm::Tpi) = (experiment.disturbance.mlp(), experiment.algorithm) {
-        networks.push((m, dims.q));
-    }
+    let networks = experiment.mlp_networks();
     let hidden: usize = networks
         .iter()
-        .map(|(m, _)| m.hidden.iter().sum::<usize>())
+        .map(|(_, m, _)| m.hidden.iter().sum::<usize>())
         .sum();
     let rows_per_agent = (experiment.rows() / experiment.state_set.agents) as f64;
     let float = match experiment.precision {
@@ -62,7 +52,7 @@ pub fn estimate(experiment: &Experiment) -> Estimate {
     // Weights, Adam's two moments and a gradient: four copies of each.
     let weights: usize = networks
         .iter()
-        .map(|(m, outputs)| {
+        .map(|(_, m, outputs)| {
             let mut widths = vec![dims.n];
             widths.extend(&m.hidden);
             widths.push(*outputs);

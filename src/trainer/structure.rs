@@ -7,7 +7,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::approximator::{
-    AnchorValues, MlpConfig, PriorSettings, PriorValues, Scale, ValueConfig, cholesky, symmetrised,
+    AnchorValues, PolicyMlpConfig, PriorSettings, PriorValues, Scale, ValueConfig, cholesky,
+    symmetrised,
 };
 use crate::experiment::{Algorithm, Experiment};
 use crate::foundation::compute::Compute;
@@ -63,7 +64,7 @@ pub fn resolve(experiment: &Experiment, space: Option<&StateSpace>) -> Result<St
         )
         .map_err(|what| fail("symmetry", what))?;
     }
-    let prior = match experiment.value_prior() {
+    let prior = match experiment.value.prior() {
         None => None,
         Some(settings) => Some(prior(
             experiment,
@@ -114,7 +115,7 @@ fn anchors(
     prior: Option<&PriorValues>,
     mirror: Option<&MirrorSigns>,
 ) -> Result<[Option<AnchorValues>; 2]> {
-    let asks = |mlp: Option<&MlpConfig>| mlp.is_some_and(|m| m.anchor.is_some());
+    let asks = |mlp: Option<&PolicyMlpConfig>| mlp.is_some_and(|m| m.anchor.is_some());
     let control = asks(experiment.policy.mlp());
     let disturbance = experiment.algorithm == Algorithm::Tpi && asks(experiment.disturbance.mlp());
     if !(control || disturbance) {

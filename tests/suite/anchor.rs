@@ -1,4 +1,4 @@
-//! Policy networks anchored at a linear law (docs/design.md section 21):
+//! Policy networks anchored at a linear law (docs/design.md, "A policy network anchored at a linear law"):
 //! the saturated linear law in value and slope at `x_e` for any weights,
 //! the law itself at the start, and, in a run, the linearised greedy pair of
 //! the value prior (`c theta*`, `c eta*` from the game Riccati equation).
@@ -48,9 +48,6 @@ fn config(head: Head, scale: Vec<f64>) -> MlpConfig {
         activation: Activation::Selu,
         head,
         scale: Some(scale),
-        prior: None,
-        integral: None,
-        anchor: None,
     }
 }
 
@@ -317,7 +314,7 @@ fn an_anchor_on_the_value_or_through_a_softplus_head_is_refused() {
                 "head = \"softplus\"\nanchor = \"riccati\"\n",
                 1,
             ),
-            vec!["value.anchor", "belongs to the policies"],
+            vec!["field `value`", "`anchor` belongs to the policies"],
         ),
         (
             text.replacen(

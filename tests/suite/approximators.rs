@@ -1,5 +1,5 @@
 //! The approximators against independent truth: the paper's monomials (eq. 30)
-//! and central finite differences of the forward pass (docs/design.md section 2).
+//! and central finite differences of the forward pass (docs/design.md, "The tangent: `dV/dx . xdot` without a double backward").
 
 use crate::common;
 

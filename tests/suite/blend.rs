@@ -1,4 +1,4 @@
-//! The blended value `V = c q + s (m - c q)` (docs/design.md section 22)
+//! The blended value `V = c q + s (m - c q)` (docs/design.md, "The blended value")
 //! against its definition: `c q` at the start, the Hessian `2 c P` at the
 //! operating point whatever `M`, the learnt quadratic far away, its
 //! gradient and tangent against central differences, its mirror; and its

@@ -218,20 +218,26 @@ pub fn central_difference(
 /// base of the tests that vary its networks.
 pub const VEHICLE: &str = include_str!("../../experiments/vehicle-network.toml");
 
+/// Every network of `experiment` given the hidden layers `hidden`.
+pub fn set_hidden(experiment: &mut tpi::experiment::Experiment, hidden: &[usize]) {
+    use tpi::approximator::{DisturbanceConfig, PolicyConfig, ValueConfig};
+    if let PolicyConfig::Mlp(m) = &mut experiment.policy {
+        m.layers.hidden = hidden.to_vec();
+    }
+    if let DisturbanceConfig::Mlp(m) = &mut experiment.disturbance {
+        m.layers.hidden = hidden.to_vec();
+    }
+    if let ValueConfig::Mlp(m) = &mut experiment.value {
+        m.layers.hidden = hidden.to_vec();
+    }
+}
+
 /// The experiment `name` (a built-in or a path) made small for a trainer
 /// in a test: 32 agents, hidden layers of 16 and 16, the policy's rate 1e-2.
 pub fn small_experiment(name: &str) -> tpi::experiment::Experiment {
     let mut experiment = tpi::experiment::Experiment::load(name).unwrap();
     experiment.state_set.agents = 32;
-    if let tpi::approximator::PolicyConfig::Mlp(m) = &mut experiment.policy {
-        m.hidden = vec![16, 16];
-    }
-    if let tpi::approximator::DisturbanceConfig::Mlp(m) = &mut experiment.disturbance {
-        m.hidden = vec![16, 16];
-    }
-    if let tpi::approximator::ValueConfig::Mlp(m) = &mut experiment.value {
-        m.hidden = vec![16, 16];
-    }
+    set_hidden(&mut experiment, &[16, 16]);
     experiment.optimizer.lr_policy = 1e-2;
     experiment
 }

@@ -1,4 +1,5 @@
-//! The run's diagnostics (docs/design.md sections 16 and 17): `skewed`'s
+//! The run's diagnostics (docs/design.md, "What a run shows: diagnostics
+//! and the value check" and "The integral Bellman residual"): `skewed`'s
 //! known answer, the calibrated prior against the Riccati cost, the
 //! integral Bellman residual against the differential one, and a small
 //! run's metrics, value check, verdict and best iterate.
@@ -95,9 +96,6 @@ fn the_integral_residual_tends_to_minus_h_over_one_step() {
         activation: Default::default(),
         head: Head::Softplus,
         scale: None,
-        prior: None,
-        integral: None,
-        anchor: None,
     };
     let value = Value::Mlp(common::network_of(&config, 2, 1, 3, &compute));
     let mut rng = rng(9);

@@ -5,7 +5,7 @@
 
 use burn::module::Module;
 use tpi::approximator::{
-    Approximator, Head, MlpConfig, PriorForm, PriorValue, PriorValues, Value, ValueFunction,
+    Approximator, Head, PriorForm, PriorValue, PriorValues, Value, ValueFunction, ValueMlpConfig,
 };
 use tpi::foundation::compute::{Compute, to_vec};
 
@@ -21,10 +21,11 @@ fn value(form: PriorForm, compute: &Compute) -> (Value, Value) {
         Head::Linear => "linear",
         Head::Tanh => "tanh",
     };
-    let config: MlpConfig = toml::from_str(&format!(
+    let config: ValueMlpConfig = toml::from_str(&format!(
         "hidden = [8, 8]\nactivation = \"selu\"\nhead = \"{head}\"\n"
     ))
     .unwrap();
+    let config = config.layers;
     let net = network_of(&config, N, 1, 7, compute);
     let values = PriorValues {
         p: P.to_vec(),

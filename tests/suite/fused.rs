@@ -15,10 +15,8 @@ use crate::common;
 
 use burn::module::Module;
 use burn::tensor::Tensor;
-use common::{assert_close, host, network, random, rng};
-use tpi::approximator::{
-    Activation, DisturbanceConfig, Head, MlpConfig, PolicyConfig, ValueConfig,
-};
+use common::{assert_close, host, network, random, rng, set_hidden};
+use tpi::approximator::{Activation, Head, MlpConfig};
 use tpi::approximator::{Approximator, Mlp, ValueFunction};
 use tpi::experiment::Experiment;
 use tpi::foundation::compute::{BackendKind, Compute, Precision};
@@ -35,9 +33,6 @@ fn config(activation: Activation, head: Head) -> MlpConfig {
         activation,
         head,
         scale: Some(vec![2.0, 0.5]),
-        prior: None,
-        integral: None,
-        anchor: None,
     }
 }
 
@@ -165,15 +160,7 @@ fn vehicle_on(name: &str, backend: BackendKind) -> Experiment {
     e.state_set.agents = 600;
     e.backend = backend;
     e.precision = Precision::F64;
-    if let PolicyConfig::Mlp(mlp) = &mut e.policy {
-        mlp.hidden = vec![24, 24];
-    }
-    if let DisturbanceConfig::Mlp(mlp) = &mut e.disturbance {
-        mlp.hidden = vec![24, 24];
-    }
-    if let ValueConfig::Mlp(mlp) = &mut e.value {
-        mlp.hidden = vec![24, 24];
-    }
+    set_hidden(&mut e, &[24, 24]);
     e.check("vehicle on one backend").unwrap();
     e
 }

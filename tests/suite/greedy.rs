@@ -1,4 +1,4 @@
-//! The greedy law of a value (docs/design.md section 20) against a brute-force
+//! The greedy law of a value (docs/design.md, "The greedy law") against a brute-force
 //! argmin of the Hamiltonian and the game Riccati gain, and a rollout's
 //! gradient through it; the anchored value form against its Hessian at the
 //! operating point.
@@ -8,8 +8,8 @@ use std::sync::Arc;
 use burn::module::Module;
 
 use tpi::approximator::{
-    Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm, PriorValue,
-    PriorValues, Saturation, Value, ValueFunction, default_newton_steps,
+    Activation, Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm,
+    PriorValue, PriorValues, Saturation, Value, ValueFunction, default_newton_steps,
 };
 use tpi::evaluation::audit::search::{Objective, Problem};
 use tpi::evaluation::solve_gare;
@@ -23,10 +23,12 @@ use super::common::{assert_close, f64_compute, host, network, random, rng};
 const R: [f64; 5] = [1.0, -1.0, -1.0, -1.0, -1.0];
 
 fn config() -> MlpConfig {
-    let mut c: MlpConfig =
-        toml::from_str("hidden = [16, 16]\nactivation = \"selu\"\nhead = \"linear\"\n").unwrap();
-    c.head = Head::Linear;
-    c
+    MlpConfig {
+        hidden: vec![16, 16],
+        activation: Activation::Selu,
+        head: Head::Linear,
+        scale: None,
+    }
 }
 
 /// The vehicle's (small-angle) plant and a value on its game Riccati

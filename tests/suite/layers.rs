@@ -292,31 +292,42 @@ fn no_file_passes_500_lines() {
     );
 }
 
-/// Comments name docs/design.md's sections by heading, never by number
-/// (numbers change when a section moves), and every heading they name is
-/// one the file has.
+/// Comments (in the code, the tests and the experiment files) name
+/// docs/design.md's sections by heading, never by number (numbers change
+/// when a section moves), and every heading they name is one the file has.
 #[test]
 fn comments_name_design_sections_by_an_existing_heading() {
     let design = std::fs::read_to_string(src().join("../docs/design.md")).unwrap();
     let headings: Vec<&str> = design
         .lines()
         .filter_map(|l| l.strip_prefix("## "))
-        .map(|h| match h.split_once(". ") {
-            Some((n, title)) if n.parse::<u32>().is_ok() => title,
-            _ => h,
-        })
         .collect();
+    // The code, its tests and the experiment files' comments.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut paths = Vec::new();
-    files(&src(), &src(), &mut paths);
+    files(root, &src(), &mut paths);
+    files(root, &root.join("tests"), &mut paths);
+    for dir in ["experiments", "experiments/sweeps"] {
+        for entry in std::fs::read_dir(root.join(dir)).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                paths.push(path.strip_prefix(root).unwrap().to_path_buf());
+            }
+        }
+    }
     let mut seen = 0;
     for path in paths {
-        let text = std::fs::read_to_string(src().join(&path)).unwrap();
+        let text = std::fs::read_to_string(root.join(&path)).unwrap();
+        let toml = path.extension().is_some_and(|e| e == "toml");
         // Comment lines joined, their markers dropped, so a name may wrap.
         let joined: String = text
             .lines()
-            .filter_map(|l| {
-                let l = l.trim_start();
-                ["//!", "///", "//"].iter().find_map(|m| l.strip_prefix(m))
+            .filter_map(|l| match toml {
+                true => l.split_once('#').map(|(_, c)| c),
+                false => {
+                    let l = l.trim_start();
+                    ["//!", "///", "//"].iter().find_map(|m| l.strip_prefix(m))
+                }
             })
             .map(|l| format!("{} ", l.trim()))
             .collect();

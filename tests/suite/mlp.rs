@@ -21,9 +21,6 @@ fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpCon
         activation,
         head,
         scale,
-        prior: None,
-        integral: None,
-        anchor: None,
     }
 }
 

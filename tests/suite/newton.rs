@@ -1,5 +1,5 @@
-//! The greedy law on a plant not affine in its inputs (docs/design.md
-//! section 20): the full vehicle, whose steering enters through `sin` and
+//! The greedy law on a plant not affine in its inputs (docs/design.md,
+//! "The greedy law"): the full vehicle, whose steering enters through `sin` and
 //! `cos` and whose `H` is concave in the steering wherever its drag helps.
 //! Newton steps from the explicit law against a brute-force argmin of `H`, in
 //! f64 and in the training's f32, and a rollout's gradient through them;

@@ -117,9 +117,6 @@ fn prior(form: PriorForm, compute: &Compute) -> Value {
         activation: Activation::Selu,
         head,
         scale: None,
-        prior: None,
-        integral: None,
-        anchor: None,
     };
     let mirror = Mirror::new(&[1.0, -1.0, -1.0, -1.0, -1.0], &[1.0], compute);
     let network = network_of(&config, 5, 1, 4, compute).with_mirror(Some(mirror));
@@ -213,9 +210,6 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
             activation: Activation::Tanh,
             head: Head::Softplus,
             scale: None,
-            prior: None,
-            integral: None,
-            anchor: None,
         };
         let value = Value::Mlp(network_of(&config, n, 1, 9, &compute));
         let source = Source {

@@ -197,6 +197,20 @@ fn bad_networks_and_optimisers() {
             "[disturbance]\nkind = \"greedy\"",
             "disturbance.kind",
         ),
+        // A policy's network has no prior or integral residual: the
+        // policies' type cannot hold them.
+        (
+            "prior-on-a-policy",
+            "[optimizer]",
+            "[disturbance.prior]\nkind = \"none\"\n\n[optimizer]",
+            "`prior` belongs to the value",
+        ),
+        (
+            "integral-on-a-policy",
+            "[optimizer]",
+            "[disturbance.integral]\nwindow = 3\n\n[optimizer]",
+            "`integral` belongs to the value",
+        ),
     ];
     assert_variants(VEHICLE, &dir, &cases);
     // A nonlinear plant is linearised at its operating point first.

@@ -22,9 +22,6 @@ fn config(head: Head) -> MlpConfig {
         activation: Activation::Selu,
         head,
         scale: None,
-        prior: None,
-        integral: None,
-        anchor: None,
     }
 }
 

@@ -308,7 +308,7 @@ fn the_slurm_script_asks_for_the_estimated_time_and_memory() {
     };
     let long = sweep(5000);
     let script = plan(&long, &[]);
-    // The memory: the largest point's estimate (docs/design.md section 12)
+    // The memory: the largest point's estimate (docs/design.md, "The memory estimate")
     // with half again as margin, in MiB.
     let experiment = &Sweep::load(&long).unwrap().points[0].experiment;
     let estimate = tpi::trainer::memory::estimate(experiment).bytes;

@@ -1,4 +1,4 @@
-//! The value targets from the cost paid (docs/design.md section 20) against
+//! The value targets from the cost paid (docs/design.md, "Value targets from the cost paid") against
 //! the Bellman identity of a linear game, and their costates against central
 //! differences of the targets and the exact game's `dV/dx`.
 

@@ -5,10 +5,9 @@ use crate::common;
 
 use burn::module::Module;
 use burn::tensor::Tensor;
-use common::{assert_close, f64_compute, host, rng};
+use common::{assert_close, f64_compute, host, rng, set_hidden};
 use rand::Rng;
 use tpi::approximator::Approximator;
-use tpi::approximator::{DisturbanceConfig, PolicyConfig, ValueConfig};
 use tpi::experiment::{Algorithm, Experiment};
 use tpi::foundation::compute::{BackendKind, Compute, Precision};
 use tpi::foundation::parallel::in_pool;
@@ -28,7 +27,7 @@ fn vehicle(model: VehicleModel, compute: &Compute) -> Box<dyn Plant> {
 }
 
 /// Two fixed states; the expected values were computed by hand from eq. 31
-/// (docs/design.md section 5) with the default parameters, in double precision.
+/// (docs/design.md, "The vehicle (`vehicle`) and its evaluation") with the default parameters, in double precision.
 const STATES: [[f64; 5]; 2] = [[10.5, 0.3, -0.2, 0.1, 0.5], [8.0, -0.4, 0.6, -0.25, -1.5]];
 const CONTROLS: [[f64; 2]; 2] = [[0.05, 1.2], [-0.3, -2.0]];
 const SLOPES: [f64; 2] = [0.1, -0.17];
@@ -249,15 +248,7 @@ fn small(name: &str) -> Experiment {
     let mut e = Experiment::load(name).unwrap();
     e.iterations = 800;
     e.state_set.agents = 64;
-    if let PolicyConfig::Mlp(mlp) = &mut e.policy {
-        mlp.hidden = vec![32, 32];
-    }
-    if let DisturbanceConfig::Mlp(mlp) = &mut e.disturbance {
-        mlp.hidden = vec![32, 32];
-    }
-    if let ValueConfig::Mlp(mlp) = &mut e.value {
-        mlp.hidden = vec![32, 32];
-    }
+    set_hidden(&mut e, &[32, 32]);
     e.optimizer.lr_value = 3e-3;
     e.optimizer.lr_policy = 3e-3;
     e.optimizer.lr_disturbance = 3e-3;

@@ -1,4 +1,9 @@
-//! A network's settings as written (`kind = "mlp"`), with their checks.
+//! A network's settings as written (`kind = "mlp"`): the layers every
+//! network has, and what only the value (its prior, its integral residual)
+//! or only a policy (its anchor) takes. The two are separate types, so a
+//! value with an anchor or a policy with a prior cannot be held; the file's
+//! one table reaches them through [`MlpTable`], which refuses the other
+//! role's fields by name.
 
 use serde::{Deserialize, Serialize};
 
@@ -6,30 +11,42 @@ use crate::approximator::integral::IntegralConfig;
 use crate::approximator::{Activation, Head, PriorConfig};
 use crate::foundation::validate::Check;
 
-/// A fully connected network: hidden layers, their activation, an output head
-/// and a fixed per-output scale after it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// A fully connected network's layers: hidden widths, their activation, an
+/// output head and a fixed per-output scale after it.
+#[derive(Debug, Clone, PartialEq)]
 pub struct MlpConfig {
     /// Widths of the hidden layers (paper: `[256, 256, 256]`).
     pub hidden: Vec<usize>,
     /// Activation of every hidden layer.
-    #[serde(default)]
     pub activation: Activation,
     /// Output head.
     pub head: Head,
     /// Per-output scale after the head (default 1 for every output).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<Vec<f64>>,
-    /// The value's Riccati prior (value networks only; default `riccati`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+}
+
+/// The value's network: its layers, its Riccati prior and its integral
+/// Bellman residual.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "MlpTable", into = "MlpTable")]
+pub struct ValueMlpConfig {
+    /// The layers.
+    pub layers: MlpConfig,
+    /// The Riccati prior (default `riccati`).
     pub prior: Option<PriorConfig>,
-    /// The value's integral Bellman residual (value networks only; default off).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// The integral Bellman residual (default off).
     pub integral: Option<IntegralConfig>,
-    /// The linear law a policy network is anchored at (policies only;
-    /// default none, the paper's network).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+}
+
+/// A policy's (control or disturbance) network: its layers and the linear
+/// law it is anchored at.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "MlpTable", into = "MlpTable")]
+pub struct PolicyMlpConfig {
+    /// The layers.
+    pub layers: MlpConfig,
+    /// The linear law the network is anchored at (default none, the
+    /// paper's network).
     pub anchor: Option<AnchorKind>,
 }
 
@@ -44,29 +61,129 @@ pub enum AnchorKind {
     Riccati,
 }
 
-pub(crate) fn validate(role: &str, mlp: &MlpConfig, outputs: usize, what: &str) -> Check {
-    if mlp.hidden.is_empty() || mlp.hidden.contains(&0) {
-        return Err((
-            format!("{role}.hidden"),
-            format!(
-                "expected one or more positive layer widths, got {:?}",
-                mlp.hidden
-            ),
-        ));
+/// An `mlp` table as the file writes it, for either role.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct MlpTable {
+    hidden: Vec<usize>,
+    #[serde(default)]
+    activation: Activation,
+    head: Head,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    scale: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    prior: Option<PriorConfig>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    integral: Option<IntegralConfig>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    anchor: Option<AnchorKind>,
+}
+
+impl MlpTable {
+    fn layers(&self) -> MlpConfig {
+        MlpConfig {
+            hidden: self.hidden.clone(),
+            activation: self.activation,
+            head: self.head,
+            scale: self.scale.clone(),
+        }
     }
-    if let Some(scale) = &mlp.scale {
-        if scale.len() != outputs {
+
+    fn of(layers: MlpConfig) -> Self {
+        Self {
+            hidden: layers.hidden,
+            activation: layers.activation,
+            head: layers.head,
+            scale: layers.scale,
+            prior: None,
+            integral: None,
+            anchor: None,
+        }
+    }
+}
+
+impl TryFrom<MlpTable> for ValueMlpConfig {
+    type Error = String;
+    fn try_from(table: MlpTable) -> Result<Self, String> {
+        if table.anchor.is_some() {
+            return Err(
+                "`anchor` belongs to the policies, not the value (the value's is `[value.prior]`)"
+                    .into(),
+            );
+        }
+        Ok(Self {
+            layers: table.layers(),
+            prior: table.prior,
+            integral: table.integral,
+        })
+    }
+}
+
+impl From<ValueMlpConfig> for MlpTable {
+    fn from(value: ValueMlpConfig) -> Self {
+        Self {
+            prior: value.prior,
+            integral: value.integral,
+            ..Self::of(value.layers)
+        }
+    }
+}
+
+impl TryFrom<MlpTable> for PolicyMlpConfig {
+    type Error = String;
+    fn try_from(table: MlpTable) -> Result<Self, String> {
+        let refused = |field: &str| {
+            format!("`{field}` belongs to the value, not a policy (`[value.{field}]`)")
+        };
+        if table.prior.is_some() {
+            return Err(refused("prior"));
+        }
+        if table.integral.is_some() {
+            return Err(refused("integral"));
+        }
+        Ok(Self {
+            layers: table.layers(),
+            anchor: table.anchor,
+        })
+    }
+}
+
+impl From<PolicyMlpConfig> for MlpTable {
+    fn from(policy: PolicyMlpConfig) -> Self {
+        Self {
+            anchor: policy.anchor,
+            ..Self::of(policy.layers)
+        }
+    }
+}
+
+impl MlpConfig {
+    /// Check the layers of the `role` network with `outputs` outputs (`what`
+    /// says what they are).
+    pub(crate) fn validate(&self, role: &str, outputs: usize, what: &str) -> Check {
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
             return Err((
-                format!("{role}.scale"),
-                format!("expected {outputs} values ({what}), got {}", scale.len()),
+                format!("{role}.hidden"),
+                format!(
+                    "expected one or more positive layer widths, got {:?}",
+                    self.hidden
+                ),
             ));
         }
-        if scale.iter().any(|s| !s.is_finite() || *s == 0.0) {
-            return Err((
-                format!("{role}.scale"),
-                "expected finite non-zero scales".into(),
-            ));
+        if let Some(scale) = &self.scale {
+            if scale.len() != outputs {
+                return Err((
+                    format!("{role}.scale"),
+                    format!("expected {outputs} values ({what}), got {}", scale.len()),
+                ));
+            }
+            if scale.iter().any(|s| !s.is_finite() || *s == 0.0) {
+                return Err((
+                    format!("{role}.scale"),
+                    "expected finite non-zero scales".into(),
+                ));
+            }
         }
+        Ok(())
     }
-    Ok(())
 }

@@ -25,8 +25,7 @@ mod mirror;
 
 use anchor::Anchor;
 pub use anchor::AnchorValues;
-pub(crate) use config::validate;
-pub use config::{AnchorKind, MlpConfig};
+pub use config::{AnchorKind, MlpConfig, PolicyMlpConfig, ValueMlpConfig};
 pub use mirror::Mirror;
 
 use burn::module::{Module, Param};

@@ -4,7 +4,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::form::PriorForm;
-use crate::foundation::validate::{Check, invalid};
+use crate::approximator::Head;
+use crate::foundation::validate::{Check, invalid, matrix};
 
 /// A value network's prior: `V = q(x) g(s(x))` with
 /// `q = (x - x_e)' P (x - x_e)` around the plant's operating point `x_e` and
@@ -42,6 +43,88 @@ pub enum PriorConfig {
         #[serde(rename = "P", default, skip_serializing_if = "Option::is_none")]
         p: Option<Vec<Vec<f64>>>,
     },
+}
+
+impl PriorConfig {
+    /// Check the prior of a value network with `head` on a plant of `n`
+    /// states.
+    pub fn validate(&self, n: usize, head: Head) -> Check {
+        let (p, form) = match self {
+            PriorConfig::None => return Ok(()),
+            PriorConfig::Riccati {
+                p,
+                form,
+                scale,
+                floor,
+            } => {
+                match floor {
+                    Some(f) if !form.takes_floor() => {
+                        let takes: Vec<String> = PriorForm::ALL
+                            .into_iter()
+                            .filter(|form| form.takes_floor())
+                            .map(|form| format!("`form = \"{}\"`", form.name()))
+                            .collect();
+                        return invalid(
+                            "value.prior.floor",
+                            format!("a floor ({f}) belongs to {} only", takes.join(", ")),
+                        );
+                    }
+                    Some(f) if !(f.is_finite() && *f >= 0.0) => {
+                        return invalid(
+                            "value.prior.floor",
+                            format!("expected a floor >= 0 (below the scale), got {f}"),
+                        );
+                    }
+                    _ => {}
+                }
+                validate_scale("value.prior.scale", scale.as_ref())?;
+                if *form == PriorForm::Anchored {
+                    return invalid(
+                        "value.prior.form",
+                        "expected \"one-plus\", \"unit\" or \"exp\" (the anchored value is `kind = \"anchored\"`)",
+                    );
+                }
+                (p, *form)
+            }
+            PriorConfig::Anchored { p } => (p, PriorForm::Anchored),
+        };
+        if let Some(p) = p {
+            matrix("value.prior.P", p, n, Some(n), "n x n")?;
+        }
+        if head != form.head() {
+            let with = match self {
+                PriorConfig::Anchored { .. } => "`value.prior.kind = \"anchored\"`".to_string(),
+                _ => format!("`value.prior.form = \"{}\"`", form.name()),
+            };
+            return invalid(
+                "value.head",
+                format!("expected \"{}\" with {with}", form.head().name()),
+            );
+        }
+        Ok(())
+    }
+
+    /// The prior as a run uses it, from the file's (`None`: absent, the
+    /// default `riccati` prior); `None` for `kind = "none"`.
+    pub fn settings(prior: Option<&PriorConfig>) -> Option<PriorSettings<'_>> {
+        let (form, p, scale, floor) = match prior {
+            Some(PriorConfig::None) => return None,
+            Some(PriorConfig::Riccati {
+                form,
+                p,
+                scale,
+                floor,
+            }) => (*form, p.as_ref(), scale.as_ref(), floor.unwrap_or(0.0)),
+            Some(PriorConfig::Anchored { p }) => (PriorForm::Anchored, p.as_ref(), None, 0.0),
+            None => (PriorForm::default(), None, None, 0.0),
+        };
+        Some(PriorSettings {
+            form,
+            p,
+            scale: PriorScale::resolve(scale),
+            floor,
+        })
+    }
 }
 
 /// The prior's scale `c` as written: a number or `"calibrated"`.
