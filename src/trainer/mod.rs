@@ -17,12 +17,13 @@
 //! The value prior and the mirror are parts of the approximators, built from
 //! the experiment (`structure.rs`); the phases do not see them.
 //!
-//! Its rooms: the trainer and the loop's iteration (here), the phases
-//! (`phases.rs`), the value check and the targets' refresh (`checks.rs`),
-//! the checkpoint written and restored (`restore.rs`), the loop with its
-//! checkpoints and rollbacks (`runner.rs`), the structure built from the
-//! experiment (`structure.rs`), the networks (`networks.rs`), the memory
-//! estimate (`memory.rs`).
+//! Its rooms: the trainer and the loop's iteration (here), the players,
+//! each with its network, optimiser and step (`players.rs`), the phases
+//! (`phases.rs`), the value check with the best iterate and the targets'
+//! refresh (`monitor.rs`), the checkpoint written and restored
+//! (`restore.rs`), the loop with its checkpoints and rollbacks
+//! (`driver.rs`), the structure built from the experiment (`structure.rs`),
+//! the networks (`networks.rs`), the memory estimate (`memory.rs`).
 
 pub mod checkpoint;
 mod driver;
@@ -30,6 +31,7 @@ pub mod memory;
 mod monitor;
 pub mod networks;
 mod phases;
+mod players;
 mod restore;
 mod structure;
 
@@ -50,13 +52,14 @@ use crate::foundation::compute::Compute;
 use crate::foundation::error::{Error, Result};
 use crate::foundation::parallel::in_pool;
 use crate::iteration::closed_loop::{GreedyLaw, Law, LinearFeedback};
-use crate::iteration::optimizer::{Averages, Network, NetworkOptimizer, lr_factor};
+use crate::iteration::optimizer::{Averages, Network, lr_factor};
 use crate::iteration::rollback::{self, RollbackState};
 use crate::iteration::state_set::{Resets, StateSet};
 use crate::iteration::value_check::{self, ValueCheck};
 use crate::iteration::value_targets::Targets;
 use crate::problem::plant::{self, Plant};
-use checkpoint::BestState;
+use monitor::Monitor;
+use players::{Control, Player};
 
 /// What one iteration measured.
 #[derive(Debug, Clone, PartialEq)]
@@ -117,39 +120,16 @@ pub struct Diagnostics {
     pub resets: Resets,
 }
 
-/// The disturbance player of TPI: its network and optimiser.
-struct Disturbance {
-    network: Policy,
-    optimizer: NetworkOptimizer,
-}
-
-/// The control player: a network (or linear policy) and its optimiser, or the
-/// greedy law of the value, which has neither (docs/design.md, "The greedy
-/// law"): its policy phase is
-/// the law's evaluation against the new value. One per trainer, never moved in
-/// the loop: the variants' sizes do not matter.
-#[allow(clippy::large_enum_variant)]
-enum Control {
-    /// A trained approximator.
-    Network {
-        network: Policy,
-        optimizer: NetworkOptimizer,
-    },
-    /// `u = sat(u_e - R^-1 B(x)' dV/dx / 2)`.
-    Greedy(Greedy),
-}
-
 /// Everything a run holds: plant, approximators and their optimisers, the
 /// state set and the random generator.
 pub struct Trainer {
     experiment: Experiment,
     compute: Compute,
     plant: Arc<dyn Plant>,
-    value: Value,
+    value: Player<Value>,
     control: Control,
-    value_optimizer: NetworkOptimizer,
     /// `None` for DGPI.
-    disturbance: Option<Disturbance>,
+    disturbance: Option<Player<Policy>>,
     /// `w = 0` `[N, q]`, DGPI's disturbance (made once).
     no_disturbance: Tensor<2>,
     state_set: StateSet,
@@ -157,13 +137,8 @@ pub struct Trainer {
     iteration: usize,
     /// The averaged networks, if the experiment asks for them.
     average: Option<Averages>,
-    /// The value check's starts `[B, n]`.
-    check_starts: Tensor<2>,
-    /// The linearisation's worst disturbance, for the check's worst-case estimate.
-    check_worst: Option<LinearFeedback>,
-    /// The value check of the fresh networks, where checks run: what the
-    /// run must beat.
-    start_check: Option<ValueCheck>,
+    /// The value check, its starts and the best iterate.
+    monitor: Monitor,
     /// The integral residual's window, where the value has one.
     integral: Option<integral::Window>,
     /// The value targets from the cost paid, where the run keeps them.
@@ -172,8 +147,6 @@ pub struct Trainer {
     /// state set), kept for the next agents' step (none after a restore: made afresh,
     /// the same bits).
     next_control: Option<Tensor<2>>,
-    /// The best iterate by the value check so far.
-    best: Option<(Networks, BestState)>,
     /// The blow-up detector and the rollbacks so far.
     rollback: RollbackState,
 }
@@ -235,15 +208,9 @@ impl Trainer {
             policy,
             disturbance,
         } = fresh;
-        let disturbance = disturbance.map(|network| Disturbance {
-            network,
-            optimizer: NetworkOptimizer::new(o, o.lr_disturbance),
-        });
+        let disturbance = disturbance.map(|network| Player::new(network, o, Network::Disturbance));
         let control = match (policy, &experiment.policy) {
-            (Some(network), _) => Control::Network {
-                network,
-                optimizer: NetworkOptimizer::new(o, o.lr_policy),
-            },
+            (Some(network), _) => Control::Network(Player::new(network, o, Network::Policy)),
             (None, PolicyConfig::Greedy(greedy)) => {
                 Control::Greedy(Greedy::new(greedy, plant.as_ref(), &compute).map_err(|e| {
                     Error::input(format!("field `policy.saturation`: \"tanh\": {e}"))
@@ -255,9 +222,8 @@ impl Trainer {
             .value_targets
             .map(|c| Targets::new(c, state_set.space(), &compute));
         let mut trainer = Self {
-            value,
+            value: Player::new(value, o, Network::Value),
             control,
-            value_optimizer: NetworkOptimizer::new(o, o.lr_value),
             disturbance,
             no_disturbance: compute.zeros(s.agents, dims.q),
             experiment: experiment.clone(),
@@ -267,23 +233,20 @@ impl Trainer {
             rng,
             iteration: 0,
             average,
-            check_starts,
+            monitor: Monitor::new(check_starts, check_worst),
             integral: experiment
                 .value_integral()
                 .map(|c| integral::Window::new(c, s.dt)),
             targets,
             next_control: None,
-            best: None,
             rollback: RollbackState::default(),
-            check_worst,
-            start_check: None,
         };
         if experiment.value_check.every > 0 {
             let check = in_pool(experiment.backend, || trainer.value_check());
             // The start is a candidate too: the best iterate is never worse
             // than it by the estimate.
             trainer.keep_if_best(0, check.worst_estimate.unwrap_or(check.mean_cost));
-            trainer.start_check = Some(check);
+            trainer.monitor.start = Some(check);
         }
         Ok(trainer)
     }
@@ -328,15 +291,11 @@ impl Trainer {
         self.next_control = policy_phase.next_control;
         self.iteration = k;
         if let Some(average) = &mut self.average {
-            let policy = match &self.control {
-                Control::Network { network, .. } => Some(network),
-                Control::Greedy(_) => None,
-            };
             average.update(
                 k,
                 self.experiment.iterations,
-                &self.value,
-                policy,
+                &self.value.network,
+                self.control.network(),
                 self.disturbance.as_ref().map(|d| &d.network),
             );
         }
@@ -369,9 +328,9 @@ impl Trainer {
     /// greedy law of the current value.
     pub fn law(&self) -> Law {
         match &self.control {
-            Control::Network { network, .. } => Law::Policy(network.clone()),
+            Control::Network(player) => Law::Policy(player.network.clone()),
             Control::Greedy(greedy) => Law::Greedy(GreedyLaw {
-                value: self.value.clone(),
+                value: self.value.network.clone(),
                 greedy: greedy.clone(),
                 model: self.plant.clone(),
             }),
@@ -395,15 +354,12 @@ impl Trainer {
 
     /// The value approximator.
     pub fn value(&self) -> &Value {
-        &self.value
+        &self.value.network
     }
 
     /// The control policy (`None` for the greedy law of the value).
     pub fn policy(&self) -> Option<&Policy> {
-        match &self.control {
-            Control::Network { network, .. } => Some(network),
-            Control::Greedy(_) => None,
-        }
+        self.control.network()
     }
 
     /// The disturbance policy (`None` for DGPI).
@@ -414,7 +370,7 @@ impl Trainer {
     /// The three networks (copies: a tensor's clone shares its data).
     pub fn networks(&self) -> Networks {
         Networks {
-            value: self.value.clone(),
+            value: self.value.network.clone(),
             policy: self.policy().cloned(),
             disturbance: self.disturbance.as_ref().map(|d| d.network.clone()),
         }
@@ -428,7 +384,7 @@ impl Trainer {
     /// The value check of the fresh networks, before the first iteration
     /// (where checks run).
     pub fn start_check(&self) -> Option<&ValueCheck> {
-        self.start_check.as_ref()
+        self.monitor.start.as_ref()
     }
 
     /// The rollbacks so far (docs/design.md, "The safety net: rollback on a blow-up").

@@ -1,14 +1,90 @@
 //! What the loop holds against the cost the closed loop pays (docs/design.md
 //! "What a run shows: diagnostics and the value check" and "The best iterate
-//! and the start"): the value check, the best
-//! iterate it picks, and the value targets' refresh.
+//! and the start"): the value check's starts and worst disturbance, the
+//! check of the fresh networks, the best iterate it picks, and the value
+//! targets' refresh, which rolls out from the same starts.
+
+use std::path::Path;
 
 use burn::module::Module;
+use burn::tensor::Tensor;
 
 use super::Trainer;
 use super::checkpoint::BestState;
+use super::networks::BEST_SUFFIX;
+use crate::approximator::Networks;
+use crate::foundation::error::Result;
+use crate::iteration::closed_loop::LinearFeedback;
 use crate::iteration::value_check::{self, ValueCheck};
 use crate::iteration::value_targets::TargetPair;
+
+/// The value check's part of the trainer.
+pub(super) struct Monitor {
+    /// The check's starts `[B, n]`.
+    pub starts: Tensor<2>,
+    /// The linearisation's worst disturbance, for the check's worst-case
+    /// estimate.
+    worst: Option<LinearFeedback>,
+    /// The check of the fresh networks, where checks run: what the run
+    /// must beat.
+    pub start: Option<ValueCheck>,
+    /// The best iterate by the check so far.
+    best: Option<(Networks, BestState)>,
+}
+
+impl Monitor {
+    /// A monitor with no check run yet.
+    pub fn new(starts: Tensor<2>, worst: Option<LinearFeedback>) -> Self {
+        Self {
+            starts,
+            worst,
+            start: None,
+            best: None,
+        }
+    }
+
+    /// Iteration `k` as the best iterate, if `cost` is the lowest so far.
+    /// A cost that is not finite (a check's loop blew up) counts as
+    /// infinite: the start is kept with it until a finite one comes.
+    pub fn better(&self, k: usize, cost: f64) -> Option<BestState> {
+        let cost = if cost.is_nan() { f64::INFINITY } else { cost };
+        let better = self.best.as_ref().is_none_or(|(_, b)| cost < b.cost);
+        better.then_some(BestState { iteration: k, cost })
+    }
+
+    /// Keep `networks` as the best iterate.
+    pub fn keep(&mut self, networks: Networks, state: BestState) {
+        self.best = Some((networks, state));
+    }
+
+    /// Which iterate is the best, for the checkpoint's state.
+    pub fn best(&self) -> Option<BestState> {
+        self.best.as_ref().map(|(_, b)| *b)
+    }
+
+    /// Write the best iterate's networks into a checkpoint folder.
+    pub fn save(&self, folder: &Path) -> Result<()> {
+        match &self.best {
+            Some((best, _)) => best.save(folder, BEST_SUFFIX),
+            None => Ok(()),
+        }
+    }
+
+    /// Take back the best iterate of a checkpoint folder (`template`: the
+    /// networks its records are read into).
+    pub fn restore(
+        &mut self,
+        folder: &Path,
+        best: Option<BestState>,
+        template: Networks,
+    ) -> Result<()> {
+        self.best = match best {
+            Some(best) => Some((template.load(folder, BEST_SUFFIX)?, best)),
+            None => None,
+        };
+        Ok(())
+    }
+}
 
 impl Trainer {
     /// Roll the current pair out for new value targets, where iteration
@@ -20,9 +96,9 @@ impl Trainer {
         if !targets.due(k) {
             return;
         }
-        let (value, law) = (self.value.valid(), self.law().valid());
+        let (value, law) = (self.value.network.valid(), self.law().valid());
         let disturbance = self.disturbance.as_ref().map(|d| d.network.valid());
-        let (agents, starts) = (self.state_set.states(), self.check_starts.clone());
+        let (agents, starts) = (self.state_set.states(), self.monitor.starts.clone());
         let dt = targets.config().dt.unwrap_or(self.experiment.state_set.dt);
         let (plant, space, compute) = (self.plant.as_ref(), self.state_set.space(), &self.compute);
         let pair = TargetPair {
@@ -39,13 +115,9 @@ impl Trainer {
     }
 
     /// Keep the networks as the best iterate if `cost` is the lowest so far.
-    /// A cost that is not finite (a check's loop blew up) counts as
-    /// infinite: the start is kept with it until a finite one comes.
     pub(super) fn keep_if_best(&mut self, k: usize, cost: f64) {
-        let cost = if cost.is_nan() { f64::INFINITY } else { cost };
-        if self.best.as_ref().is_none_or(|(_, b)| cost < b.cost) {
-            let state = BestState { iteration: k, cost };
-            self.best = Some((self.networks(), state));
+        if let Some(state) = self.monitor.better(k, cost) {
+            self.monitor.keep(self.networks(), state);
         }
     }
 
@@ -60,14 +132,14 @@ impl Trainer {
     pub fn value_check_at(&self, dt: f64) -> ValueCheck {
         value_check::run(
             self.plant.as_ref(),
-            &self.value.valid(),
+            &self.value.network.valid(),
             &self.law().valid(),
             self.disturbance
                 .as_ref()
                 .map(|d| d.network.valid())
                 .as_ref(),
-            self.check_worst.as_ref(),
-            self.check_starts.clone(),
+            self.monitor.worst.as_ref(),
+            self.monitor.starts.clone(),
             self.experiment.value_check.rollout_horizon(dt),
         )
     }

@@ -6,13 +6,14 @@ use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Gradients, Tensor};
 
-use super::{Control, Diagnostics, Disturbance, Trainer};
+use super::players::{Control, Player};
+use super::{Diagnostics, Trainer};
 use crate::approximator::{Approximator, Policy};
 use crate::foundation::compute::scalar;
 use crate::foundation::error::Result;
 use crate::foundation::parallel;
 use crate::iteration::hamiltonian::{self, PlayerGradients, Players};
-use crate::iteration::optimizer::{Network, NetworkOptimizer, finite};
+use crate::iteration::optimizer::finite;
 use crate::iteration::state_set::Resets;
 
 /// `(a(), b())`, side by side on rayon's threads when `side_by_side`.
@@ -26,21 +27,6 @@ fn both<A: Send, B: Send>(
     } else {
         (a(), b())
     }
-}
-
-/// One step of `network` from its gradients in `grads` (taken out of them);
-/// the divergence check names it `which`.
-fn step_network(
-    optimizer: &mut NetworkOptimizer,
-    network: &mut Policy,
-    factor: f64,
-    grads: &mut Gradients,
-    which: Network,
-    k: usize,
-) -> Result<()> {
-    let params = GradientsParams::from_module(grads, &*network);
-    *network = optimizer.checked_step(factor, network.clone(), params, which, k)?;
-    Ok(())
 }
 
 /// What the value phase gives the policy phase.
@@ -100,7 +86,10 @@ impl Trainer {
         let count = valid.iter().sum::<f64>().max(1.0);
         let valid = self.compute.tensor(valid, steps.len(), 1);
         let n = steps.len();
-        let v = self.value.forward(Tensor::cat(vec![first, last], 0));
+        let v = self
+            .value
+            .network
+            .forward(Tensor::cat(vec![first, last], 0));
         let (v_first, v_last) = (v.clone().narrow(0, 0, n), v.narrow(0, n, n));
         let residual = v_first - v_last - cost;
         Some((residual.abs() * valid).sum() * (config.weight / (count * window.span())))
@@ -122,7 +111,7 @@ impl Trainer {
         let plant = self.plant.as_ref();
         let (h, utility) = hamiltonian::with_tangent_and_utility(
             plant,
-            &self.value,
+            &self.value.network,
             x.clone(),
             u.clone().detach(),
             w.clone().detach(),
@@ -137,12 +126,16 @@ impl Trainer {
             diagnostics.integral_residual = Some(residual / weight);
             value_loss = value_loss + integral;
         }
-        if let Some(terms) = self.targets.as_ref().and_then(|t| t.loss(&self.value)) {
+        if let Some(terms) = self
+            .targets
+            .as_ref()
+            .and_then(|t| t.loss(&self.value.network))
+        {
             diagnostics.target_residual = terms.level.map(|l| scalar(l.detach()));
             diagnostics.costate_residual = terms.slope.map(|s| scalar(s.detach()));
             value_loss = value_loss + terms.loss;
         }
-        let grads = GradientsParams::from_grads(value_loss.backward(), &self.value);
+        let grads = GradientsParams::from_grads(value_loss.backward(), &self.value.network);
         let greedy = matches!(self.control, Control::Greedy(_));
         let players = match (&self.disturbance, side_by_side && !greedy) {
             (None, _) => Players::control_only(u, w),
@@ -153,18 +146,18 @@ impl Trainer {
             // reaches the disturbance alone.
             (Some(_), false) => Players::joined(u, w),
         };
-        let (optimizer, value) = (&mut self.value_optimizer, self.value.clone());
         let (u, w) = players.inputs();
         let held = k <= self.experiment.optimizer.value_warmup;
-        let (value, policy_terms) = both(
+        let value = &mut self.value;
+        let (stepped, policy_terms) = both(
             side_by_side,
             || match held {
-                true => Ok(value),
-                false => optimizer.checked_step(factor, value, grads, Network::Value, k),
+                true => Ok(()),
+                false => value.step(factor, grads, k),
             },
             || hamiltonian::PolicyTerms::new(plant, x, u, w),
         );
-        self.value = value?;
+        stepped?;
         Ok(ValuePhase {
             mean_abs_h,
             players,
@@ -187,12 +180,12 @@ impl Trainer {
             policy_terms,
             ..
         } = valued;
-        let (value_gradient, levels) = self.value.valid().gradient_and_levels(x.clone());
+        let (value_gradient, levels) = self.value.network.valid().gradient_and_levels(x.clone());
         let next_control = match &self.control {
             Control::Greedy(greedy) => {
                 Some(greedy.law_of_gradient(self.plant.as_ref(), x, value_gradient.clone()))
             }
-            Control::Network { .. } => None,
+            Control::Network(_) => None,
         };
         if let Some(levels) = levels {
             let (level, share, floor) = levels.read();
@@ -223,15 +216,11 @@ impl Trainer {
         k: usize,
     ) -> Result<()> {
         let mut step_policy = |grads: &mut Gradients| match &mut self.control {
-            Control::Network { network, optimizer } => {
-                step_network(optimizer, network, policy_factor, grads, Network::Policy, k)
-            }
+            Control::Network(player) => player.step_from(policy_factor, grads, k),
             Control::Greedy(_) => Ok(()),
         };
-        let step_disturbance = |d: &mut Disturbance, grads: &mut Gradients| {
-            let (optimizer, network) = (&mut d.optimizer, &mut d.network);
-            let which = Network::Disturbance;
-            step_network(optimizer, network, disturbance_factor, grads, which, k)
+        let step_disturbance = |d: &mut Player<Policy>, grads: &mut Gradients| {
+            d.step_from(disturbance_factor, grads, k)
         };
         match gradients {
             PlayerGradients::Joined(mut grads) => {
@@ -262,9 +251,9 @@ impl Trainer {
             false => p.valid().forward(x.clone()),
         };
         let control = || match &self.control {
-            Control::Network { network, .. } => run(network),
+            Control::Network(player) => run(&player.network),
             Control::Greedy(greedy) => {
-                greedy.law(self.plant.as_ref(), &self.value.valid(), x.clone())
+                greedy.law(self.plant.as_ref(), &self.value.network.valid(), x.clone())
             }
         };
         match &self.disturbance {
@@ -286,7 +275,7 @@ impl Trainer {
     /// linear policy is microseconds of work, less than the hand-off).
     fn networks_side_by_side(&self) -> bool {
         match &self.control {
-            Control::Network { network, .. } => matches!(network, Policy::Mlp(_)),
+            Control::Network(player) => matches!(player.network, Policy::Mlp(_)),
             Control::Greedy(_) => true,
         }
     }

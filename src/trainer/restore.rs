@@ -6,30 +6,12 @@
 use std::path::Path;
 
 use super::checkpoint::{self, AverageState, CheckpointState};
-use super::{Control, Trainer, networks};
+use super::players::Control;
+use super::{Trainer, networks};
 use crate::approximator::integral;
 use crate::experiment::Experiment;
 use crate::foundation::error::{Error, Result};
-use crate::iteration::optimizer::NetworkOptimizer;
 use crate::iteration::value_targets::Targets;
-
-fn save_optimizer(optimizer: &NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
-    let path = folder.join(format!("{name}.optim.bpk"));
-    optimizer.save(&path).map_err(|e| Error::io(&path, e))
-}
-
-fn load_optimizer(optimizer: &mut NetworkOptimizer, folder: &Path, name: &str) -> Result<()> {
-    let path = folder.join(format!("{name}.optim.bpk"));
-    if !path.is_file() {
-        return Err(Error::input(format!(
-            "{}: missing from the checkpoint",
-            path.display()
-        )));
-    }
-    optimizer
-        .load(&path)
-        .map_err(|e| Error::input(format!("{}: corrupt optimiser state: {e}", path.display())))
-}
 
 impl Trainer {
     /// Write this run's checkpoint into `folder` (the caller makes it atomic,
@@ -37,19 +19,17 @@ impl Trainer {
     /// everything else the next iteration reads.
     pub fn write_checkpoint(&self, folder: &Path) -> Result<()> {
         self.networks().save(folder, "")?;
-        save_optimizer(&self.value_optimizer, folder, "value")?;
-        if let Control::Network { optimizer, .. } = &self.control {
-            save_optimizer(optimizer, folder, "policy")?;
+        self.value.save(folder)?;
+        if let Control::Network(player) = &self.control {
+            player.save(folder)?;
         }
         if let Some(d) = &self.disturbance {
-            save_optimizer(&d.optimizer, folder, "disturbance")?;
+            d.save(folder)?;
         }
         if let Some(a) = &self.average {
             a.networks.save(folder, networks::AVERAGE_SUFFIX)?;
         }
-        if let Some((best, _)) = &self.best {
-            best.save(folder, networks::BEST_SUFFIX)?;
-        }
+        self.monitor.save(folder)?;
         checkpoint::write_state(
             folder,
             &CheckpointState {
@@ -64,7 +44,7 @@ impl Trainer {
                 }),
                 integral: self.integral.as_ref().map(integral::Window::snapshot),
                 targets: self.targets.as_ref().and_then(Targets::snapshot),
-                best: self.best.as_ref().map(|(_, b)| *b),
+                best: self.monitor.best(),
                 rollback: Some(self.rollback.clone()),
             },
         )
@@ -87,20 +67,12 @@ impl Trainer {
     /// makes (the plant, the prior's constants, the check's starts) stays.
     pub(super) fn restore(&mut self, folder: &Path, state: CheckpointState) -> Result<()> {
         let loaded = self.networks().load(folder, "")?;
-        self.value = loaded.value;
-        if let (Control::Network { network, .. }, Some(policy)) = (&mut self.control, loaded.policy)
-        {
-            *network = policy;
+        self.value.restore(loaded.value, folder)?;
+        if let (Control::Network(player), Some(policy)) = (&mut self.control, loaded.policy) {
+            player.restore(policy, folder)?;
         }
         if let (Some(d), Some(network)) = (&mut self.disturbance, loaded.disturbance) {
-            d.network = network;
-        }
-        load_optimizer(&mut self.value_optimizer, folder, "value")?;
-        if let Control::Network { optimizer, .. } = &mut self.control {
-            load_optimizer(optimizer, folder, "policy")?;
-        }
-        if let Some(d) = &mut self.disturbance {
-            load_optimizer(&mut d.optimizer, folder, "disturbance")?;
+            d.restore(network, folder)?;
         }
         if let Some(a) = &mut self.average {
             let counts = state.average.ok_or_else(|| {
@@ -118,10 +90,8 @@ impl Trainer {
                 folder.join(checkpoint::STATE_FILE).display()
             ))
         })?;
-        self.best = match state.best {
-            Some(best) => Some((self.networks().load(folder, networks::BEST_SUFFIX)?, best)),
-            None => None,
-        };
+        let template = self.networks();
+        self.monitor.restore(folder, state.best, template)?;
         if let Some(window) = &mut self.integral {
             *window = integral::Window::new(window.config(), self.experiment.state_set.dt);
             if let Some(snapshot) = &state.integral {
