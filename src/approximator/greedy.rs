@@ -134,7 +134,7 @@ struct Newton {
     sweeps: usize,
     /// The probe of `H`'s differences per control: a twentieth of its bound
     /// (of 1 where unbounded), wide enough that f32's rounding leaves the
-    /// curvature usable (tests/suite/newton.rs holds f32's law to f64's).
+    /// curvature usable (tests/suite/approximator/newton.rs holds f32's law to f64's).
     probes: Vec<f64>,
 }
 

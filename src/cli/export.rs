@@ -15,6 +15,7 @@ use crate::io::export::{
 };
 use crate::io::onnx::{self, Source};
 use crate::iteration::closed_loop::Law;
+use crate::iteration::optimizer::Network as Role;
 use crate::problem::plant;
 use crate::trainer::networks::{self, Loaded, Weights};
 
@@ -151,7 +152,7 @@ pub fn run(args: ExportArgs) -> Result<()> {
     let mut networks: Vec<NetworkExport> = Vec::new();
     if matches!(args.what, What::Policy | What::All) {
         match policy {
-            Some(policy) => networks.push(policy_export("policy", policy, &controls)),
+            Some(policy) => networks.push(policy_export(Role::Policy, policy, &controls)),
             // The greedy law: its constants and plant, and the value it reads.
             None => networks.push(greedy_export(
                 &state.experiment.greedy_config(),
@@ -167,7 +168,7 @@ pub fn run(args: ExportArgs) -> Result<()> {
     }
     if matches!(args.what, What::Disturbance | What::All) {
         match disturbance {
-            Some(d) => networks.push(policy_export("disturbance", d, &disturbances)),
+            Some(d) => networks.push(policy_export(Role::Disturbance, d, &disturbances)),
             None if args.what == What::Disturbance => {
                 return Err(Error::input(format!(
                     "{}: a DGPI run has no disturbance network",
@@ -193,7 +194,7 @@ pub fn run(args: ExportArgs) -> Result<()> {
         _ => args.out.clone(),
     };
     export::write(&tensors, &context, &networks, format == Format::Json)?;
-    let roles: Vec<&str> = networks.iter().map(|n| n.role.as_str()).collect();
+    let roles: Vec<&str> = networks.iter().map(|n| n.role.name()).collect();
     println!(
         "exported {} of `{}` at iteration {} (weights: {}) to {}",
         roles.join(", "),
@@ -233,7 +234,7 @@ fn export_onnx(args: &ExportArgs, loaded: Loaded) -> Result<()> {
     let mut models = Vec::new();
     if matches!(args.what, What::Policy | What::All) {
         models.push(match &loaded.policy {
-            Some(policy) => onnx::policy(&source, "policy", policy, &controls),
+            Some(policy) => onnx::policy(&source, Role::Policy, policy, &controls),
             None => onnx::greedy(
                 &source,
                 &experiment.greedy_config(),
@@ -256,7 +257,7 @@ fn export_onnx(args: &ExportArgs, loaded: Loaded) -> Result<()> {
         match &loaded.disturbance {
             Some(d) => {
                 let disturbances = plant.labels().disturbances(plant.dims().q);
-                models.push(onnx::policy(&source, "disturbance", d, &disturbances));
+                models.push(onnx::policy(&source, Role::Disturbance, d, &disturbances));
             }
             None if args.what == What::Disturbance => {
                 return Err(Error::input(format!(
@@ -267,7 +268,7 @@ fn export_onnx(args: &ExportArgs, loaded: Loaded) -> Result<()> {
             None => {}
         }
     }
-    let roles: Vec<&str> = models.iter().map(|m| m.role).collect();
+    let roles: Vec<&str> = models.iter().map(|m| m.role.name()).collect();
     let paths = onnx::paths(&args.out, &roles);
     for (model, path) in models.iter().zip(&paths) {
         model.write(path)?;

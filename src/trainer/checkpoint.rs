@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::approximator::integral::WindowSnapshot;
 use crate::experiment::Experiment;
 use crate::foundation::error::{Error, Result};
+use crate::iteration::optimizer::AverageState;
 use crate::iteration::rollback::RollbackState;
 use crate::iteration::state_set::AgentsSnapshot;
 use crate::iteration::value_targets::TargetsSnapshot;
@@ -82,15 +83,6 @@ mod infinite_as_null {
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
         Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
     }
-}
-
-/// How far an iterate average has got.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct AverageState {
-    /// Iterates averaged.
-    pub count: u64,
-    /// First iteration averaged, once the window has opened.
-    pub first: Option<usize>,
 }
 
 /// Name of the checkpoint folder of an iteration.

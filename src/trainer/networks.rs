@@ -26,8 +26,7 @@ pub enum Weights {
     Best,
 }
 
-/// File-name suffix of the averaged networks' records.
-pub const AVERAGE_SUFFIX: &str = ".average";
+use crate::iteration::optimizer::AVERAGE_SUFFIX;
 
 /// File-name suffix of the best iterate's records.
 pub const BEST_SUFFIX: &str = ".best";

@@ -49,12 +49,7 @@ impl<M: Module> Player<M> {
 
     /// The optimiser's state file in a checkpoint folder.
     fn optimizer_file(&self, folder: &Path) -> PathBuf {
-        let name = match self.role {
-            Network::Value => "value",
-            Network::Policy => "policy",
-            Network::Disturbance => "disturbance",
-        };
-        folder.join(format!("{name}.optim.bpk"))
+        folder.join(format!("{}.optim.bpk", self.role.name()))
     }
 
     /// Write the optimiser's state into a checkpoint folder (the network

@@ -5,12 +5,13 @@
 
 use std::path::Path;
 
-use super::checkpoint::{self, AverageState, CheckpointState};
+use super::Trainer;
+use super::checkpoint::{self, CheckpointState};
 use super::players::Control;
-use super::{Trainer, networks};
 use crate::approximator::integral;
 use crate::experiment::Experiment;
 use crate::foundation::error::{Error, Result};
+use crate::iteration::optimizer::Averages;
 use crate::iteration::value_targets::Targets;
 
 impl Trainer {
@@ -27,7 +28,7 @@ impl Trainer {
             d.save(folder)?;
         }
         if let Some(a) = &self.average {
-            a.networks.save(folder, networks::AVERAGE_SUFFIX)?;
+            a.save(folder)?;
         }
         self.monitor.save(folder)?;
         checkpoint::write_state(
@@ -38,10 +39,7 @@ impl Trainer {
                 experiment: self.experiment.clone(),
                 rng: self.rng.clone(),
                 agents: self.state_set.snapshot(),
-                average: self.average.as_ref().map(|a| AverageState {
-                    count: a.count,
-                    first: a.first,
-                }),
+                average: self.average.as_ref().map(Averages::state),
                 integral: self.integral.as_ref().map(integral::Window::snapshot),
                 targets: self.targets.as_ref().and_then(Targets::snapshot),
                 best: self.monitor.best(),
@@ -81,8 +79,7 @@ impl Trainer {
                     folder.join(checkpoint::STATE_FILE).display()
                 ))
             })?;
-            a.networks = a.networks.clone().load(folder, networks::AVERAGE_SUFFIX)?;
-            (a.count, a.first) = (counts.count, counts.first);
+            a.restore(folder, counts)?;
         }
         self.state_set.restore(&state.agents, &self.compute).ok_or_else(|| {
             Error::input(format!(

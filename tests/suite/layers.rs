@@ -134,14 +134,19 @@ fn own_room(file: &Path) -> String {
     room(&names.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
-#[test]
-fn the_top_level_has_at_most_ten_modules_each_in_a_layer() {
-    let lib = std::fs::read_to_string(src().join("lib.rs")).unwrap();
-    let top: Vec<&str> = lib
+/// The top-level modules `src/lib.rs` lists.
+fn top_level() -> Vec<String> {
+    std::fs::read_to_string(src().join("lib.rs"))
+        .unwrap()
         .lines()
         .filter_map(|l| l.strip_prefix("pub mod "))
-        .map(|l| l.trim_end_matches(';'))
-        .collect();
+        .map(|l| l.trim_end_matches(';').to_string())
+        .collect()
+}
+
+#[test]
+fn the_top_level_has_at_most_ten_modules_each_in_a_layer() {
+    let top = top_level();
     assert!(
         top.len() <= MAX_TOP_LEVEL,
         "src/lib.rs lists {} modules (at most {MAX_TOP_LEVEL}): {top:?}",
@@ -266,6 +271,37 @@ fn no_two_rooms_differ_only_by_an_ending() {
         "rooms whose names differ only by an ending:\n{}",
         clashes.join("\n")
     );
+}
+
+/// The suite's folders are the library's top-level modules, so a test is
+/// found where its module is; only the binary's root, the shared helpers
+/// and this file sit beside them.
+#[test]
+fn the_tests_mirror_the_top_level_modules() {
+    let suite = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/suite");
+    let top = top_level();
+    let mut folders = Vec::new();
+    for entry in std::fs::read_dir(&suite).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if path.is_dir() {
+            assert!(
+                top.contains(&name),
+                "tests/suite/{name}/ is no top-level module of src/lib.rs ({top:?})"
+            );
+            assert!(
+                path.join("mod.rs").is_file(),
+                "tests/suite/{name}/ has no mod.rs"
+            );
+            folders.push(name);
+        } else {
+            assert!(
+                ["main.rs", "common.rs", "layers.rs"].contains(&name.as_str()),
+                "tests/suite/{name} belongs in the folder of the module it tests"
+            );
+        }
+    }
+    assert!(folders.len() >= 5, "only {folders:?}: the search is broken");
 }
 
 #[test]

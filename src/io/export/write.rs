@@ -17,6 +17,7 @@ use crate::foundation::compute::{Precision, to_vec};
 use crate::foundation::error::{Error, Result};
 use crate::foundation::json::sorted;
 use crate::io::write_atomic;
+use crate::iteration::optimizer::Network as Role;
 use crate::problem::plant::{OperatingPoint, PlantConfig};
 
 /// A named tensor on the host.
@@ -33,8 +34,8 @@ pub struct NamedTensor {
 /// One network of an export: how to evaluate it and its tensors.
 #[derive(Debug, Clone)]
 pub struct NetworkExport {
-    /// `policy`, `value` or `disturbance`.
-    pub role: String,
+    /// Which network it is.
+    pub role: Role,
     /// The network's description (kind, layers, head, scale, outputs).
     pub description: Network,
     /// Its tensors.
@@ -125,26 +126,27 @@ fn mlp_export(role: &str, mlp: &Mlp) -> (MlpEntry, Vec<NamedTensor>) {
 }
 
 /// Describe a control or disturbance policy.
-pub fn policy_export(role: &str, policy: &Policy, outputs: &[(String, String)]) -> NetworkExport {
+pub fn policy_export(role: Role, policy: &Policy, outputs: &[(String, String)]) -> NetworkExport {
+    let name = role.name();
     let (kind, tensors) = match policy {
         Policy::Linear(map) => {
             let gains = to_vec(map.weight.val());
             let [n, k] = map.weight.val().dims();
             (
                 NetworkKind::Linear {
-                    weight: format!("{role}.weight"),
+                    weight: format!("{name}.weight"),
                     evaluation: "y = x @ weight (x a row vector, weight [inputs, outputs])".into(),
                 },
-                vec![tensor(format!("{role}.weight"), vec![n, k], gains)],
+                vec![tensor(format!("{name}.weight"), vec![n, k], gains)],
             )
         }
         Policy::Mlp(mlp) => {
-            let (entry, tensors) = mlp_export(role, mlp);
+            let (entry, tensors) = mlp_export(name, mlp);
             (NetworkKind::Mlp(entry), tensors)
         }
     };
     NetworkExport {
-        role: role.to_string(),
+        role,
         description: Network {
             kind,
             outputs: named(outputs),
@@ -174,7 +176,7 @@ pub fn greedy_export(
         evaluation: "u = sat(control - R^-1 B' dV/dx / 2), B = dF/du of `plant` (constant in u) at x (`input` = state) or at the operating point (`operating-point`), dV/dx of the `value` network; sat: clip to +-bound, or bound * tanh(v / bound); for a plant not affine in u with `input` = state, B at `control` and then `newton_steps` sweeps of projected Newton steps on H per control (docs/export.md)".into(),
     };
     NetworkExport {
-        role: "policy".into(),
+        role: Role::Policy,
         description: Network {
             kind: NetworkKind::Greedy(entry),
             outputs: named(outputs),
@@ -237,7 +239,7 @@ pub fn value_export(value: &Value) -> NetworkExport {
         }
     };
     NetworkExport {
-        role: "value".into(),
+        role: Role::Value,
         description: Network {
             kind,
             outputs: named(&[("V".to_string(), String::new())]),
@@ -250,11 +252,10 @@ pub fn value_export(value: &Value) -> NetworkExport {
 pub fn metadata(context: &ExportContext, networks: &[NetworkExport]) -> ExportDocument {
     let mut described = Networks::default();
     for network in networks {
-        let slot = match network.role.as_str() {
-            "policy" => &mut described.policy,
-            "value" => &mut described.value,
-            "disturbance" => &mut described.disturbance,
-            other => panic!("an export's roles are policy, value and disturbance, not `{other}`"),
+        let slot = match network.role {
+            Role::Policy => &mut described.policy,
+            Role::Value => &mut described.value,
+            Role::Disturbance => &mut described.disturbance,
         };
         *slot = Some(network.description.clone());
     }

@@ -40,6 +40,7 @@ use crate::io::export::{
 };
 use crate::io::write_atomic;
 use crate::iteration::closed_loop::LinearFeedback;
+use crate::iteration::optimizer::Network as Role;
 use crate::problem::plant::{FormulaLaw, OperatingPoint, PlantConfig};
 
 use self::description::{
@@ -70,8 +71,8 @@ pub struct Source {
 /// One ONNX model, ready to write.
 #[derive(Debug, Clone)]
 pub struct Model {
-    /// `policy`, `value` or `disturbance`.
-    pub role: &'static str,
+    /// Which network's law it is.
+    pub role: Role,
     proto: ModelProto,
 }
 
@@ -193,7 +194,7 @@ fn value_description(value: &Value) -> LawDescription {
 fn finish(
     g: Graph,
     source: &Source,
-    role: &'static str,
+    role: Role,
     (law, networks): (LawDescription, &[NetworkExport]),
     (output, output_name, outputs): (&str, &str, &[(String, String)]),
 ) -> Model {
@@ -203,7 +204,8 @@ fn finish(
         None => String::new(),
     };
     let doc = format!(
-        "tpi {role} of `{}`{origin}: {INPUT} [{BATCH}, {n}] ({}) -> {output_name} [{BATCH}, {}] ({})",
+        "tpi {} of `{}`{origin}: {INPUT} [{BATCH}, {n}] ({}) -> {output_name} [{BATCH}, {}] ({})",
+        role.name(),
         source.experiment,
         listed(&source.states),
         outputs.len(),
@@ -217,7 +219,7 @@ fn finish(
         ("format", "tpi-onnx-1".to_string()),
         ("tpi_version", env!("CARGO_PKG_VERSION").to_string()),
         ("experiment", source.experiment.clone()),
-        ("role", role.to_string()),
+        ("role", role.name().to_string()),
         ("law", sorted(&law).to_string()),
         ("input", INPUT.to_string()),
         ("inputs", sorted(&named(&source.states)).to_string()),
@@ -268,15 +270,10 @@ fn finish(
 
 /// A control (`role` `policy`, output `u`) or disturbance (`disturbance`,
 /// `w`) policy with `outputs` columns.
-pub fn policy(
-    source: &Source,
-    role: &'static str,
-    policy: &Policy,
-    outputs: &[(String, String)],
-) -> Model {
+pub fn policy(source: &Source, role: Role, policy: &Policy, outputs: &[(String, String)]) -> Model {
     let mut g = Graph::new(Arithmetic::Single);
-    let y = approximator::policy(&mut g, role, policy, INPUT);
-    let name = if role == "disturbance" { "w" } else { "u" };
+    let y = approximator::policy(&mut g, role.name(), policy, INPUT);
+    let name = if role == Role::Disturbance { "w" } else { "u" };
     let networks = [policy_export(role, policy, outputs)];
     finish(
         g,
@@ -295,7 +292,7 @@ pub fn value(source: &Source, value: &Value) -> Model {
     finish(
         g,
         source,
-        "value",
+        Role::Value,
         (value_description(value), &[value_export(value)]),
         (&v, "V", &outputs),
     )
@@ -338,7 +335,7 @@ pub fn greedy(
     Ok(finish(
         g,
         source,
-        "policy",
+        Role::Policy,
         (description, &networks),
         (&u, "u", outputs),
     ))
@@ -370,7 +367,13 @@ pub fn riccati(source: &Source, feedback: &LinearFeedback, outputs: &[(String, S
         control: feedback.control.clone(),
         saturation: feedback.saturation.clone(),
     });
-    finish(g, source, "policy", (description, &[]), (&u, "u", outputs))
+    finish(
+        g,
+        source,
+        Role::Policy,
+        (description, &[]),
+        (&u, "u", outputs),
+    )
 }
 
 /// A control law written as formulas (`text`, as given to `--controller`).
@@ -386,5 +389,11 @@ pub fn formula(
         formulas: text.to_string(),
         parameters: parameters.clone(),
     });
-    finish(g, source, "policy", (description, &[]), (&u, "u", outputs))
+    finish(
+        g,
+        source,
+        Role::Policy,
+        (description, &[]),
+        (&u, "u", outputs),
+    )
 }

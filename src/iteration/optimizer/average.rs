@@ -8,7 +8,12 @@ use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::tensor::Tensor;
 
 use crate::approximator::{Networks, Policy, Value};
+use crate::foundation::error::Result;
 use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// File-name suffix of the averaged networks' records.
+pub const AVERAGE_SUFFIX: &str = ".average";
 
 /// Iterate averaging (docs/design.md, "Iterate averaging"): with constant rates the
 /// iterate jitters around the answer; the mean of the last iterates sits
@@ -70,7 +75,37 @@ pub struct Averages {
     pub first: Option<usize>,
 }
 
+/// How far an iterate average has got (a checkpoint's `average`; its
+/// networks are `*.average.bpk`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct AverageState {
+    /// Iterates averaged.
+    pub count: u64,
+    /// First iteration averaged, once the window has opened.
+    pub first: Option<usize>,
+}
+
 impl Averages {
+    /// The counts, for a checkpoint's state.
+    pub fn state(&self) -> AverageState {
+        AverageState {
+            count: self.count,
+            first: self.first,
+        }
+    }
+
+    /// Write the averaged networks into a checkpoint folder.
+    pub fn save(&self, folder: &Path) -> Result<()> {
+        self.networks.save(folder, AVERAGE_SUFFIX)
+    }
+
+    /// Take back the average a checkpoint folder holds.
+    pub fn restore(&mut self, folder: &Path, state: AverageState) -> Result<()> {
+        self.networks = self.networks.clone().load(folder, AVERAGE_SUFFIX)?;
+        (self.count, self.first) = (state.count, state.first);
+        Ok(())
+    }
+
     /// Averages of nothing yet: copies of the networks, to be overwritten by
     /// the first iterate that enters.
     pub fn new(kind: Average, networks: Networks) -> Self {

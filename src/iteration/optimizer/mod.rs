@@ -12,7 +12,7 @@ mod average;
 pub mod finite;
 mod schedule;
 
-pub use average::{Average, Averages};
+pub use average::{AVERAGE_SUFFIX, Average, AverageState, Averages};
 pub use schedule::{Schedule, lr_factor};
 
 use serde::{Deserialize, Serialize};
@@ -84,6 +84,17 @@ pub enum Network {
     Policy,
     /// `w(x; eta)`.
     Disturbance,
+}
+
+impl Network {
+    /// The role's name, as files, tensors and messages write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Network::Value => "value",
+            Network::Policy => "policy",
+            Network::Disturbance => "disturbance",
+        }
+    }
 }
 
 pub(crate) fn all_networks() -> Vec<Network> {
@@ -192,11 +203,10 @@ impl NetworkOptimizer {
         iteration: usize,
     ) -> Result<M> {
         let module = self.step(factor, module, grads);
-        let (phase, name) = match which {
-            Network::Value => ("value phase", "value"),
-            Network::Policy => ("policy phase", "policy"),
-            Network::Disturbance => ("policy phase", "disturbance"),
+        let phase = match which {
+            Network::Value => "value phase",
+            Network::Policy | Network::Disturbance => "policy phase",
         };
-        finite::parameters(&module, iteration, phase, name).map(|()| module)
+        finite::parameters(&module, iteration, phase, which.name()).map(|()| module)
     }
 }

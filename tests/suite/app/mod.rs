@@ -1,0 +1,3 @@
+//! Whole runs as one: sweeps through the binary.
+
+mod sweep;
