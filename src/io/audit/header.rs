@@ -1,9 +1,37 @@
 //! What an audit's files and tables say about it besides the results: the
 //! experiment, `gamma`, the settings, the starts.
 
-use serde_json::{Value as Json, json};
+use serde::Serialize;
 
 use crate::evaluation::audit::{AuditPlant, AuditSettings, Starts, StepRule};
+use crate::iteration::closed_loop::Integrator;
+
+/// The settings an audit ran with, as `audit.json` gives them.
+#[derive(Debug, Clone, Serialize)]
+pub struct SettingsEntry {
+    /// `T` in seconds.
+    pub horizon: f64,
+    /// The step in seconds.
+    pub dt: f64,
+    /// `given` or `faithful`.
+    pub step: &'static str,
+    /// Euler or RK4.
+    pub integrator: Integrator,
+    /// The starts audited.
+    pub starts: usize,
+    /// Restarts of each ascent.
+    pub restarts: usize,
+    /// The disturbance's bound per channel, where given.
+    pub w_max: Option<Vec<f64>>,
+    /// The amplitudes of the gain search.
+    pub amplitudes: Vec<f64>,
+    /// Evaluations per ascent.
+    pub ascent_steps: usize,
+    /// The ascent's relative tolerance.
+    pub tolerance: f64,
+    /// Whether the horizon was checked against half of it.
+    pub horizon_check: bool,
+}
 
 /// What an audit covered, for its files and its table's header.
 pub struct AuditHeader {
@@ -11,8 +39,8 @@ pub struct AuditHeader {
     pub experiment: String,
     /// `gamma`.
     pub gamma: f64,
-    /// The settings as JSON (horizon, dt, integrator, starts, ...).
-    pub settings: Json,
+    /// The settings.
+    pub settings: SettingsEntry,
     /// One line saying the same.
     pub summary: String,
     /// The states' names with their units (`theta [rad]`).
@@ -46,8 +74,8 @@ impl AuditHeader {
             target.gamma(),
             horizon.time(),
             match settings.integrator {
-                crate::iteration::closed_loop::Integrator::Euler => "euler",
-                crate::iteration::closed_loop::Integrator::Rk4 => "rk4",
+                Integrator::Euler => "euler",
+                Integrator::Rk4 => "rk4",
             },
             settings.ascent.steps,
             settings.restarts
@@ -55,22 +83,22 @@ impl AuditHeader {
         Self {
             experiment: target.experiment.name.clone(),
             gamma: target.gamma(),
-            settings: json!({
-                "horizon": horizon.time(),
-                "dt": horizon.dt,
-                "step": match settings.step {
+            settings: SettingsEntry {
+                horizon: horizon.time(),
+                dt: horizon.dt,
+                step: match settings.step {
                     StepRule::Given => "given",
                     StepRule::Faithful => "faithful",
                 },
-                "integrator": settings.integrator,
-                "starts": starts,
-                "restarts": settings.restarts,
-                "w_max": settings.w_max,
-                "amplitudes": settings.amplitudes,
-                "ascent_steps": settings.ascent.steps,
-                "tolerance": settings.ascent.tolerance,
-                "horizon_check": settings.horizon_check,
-            }),
+                integrator: settings.integrator,
+                starts,
+                restarts: settings.restarts,
+                w_max: settings.w_max.clone(),
+                amplitudes: settings.amplitudes.clone(),
+                ascent_steps: settings.ascent.steps,
+                tolerance: settings.ascent.tolerance,
+                horizon_check: settings.horizon_check,
+            },
             summary,
             states: with_units(&target.plant.labels().states),
             disturbances: with_units(&target.plant.labels().disturbances(target.plant.dims().q)),

@@ -10,17 +10,18 @@ mod figures;
 mod header;
 mod tables;
 
-pub use header::AuditHeader;
+pub use header::{AuditHeader, SettingsEntry};
 pub use tables::{csv, seeds_table, table};
 
 use std::path::{Path, PathBuf};
 
-use serde_json::json;
+use serde::Serialize;
 
 use self::figures::{gain_figure, maps_figure, worst_figure};
 use super::write_atomic;
 use crate::evaluation::audit::{ControllerAudit, StateMap};
 use crate::foundation::error::{Error, Result};
+use crate::foundation::json::sorted;
 use crate::io::figures::slug;
 
 /// What [`write`] wrote, and the figures it could not draw (the results
@@ -32,6 +33,16 @@ pub struct Written {
     pub failed: Vec<String>,
 }
 
+/// `audit.json` (and `tpi audit --json`): what the audit covered and each
+/// controller's results.
+#[derive(Serialize)]
+struct AuditDocument<'a> {
+    experiment: &'a str,
+    gamma: f64,
+    settings: &'a SettingsEntry,
+    controllers: &'a [ControllerAudit],
+}
+
 /// Write every file into `folder` (made if missing).
 pub fn write(
     folder: &Path,
@@ -41,11 +52,11 @@ pub fn write(
 ) -> Result<Written> {
     std::fs::create_dir_all(folder).map_err(|e| Error::io(folder, e))?;
     let mut written = Vec::new();
-    let document = json!({
-        "experiment": header.experiment,
-        "gamma": header.gamma,
-        "settings": header.settings,
-        "controllers": audits,
+    let document = sorted(&AuditDocument {
+        experiment: &header.experiment,
+        gamma: header.gamma,
+        settings: &header.settings,
+        controllers: audits,
     });
     let text = serde_json::to_string_pretty(&document).expect("an audit serialises");
     for (name, contents) in [
