@@ -6,10 +6,9 @@
 //! a mirror): at an iteration's peak (the value phase's forward with tangent,
 //! its backward, and the policies' graphs) each hidden unit of each trained
 //! network keeps about 3, and the plant's signals (states, controls,
-//! disturbances, their terms and the state set's bounds) about 16 each.
-//! Measured peak resident memory, vehicle f32: 6716 floats per row with the
-//! mirror at 131072 agents, 6583 without at 65536 (the model: 7040);
-//! aircraft: 79 floats per row at 10^6 agents (the model: 80).
+//! disturbances, their terms and the state set's bounds) about 16 each,
+//! a little above the measured peaks (docs/performance.md, "Measurements
+//! behind the code's choices").
 
 use crate::experiment::Experiment;
 use crate::foundation::compute::Precision;

@@ -246,13 +246,12 @@ impl Problem<'_> {
 }
 
 /// Up to this many steps a rollout is differentiated as one graph. burn's
-/// backward grows faster than linearly in the graph's size (20 ascent steps
-/// of the aircraft took 1.3, 3.1, 8.0, 23.1 s at 100, 200, 400, 800 steps),
-/// so a longer rollout is differentiated in segments of [`SEGMENT`] steps,
-/// each run a second time with its graph and seeded with the costate `dJ/dx`
-/// at its end (14.8 s at 800 steps): one graph of 25 steps lives at a time,
-/// for the price of a second forward, which a network's cost makes the
-/// dearer part below this length.
+/// backward grows faster than linearly in the graph's size, so a longer
+/// rollout is differentiated in segments of [`SEGMENT`] steps, each run a
+/// second time with its graph and seeded with the costate `dJ/dx` at its
+/// end: one graph of 25 steps lives at a time, for the price of a second
+/// forward, which a network's cost makes the dearer part below this length
+/// (docs/performance.md, "Measurements behind the code's choices").
 const WHOLE: usize = 400;
 /// Steps per separately differentiated segment of a long rollout.
 const SEGMENT: usize = 25;

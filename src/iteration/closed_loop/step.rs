@@ -1,12 +1,11 @@
 //! The step a rollout can trust (docs/design.md, "A faithful step"). A stiff
-//! law (a greedy law's steering
-//! switches within millimetres of the lane) makes an explicit integrator's step
-//! decide the answer: RK4 at 0.05 s gave the vehicle's greedy laws gains of
-//! 13-97 that are artefacts. The step is chosen from the closed loop's
-//! linearisations, `d/dx F(x, u(x), 0)` by central differences at a few states,
-//! so that `h lambda` lies well inside the integrator's stability region for
-//! every eigenvalue, and then checked: the figures at `h / 2` must agree with
-//! those at `h` to 1%.
+//! law (a greedy law's steering switches within millimetres of the lane)
+//! makes an explicit integrator's step decide the answer, as it did for the
+//! vehicle's greedy laws at RK4's 0.05 s. The step is chosen from the closed
+//! loop's linearisations, `d/dx F(x, u(x), 0)` by central differences at a
+//! few states, so that `h lambda` lies well inside the integrator's
+//! stability region for every eigenvalue, and then checked: the figures at
+//! `h / 2` must agree with those at `h` to 1%.
 
 use nalgebra::{Complex, DMatrix};
 use serde::Serialize;
