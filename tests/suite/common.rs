@@ -218,6 +218,11 @@ pub fn central_difference(
 /// base of the tests that vary its networks.
 pub const VEHICLE: &str = include_str!("../../experiments/vehicle-network.toml");
 
+/// A path as the command line's argument.
+pub fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
 /// Every network of `experiment` given the hidden layers `hidden`.
 pub fn set_hidden(experiment: &mut tpi::experiment::Experiment, hidden: &[usize]) {
     use tpi::approximator::{DisturbanceConfig, PolicyConfig, ValueConfig};

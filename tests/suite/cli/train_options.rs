@@ -3,8 +3,8 @@
 //! newest, to the numbers of the straight run, and a DGPI run refuses to
 //! export the disturbance network it does not have.
 
+use crate::common::s;
 use crate::common::{assert_input_error, ok, scratch, tpi};
-use crate::trainer::checkpoint::s;
 use tpi::experiment::Experiment;
 use tpi::problem::plant::{self, SymmetryConfig};
 

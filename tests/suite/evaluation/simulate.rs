@@ -6,8 +6,8 @@
 
 use std::path::Path;
 
+use crate::common::s;
 use crate::common::{assert_input_error, ok, scratch, tpi};
-use crate::trainer::checkpoint::s;
 
 use tpi::io::simulation::{SimulationReport, titles};
 

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use burn::module::Module;
 
-use common::{f64_compute, ok, rng, scratch};
+use common::{f64_compute, ok, rng, s, scratch};
 use onnx_protobuf::tensor_shape_proto::dimension;
 use onnx_protobuf::{Message, ModelProto, type_proto};
 use rand::Rng;
@@ -34,10 +34,6 @@ pub(crate) const ROWS: usize = 100;
 
 /// The largest error allowed, relative to the reference's magnitude.
 const TOLERANCE: f64 = 1e-6;
-
-pub(crate) fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// `ROWS` states drawn uniformly from the experiment's state set bounds.
 pub(crate) fn states(experiment: &Experiment, seed: u64) -> Vec<f64> {

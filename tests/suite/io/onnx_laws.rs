@@ -8,8 +8,9 @@ use std::sync::Arc;
 
 use burn::module::Module;
 
+use crate::common::s;
 use crate::common::{assert_input_error, f64_compute, network_of, ok, scratch, tpi};
-use crate::io::onnx::{ROWS, assert_matches, assert_metadata, read_back, run, s, states};
+use crate::io::onnx::{ROWS, assert_matches, assert_metadata, read_back, run, states};
 
 use tpi::approximator::{
     Activation, Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm,

@@ -8,7 +8,8 @@ use std::path::Path;
 
 use common::{assert_input_error, ok, scratch, tpi};
 
-use crate::trainer::checkpoint::{s, snapshot};
+use crate::common::s;
+use crate::trainer::checkpoint::snapshot;
 
 fn train(out: &Path, iterations: &str, extra: &[&str]) -> std::process::Output {
     let mut args = vec![

@@ -4,8 +4,8 @@
 //! `tpi gare` reads the plant alone; and a gamma below the plant's bound
 //! says how far to raise it.
 
+use crate::common::s;
 use crate::common::{assert_input_error, ok, scratch, tpi};
-use crate::trainer::checkpoint::s;
 
 /// `experiments/pendulum.toml` with its `[plant]` a 4-state cart-pole.
 fn cart_pole() -> String {

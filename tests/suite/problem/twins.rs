@@ -5,8 +5,8 @@
 //! sits at its floor and its law is the clipped Riccati law's, while a
 //! form that can go below the prior learns the answer.
 
+use crate::common::s;
 use crate::common::{f64_compute, ok, random, rng, scratch};
-use crate::trainer::checkpoint::s;
 use tpi::approximator::PolicyConfig;
 use tpi::experiment::Experiment;
 use tpi::foundation::compute::to_vec;

@@ -8,13 +8,9 @@ use crate::common;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use common::{assert_input_error, ok, scratch, tpi};
+use common::{assert_input_error, ok, s, scratch, tpi};
 use safetensors::SafeTensors;
 use safetensors::tensor::Dtype;
-
-pub(crate) fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 /// The vehicle at test scale: 16 agents, one hidden layer of 8 per network.
 pub(crate) fn small_vehicle(dir: &Path) -> PathBuf {

@@ -7,8 +7,9 @@
 use std::path::Path;
 use std::process::Command;
 
+use crate::common::s;
 use crate::common::{interrupt, ok, scratch, wait_for};
-use crate::trainer::checkpoint::{kept_checkpoints, s, small, small_vehicle};
+use crate::trainer::checkpoint::{kept_checkpoints, small, small_vehicle};
 
 fn assert_resume_is_exact(experiment: &str, n: usize, precision: &str, dir: &Path) {
     let (straight, split) = (dir.join("straight"), dir.join("split"));
