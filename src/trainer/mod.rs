@@ -143,9 +143,10 @@ pub struct Trainer {
     integral: Option<integral::Window>,
     /// The value targets from the cost paid, where the run keeps them.
     targets: Option<Targets>,
-    /// The policy phase's `next_control` (a greedy control's law at the
-    /// state set), kept for the next agents' step (none after a restore: made afresh,
-    /// the same bits).
+    /// The greedy law at the state set's states under the current value,
+    /// made by the policy phase from the gradient it computes anyway: the
+    /// next agents' step's control (none after a restore: made afresh, the
+    /// same bits).
     next_control: Option<Tensor<2>>,
     /// The blow-up detector and the rollbacks so far.
     rollback: RollbackState,

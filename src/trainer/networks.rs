@@ -12,6 +12,7 @@ use crate::approximator::{Networks, Policy, Value};
 use crate::experiment::{Algorithm, Experiment};
 use crate::foundation::compute::Compute;
 use crate::foundation::error::{Error, Result};
+use crate::iteration::optimizer::AVERAGE_SUFFIX;
 use crate::trainer::checkpoint::{self, CheckpointState};
 
 /// Which weights of a checkpoint.
@@ -25,8 +26,6 @@ pub enum Weights {
     /// estimate (the fresh networks included).
     Best,
 }
-
-use crate::iteration::optimizer::AVERAGE_SUFFIX;
 
 /// File-name suffix of the best iterate's records.
 pub const BEST_SUFFIX: &str = ".best";
