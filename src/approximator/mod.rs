@@ -24,8 +24,8 @@ pub use blend::{BlendConfig, BlendValue, BlendValues, cholesky};
 pub use greedy::{Greedy, GreedyConfig, InputMatrix, NotAffine, Saturation, default_newton_steps};
 pub use linear::LinearMap;
 pub use mlp::{
-    AnchorKind, AnchorValues, Dense, LayerValues, Mirror, Mlp, MlpConfig, PolicyMlpConfig,
-    ValueMlpConfig,
+    AnchorKind, AnchorValues, Dense, InputMap, InputScale, LayerValues, Mirror, Mlp, MlpConfig,
+    PolicyMlpConfig, ValueMlpConfig,
 };
 pub use networks::Networks;
 pub use prior::{
@@ -206,17 +206,19 @@ pub enum Policy {
 }
 
 impl Value {
-    /// Zero-initialised value approximator on the autodiff device; `rng` draws
-    /// the hidden weights of a network. A network keeps the mirror `R` (the
-    /// states' signs) and sits on the prior, where they are given.
+    /// Zero-initialised value approximator on the autodiff device for the
+    /// state set's `bounds` (lower, upper); `rng` draws the hidden weights
+    /// of a network. A network keeps the mirror `R` (the states' signs) and
+    /// sits on the prior, where they are given.
     pub fn new(
         config: &ValueConfig,
-        n: usize,
+        bounds: [&[f64]; 2],
         compute: &Compute,
         rng: &mut ChaCha8Rng,
         prior: Option<(PriorValues, f64)>,
         mirror: Option<&[f64]>,
     ) -> Self {
+        let n = bounds[0].len();
         match config {
             ValueConfig::Quadratic => Value::Quadratic(QuadraticValue::zeros(n, compute)),
             ValueConfig::Blend(blend) => {
@@ -228,7 +230,8 @@ impl Value {
             }
             ValueConfig::Mlp(mlp) => {
                 let network = Mlp::new(&mlp.layers, n, 1, compute, rng)
-                    .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)));
+                    .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)))
+                    .with_input(InputMap::of(mlp.layers.input_scale, bounds, compute));
                 match prior {
                     // The shift starts in the output bias: softplus(z + shift).
                     Some((values, shift)) => Value::Prior(PriorValue::new(
@@ -244,24 +247,27 @@ impl Value {
 }
 
 impl Policy {
-    /// Zero-initialised policy with `outputs` outputs on the autodiff device; a
-    /// network keeps the mirror `(R, S)` and the anchor where they are given.
-    /// `None` for the greedy law, which has no approximator of its own.
+    /// Zero-initialised policy with `outputs` outputs on the autodiff device
+    /// for the state set's `bounds` (lower, upper); a network keeps the
+    /// mirror `(R, S)` and the anchor where they are given. `None` for the
+    /// greedy law, which has no approximator of its own.
     pub fn new(
         config: &PolicyConfig,
-        n: usize,
+        bounds: [&[f64]; 2],
         outputs: usize,
         compute: &Compute,
         rng: &mut ChaCha8Rng,
         mirror: Option<(&[f64], &[f64])>,
         anchor: Option<AnchorValues>,
     ) -> Option<Self> {
+        let n = bounds[0].len();
         match config {
             PolicyConfig::Linear => Some(Policy::Linear(LinearMap::zeros(n, outputs, compute))),
             PolicyConfig::Mlp(mlp) => Some(Policy::Mlp(
                 Mlp::new(&mlp.layers, n, outputs, compute, rng)
                     .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute)))
-                    .with_anchor(anchor, compute),
+                    .with_anchor(anchor, compute)
+                    .with_input(InputMap::of(mlp.layers.input_scale, bounds, compute)),
             )),
             PolicyConfig::Greedy(_) => None,
         }

@@ -36,10 +36,14 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
     let dims = experiment.plant.dims();
     let seed = experiment.seed;
     let mirror = structure.mirror.as_ref();
+    let bounds = [
+        &experiment.state_set.lower[..],
+        &experiment.state_set.upper[..],
+    ];
     let disturbance = (experiment.algorithm == Algorithm::Tpi).then(|| {
         Policy::new(
             &experiment.disturbance.as_policy(),
-            dims.n,
+            bounds,
             dims.q,
             compute,
             &mut stream(seed, DISTURBANCE_STREAM),
@@ -51,7 +55,7 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
     Networks {
         value: Value::new(
             &experiment.value,
-            dims.n,
+            bounds,
             compute,
             &mut stream(seed, VALUE_STREAM),
             structure.prior.clone(),
@@ -59,7 +63,7 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
         ),
         policy: Policy::new(
             &experiment.policy,
-            dims.n,
+            bounds,
             dims.m,
             compute,
             &mut stream(seed, POLICY_STREAM),

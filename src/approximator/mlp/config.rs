@@ -7,6 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::InputScale;
 use crate::approximator::integral::IntegralConfig;
 use crate::approximator::{Activation, Head, PriorConfig};
 use crate::foundation::validate::Check;
@@ -23,6 +24,8 @@ pub struct MlpConfig {
     pub head: Head,
     /// Per-output scale after the head (default 1 for every output).
     pub scale: Option<Vec<f64>>,
+    /// What the first layer reads (default the state as it is).
+    pub input_scale: InputScale,
 }
 
 /// The value's network: its layers, its Riccati prior and its integral
@@ -71,6 +74,8 @@ struct MlpTable {
     head: Head,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     scale: Option<Vec<f64>>,
+    #[serde(default, skip_serializing_if = "InputScale::is_none")]
+    input_scale: InputScale,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     prior: Option<PriorConfig>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -86,6 +91,7 @@ impl MlpTable {
             activation: self.activation,
             head: self.head,
             scale: self.scale.clone(),
+            input_scale: self.input_scale,
         }
     }
 
@@ -95,6 +101,7 @@ impl MlpTable {
             activation: layers.activation,
             head: layers.head,
             scale: layers.scale,
+            input_scale: layers.input_scale,
             prior: None,
             integral: None,
             anchor: None,

@@ -8,33 +8,28 @@
 //! LeCun normal weights (SELU's natural scale) from the run's seed, since a
 //! network with every weight zero never moves.
 //!
-//! SELU is written without masks or clamps: `selu(z) = lambda (relu(z) +
-//! alpha (exp(z - relu(z)) - 1))` never evaluates `exp` of a large `z` (burn's
-//! own `selu` does, and its gradient turns NaN there), and its derivative is
-//! taken from the output: `selu'(z) = lambda` for `z > 0`, `selu(z) + lambda alpha`
-//! otherwise. The sigmoid of the softplus head is `0.5 tanh(z / 2) + 0.5`,
-//! exact in f64 on every backend.
-//!
 //! With a [`Mirror`] the head takes `(z(x) + S z(Rx)) / 2`, computed as one
 //! pass over the rows `[x; Rx]` (docs/design.md, "Symmetry"); with an
-//! [`Anchor`] it takes that plus the linear law's term (`anchor.rs`).
+//! [`Anchor`] it takes that plus the linear law's term (`anchor.rs`); with
+//! an [`InputMap`] the first layer reads the state mapped onto the state
+//! set's box (`input.rs`).
 
 mod anchor;
 mod config;
+mod input;
 mod mirror;
 
 use anchor::Anchor;
 pub use anchor::AnchorValues;
 pub use config::{AnchorKind, MlpConfig, PolicyMlpConfig, ValueMlpConfig};
+pub use input::{InputMap, InputScale};
 pub use mirror::Mirror;
 
 use burn::module::{Module, Param};
 use burn::tensor::Tensor;
-use burn::tensor::activation::relu;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use super::activation::{SELU_ALPHA, SELU_LAMBDA};
 use super::{Activation, Approximator, Head, ValueFunction, fused};
 use crate::foundation::compute::{Compute, to_vec};
 
@@ -73,6 +68,9 @@ pub struct Mlp {
     /// The linear law the network is anchored at, if any.
     #[module(skip)]
     anchor: Option<Anchor>,
+    /// The map of the inputs onto the state set's box, if any.
+    #[module(skip)]
+    input: Option<InputMap>,
 }
 
 /// What a forward pass keeps for the reverse pass of [`Mlp::input_gradient`].
@@ -103,7 +101,9 @@ struct Layer {
 }
 
 impl Mlp {
-    /// Zero-initialised (last layer zero, hidden layers LeCun normal from `rng`).
+    /// Zero-initialised (last layer zero, hidden layers LeCun normal from
+    /// `rng`). The input map `config.input_scale` asks for needs the state
+    /// set's bounds and comes by [`Mlp::with_input`].
     pub fn new(
         config: &MlpConfig,
         inputs: usize,
@@ -166,6 +166,7 @@ impl Mlp {
             fused: compute.fused_ops(),
             mirror: None,
             anchor: None,
+            input: None,
         }
     }
 
@@ -185,14 +186,37 @@ impl Mlp {
         self
     }
 
+    /// The same network, reading its inputs through `input`.
+    pub fn with_input(mut self, input: Option<InputMap>) -> Self {
+        self.input = input;
+        self
+    }
+
+    /// The inputs the first layer reads: `x`, or `x` mapped.
+    fn first_inputs(&self, x: Tensor<2>) -> Tensor<2> {
+        match &self.input {
+            Some(map) => map.states(x),
+            None => x,
+        }
+    }
+
+    /// A tangent (or a gradient) by the first layer's inputs, by `x`.
+    fn by_state(&self, t: Tensor<2>) -> Tensor<2> {
+        match &self.input {
+            Some(map) => map.scaled(t),
+            None => t,
+        }
+    }
+
     /// The mirror it keeps, if any.
     pub fn mirror(&self) -> Option<&Mirror> {
         self.mirror.as_ref()
     }
 
-    /// The layers' values, the scale, the activation and the head (for export).
+    /// The layers' values, the scale, the activation and the head (for
+    /// export), the input map folded into the first layer.
     pub fn values(&self) -> (Vec<LayerValues>, Vec<f64>, Activation, Head) {
-        let layers = self
+        let mut layers: Vec<LayerValues> = self
             .layers
             .iter()
             .map(|l| {
@@ -205,6 +229,9 @@ impl Mlp {
                 }
             })
             .collect();
+        if let Some(map) = &self.input {
+            map.fold(&mut layers[0]);
+        }
         (
             layers,
             to_vec(self.scale.clone()),
@@ -213,58 +240,16 @@ impl Mlp {
         )
     }
 
-    fn activate(&self, z: Tensor<2>) -> Tensor<2> {
-        match self.activation {
-            Activation::Selu => {
-                let positive = relu(z.clone());
-                (positive.clone() + ((z - positive).exp() - 1.0) * SELU_ALPHA) * SELU_LAMBDA
-            }
-            Activation::Tanh => z.tanh(),
-        }
-    }
-
-    /// `s'(z)` from `z` and `a = s(z)`.
-    fn activation_slope(&self, layer: &Layer) -> Tensor<2> {
-        match self.activation {
-            Activation::Selu => {
-                // 1 for z > 0, else 0; in the tensor's own dtype (a bool's float() is f32).
-                let step = relu(layer.z.clone().detach()).sign();
-                let negative = layer.a.clone() + SELU_LAMBDA * SELU_ALPHA;
-                step.clone() * SELU_LAMBDA + (step.neg() + 1.0) * negative
-            }
-            Activation::Tanh => layer.a.clone().square().neg() + 1.0,
-        }
-    }
-
-    /// `head(z)`.
-    fn head_value(&self, z: Tensor<2>) -> Tensor<2> {
-        match self.head {
-            // log(1 + e^z) = relu(z) + log(1 + e^-|z|), finite for any z.
-            Head::Softplus => relu(z.clone()) + z.abs().neg().exp().log1p(),
-            Head::Tanh => z.tanh(),
-            Head::Linear => z,
-        }
-    }
-
-    /// `head'(z)`, from `y = head(z)` where that is given (tanh's uses it).
-    fn head_slope(&self, z: Tensor<2>, y: Option<Tensor<2>>) -> Tensor<2> {
-        match self.head {
-            Head::Softplus => (z * 0.5).tanh() * 0.5 + 0.5,
-            Head::Tanh => y.unwrap_or_else(|| z.tanh()).square().neg() + 1.0,
-            Head::Linear => z.ones_like(),
-        }
-    }
-
     /// `scale * head(z)` and `scale * head'(z)`.
     fn output(&self, z: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let y = self.head_value(z.clone());
-        let slope = self.head_slope(z, Some(y.clone()));
+        let y = self.head.value(z.clone());
+        let slope = self.head.slope(z, Some(y.clone()));
         (y * self.scale.clone(), slope * self.scale.clone())
     }
 
     /// `scale * head'(z)` alone, for `dV/dx` and `dV/dx . xdot`, which need no `head(z)`.
     fn output_slope(&self, z: Tensor<2>) -> Tensor<2> {
-        self.head_slope(z, None) * self.scale.clone()
+        self.head.slope(z, None) * self.scale.clone()
     }
 
     /// One layer through the fused operation (`tangent`: stacked `[h; hdot]`);
@@ -335,13 +320,14 @@ impl Mlp {
 
     /// The output layer's pre-activation, without the mirror.
     fn raw_pre_head(&self, x: Tensor<2>) -> Tensor<2> {
+        let x = self.first_inputs(x);
         if self.fused {
             return self.fused_forward(x, false).1;
         }
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
         let h = hidden
             .iter()
-            .fold(x, |h, layer| self.activate(layer.forward(h)));
+            .fold(x, |h, layer| self.activation.apply(layer.forward(h)));
         last.forward(h)
     }
 
@@ -349,6 +335,7 @@ impl Mlp {
     /// the mirror: with the fused layers, the rows `[h; hdot]` stacked
     /// through every layer.
     fn raw_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let (x, xdot) = (self.first_inputs(x), self.by_state(xdot));
         if self.fused {
             let n = x.dims()[0];
             let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
@@ -359,9 +346,9 @@ impl Mlp {
         for layer in hidden {
             let z = layer.forward(h);
             let zdot = hdot.matmul(layer.weight.val());
-            let a = self.activate(z.clone());
+            let a = self.activation.apply(z.clone());
             let kept = Layer { z, a: a.clone() };
-            hdot = self.activation_slope(&kept) * zdot;
+            hdot = self.activation.slope(&kept.z, &kept.a) * zdot;
             h = a;
         }
         (last.forward(h), hdot.matmul(last.weight.val()))
@@ -370,6 +357,7 @@ impl Mlp {
     /// The layers' values forward (what the reverse pass reads), then the
     /// output layer's pre-activation, without the mirror.
     fn kept_forward(&self, x: Tensor<2>) -> (Kept, Tensor<2>) {
+        let x = self.first_inputs(x);
         if self.fused {
             let (outputs, z) = self.fused_forward(x, false);
             return (Kept::Fused(outputs), z);
@@ -379,7 +367,7 @@ impl Mlp {
         let mut kept = Vec::with_capacity(hidden.len());
         for layer in hidden {
             let z = layer.forward(h);
-            let a = self.activate(z.clone());
+            let a = self.activation.apply(z.clone());
             h = a.clone();
             kept.push(Layer { z, a });
         }
@@ -388,10 +376,10 @@ impl Mlp {
 
     /// The reverse pass from a seed `g` at the output layer's pre-activation
     /// `z`: `(... (g W_L') * s'(z) ...) W_1'`; with the fused layers one fused
-    /// step `(g s') W'` per layer.
+    /// step `(g s') W'` per layer; by `x` through the input map.
     fn reverse(&self, kept: Kept, z: Tensor<2>, g: Tensor<2>) -> Tensor<2> {
         let (last, hidden) = self.layers.split_last().expect("at least one layer");
-        match kept {
+        let by_inputs = match kept {
             Kept::Fused(outputs) => {
                 let g = fused::dense_input_gradient(z, last.weight.val(), g, None);
                 hidden.iter().zip(outputs).rev().fold(g, |g, (layer, a)| {
@@ -405,10 +393,12 @@ impl Mlp {
                     .zip(&kept)
                     .rev()
                     .fold(g, |g, (layer, values)| {
-                        (g * self.activation_slope(values)).matmul(layer.weight.val().transpose())
+                        (g * self.activation.slope(&values.z, &values.a))
+                            .matmul(layer.weight.val().transpose())
                     })
             }
-        }
+        };
+        self.by_state(by_inputs)
     }
 
     /// The reverse pass from the head: `head(z)` returns what the caller
@@ -451,7 +441,7 @@ impl Mlp {
 
 impl Approximator for Mlp {
     fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        self.head_value(self.pre_head(x)) * self.scale.clone()
+        self.head.value(self.pre_head(x)) * self.scale.clone()
     }
 
     fn forward_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {

@@ -48,6 +48,7 @@ fn config(head: Head, scale: Vec<f64>) -> MlpConfig {
         activation: Activation::Selu,
         head,
         scale: Some(scale),
+        input_scale: Default::default(),
     }
 }
 

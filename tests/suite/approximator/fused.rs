@@ -33,6 +33,7 @@ fn config(activation: Activation, head: Head) -> MlpConfig {
         activation,
         head,
         scale: Some(vec![2.0, 0.5]),
+        input_scale: Default::default(),
     }
 }
 

@@ -28,6 +28,7 @@ fn config() -> MlpConfig {
         activation: Activation::Selu,
         head: Head::Linear,
         scale: None,
+        input_scale: Default::default(),
     }
 }
 

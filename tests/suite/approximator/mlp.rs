@@ -21,6 +21,7 @@ fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpCon
         activation,
         head,
         scale,
+        input_scale: Default::default(),
     }
 }
 

@@ -8,6 +8,7 @@ pub(crate) mod blend;
 mod forms;
 mod fused;
 pub(crate) mod greedy;
+mod input;
 mod mlp;
 mod newton;
 mod value_floor;

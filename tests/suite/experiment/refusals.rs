@@ -171,6 +171,12 @@ fn bad_networks_and_optimisers() {
             "value.head",
         ),
         (
+            "input-scale",
+            "head = \"softplus\"",
+            "head = \"softplus\"\ninput_scale = \"initial\"",
+            "value.input_scale",
+        ),
+        (
             "scale",
             "scale = [0.3490658503988659, 5.0]",
             "scale = [0.35, 5.0, 1.0]",

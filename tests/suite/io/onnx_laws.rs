@@ -118,6 +118,7 @@ fn prior(form: PriorForm, compute: &Compute) -> Value {
         activation: Activation::Selu,
         head,
         scale: None,
+        input_scale: Default::default(),
     };
     let mirror = Mirror::new(&[1.0, -1.0, -1.0, -1.0, -1.0], &[1.0], compute);
     let network = network_of(&config, 5, 1, 4, compute).with_mirror(Some(mirror));
@@ -211,6 +212,7 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
             activation: Activation::Tanh,
             head: Head::Softplus,
             scale: None,
+            input_scale: Default::default(),
         };
         let value = Value::Mlp(network_of(&config, n, 1, 9, &compute));
         let source = Source {

@@ -96,6 +96,7 @@ fn the_integral_residual_tends_to_minus_h_over_one_step() {
         activation: Default::default(),
         head: Head::Softplus,
         scale: None,
+        input_scale: Default::default(),
     };
     let value = Value::Mlp(common::network_of(&config, 2, 1, 3, &compute));
     let mut rng = rng(9);

@@ -113,6 +113,28 @@ fn a_resumed_run_with_value_checks_an_integral_residual_and_targets_is_bit_ident
     );
 }
 
+/// The 5-state floor twin with the value and the disturbance reading the
+/// state set's box (`input_scale = "state-set"`) and the unit form: the
+/// resumed run is the straight one.
+#[test]
+fn a_resumed_run_with_mapped_inputs_is_bit_identical() {
+    let dir = scratch("floor-twin-5-mapped");
+    let file = include_str!("../../../experiments/floor-twin-5.toml");
+    let text = file
+        .replace(
+            "head = \"softplus\"\n",
+            "head = \"softplus\"\ninput_scale = \"state-set\"\n",
+        )
+        .replace(
+            "head = \"tanh\"\n",
+            "head = \"tanh\"\ninput_scale = \"state-set\"\n",
+        )
+        .replace("form = \"one-plus\"", "form = \"unit\"\nfloor = 0.1");
+    assert_eq!(text.matches("input_scale").count(), 2);
+    let experiment = small(&dir, &text, "small-floor-twin-5-mapped");
+    assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
+}
+
 /// The blended value with its targets rolled out at their own step
 /// (refreshed every 7): the resumed run is the straight one.
 #[test]

@@ -23,6 +23,7 @@ fn config(head: Head) -> MlpConfig {
         activation: Activation::Selu,
         head,
         scale: None,
+        input_scale: Default::default(),
     }
 }
 
