@@ -347,8 +347,7 @@ impl Mlp {
             let z = layer.forward(h);
             let zdot = hdot.matmul(layer.weight.val());
             let a = self.activation.apply(z.clone());
-            let kept = Layer { z, a: a.clone() };
-            hdot = self.activation.slope(&kept.z, &kept.a) * zdot;
+            hdot = self.activation.slope(&z, &a) * zdot;
             h = a;
         }
         (last.forward(h), hdot.matmul(last.weight.val()))
