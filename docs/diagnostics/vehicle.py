@@ -10,6 +10,9 @@ MASS, I_ZZ, A, B, K_F, K_R = 1412.0, 1536.7, 1.06, 1.85, -67104.0, -48431.0
 X_E = np.array([10.0, 0.0, 0.0, 0.0, 0.0])
 LOWER = np.array([5.0, -3.0, -2.0, -1.0471975511965976, -4.0])
 UPPER = np.array([15.0, 3.0, 2.0, 1.0471975511965976, 4.0])
+# The state set's initial box, where the agents start and the value check draws.
+INITIAL_LOW = np.array([8.0, -0.5, -0.5, -0.3, -2.0])
+INITIAL_HIGH = np.array([12.0, 0.5, 0.5, 0.3, 2.0])
 R = np.array([0.1, 0.3])
 BOUND = np.array([0.3490658503988659, 5.0])
 NAMES = ["v_x", "v_y", "omega_r", "phi", "y"]
