@@ -9,6 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tpi::approximator::Mlp;
 use tpi::approximator::MlpConfig;
+use tpi::approximator::{Activation, Head};
 use tpi::foundation::compute::{BackendKind, Compute, Precision, to_vec};
 
 /// f64 on the default backend: finite differences need the precision.
@@ -129,6 +130,18 @@ pub fn assert_input_error(output: &Output, needles: &[&str]) {
             lines[0].contains(needle),
             "`{needle}` missing from: {stderr}"
         );
+    }
+}
+
+/// The small networks of the tests: `hidden` layers of `activation`, the
+/// `head`, no output scale, the raw state as input.
+pub fn mlp_config(hidden: &[usize], activation: Activation, head: Head) -> MlpConfig {
+    MlpConfig {
+        hidden: hidden.to_vec(),
+        activation,
+        head,
+        scale: None,
+        input_scale: Default::default(),
     }
 }
 

@@ -44,11 +44,8 @@ pub(crate) fn anchored_vehicle_network() -> String {
 
 fn config(head: Head, scale: Vec<f64>) -> MlpConfig {
     MlpConfig {
-        hidden: vec![12, 9],
-        activation: Activation::Selu,
-        head,
         scale: Some(scale),
-        input_scale: Default::default(),
+        ..common::mlp_config(&[12, 9], Activation::Selu, head)
     }
 }
 

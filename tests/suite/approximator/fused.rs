@@ -29,11 +29,8 @@ const ROWS: usize = 1100;
 /// Hidden widths above the kernels' small-product limit (16), inputs below it.
 fn config(activation: Activation, head: Head) -> MlpConfig {
     MlpConfig {
-        hidden: vec![40, 24],
-        activation,
-        head,
         scale: Some(vec![2.0, 0.5]),
-        input_scale: Default::default(),
+        ..common::mlp_config(&[40, 24], activation, head)
     }
 }
 

@@ -18,18 +18,12 @@ use tpi::foundation::compute::{Compute, to_vec};
 use tpi::iteration::closed_loop::{GreedyLaw, Law};
 use tpi::problem::plant::{self, Plant, PlantConfig, VehicleModel, linearise};
 
-use crate::common::{assert_close, f64_compute, host, network, random, rng};
+use crate::common::{assert_close, f64_compute, host, mlp_config, network, random, rng};
 
 const R: [f64; 5] = [1.0, -1.0, -1.0, -1.0, -1.0];
 
 fn config() -> MlpConfig {
-    MlpConfig {
-        hidden: vec![16, 16],
-        activation: Activation::Selu,
-        head: Head::Linear,
-        scale: None,
-        input_scale: Default::default(),
-    }
+    mlp_config(&[16, 16], Activation::Selu, Head::Linear)
 }
 
 /// The vehicle's (small-angle) plant and a value on its game Riccati

@@ -16,11 +16,8 @@ const UPPER: [f64; 5] = [15.0, 3.0, 2.0, 1.0, 4.0];
 
 fn config(head: Head) -> MlpConfig {
     MlpConfig {
-        hidden: vec![12, 9],
-        activation: Activation::Selu,
-        head,
-        scale: None,
         input_scale: InputScale::StateSet,
+        ..common::mlp_config(&[12, 9], Activation::Selu, head)
     }
 }
 

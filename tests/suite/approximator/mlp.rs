@@ -17,11 +17,8 @@ use tpi::problem::plant;
 
 fn config(head: Head, activation: Activation, scale: Option<Vec<f64>>) -> MlpConfig {
     MlpConfig {
-        hidden: vec![12, 9],
-        activation,
-        head,
         scale,
-        input_scale: Default::default(),
+        ..common::mlp_config(&[12, 9], activation, head)
     }
 }
 

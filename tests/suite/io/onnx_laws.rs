@@ -9,12 +9,12 @@ use std::sync::Arc;
 use burn::module::Module;
 
 use crate::common::s;
-use crate::common::{assert_input_error, f64_compute, network_of, ok, scratch, tpi};
+use crate::common::{assert_input_error, f64_compute, mlp_config, network_of, ok, scratch, tpi};
 use crate::io::onnx::{ROWS, assert_matches, assert_metadata, read_back, run, states};
 
 use tpi::approximator::{
-    Activation, Approximator, GreedyConfig, Head, InputMatrix, Mirror, MlpConfig, PriorForm,
-    PriorValue, PriorValues, Saturation, Value, default_newton_steps,
+    Activation, Approximator, GreedyConfig, Head, InputMatrix, Mirror, PriorForm, PriorValue,
+    PriorValues, Saturation, Value, default_newton_steps,
 };
 use tpi::experiment::Experiment;
 use tpi::foundation::compute::{Compute, Precision, to_vec};
@@ -113,13 +113,7 @@ fn prior(form: PriorForm, compute: &Compute) -> Value {
         PriorForm::OnePlus | PriorForm::Unit => Head::Softplus,
         PriorForm::Exp | PriorForm::Anchored => Head::Linear,
     };
-    let config = MlpConfig {
-        hidden: vec![9, 7],
-        activation: Activation::Selu,
-        head,
-        scale: None,
-        input_scale: Default::default(),
-    };
+    let config = mlp_config(&[9, 7], Activation::Selu, head);
     let mirror = Mirror::new(&[1.0, -1.0, -1.0, -1.0, -1.0], &[1.0], compute);
     let network = network_of(&config, 5, 1, 4, compute).with_mirror(Some(mirror));
     let p: Vec<f64> = (0..25)
@@ -207,13 +201,7 @@ fn every_prior_form_and_its_greedy_law_export_as_onnx_equal_to_tpi() {
         let experiment = Experiment::load(name).unwrap();
         let model = plant::build(&experiment.plant, &compute);
         let n = model.dims().n;
-        let config = MlpConfig {
-            hidden: vec![6],
-            activation: Activation::Tanh,
-            head: Head::Softplus,
-            scale: None,
-            input_scale: Default::default(),
-        };
+        let config = mlp_config(&[6], Activation::Tanh, Head::Softplus);
         let value = Value::Mlp(network_of(&config, n, 1, 9, &compute));
         let source = Source {
             experiment: name.into(),

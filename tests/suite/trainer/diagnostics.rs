@@ -10,7 +10,7 @@ use std::path::Path;
 
 use common::{f64_compute, ok, random, rng, scratch};
 use tpi::approximator::integral::{IntegralConfig, Window};
-use tpi::approximator::{Head, MlpConfig, Value};
+use tpi::approximator::{Head, Value};
 use tpi::experiment::{Algorithm, Experiment};
 use tpi::foundation::compute::{Compute, to_vec};
 use tpi::iteration::hamiltonian::with_tangent;
@@ -91,13 +91,7 @@ fn the_integral_residual_tends_to_minus_h_over_one_step() {
     let experiment = Experiment::load("skewed").unwrap();
     let compute = f64_compute();
     let plant = plant::build(&experiment.plant, &compute);
-    let config = MlpConfig {
-        hidden: vec![16, 16],
-        activation: Default::default(),
-        head: Head::Softplus,
-        scale: None,
-        input_scale: Default::default(),
-    };
+    let config = common::mlp_config(&[16, 16], Default::default(), Head::Softplus);
     let value = Value::Mlp(common::network_of(&config, 2, 1, 3, &compute));
     let mut rng = rng(9);
     let (x, _) = random(&compute, &mut rng, 16, 2, 1.0);

@@ -18,13 +18,7 @@ use tpi::problem::plant::{NonlinearExactConfig, PlantConfig, SymmetryConfig};
 use tpi::trainer::Trainer;
 
 fn config(head: Head) -> MlpConfig {
-    MlpConfig {
-        hidden: vec![12, 9],
-        activation: Activation::Selu,
-        head,
-        scale: None,
-        input_scale: Default::default(),
-    }
+    common::mlp_config(&[12, 9], Activation::Selu, head)
 }
 
 /// The vehicle's mirror: `(R, S_u, S_w)`.
