@@ -105,6 +105,14 @@ impl ValueConfig {
             ValueConfig::Blend(blend) => blend.validate(n),
             ValueConfig::Mlp(mlp) => {
                 mlp.layers.validate("value", 1, "the value")?;
+                if mlp.layers.input_scale == InputScale::Prior
+                    && PriorConfig::settings(mlp.prior.as_ref()).is_none()
+                {
+                    return invalid(
+                        "value.input_scale",
+                        "\"prior\" reads the Riccati prior's P, and `[value.prior] kind = \"none\"` has none: expected \"none\" or \"state-set\", or a Riccati prior",
+                    );
+                }
                 if let Some(integral) = &mlp.integral {
                     integral.validate()?;
                 }
@@ -144,6 +152,12 @@ impl PolicyConfig {
         if let PolicyConfig::Mlp(mlp) = self {
             let head = mlp.layers.head;
             mlp.layers.validate(role, outputs, what)?;
+            if mlp.layers.input_scale == InputScale::Prior {
+                return invalid(
+                    &format!("{role}.input_scale"),
+                    "\"prior\" is the value's (it reads the value prior's P): expected \"none\" or \"state-set\"",
+                );
+            }
             if mlp.anchor.is_some() && !matches!(head, Head::Tanh | Head::Linear) {
                 return invalid(
                     &format!("{role}.head"),
@@ -229,9 +243,15 @@ impl Value {
                 )
             }
             ValueConfig::Mlp(mlp) => {
+                let input = InputMap::of(
+                    mlp.layers.input_scale,
+                    bounds,
+                    prior.as_ref().map(|(values, _)| values),
+                    compute,
+                );
                 let network = Mlp::new(&mlp.layers, n, 1, compute, rng)
                     .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)))
-                    .with_input(InputMap::of(mlp.layers.input_scale, bounds, compute));
+                    .with_input(input);
                 match prior {
                     // The shift starts in the output bias: softplus(z + shift).
                     Some((values, shift)) => Value::Prior(PriorValue::new(
@@ -267,7 +287,7 @@ impl Policy {
                 Mlp::new(&mlp.layers, n, outputs, compute, rng)
                     .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute)))
                     .with_anchor(anchor, compute)
-                    .with_input(InputMap::of(mlp.layers.input_scale, bounds, compute)),
+                    .with_input(InputMap::of(mlp.layers.input_scale, bounds, None, compute)),
             )),
             PolicyConfig::Greedy(_) => None,
         }

@@ -200,11 +200,19 @@ impl Mlp {
         }
     }
 
-    /// A tangent (or a gradient) by the first layer's inputs, by `x`.
-    fn by_state(&self, t: Tensor<2>) -> Tensor<2> {
+    /// A tangent `xdot` as the first layer reads it.
+    fn tangent_in(&self, t: Tensor<2>) -> Tensor<2> {
         match &self.input {
-            Some(map) => map.scaled(t),
+            Some(map) => map.tangent(t),
             None => t,
+        }
+    }
+
+    /// A gradient by the first layer's inputs, by `x`.
+    fn gradient_out(&self, g: Tensor<2>) -> Tensor<2> {
+        match &self.input {
+            Some(map) => map.gradient(g),
+            None => g,
         }
     }
 
@@ -335,7 +343,7 @@ impl Mlp {
     /// the mirror: with the fused layers, the rows `[h; hdot]` stacked
     /// through every layer.
     fn raw_tangent(&self, x: Tensor<2>, xdot: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let (x, xdot) = (self.first_inputs(x), self.by_state(xdot));
+        let (x, xdot) = (self.first_inputs(x), self.tangent_in(xdot));
         if self.fused {
             let n = x.dims()[0];
             let (_, stacked) = self.fused_forward(Tensor::cat(vec![x, xdot], 0), true);
@@ -397,7 +405,7 @@ impl Mlp {
                     })
             }
         };
-        self.by_state(by_inputs)
+        self.gradient_out(by_inputs)
     }
 
     /// The reverse pass from the head: `head(z)` returns what the caller

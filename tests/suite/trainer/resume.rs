@@ -113,9 +113,10 @@ fn a_resumed_run_with_value_checks_an_integral_residual_and_targets_is_bit_ident
     );
 }
 
-/// The 5-state floor twin with the value and the disturbance reading the
-/// state set's box (`input_scale = "state-set"`) and the unit form: the
-/// resumed run is the straight one.
+/// The 5-state floor twin with the value reading the prior's whitened
+/// coordinates (`input_scale = "prior"`), the disturbance the state set's
+/// box (`"state-set"`), and the unit form: the resumed run is the straight
+/// one.
 #[test]
 fn a_resumed_run_with_mapped_inputs_is_bit_identical() {
     let dir = scratch("floor-twin-5-mapped");
@@ -123,7 +124,7 @@ fn a_resumed_run_with_mapped_inputs_is_bit_identical() {
     let text = file
         .replace(
             "head = \"softplus\"\n",
-            "head = \"softplus\"\ninput_scale = \"state-set\"\n",
+            "head = \"softplus\"\ninput_scale = \"prior\"\n",
         )
         .replace(
             "head = \"tanh\"\n",
