@@ -4,7 +4,8 @@
 //! box, the tangent and input gradient match central differences (plain
 //! and fused layers, with a mirror; the prior's `W` is not symmetric, so
 //! a gradient taken through `W` in place of `W'` fails), and the maps fold
-//! into the first layer for export.
+//! into the first layer for export; `"prior"` is refused where there is no
+//! Riccati prior to read.
 
 use crate::common;
 
@@ -178,5 +179,29 @@ fn an_export_folds_the_map_into_the_first_layer() {
             &host(net.forward(x)),
             1e-12,
         );
+    }
+}
+
+#[test]
+fn the_prior_input_map_needs_the_values_riccati_prior() {
+    // `input_scale = "prior"` reads the value prior's `P`: a value without
+    // one, and the policies, which have none, are refused before any run
+    // folder.
+    let dir = common::scratch("input-prior");
+    for (name, text, needles) in [
+        (
+            "no-prior",
+            "extends = \"vehicle\"\n[value]\ninput_scale = \"prior\"\n[value.prior]\nkind = \"none\"\n",
+            vec!["value.input_scale", "kind = \"none\""],
+        ),
+        (
+            "disturbance",
+            "extends = \"vehicle\"\n[disturbance]\ninput_scale = \"prior\"\n",
+            vec!["disturbance.input_scale", "the value's"],
+        ),
+    ] {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        common::assert_training_refused(&file, &dir.join(name), &needles);
     }
 }

@@ -488,27 +488,3 @@ fn the_tanh_greedy_law_on_a_plant_not_affine_in_its_inputs_is_refused_before_a_r
         ],
     );
 }
-
-#[test]
-fn the_prior_input_map_needs_the_values_riccati_prior() {
-    // `input_scale = "prior"` reads the value prior's `P`: a value without
-    // one, and the policies, which have none, are refused before any run
-    // folder.
-    let dir = scratch("input-prior");
-    for (name, text, needles) in [
-        (
-            "no-prior",
-            "extends = \"vehicle\"\n[value]\ninput_scale = \"prior\"\n[value.prior]\nkind = \"none\"\n",
-            vec!["value.input_scale", "kind = \"none\""],
-        ),
-        (
-            "disturbance",
-            "extends = \"vehicle\"\n[disturbance]\ninput_scale = \"prior\"\n",
-            vec!["disturbance.input_scale", "the value's"],
-        ),
-    ] {
-        let file = dir.join(format!("{name}.toml"));
-        std::fs::write(&file, text).unwrap();
-        common::assert_training_refused(&file, &dir.join(name), &needles);
-    }
-}
