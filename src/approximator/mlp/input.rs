@@ -42,6 +42,8 @@ impl InputScale {
 pub struct InputMap {
     centre: Tensor<2>,
     matrix: Tensor<2>,
+    /// `W'`, made once for the reverse pass of every iteration.
+    transposed: Tensor<2>,
 }
 
 impl InputMap {
@@ -59,9 +61,11 @@ impl InputMap {
             InputScale::StateSet => of_box(bounds),
             InputScale::Prior => of_prior(prior.expect("validated: a Riccati prior"), bounds),
         };
+        let matrix = compute.tensor(matrix, n, n);
         Some(Self {
             centre: compute.tensor(centre, 1, n),
-            matrix: compute.tensor(matrix, n, n),
+            transposed: matrix.clone().transpose(),
+            matrix,
         })
     }
 
@@ -77,7 +81,7 @@ impl InputMap {
 
     /// A gradient by the mapped inputs, by `x`: `g W'`.
     pub(super) fn gradient(&self, g: Tensor<2>) -> Tensor<2> {
-        g.matmul(self.matrix.clone().transpose())
+        g.matmul(self.transposed.clone())
     }
 
     /// The first layer on the state as it is: `W_1' = W W_1`,
