@@ -24,6 +24,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ),
     ("vehicle", include_str!("../../experiments/vehicle.toml")),
     (
+        "vehicle-one-plus",
+        include_str!("../../experiments/vehicle-one-plus.toml"),
+    ),
+    (
         "vehicle-network",
         include_str!("../../experiments/vehicle-network.toml"),
     ),

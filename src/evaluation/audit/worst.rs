@@ -32,7 +32,7 @@ fn host_states(states: Vec<burn::tensor::Tensor<2>>, rows: usize) -> Vec<Vec<Vec
 
 /// `sup J` from every start (restart-major rows), its ascent; `trained`:
 /// the signal a run's trained disturbance plays from each start over
-/// `horizon` ([`keep_trained`]).
+/// `horizon`, which like `w = 0` bounds `sup J` from below ([`keep_known`]).
 fn search_cost(
     target: &AuditPlant,
     controller: &Controller,
@@ -63,21 +63,24 @@ fn search_cost(
         &mut |k, best| progress(what, k, best),
     );
     if let Some(signal) = trained {
-        keep_trained(&mut ascent, signal, &first);
+        keep_known(&mut ascent, signal, &first);
     }
+    keep_known(&mut ascent, &vec![0.0; starts.len() * per_row], &first);
     let states = host_states(p.states_under(&ascent.w), rows);
     (ascent, states)
 }
 
-/// Where a run's trained disturbance, played along its own loop, pays more
-/// than every restart's search found from a start, that signal takes the
-/// first restart's place: `sup J` is at least the largest cost a bounded
-/// signal is known to reach. A saturated law gives the ascent little
-/// slope: on the blended value's greedy law the search alone stopped below
-/// the trained disturbance's cost at 54 of 64 starts (docs/results.md,
-/// "The blended value"). Searching from the trained signal instead found
-/// less than the search from `w*` at other starts of the default's law.
-fn keep_trained(ascent: &mut Ascent, signal: &[f64], first: &Problem) {
+/// Where a known bounded signal pays more than every restart's search found
+/// from a start, that signal takes the first restart's place: `sup J` is at
+/// least the largest cost a bounded signal is known to reach. The signals
+/// known are the run's trained disturbance, played along its own loop, and
+/// `w = 0`. A saturated law gives the ascent little slope: on the blended
+/// value's greedy law the search alone stopped below the trained
+/// disturbance's cost at 54 of 64 starts (docs/results.md, "The blended
+/// value"), and a search cut short can end below `J(w = 0)`. Searching from
+/// the trained signal instead found less than the search from `w*` at
+/// other starts of the default's law.
+fn keep_known(ascent: &mut Ascent, signal: &[f64], first: &Problem) {
     let (count, per_row) = (first.rows, first.horizon.steps * first.q());
     for (s, j) in first.cost_under(signal).into_iter().enumerate() {
         let best = best_restart(&ascent.value, count, s);

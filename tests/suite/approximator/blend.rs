@@ -209,7 +209,7 @@ fn the_blends_gradient_and_tangent_are_its_central_differences_and_it_keeps_the_
 /// replaced by `value`.
 pub(crate) fn vehicle_with_value(value: &str) -> String {
     let vehicle = include_str!("../../../experiments/vehicle.toml");
-    let start = vehicle.find("[value]").unwrap();
+    let start = vehicle.find("\n[value]\n").unwrap() + 1;
     let end = start + vehicle[start..].find("\n[policy]").unwrap();
     format!("{}{value}\n{}", &vehicle[..start], &vehicle[end..])
 }

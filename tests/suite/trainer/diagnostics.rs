@@ -318,7 +318,7 @@ fn bad_value_settings_are_one_line_errors() {
     ];
     for (i, (text, needles)) in cases.iter().enumerate() {
         let file = dir.join(format!("bad{i}.toml"));
-        std::fs::write(&file, format!("extends = \"vehicle\"\n{text}")).unwrap();
+        std::fs::write(&file, format!("extends = \"vehicle-one-plus\"\n{text}")).unwrap();
         let out = dir.join(format!("run{i}"));
         let output = common::tpi(&[
             "train",

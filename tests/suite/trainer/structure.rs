@@ -367,3 +367,32 @@ fn an_exported_prior_value_is_read_back_equal() {
         host(policy.valid().forward(x))
     );
 }
+
+/// `vehicle` is `vehicle-one-plus` with another value: the unit form at
+/// floor 1, reading the prior's coordinates, with tanh hidden layers
+/// (docs/results.md, "The prior's coordinates on the vehicle").
+#[test]
+fn the_vehicle_is_the_one_plus_recipe_with_the_value_that_reads_the_prior() {
+    let vehicle = Experiment::load("vehicle").unwrap();
+    let mut one_plus = Experiment::load("vehicle-one-plus").unwrap();
+    assert_ne!(one_plus.value, vehicle.value);
+    let value = serde_json::to_value(&vehicle.value).unwrap();
+    let prior = &value["prior"];
+    assert_eq!(
+        (&value["input_scale"], &value["activation"]),
+        (&serde_json::json!("prior"), &serde_json::json!("tanh")),
+        "{value}"
+    );
+    assert_eq!(
+        (&prior["form"], &prior["scale"], &prior["floor"]),
+        (
+            &serde_json::json!("unit"),
+            &serde_json::json!("calibrated"),
+            &serde_json::json!(1.0)
+        ),
+        "{value}"
+    );
+    one_plus.name = vehicle.name.clone();
+    one_plus.value = vehicle.value.clone();
+    assert_eq!(one_plus, vehicle, "the two files differ beyond the value");
+}
