@@ -129,7 +129,7 @@ pub fn load(
             })
         }
         ControllerSpec::Trained(path) => {
-            let loaded = networks::load_checkpoint(path, Weights::Last)?;
+            let loaded = networks::load_checkpoint_in(path, Weights::Last, Some(compute))?;
             let run = &loaded.state.experiment;
             same_plant(path, run, experiment)?;
             let networks = loaded.networks;
@@ -143,7 +143,7 @@ pub fn load(
             })
         }
         ControllerSpec::Greedy(path) => {
-            let loaded = networks::load_checkpoint(path, Weights::Last)?;
+            let loaded = networks::load_checkpoint_in(path, Weights::Last, Some(compute))?;
             let run = &loaded.state.experiment;
             same_plant(path, run, experiment)?;
             let networks = loaded.networks;
@@ -215,9 +215,9 @@ pub fn vehicle_run(path: &Path) -> Result<(Experiment, usize, Law)> {
     let folder = checkpoint::resolve(path)?;
     let state = checkpoint::read_state(&folder)?;
     tracking::full_model(&state.experiment, &folder.display().to_string())?;
-    let loaded = networks::load_checkpoint(&folder, Weights::Last)?;
+    let compute = Compute::new(BackendKind::default(), state.experiment.precision);
+    let loaded = networks::load_checkpoint_in(&folder, Weights::Last, Some(&compute))?;
     let run = loaded.state.experiment;
-    let compute = Compute::new(BackendKind::default(), run.precision);
     let law = run_law(
         &run,
         loaded.networks.policy,

@@ -83,10 +83,25 @@ pub fn load(
     weights: Weights,
 ) -> Result<(Networks, String)> {
     let experiment = &state.experiment;
-    let compute = Compute::new(experiment.backend, experiment.precision);
+    load_in(
+        folder,
+        state,
+        weights,
+        &Compute::new(experiment.backend, experiment.precision),
+    )
+}
+
+/// [`load`] in `compute`, whatever backend the run trained on.
+fn load_in(
+    folder: &Path,
+    state: &CheckpointState,
+    weights: Weights,
+    compute: &Compute,
+) -> Result<(Networks, String)> {
+    let experiment = &state.experiment;
     // The mirror was checked when the run started.
     let structure = structure::resolve(experiment, None)?;
-    let networks = fresh(experiment, &structure, &compute);
+    let networks = fresh(experiment, &structure, compute);
     match weights {
         Weights::Last => Ok((networks.load(folder, "")?, "last".to_string())),
         Weights::Best => {
@@ -143,9 +158,23 @@ pub struct Loaded {
 /// The `weights` networks of a checkpoint folder, or of a run folder's
 /// newest checkpoint.
 pub fn load_checkpoint(path: &Path, weights: Weights) -> Result<Loaded> {
+    load_checkpoint_in(path, weights, None)
+}
+
+/// [`load_checkpoint`] in `compute` (`None`: the run's own backend), so that
+/// an evaluation's tensors and the networks' share a device: runs trained
+/// on different backends are audited side by side.
+pub fn load_checkpoint_in(
+    path: &Path,
+    weights: Weights,
+    compute: Option<&Compute>,
+) -> Result<Loaded> {
     let folder = checkpoint::resolve(path)?;
     let state = checkpoint::read_state(&folder)?;
-    let (networks, weights) = load(&folder, &state, weights)?;
+    let (networks, weights) = match compute {
+        Some(compute) => load_in(&folder, &state, weights, compute)?,
+        None => load(&folder, &state, weights)?,
+    };
     Ok(Loaded {
         folder,
         state,

@@ -132,3 +132,59 @@ fn the_audit_refuses_an_empty_search_in_one_line_and_writes_nothing() {
         assert!(!out.exists(), "{args:?} left {}", out.display());
     }
 }
+
+/// Runs trained on different backends are audited side by side, each read
+/// onto the audit's backend, and the same weights give the same cost on
+/// either (they differ by their backends' rounding only).
+#[test]
+fn runs_of_both_backends_are_audited_side_by_side() {
+    let dir = scratch("audit-backends");
+    let runs: Vec<_> = ["flex", "ndarray"]
+        .into_iter()
+        .map(|backend| {
+            let run = dir.join(backend);
+            ok(&[
+                "train",
+                "-e",
+                "pendulum",
+                "--iterations",
+                "3",
+                "--backend",
+                backend,
+                "--quiet",
+                "--out",
+                run.to_str().unwrap(),
+            ]);
+            run
+        })
+        .collect();
+    let out = dir.join("audit");
+    ok(&[
+        "audit",
+        "-e",
+        "pendulum",
+        "-c",
+        runs[0].to_str().unwrap(),
+        "-c",
+        runs[1].to_str().unwrap(),
+        "--starts",
+        "2",
+        "--steps",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("audit.json")).unwrap()).unwrap();
+    let j = |c: usize| {
+        json["controllers"][c]["starts"][0]["j_zero"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(
+        (j(0) - j(1)).abs() <= 1e-4 * j(0),
+        "{} against {}",
+        j(0),
+        j(1)
+    );
+}
