@@ -42,6 +42,11 @@ pub enum Head {
 }
 
 impl Activation {
+    /// Whether `s(-z) = -s(z)`: a network of it with zero biases is odd.
+    pub(crate) fn is_odd(self) -> bool {
+        self == Activation::Tanh
+    }
+
     /// `s(z)`.
     pub(crate) fn apply(self, z: Tensor<2>) -> Tensor<2> {
         match self {

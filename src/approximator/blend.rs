@@ -230,7 +230,7 @@ pub struct BlendConfig {
     /// `q0`: the `q` at which the value is half `c q`, half the learnt `m`.
     #[serde(default = "default_width")]
     pub width: f64,
-    /// `c`: a number (default 1), or `"calibrated"` (as the prior's).
+    /// `c`: a number, or `"calibrated"` (the default, as the prior's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<PriorScale>,
     /// `P` itself, n x n symmetric positive definite (default: solved from

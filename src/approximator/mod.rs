@@ -127,12 +127,12 @@ impl ValueConfig {
 
     /// The value's prior as the run uses it (`None`: no prior): an MLP value
     /// has the Riccati prior unless its file says `kind = "none"`; the blend
-    /// is built on the default form's.
+    /// is built on the one-plus form's `c q`.
     pub fn prior(&self) -> Option<PriorSettings<'_>> {
         match self {
             ValueConfig::Mlp(mlp) => PriorConfig::settings(mlp.prior.as_ref()),
             ValueConfig::Blend(blend) => Some(PriorSettings {
-                form: Default::default(),
+                form: PriorForm::OnePlus,
                 p: blend.p.as_ref(),
                 scale: PriorScale::resolve(blend.scale.as_ref()),
                 floor: 0.0,
@@ -249,9 +249,20 @@ impl Value {
                     prior.as_ref().map(|(values, _)| values),
                     compute,
                 );
-                let network = Mlp::new(&mlp.layers, n, 1, compute, rng)
-                    .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)))
-                    .with_input(input);
+                let network = Mlp::new(&mlp.layers, n, 1, compute, rng);
+                // Under a mirror that flips every state, a network of an odd
+                // activation with zero biases is odd, and the value's
+                // mirrored sum of it is constant for any weights, so nothing
+                // but rounding moves it: its biases start drawn instead
+                // (docs/design.md, "The default value").
+                let network = match mirror {
+                    Some(r) if mlp.layers.activation.is_odd() && r.iter().all(|s| *s < 0.0) => {
+                        network.with_drawn_hidden_biases(compute, rng)
+                    }
+                    _ => network,
+                }
+                .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)))
+                .with_input(input);
                 match prior {
                     // The shift starts in the output bias: softplus(z + shift).
                     Some((values, shift)) => Value::Prior(PriorValue::new(

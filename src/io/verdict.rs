@@ -194,7 +194,7 @@ next: {advice}"
             .filter(|share| *share > PRESSED && self.abs_h_over_l > CONVERGED);
         if let Some(share) = pressed {
             advice.push(format!(
-                "the value sits at its form's floor (V = g(0) q: the network's output below 1e-3) on {:.0}% of the state set, so it learns nothing there; with the prior's default form `one-plus` (V >= c q), `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower, which settles the pendulum but not the vehicle (docs/usage.md, \"When a run fails\")",
+                "the value sits at its form's floor (V = g(0) q: the network's output below 1e-3) on {:.0}% of the state set, so it learns nothing there; a lower floor lets it go lower: the default, `[value.prior] form = \"unit\"` with `floor = 0`, in place of `one-plus` (V >= c q) or a `unit` floor above 0 (docs/usage.md, \"When a run fails\")",
                 100.0 * share
             ));
         }
@@ -207,7 +207,7 @@ next: {advice}"
             // At the floor, the floor's advice above says it.
             if pressed.is_none() {
                 advice.push(
-                    "H stays below zero over the last fifth: the value cannot come down to the cost it is fitted to; the default prior's form `one-plus` keeps V >= c q, and `[value.prior] form = \"unit\"` with `floor = 0.5` lets it go lower (docs/usage.md, \"When a run fails\")".to_string(),
+                    "H stays below zero over the last fifth: the value cannot come down to the cost it is fitted to; a form with a floor keeps it up (`one-plus`: V >= c q; `unit`: V >= floor q), and the default, `[value.prior] form = \"unit\"` with `floor = 0`, lets it go lower (docs/usage.md, \"When a run fails\")".to_string(),
                 );
             }
         } else if !self.settled {

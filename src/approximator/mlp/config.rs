@@ -24,12 +24,16 @@ pub struct MlpConfig {
     pub head: Head,
     /// Per-output scale after the head (default 1 for every output).
     pub scale: Option<Vec<f64>>,
-    /// What the first layer reads (default the state as it is).
+    /// What the first layer reads (default the state as it is; a value with
+    /// a prior reads the prior's coordinates).
     pub input_scale: InputScale,
 }
 
 /// The value's network: its layers, its Riccati prior and its integral
-/// Bellman residual.
+/// Bellman residual. Left out, its activation is tanh and, with a prior, its
+/// first layer reads the prior's coordinates: with the prior's default form
+/// they make the one value that learns every network-valued game with a
+/// known answer (docs/design.md, "The default value").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(try_from = "MlpTable", into = "MlpTable")]
 pub struct ValueMlpConfig {
@@ -69,13 +73,13 @@ pub enum AnchorKind {
 #[serde(deny_unknown_fields)]
 struct MlpTable {
     hidden: Vec<usize>,
-    #[serde(default)]
-    activation: Activation,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    activation: Option<Activation>,
     head: Head,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     scale: Option<Vec<f64>>,
-    #[serde(default, skip_serializing_if = "InputScale::is_none")]
-    input_scale: InputScale,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    input_scale: Option<InputScale>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     prior: Option<PriorConfig>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -84,24 +88,32 @@ struct MlpTable {
     anchor: Option<AnchorKind>,
 }
 
+/// The value's activation where its file leaves it out: a gradient without
+/// SELU's jump in slope at 0 (docs/design.md, "The default value").
+pub const VALUE_ACTIVATION: Activation = Activation::Tanh;
+
 impl MlpTable {
-    fn layers(&self) -> MlpConfig {
+    /// The layers, with `activation` and `input_scale` where the file
+    /// leaves them out.
+    fn layers(&self, activation: Activation, input_scale: InputScale) -> MlpConfig {
         MlpConfig {
             hidden: self.hidden.clone(),
-            activation: self.activation,
+            activation: self.activation.unwrap_or(activation),
             head: self.head,
             scale: self.scale.clone(),
-            input_scale: self.input_scale,
+            input_scale: self.input_scale.unwrap_or(input_scale),
         }
     }
 
+    /// The table of `layers`, every setting written out, so that a run
+    /// folder's `experiment.toml` reads the same whatever the defaults.
     fn of(layers: MlpConfig) -> Self {
         Self {
             hidden: layers.hidden,
-            activation: layers.activation,
+            activation: Some(layers.activation),
             head: layers.head,
             scale: layers.scale,
-            input_scale: layers.input_scale,
+            input_scale: Some(layers.input_scale),
             prior: None,
             integral: None,
             anchor: None,
@@ -118,8 +130,13 @@ impl TryFrom<MlpTable> for ValueMlpConfig {
                     .into(),
             );
         }
+        // The prior's coordinates where there is a prior to read.
+        let input = match PriorConfig::settings(table.prior.as_ref()) {
+            Some(_) => InputScale::Prior,
+            None => InputScale::None,
+        };
         Ok(Self {
-            layers: table.layers(),
+            layers: table.layers(VALUE_ACTIVATION, input),
             prior: table.prior,
             integral: table.integral,
         })
@@ -149,7 +166,7 @@ impl TryFrom<MlpTable> for PolicyMlpConfig {
             return Err(refused("integral"));
         }
         Ok(Self {
-            layers: table.layers(),
+            layers: table.layers(Activation::default(), InputScale::None),
             anchor: table.anchor,
         })
     }

@@ -18,23 +18,16 @@ use crate::foundation::compute::{Compute, to_vec};
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum InputScale {
-    /// The state as it is (the paper's network).
+    /// The state as it is (the paper's network; a policy's default).
     #[default]
     None,
     /// `(x - m) / r`: the state set's box mapped to `[-1, 1]` per state.
     StateSet,
     /// `L' (x - x_e) / sigma` with `P = L L'` the value prior's: `q` is the
     /// squared length, and `sigma` gives each coordinate unit RMS over the
-    /// state set's box. The value's only, with a Riccati prior.
+    /// state set's box. The value's only, with a Riccati prior (its default
+    /// there).
     Prior,
-}
-
-impl InputScale {
-    /// The paper's (for `skip_serializing_if`: files that leave it out
-    /// are written as they were).
-    pub fn is_none(&self) -> bool {
-        *self == InputScale::None
-    }
 }
 
 /// The map `x -> (x - m) W` of a network's inputs.

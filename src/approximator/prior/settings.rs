@@ -21,7 +21,7 @@ pub enum PriorConfig {
         /// How the network scales `q`.
         #[serde(default)]
         form: PriorForm,
-        /// `c`: a number (default 1), or `"calibrated"`: the cost the
+        /// `c`: a number, or `"calibrated"` (the default): the cost the
         /// linearisation's saturated controller pays from the initial states
         /// over `sum q` there.
         #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -200,8 +200,10 @@ impl PriorScale {
     }
 }
 
-/// The scale of a prior that leaves `scale` out.
-pub const DEFAULT_SCALE: Scale = Scale::Given(1.0);
+/// The scale of a prior that leaves `scale` out: the cost the saturated
+/// linearisation pays, which `P` alone can miss several times over
+/// (docs/design.md, "The default value").
+pub const DEFAULT_SCALE: Scale = Scale::Calibrated;
 
 /// What a run's prior is made of: the form, `P` if given, the scale.
 #[derive(Debug, Clone, Copy, PartialEq)]

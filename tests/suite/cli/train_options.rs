@@ -53,7 +53,10 @@ fn the_overrides_reach_the_run() {
     assert!(!mirrored(&resolved), "{:?}", resolved.symmetry);
     assert!(mirrored(&Experiment::load("pendulum").unwrap()));
     // Both backends run the same iteration: the same f32 numbers to within
-    // their kernels' rounding.
+    // their kernels' rounding. The pendulum's mirror flips every state: a
+    // tanh value with zero biases would be moved by rounding alone, and the
+    // backends would part by the third iteration (docs/design.md, "The
+    // default value").
     let (flex, ndarray) = (dir.join("flex"), dir.join("ndarray"));
     for (run, backend) in [(&flex, "flex"), (&ndarray, "ndarray")] {
         ok(&[

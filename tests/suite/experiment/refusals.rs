@@ -172,8 +172,8 @@ fn bad_networks_and_optimisers() {
         ),
         (
             "input-scale",
-            "head = \"softplus\"",
-            "head = \"softplus\"\ninput_scale = \"initial\"",
+            "input_scale = \"none\"",
+            "input_scale = \"initial\"",
             "value.input_scale",
         ),
         (

@@ -1,9 +1,9 @@
 //! The exact twins of the vehicle's failure (`experiments/floor-twin.toml`):
 //! games built so that `H* = 0` with a value below its Riccati quadratic.
 //! Their answer is checked against the formula plant by central
-//! differences, and the failure is reproduced: the default prior's value
-//! sits at its floor and its law is the clipped Riccati law's, while a
-//! form that can go below the prior learns the answer.
+//! differences, and the failure is reproduced: the one-plus prior's value
+//! sits at its floor and its law is the clipped Riccati law's, while the
+//! default value, which can go below the prior, learns the answer.
 
 use crate::common::s;
 use crate::common::{f64_compute, ok, random, rng, scratch};
@@ -138,8 +138,20 @@ fn trained(dir: &std::path::Path, file: &std::path::Path, name: &str) -> (f64, f
 }
 
 #[test]
-fn the_default_prior_sits_at_its_floor_on_the_twin_and_the_unit_form_learns_it() {
+fn the_one_plus_prior_sits_at_its_floor_on_the_twin_and_the_default_value_learns_it() {
     let dir = scratch("floor-twin");
+    let one_plus = dir.join("one-plus.toml");
+    std::fs::write(
+        &one_plus,
+        include_str!("../../../experiments/study/floor-twin-one-plus.toml"),
+    )
+    .unwrap();
+    let (u, v, floor) = trained(&dir, &one_plus, "one-plus");
+    // The clipped Riccati law's error and q's over the same grid are 34.20%
+    // and 16.32%: at its floor the value learns nothing of V* below q.
+    assert!(floor > 0.9, "floor share {floor}");
+    assert!((u - 0.3420).abs() < 0.005, "u {u}");
+    assert!((v - 0.1632).abs() < 0.005, "V {v}");
     let default = dir.join("default.toml");
     std::fs::write(
         &default,
@@ -147,22 +159,7 @@ fn the_default_prior_sits_at_its_floor_on_the_twin_and_the_unit_form_learns_it()
     )
     .unwrap();
     let (u, v, floor) = trained(&dir, &default, "default");
-    // The clipped Riccati law's error and q's over the same grid are 34.20%
-    // and 16.32%: at its floor the value learns nothing of V* below q.
-    assert!(floor > 0.9, "floor share {floor}");
-    assert!((u - 0.3420).abs() < 0.005, "u {u}");
-    assert!((v - 0.1632).abs() < 0.005, "V {v}");
-    let unit = dir.join("unit.toml");
-    std::fs::write(
-        &unit,
-        format!(
-            "extends = \"{}\"\n[value.prior]\nkind = \"riccati\"\nform = \"unit\"\nfloor = 0.5\n",
-            s(&default)
-        ),
-    )
-    .unwrap();
-    let (u, v, floor) = trained(&dir, &unit, "unit");
-    assert!(u < 0.07 && v < 0.03, "unit form: u {u}, V {v}");
+    assert!(u < 0.07 && v < 0.03, "the default value: u {u}, V {v}");
     assert!(floor < 0.1, "floor share {floor}");
 }
 

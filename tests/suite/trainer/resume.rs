@@ -114,9 +114,9 @@ fn a_resumed_run_with_value_checks_an_integral_residual_and_targets_is_bit_ident
 }
 
 /// The 5-state floor twin with the value reading the prior's whitened
-/// coordinates (`input_scale = "prior"`), the disturbance the state set's
-/// box (`"state-set"`), and the unit form: the resumed run is the straight
-/// one.
+/// coordinates (`input_scale = "prior"`, written out though it is the
+/// default), the disturbance the state set's box (`"state-set"`), and the
+/// unit form at a floor of 0.1: the resumed run is the straight one.
 #[test]
 fn a_resumed_run_with_mapped_inputs_is_bit_identical() {
     let dir = scratch("floor-twin-5-mapped");
@@ -124,14 +124,14 @@ fn a_resumed_run_with_mapped_inputs_is_bit_identical() {
     let text = file
         .replace(
             "head = \"softplus\"\n",
-            "head = \"softplus\"\ninput_scale = \"prior\"\n",
+            "head = \"softplus\"\ninput_scale = \"prior\"\n\n[value.prior]\nkind = \"riccati\"\nform = \"unit\"\nfloor = 0.1\n",
         )
         .replace(
             "head = \"tanh\"\n",
             "head = \"tanh\"\ninput_scale = \"state-set\"\n",
-        )
-        .replace("form = \"one-plus\"", "form = \"unit\"\nfloor = 0.1");
+        );
     assert_eq!(text.matches("input_scale").count(), 2);
+    assert_eq!(text.matches("floor = 0.1").count(), 1);
     let experiment = small(&dir, &text, "small-floor-twin-5-mapped");
     assert_resume_is_exact(s(&experiment), 20, "f32", &dir);
 }

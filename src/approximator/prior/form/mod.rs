@@ -73,9 +73,10 @@ pub trait Form {
 #[serde(rename_all = "kebab-case")]
 pub enum PriorForm {
     /// `V = c q (1 + s)`, softplus `s`: [`one_plus`].
-    #[default]
     OnePlus,
-    /// `V = q (f + c s)`, softplus `s`: [`unit`].
+    /// `V = q (f + c s)`, softplus `s`: [`unit`]. The default: with floor
+    /// 0 it can go below `c q` wherever the cost does.
+    #[default]
     Unit,
     /// `V = c q exp(s)`, linear `s`: [`exp`].
     Exp,
