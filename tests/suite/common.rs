@@ -259,3 +259,22 @@ pub fn small_experiment(name: &str) -> tpi::experiment::Experiment {
     experiment.optimizer.lr_policy = 1e-2;
     experiment
 }
+
+/// Three iterations of `-e pendulum` on `backend` (`flex`, `ndarray`), in
+/// `dir/backend`: the run folder.
+pub fn pendulum_on(dir: &Path, backend: &str) -> PathBuf {
+    let run = dir.join(backend);
+    ok(&[
+        "train",
+        "-e",
+        "pendulum",
+        "--iterations",
+        "3",
+        "--backend",
+        backend,
+        "--quiet",
+        "--out",
+        s(&run),
+    ]);
+    run
+}

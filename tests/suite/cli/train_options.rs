@@ -57,20 +57,11 @@ fn the_overrides_reach_the_run() {
     // tanh value with zero biases would be moved by rounding alone, and the
     // backends would part by the third iteration (docs/design.md, "The
     // default value").
-    let (flex, ndarray) = (dir.join("flex"), dir.join("ndarray"));
+    let (flex, ndarray) = (
+        crate::common::pendulum_on(&dir, "flex"),
+        crate::common::pendulum_on(&dir, "ndarray"),
+    );
     for (run, backend) in [(&flex, "flex"), (&ndarray, "ndarray")] {
-        ok(&[
-            "train",
-            "-e",
-            "pendulum",
-            "--iterations",
-            "3",
-            "--backend",
-            backend,
-            "--quiet",
-            "--out",
-            s(run),
-        ]);
         let resolved = Experiment::load(s(&run.join("experiment.toml"))).unwrap();
         assert_eq!(format!("{:?}", resolved.backend).to_lowercase(), backend);
     }

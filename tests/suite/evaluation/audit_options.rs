@@ -139,25 +139,7 @@ fn the_audit_refuses_an_empty_search_in_one_line_and_writes_nothing() {
 #[test]
 fn runs_of_both_backends_are_audited_side_by_side() {
     let dir = scratch("audit-backends");
-    let runs: Vec<_> = ["flex", "ndarray"]
-        .into_iter()
-        .map(|backend| {
-            let run = dir.join(backend);
-            ok(&[
-                "train",
-                "-e",
-                "pendulum",
-                "--iterations",
-                "3",
-                "--backend",
-                backend,
-                "--quiet",
-                "--out",
-                run.to_str().unwrap(),
-            ]);
-            run
-        })
-        .collect();
+    let runs = ["flex", "ndarray"].map(|backend| crate::common::pendulum_on(&dir, backend));
     let out = dir.join("audit");
     ok(&[
         "audit",
