@@ -249,20 +249,9 @@ impl Value {
                     prior.as_ref().map(|(values, _)| values),
                     compute,
                 );
-                let network = Mlp::new(&mlp.layers, n, 1, compute, rng);
-                // Under a mirror that flips every state, a network of an odd
-                // activation with zero biases is odd, and the value's
-                // mirrored sum of it is constant for any weights, so nothing
-                // but rounding moves it: its biases start drawn instead
-                // (docs/design.md, "The default value").
-                let network = match mirror {
-                    Some(r) if mlp.layers.activation.is_odd() && r.iter().all(|s| *s < 0.0) => {
-                        network.with_drawn_hidden_biases(compute, rng)
-                    }
-                    _ => network,
-                }
-                .with_mirror(mirror.map(|r| Mirror::new(r, &[1.0], compute)))
-                .with_input(input);
+                let network = Mlp::new(&mlp.layers, n, 1, compute, rng)
+                    .with_mirror_at_start(mirror.map(|r| (r, &[1.0][..])), compute, rng)
+                    .with_input(input);
                 match prior {
                     // The shift starts in the output bias: softplus(z + shift).
                     Some((values, shift)) => Value::Prior(PriorValue::new(
@@ -296,7 +285,7 @@ impl Policy {
             PolicyConfig::Linear => Some(Policy::Linear(LinearMap::zeros(n, outputs, compute))),
             PolicyConfig::Mlp(mlp) => Some(Policy::Mlp(
                 Mlp::new(&mlp.layers, n, outputs, compute, rng)
-                    .with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute)))
+                    .with_mirror_at_start(mirror, compute, rng)
                     .with_anchor(anchor, compute)
                     .with_input(InputMap::of(mlp.layers.input_scale, bounds, None, compute)),
             )),

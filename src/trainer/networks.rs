@@ -75,24 +75,9 @@ pub fn fresh(experiment: &Experiment, structure: &Structure, compute: &Compute) 
 }
 
 /// The `weights` networks of a checkpoint folder and its state (read by
-/// [`checkpoint::read_state`]), and a description of them (`"last"`, or
-/// the iterations the average covers).
-pub fn load(
-    folder: &Path,
-    state: &CheckpointState,
-    weights: Weights,
-) -> Result<(Networks, String)> {
-    let experiment = &state.experiment;
-    load_in(
-        folder,
-        state,
-        weights,
-        &Compute::new(experiment.backend, experiment.precision),
-    )
-}
-
-/// [`load`] in `compute`, whatever backend the run trained on.
-fn load_in(
+/// [`checkpoint::read_state`]), in `compute`, and a description of them
+/// (`"last"`, or the iterations the average covers).
+fn load(
     folder: &Path,
     state: &CheckpointState,
     weights: Weights,
@@ -171,10 +156,15 @@ pub fn load_checkpoint_in(
 ) -> Result<Loaded> {
     let folder = checkpoint::resolve(path)?;
     let state = checkpoint::read_state(&folder)?;
-    let (networks, weights) = match compute {
-        Some(compute) => load_in(&folder, &state, weights, compute)?,
-        None => load(&folder, &state, weights)?,
+    let own;
+    let compute = match compute {
+        Some(compute) => compute,
+        None => {
+            own = Compute::new(state.experiment.backend, state.experiment.precision);
+            &own
+        }
     };
+    let (networks, weights) = load(&folder, &state, weights, compute)?;
     Ok(Loaded {
         folder,
         state,

@@ -1,9 +1,14 @@
 //! A mirror symmetry of a network (docs/design.md, "Symmetry"): `R` on the
 //! inputs, `S` on the pre-head outputs; the network runs the rows `[x; Rx]`
-//! as one pass and symmetrises them.
+//! as one pass and symmetrises them. A network that starts under a mirror
+//! flipping every input starts where its mirrored sum can move.
 
+use burn::module::Param;
 use burn::tensor::Tensor;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 
+use super::Mlp;
 use crate::foundation::compute::{Compute, to_vec};
 
 /// A mirror symmetry of a network: `R` on the inputs, `S` on the pre-head
@@ -50,5 +55,45 @@ impl Mirror {
     pub(super) fn gather(&self, g: Tensor<2>) -> Tensor<2> {
         let n = g.dims()[0] / 2;
         g.clone().narrow(0, 0, n) + g.narrow(0, n, n) * self.inputs.clone()
+    }
+}
+
+impl Mlp {
+    /// The same network at its start, keeping the mirror of input signs `R`
+    /// and output signs `S`. Where `R` flips every input and `S` keeps some
+    /// output's sign, a network of an odd activation with zero biases is
+    /// odd, and that output's mirrored sum `(z(x) + z(-x)) / 2` is its bias
+    /// for any weights, so nothing but rounding moves it: there the hidden
+    /// biases start drawn as the hidden weights are (LeCun normal from
+    /// `rng`), elsewhere at zero (docs/design.md, "The default value").
+    pub fn with_mirror_at_start(
+        self,
+        mirror: Option<(&[f64], &[f64])>,
+        compute: &Compute,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
+        let degenerate = mirror.is_some_and(|(r, s)| {
+            self.activation.is_odd() && r.iter().all(|r| *r < 0.0) && s.iter().any(|s| *s > 0.0)
+        });
+        let network = if degenerate {
+            self.with_drawn_hidden_biases(compute, rng)
+        } else {
+            self
+        };
+        network.with_mirror(mirror.map(|(r, s)| Mirror::new(r, s, compute)))
+    }
+
+    /// The same network with its hidden biases drawn as its hidden weights
+    /// are, in place of zero.
+    fn with_drawn_hidden_biases(mut self, compute: &Compute, rng: &mut ChaCha8Rng) -> Self {
+        let device = compute.autodiff_device();
+        let hidden = self.layers.len() - 1;
+        for layer in &mut self.layers[..hidden] {
+            let [fan_in, fan_out] = layer.weight.val().dims();
+            let normal = Normal::new(0.0, (1.0 / fan_in as f64).sqrt()).expect("positive std");
+            let bias = (0..fan_out).map(|_| normal.sample(rng)).collect();
+            layer.bias = Param::from_tensor(compute.tensor_on(bias, 1, fan_out, &device));
+        }
+        self
     }
 }

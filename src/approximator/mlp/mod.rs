@@ -170,20 +170,6 @@ impl Mlp {
         }
     }
 
-    /// The same network with its hidden biases drawn as its hidden weights
-    /// are (LeCun normal from `rng`) in place of zero.
-    pub fn with_drawn_hidden_biases(mut self, compute: &Compute, rng: &mut ChaCha8Rng) -> Self {
-        let device = compute.autodiff_device();
-        let hidden = self.layers.len() - 1;
-        for layer in &mut self.layers[..hidden] {
-            let [fan_in, fan_out] = layer.weight.val().dims();
-            let normal = Normal::new(0.0, (1.0 / fan_in as f64).sqrt()).expect("positive std");
-            let bias = (0..fan_out).map(|_| normal.sample(rng)).collect();
-            layer.bias = Param::from_tensor(compute.tensor_on(bias, 1, fan_out, &device));
-        }
-        self
-    }
-
     /// The same network with every output bias set to `bias` (the value
     /// prior's shift, at initialisation).
     pub fn with_output_bias(mut self, bias: f64, compute: &Compute) -> Self {

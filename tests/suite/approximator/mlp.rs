@@ -270,3 +270,29 @@ fn a_backward_per_network_gives_the_joined_backwards_gradients() {
         );
     }
 }
+
+/// Under a mirror that flips every input, a tanh network with zero biases
+/// is odd, and an output whose sign the mirror keeps is its bias whatever
+/// the weights: there its hidden biases start drawn. An output the mirror
+/// flips, or a network of SELU (not odd), keeps zero biases.
+#[test]
+fn a_full_mirror_draws_the_hidden_biases_where_an_output_keeps_its_sign() {
+    let compute = f64_compute();
+    let drawn = |activation: Activation, s: &[f64]| -> bool {
+        let config = common::mlp_config(&[6, 6], activation, Head::Linear);
+        let mut rng = rng(0);
+        let net = Mlp::new(&config, 2, s.len(), &compute, &mut rng).with_mirror_at_start(
+            Some((&[-1.0, -1.0], s)),
+            &compute,
+            &mut rng,
+        );
+        let (layers, ..) = net.values();
+        layers[..layers.len() - 1]
+            .iter()
+            .any(|l| l.bias.iter().any(|b| *b != 0.0))
+    };
+    assert!(drawn(Activation::Tanh, &[1.0]));
+    assert!(drawn(Activation::Tanh, &[-1.0, 1.0]));
+    assert!(!drawn(Activation::Tanh, &[-1.0]));
+    assert!(!drawn(Activation::Selu, &[1.0]));
+}
